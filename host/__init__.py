@@ -1,0 +1,1 @@
+"""harvester's host side: the robot's companion app and the nest server."""

@@ -1,0 +1,56 @@
+"""A strategy file: the 7 parameters, the conditions evolved for, fitness, seed, version."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import UserError
+from .params import as_dict, as_vector, parameter_hash
+
+
+@dataclass
+class Strategy:
+    vector: np.ndarray
+    conditions: dict = field(default_factory=dict)
+    fitness: float | None = None
+    seed: int | None = None
+    version: str = __version__
+
+    @property
+    def hash(self) -> str:
+        return parameter_hash(self.vector)
+
+    def to_json(self) -> dict:
+        return {"parameters": as_dict(self.vector), "hash": self.hash,
+                "conditions": self.conditions, "fitness": self.fitness,
+                "seed": self.seed, "harvester_version": self.version}
+
+
+def load_strategy(path: Path) -> Strategy:
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise UserError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"{path}: cannot read: {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(data, dict) or not isinstance(data.get("parameters"), dict):
+        raise UserError(f"{path}: a strategy needs a 'parameters' object with the 7 CPFA parameters")
+    try:
+        vector = as_vector(data["parameters"])
+    except ValueError as exc:
+        raise UserError(f"{path}: parameters: {exc}") from None
+    conditions = data.get("conditions") or {}
+    if not isinstance(conditions, dict):
+        raise UserError(f"{path}: 'conditions' must be an object")
+    fitness = data.get("fitness")
+    seed = data.get("seed")
+    return Strategy(vector, conditions, None if fitness is None else float(fitness),
+                    None if seed is None else int(seed), str(data.get("harvester_version", "?")))
