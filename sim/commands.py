@@ -3,24 +3,246 @@
 from __future__ import annotations
 
 import argparse
+import csv
+import io
+import sys
+from dataclasses import asdict, fields
 from pathlib import Path
 
+import numpy as np
+
 from .errors import UserError
+from .params import PARAMETERS
+
+PARAMETER_HELP = "CPFA parameters: " + "; ".join(f"{p.name} ({p.symbol}): {p.doc}" for p in PARAMETERS)
+
+GA_DEFAULTS = {"distribution": "clustered", "robots": 6, "error": "iant", "population": 100,
+               "generations": 100, "evaluations": 8, "seed": 1}
+
+
+def _world_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--distribution", default=None,
+                   help="clustered, powerlaw, random, large, or a .toml/.json file (default clustered)")
+    p.add_argument("--robots", type=int, default=None, help="swarm size (default 6)")
+    p.add_argument("--error", default=None,
+                   help="sensor-error model: none, iant or a .toml/.json file (default iant)")
+    p.add_argument("--information", choices=["on", "off"], default=None,
+                   help="off: no site fidelity and no pheromones (only p_s, p_r, ω matter)")
+    p.add_argument("--no-site-fidelity", action="store_true", default=None, help="switch site fidelity off")
+    p.add_argument("--no-pheromones", action="store_true", default=None, help="switch pheromones off")
+    p.add_argument("--fidelity-draw-without-find", action="store_true", default=None,
+                   help="iAnt-Sim's reading: a robot back without a find draws site fidelity with "
+                        "c = 0, and a pass blocks pheromone following")
+    p.add_argument("--neighbour-detection", type=float, default=None,
+                   help="override the error model's neighbour detection (paper 0.43; iAnt-Sim uses 0.55)")
+    p.add_argument("--ticks", type=int, default=None, help="ticks of 0.5 s per run (default 7200: an hour)")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("evolve", help="evolve a CPFA strategy with the GA",
+                       description="Evolve the 7 CPFA parameters with the GA of Hecker & Moses "
+                                   "(2015). " + PARAMETER_HELP, epilog="Defaults are the paper's setup.")
+    _world_options(p)
+    p.add_argument("--population", type=int, default=None, help="swarms per generation (default 100)")
+    p.add_argument("--generations", type=int, default=None, help="generations (default 100)")
+    p.add_argument("--evaluations", type=int, default=None,
+                   help="layouts per swarm per generation; fitness is their total (default 8)")
+    p.add_argument("--seed", type=int, default=None, help="the root seed of the whole run (default 1)")
+    p.add_argument("--tournament-size", type=int, default=None, help="default 2")
+    p.add_argument("--crossover-rate", type=float, default=None, help="default 1.0")
+    p.add_argument("--mutation-rate", type=float, default=None, help="per gene, default 0.1")
+    p.add_argument("--mutation-sd", type=float, default=None, help="default 0.05")
+    p.add_argument("--elitism", type=int, default=None, help="default 1")
+    p.add_argument("--no-probability-cap", action="store_true", default=None,
+                   help="iAnt-Sim's reading: do not cap p_s and p_r at 1")
+    p.add_argument("--layouts", choices=["shared", "per-swarm"], default=None,
+                   help="shared (default): every swarm of a generation on the same layouts")
+    p.add_argument("--out", type=Path, required=True, help="the run's folder")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--force", action="store_true", help="start over in a non-empty --out")
+    _executor_options(p)
+    p.set_defaults(func=cmd_evolve)
+
+    p = sub.add_parser("evaluate", help="measure a strategy on fresh layouts",
+                       description="Runs a strategy for --runs hours on fresh layouts and prints "
+                                   "the mean and standard deviation of resources collected.")
+    p.add_argument("strategy", type=Path, help="strategy.json")
+    _world_options(p)
+    p.add_argument("--runs", type=int, default=100, help="hours, each on a new layout (default 100)")
+    p.add_argument("--seed", type=int, default=1, help="root seed (default 1)")
+    p.add_argument("--csv", type=Path, help="write one row per run to this file")
+    _executor_options(p)
+    p.set_defaults(func=cmd_evaluate)
+
     p = sub.add_parser("header", help="write the C header of a strategy for the firmware")
     p.add_argument("strategy", type=Path, help="strategy.json written by `harvester evolve`")
     p.add_argument("-o", "--output", type=Path, required=True, help="where to write cpfa_params.h")
     p.set_defaults(func=cmd_header)
 
+    p = sub.add_parser("plot", help="plot a run's fitness curve (best and mean per generation)")
+    p.add_argument("run", type=Path, help="a run folder (with generations.csv)")
+    p.add_argument("-o", "--output", type=Path, required=True, help="PNG to write")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("render", help="draw one simulated hour of a strategy",
+                       description="Draws resources left and collected, robot tracks, pheromone "
+                                   "waypoints and the nest after one simulated hour.")
+    p.add_argument("strategy", type=Path, help="strategy.json")
+    _world_options(p)
+    p.add_argument("--seed", type=int, default=1, help="seed of the layout and the run (default 1)")
+    p.add_argument("-o", "--output", type=Path, required=True, help="PNG to write")
+    p.add_argument("--gif", type=Path, help="also write an animation of the hour")
+    p.add_argument("--frames", type=int, default=60, help="frames of the animation (default 60)")
+    p.set_defaults(func=cmd_render)
+
+
+def _executor_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, default=None, help="local worker threads (default: all cores)")
+    g.add_argument("--dask-scheduler", metavar="ADDR", help="use a running Dask cluster, tcp://HOST:PORT")
+    g.add_argument("--dask-local", type=int, metavar="K", help="start a local Dask cluster of K workers")
+
+
+def world_from_args(args, defaults: dict | None = None):
+    from .engine import Switches, WorldConfig
+    from .errormodel import get_error_model
+    from .worlds import get_distribution
+
+    defaults = {**GA_DEFAULTS, **(defaults or {})}
+
+    def value(name):
+        v = getattr(args, name, None)
+        return defaults.get(name) if v is None else v
+
+    information = value("information") or "on"
+    sf = information == "on" and not value("no_site_fidelity")
+    ph = information == "on" and not value("no_pheromones")
+    switches = Switches(site_fidelity=sf, pheromones=ph,
+                        fidelity_draw_without_find=bool(value("fidelity_draw_without_find")))
+    robots = value("robots")
+    ticks = value("ticks")
+    kwargs = {} if ticks is None else {"ticks": ticks}
+    return WorldConfig(get_distribution(value("distribution")), int(robots),
+                       get_error_model(value("error"), value("neighbour_detection")), switches, **kwargs)
+
+
+def cmd_evolve(args) -> int:
+    from . import evolution, ga
+    from .executors import open_executor
+
+    ga_keys = {"population", "generations", "evaluations", "seed", "tournament_size",
+               "crossover_rate", "mutation_rate", "mutation_sd", "elitism"}
+    if args.resume:
+        if args.force:
+            raise UserError("--resume and --force contradict each other")
+        _check_resume_options(args, ga_keys)
+        cfg, world = None, None
+    else:
+        world = world_from_args(args, GA_DEFAULTS)
+        settings = {k: getattr(args, k) for k in ga_keys if getattr(args, k) is not None}
+        settings = {**{k: v for k, v in GA_DEFAULTS.items() if k in ga_keys}, **settings}
+        if args.no_probability_cap:
+            settings["cap_probabilities"] = False
+        if args.layouts:
+            settings["shared_layouts"] = args.layouts == "shared"
+        cfg = ga.GAConfig(**settings)
+    with open_executor(args.workers, args.dask_scheduler, args.dask_local) as executor:
+        strategy = evolution.run(cfg, world, args.out, executor, resume=args.resume, force=args.force)
+    print(f"best fitness {strategy.fitness:g} (hash {strategy.hash}); wrote {args.out}/strategy.json, "
+          f"{args.out}/cpfa_params.h, {args.out}/generations.csv")
+    return 0
+
+
+def _check_resume_options(args, ga_keys) -> None:
+    """With --resume the run's own settings apply; refuse options that would contradict them."""
+    import json
+
+    path = Path(args.out) / "config.json"
+    try:
+        saved = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise UserError(f"{args.out}: nothing to resume (no config.json)") from None
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{path}: damaged ({exc})") from None
+    given = {k for k in ga_keys | set(GA_DEFAULTS) | {"information", "ticks", "neighbour_detection"}
+             if getattr(args, k, None) is not None}
+    for key in sorted(given):
+        have = saved.get("ga", {}).get(key, saved.get("world", {}).get(key))
+        if have is not None and have != getattr(args, key):
+            raise UserError(f"--{key.replace('_', '-')} {getattr(args, key)} differs from the run's "
+                            f"{have!r}: a resumed run keeps its own settings")
+
+
+def cmd_evaluate(args) -> int:
+    from .engine import evaluate_strategy
+    from .executors import open_executor
+    from .progress import bar
+    from .storage import write_text_atomic
+    from .strategy import load_strategy
+
+    if args.runs < 1:
+        raise UserError("--runs must be at least 1")
+    s = load_strategy(args.strategy)
+    world = world_from_args(args)
+    with open_executor(args.workers, args.dask_scheduler, args.dask_local) as executor, \
+            bar(args.runs, "evaluate") as progress:
+        counts, stats = evaluate_strategy(s.vector, world, args.runs, args.seed, executor, progress.update)
+    if args.csv:
+        from .kernel import N_STATS
+        from . import kernel
+        names = [n[3:].lower() for n in dir(kernel) if n.startswith("ST_")]
+        order = sorted(names, key=lambda n: getattr(kernel, "ST_" + n.upper()))
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        w.writerow(["run", *order])
+        for i, row in enumerate(stats):
+            w.writerow([i, *row.tolist()])
+        write_text_atomic(args.csv, buf.getvalue())
+    sd = counts.std(ddof=1) if len(counts) > 1 else 0.0
+    print(f"{world.distribution.name}, {world.robots} robots, error {world.error.name}, "
+          f"information {world.switches.information}: {len(counts)} runs, "
+          f"collected mean {counts.mean():.2f} sd {sd:.2f}")
+    return 0
+
 
 def cmd_header(args) -> int:
     from .header import render_header
-    from .strategy import load_strategy
     from .storage import write_text_atomic
+    from .strategy import load_strategy
 
     s = load_strategy(args.strategy)
     write_text_atomic(args.output, render_header(s.vector, s.conditions, s.fitness, s.seed))
     print(f"wrote {args.output} (parameter hash {s.hash})")
     return 0
+
+
+def cmd_plot(args) -> int:
+    from .pictures import plot_fitness
+
+    plot_fitness(args.run, args.output)
+    print(f"wrote {args.output}")
+    return 0
+
+
+def cmd_render(args) -> int:
+    from .pictures import render_hour
+    from .strategy import load_strategy
+
+    s = load_strategy(args.strategy)
+    world = world_from_args(args, _strategy_defaults(s))
+    if args.frames < 2:
+        raise UserError("--frames must be at least 2")
+    collected = render_hour(s.vector, world, args.seed, args.output, args.gif, args.frames)
+    print(f"wrote {args.output}" + (f" and {args.gif}" if args.gif else "") + f" ({collected} collected)")
+    return 0
+
+
+def _strategy_defaults(s) -> dict:
+    """render draws the conditions a strategy was evolved for unless told otherwise."""
+    c = s.conditions
+    out = {}
+    if isinstance(c.get("robots"), int) and c["robots"] > 0:
+        out["robots"] = c["robots"]
+    if c.get("error") in ("none", "iant"):
+        out["error"] = c["error"]
+    return out

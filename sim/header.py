@@ -17,6 +17,14 @@ from .params import PARAMETERS, canonical_text, parameter_hash
 FORMAT_VERSION = 1
 
 
+def _c_float(v: float) -> str:
+    """A C float literal with 9 significant digits (413 → 413.0f, 1e-05 → 1e-05f)."""
+    text = f"{float(v):.9g}"
+    if not any(ch in text for ch in ".en"):
+        text += ".0"
+    return text + "f"
+
+
 def _c_string(text: str) -> str:
     return '"' + str(text).replace("\\", "\\\\").replace('"', '\\"') + '"'
 
@@ -35,14 +43,14 @@ def render_header(vector, conditions: dict, fitness: float | None = None, seed: 
     ]
     for p, v in zip(PARAMETERS, vector):
         lines += [f"#ifndef {p.c_macro}",
-                  f"#define {p.c_macro} {float(v):.9g}f /* {p.symbol}: {p.doc} [{p.unit}] */",
+                  f"#define {p.c_macro} {_c_float(v)} /* {p.symbol}: {p.doc} [{p.unit}] */",
                   "#endif"]
     lines.append("")
     fields = [("DISTRIBUTION", _c_string(conditions.get("distribution", "unknown"))),
               ("ROBOTS", str(int(conditions.get("robots", 0)))),
               ("ERROR", _c_string(conditions.get("error", "unknown"))),
               ("INFORMATION", _c_string(conditions.get("information", "on"))),
-              ("FITNESS", f"{float(fitness if fitness is not None else 0.0):.9g}f"),
+              ("FITNESS", _c_float(fitness if fitness is not None else 0.0)),
               ("SEED", str(int(seed if seed is not None else 0)))]
     for key, value in fields:
         lines.append(f"#define CPFA_EVOLVED_{key} {value}")

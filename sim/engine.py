@@ -1,0 +1,180 @@
+"""The batch evaluation engine: many (strategy, layout seed, behaviour seed) hours at once.
+
+Runs are data: a batch is a WorldConfig plus arrays of jobs; chunks of it are mapped over any
+concurrent.futures-style executor (local threads — the compiled kernel releases the GIL — or
+Dask's client.get_executor()). Every job carries its own seeds, so a job's count does not
+depend on the number of workers nor on how the jobs are chunked.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import Executor, ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from . import kernel, rng
+from .errormodel import IANT, ErrorModel
+from .errors import UserError
+from .worlds import BUILTIN, Distribution, pile_offsets
+
+
+@dataclass(frozen=True)
+class Switches:
+    """The behaviour switches of spec §2 and the alternative readings marked **Decision**."""
+    site_fidelity: bool = True
+    pheromones: bool = True
+    # iAnt-Sim's reading: a robot back without a find also draws site fidelity with c = 0,
+    # and a pass blocks pheromone following.
+    fidelity_draw_without_find: bool = False
+
+    @classmethod
+    def information_off(cls) -> "Switches":
+        return cls(site_fidelity=False, pheromones=False)
+
+    def as_array(self) -> np.ndarray:
+        flags = np.zeros(kernel.N_FLAGS, dtype=np.int64)
+        flags[kernel.FLAG_SITE_FIDELITY] = self.site_fidelity
+        flags[kernel.FLAG_PHEROMONES] = self.pheromones
+        flags[kernel.FLAG_FIDELITY_DRAW_WITHOUT_FIND] = self.fidelity_draw_without_find
+        return flags
+
+    @property
+    def information(self) -> str:
+        if self.site_fidelity and self.pheromones:
+            return "on"
+        if not self.site_fidelity and not self.pheromones:
+            return "off"
+        return "site-fidelity" if self.site_fidelity else "pheromones"
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Everything an hour needs besides the strategy and the seeds."""
+    distribution: Distribution = BUILTIN["clustered"]
+    robots: int = 6
+    error: ErrorModel = IANT
+    switches: Switches = field(default_factory=Switches)
+    ticks: int = kernel.TICKS_PER_HOUR
+
+    def __post_init__(self):
+        if not 1 <= self.robots <= 100_000:
+            raise UserError(f"robots must be between 1 and 100000, got {self.robots}")
+        if not 1 <= self.ticks <= 10_000_000:
+            raise UserError(f"ticks must be between 1 and 10000000, got {self.ticks}")
+
+    def describe(self) -> dict:
+        return {"distribution": self.distribution.name, "grid": [self.distribution.width, self.distribution.height],
+                "piles": [list(p) for p in self.distribution.piles], "robots": self.robots,
+                "error": self.error.name, "error_model": self.error.to_json(),
+                "switches": asdict(self.switches), "information": self.switches.information,
+                "ticks": self.ticks}
+
+
+@dataclass
+class Batch:
+    """Jobs as arrays: params (n, 7), layout and behaviour states (n, 4) uint64."""
+    params: np.ndarray
+    layout_states: np.ndarray
+    behaviour_states: np.ndarray
+
+    def __len__(self) -> int:
+        return self.params.shape[0]
+
+    def chunk(self, start: int, stop: int) -> "Batch":
+        return Batch(self.params[start:stop], self.layout_states[start:stop],
+                     self.behaviour_states[start:stop])
+
+
+def make_batch(params: np.ndarray, layout_seeds, behaviour_seeds) -> Batch:
+    """params (n, 7); seeds: sequences of n SeedSequences."""
+    params = np.ascontiguousarray(params, dtype=np.float64)
+    ls = np.array([rng.seed_words(s) for s in layout_seeds], dtype=np.uint64).reshape(-1, 4)
+    bs = np.array([rng.seed_words(s) for s in behaviour_seeds], dtype=np.uint64).reshape(-1, 4)
+    if not (params.shape[0] == ls.shape[0] == bs.shape[0]):
+        raise ValueError("params and seeds must have one row per job")
+    return Batch(params, ls, bs)
+
+
+def run_chunk(config: WorldConfig, batch: Batch) -> tuple[np.ndarray, np.ndarray]:
+    """Runs a chunk in this process: (counts, stats). Module-level so executors can ship it."""
+    d = config.distribution
+    sizes = d.pile_sizes()
+    off_x, off_y = pile_offsets(int(sizes.max()))
+    nest_x, nest_y = d.nest
+    n = len(batch)
+    counts = np.zeros(n, dtype=np.int64)
+    stats = np.zeros((n, kernel.N_STATS), dtype=np.int64)
+    kernel.run_batch(batch.params, batch.layout_states, batch.behaviour_states, d.width, d.height,
+                     nest_x, nest_y, sizes, off_x, off_y, config.robots, config.ticks,
+                     config.error.as_array(), config.switches.as_array(), counts, stats)
+    if (counts < 0).any():
+        raise UserError(f"{d.name}: a layout could not be placed without overlapping piles")
+    return counts, stats
+
+
+def default_workers() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+class LocalExecutor(ThreadPoolExecutor):
+    """Threads on this machine: the kernel releases the GIL, so they run truly in parallel."""
+
+    def __init__(self, workers: int | None = None):
+        self.workers = workers or default_workers()
+        super().__init__(max_workers=self.workers)
+
+
+def evaluate(config: WorldConfig, batch: Batch, executor: Executor | None = None,
+             chunks: int | None = None, progress: Callable[[int], None] | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Counts (n,) and stats (n, N_STATS) of every job, in job order.
+
+    With no executor the jobs run here, in this thread. progress(k) is called as k more jobs
+    finish.
+    """
+    n = len(batch)
+    if executor is None:
+        counts, stats = run_chunk(config, batch)
+        if progress:
+            progress(n)
+        return counts, stats
+    if chunks is None:
+        workers = getattr(executor, "workers", None) or default_workers()
+        chunks = max(1, min(n, 4 * workers))
+    bounds = np.linspace(0, n, chunks + 1).astype(int)
+    futures = [(a, b, executor.submit(run_chunk, config, batch.chunk(a, b)))
+               for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    counts = np.zeros(n, dtype=np.int64)
+    stats = np.zeros((n, kernel.N_STATS), dtype=np.int64)
+    for a, b, fut in futures:
+        c, s = fut.result()
+        counts[a:b] = c
+        stats[a:b] = s
+        if progress:
+            progress(b - a)
+    return counts, stats
+
+
+def seeds(root: int, *key: int) -> np.random.SeedSequence:
+    """The SeedSequence of one purpose, spawned from the root seed by a key path."""
+    return np.random.SeedSequence(entropy=int(root), spawn_key=tuple(int(k) for k in key))
+
+
+# Purposes for seed keys, so streams for different uses never coincide.
+KEY_GA = 0
+KEY_LAYOUT = 1
+KEY_BEHAVIOUR = 2
+KEY_EVALUATE = 3
+
+
+def evaluate_strategy(vector: np.ndarray, config: WorldConfig, runs: int, seed: int,
+                      executor: Executor | None = None, progress=None) -> tuple[np.ndarray, np.ndarray]:
+    """`runs` hours of one strategy, each on a fresh layout: (counts, stats)."""
+    layout = [seeds(seed, KEY_EVALUATE, KEY_LAYOUT, i) for i in range(runs)]
+    behaviour = [seeds(seed, KEY_EVALUATE, KEY_BEHAVIOUR, i) for i in range(runs)]
+    batch = make_batch(np.tile(np.asarray(vector, dtype=np.float64), (runs, 1)), layout, behaviour)
+    return evaluate(config, batch, executor, progress=progress)

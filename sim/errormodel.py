@@ -1,0 +1,95 @@
+"""Sensor-error models (spec §3) as data: a robot's error is a set of constants, not code.
+
+Standard deviations are linear in the distance d (cells) from the nest, floored at 0:
+σ = slope·d + offset, for localisation (the recorded location of a find) and travel (the cell
+reached when going to a remembered or pheromone location); detection probabilities for the
+resource under a searching robot and for each neighbour during the density survey.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from .errors import UserError
+
+
+@dataclass(frozen=True)
+class ErrorModel:
+    name: str
+    localisation_x: tuple[float, float]  # (slope, offset) of σx against d
+    localisation_y: tuple[float, float]
+    travel_x: tuple[float, float]
+    travel_y: tuple[float, float]
+    resource_detection: float
+    neighbour_detection: float
+
+    def as_array(self) -> np.ndarray:
+        """The 10 numbers the compiled simulation reads, in a fixed order."""
+        return np.array([*self.localisation_x, *self.localisation_y, *self.travel_x,
+                         *self.travel_y, self.resource_detection, self.neighbour_detection])
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+NONE = ErrorModel("none", (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), 1.0, 1.0)
+IANT = ErrorModel(
+    "iant",
+    localisation_x=(0.164, -15.3 / 8), localisation_y=(0.166, -16.1 / 8),
+    travel_x=(0.045, 9.32 / 8), travel_y=(0.173, -13.9 / 8),
+    resource_detection=0.55,
+    # Decision: the paper's 0.43; iAnt-Sim declares 0.43 but uses 0.55 (--neighbour-detection 0.55).
+    neighbour_detection=0.43,
+)
+BUILTIN = {"none": NONE, "iant": IANT}
+
+
+def get_error_model(name_or_path: str, neighbour_detection: float | None = None) -> ErrorModel:
+    if name_or_path in BUILTIN:
+        model = BUILTIN[name_or_path]
+    else:
+        path = Path(name_or_path)
+        if not (path.suffix.lower() in (".toml", ".json") or path.exists()):
+            raise UserError(f"unknown error model {name_or_path!r}: use none, iant or a .toml/.json file")
+        model = load_error_model(path)
+    if neighbour_detection is not None:
+        if not 0.0 <= neighbour_detection <= 1.0:
+            raise UserError(f"neighbour detection must be a probability in [0, 1], got {neighbour_detection}")
+        model = replace(model, neighbour_detection=float(neighbour_detection))
+    return model
+
+
+def load_error_model(path: Path) -> ErrorModel:
+    """A file with every field of ErrorModel, e.g. TOML: resource_detection = 0.6,
+    localisation_x = [0.1, -1.0], …"""
+    try:
+        text = Path(path).read_text()
+        data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
+    except FileNotFoundError:
+        raise UserError(f"{path}: no such error-model file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise UserError(f"{path}: cannot read error model: {exc}") from None
+    values = {"name": data.get("name", Path(path).stem)}
+    names = [f.name for f in fields(ErrorModel) if f.name != "name"]
+    unknown = set(data) - set(names) - {"name"}
+    if unknown:
+        raise UserError(f"{path}: unknown field(s) {', '.join(sorted(unknown))}")
+    for name in names:
+        if name not in data:
+            raise UserError(f"{path}: missing field '{name}'")
+        v = data[name]
+        if name.endswith("detection"):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 1:
+                raise UserError(f"{path}: field '{name}' must be a probability in [0, 1]")
+            values[name] = float(v)
+        else:
+            if not (isinstance(v, list) and len(v) == 2
+                    and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
+                raise UserError(f"{path}: field '{name}' must be [slope, offset]")
+            values[name] = (float(v[0]), float(v[1]))
+    return ErrorModel(**values)

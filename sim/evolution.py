@@ -1,0 +1,120 @@
+"""An evolution run in a folder: configuration, checkpoint, generations.csv, the best strategy.
+
+    DIR/config.json       the GA settings and the world evolved for (resume reads them back)
+    DIR/checkpoint.json   the GA's whole state after the last finished generation
+    DIR/generations.csv   generation, best and mean fitness
+    DIR/strategy.json     the best swarm of the final generation, with its conditions
+    DIR/cpfa_params.h     the same, as the firmware's header
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from concurrent.futures import Executor
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__, engine, ga
+from .engine import Switches, WorldConfig
+from .errormodel import ErrorModel
+from .errors import UserError
+from .header import render_header
+from .progress import bar
+from .storage import write_json_atomic, write_text_atomic
+from .strategy import Strategy
+from .worlds import Distribution, check_fits
+
+
+def world_to_json(world: WorldConfig) -> dict:
+    return world.describe()
+
+
+def world_from_json(data: dict) -> WorldConfig:
+    d = Distribution(data["distribution"], int(data["grid"][0]), int(data["grid"][1]),
+                     tuple((int(s), int(c)) for s, c in data["piles"]))
+    check_fits(d, "config.json")
+    em = data["error_model"]
+    error = ErrorModel(em["name"], tuple(em["localisation_x"]), tuple(em["localisation_y"]),
+                       tuple(em["travel_x"]), tuple(em["travel_y"]), float(em["resource_detection"]),
+                       float(em["neighbour_detection"]))
+    return WorldConfig(d, int(data["robots"]), error, Switches(**data["switches"]), int(data["ticks"]))
+
+
+def conditions(world: WorldConfig) -> dict:
+    return {"distribution": world.distribution.name, "robots": world.robots,
+            "error": world.error.name, "information": world.switches.information}
+
+
+def prepare_dir(out: Path, resume: bool, force: bool) -> None:
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{out} exists and is not a folder")
+    if resume:
+        if not (out / "checkpoint.json").exists():
+            raise UserError(f"{out}: nothing to resume (no checkpoint.json)")
+        return
+    if out.exists() and any(out.iterdir()) and not force:
+        raise UserError(f"{out} is not empty: use --resume to continue its run or --force to start over")
+    out.mkdir(parents=True, exist_ok=True)
+    for name in ("checkpoint.json", "generations.csv", "strategy.json", "cpfa_params.h", "config.json"):
+        (out / name).unlink(missing_ok=True)
+
+
+def write_generations(out: Path, state: ga.GAState) -> None:
+    lines = ["generation,best,mean"] + [f"{g},{b:.6g},{m:.6g}" for g, b, m in state.history]
+    write_text_atomic(out / "generations.csv", "\n".join(lines) + "\n")
+
+
+def write_results(out: Path, cfg: ga.GAConfig, world: WorldConfig, state: ga.GAState) -> Strategy:
+    vector, fitness = ga.best(state)
+    s = Strategy(vector, {**conditions(world), "evaluations_per_generation": cfg.evaluations,
+                          "population": cfg.population, "generations": cfg.generations,
+                          "ticks": world.ticks},
+                 fitness, cfg.seed, __version__)
+    write_json_atomic(out / "strategy.json", s.to_json())
+    write_text_atomic(out / "cpfa_params.h", render_header(s.vector, s.conditions, s.fitness, s.seed))
+    return s
+
+
+def run(cfg: ga.GAConfig, world: WorldConfig, out: Path, executor: Executor | None,
+        resume: bool = False, force: bool = False, stop_after: int | None = None,
+        show_progress: bool = True) -> Strategy | None:
+    """Runs (or continues) an evolution in `out`. stop_after: return after that many
+    generations of this call (used to test resuming). Returns the strategy when finished."""
+    out = Path(out)
+    prepare_dir(out, resume, force)
+    if resume:
+        cfg, world_json, state = ga.load_checkpoint(out / "checkpoint.json")
+        world = world_from_json(world_json)
+    else:
+        state = ga.initial_state(cfg)
+        write_json_atomic(out / "config.json", {"harvester_version": __version__, "ga": asdict(cfg),
+                                                "world": world_to_json(world)})
+    per_gen = cfg.population * cfg.evaluations
+    progress = bar(cfg.generations * per_gen, f"evolve {world.distribution.name}") if show_progress else None
+    if progress is not None:
+        progress.update(state.generation * per_gen)
+    ran = 0
+    try:
+        while not ga.done(cfg, state):
+            if stop_after is not None and ran >= stop_after:
+                return None
+            started = time.perf_counter()
+            batch = ga.generation_batch(cfg, state)
+            counts, _ = engine.evaluate(world, batch, executor,
+                                        progress=progress.update if progress is not None else None)
+            fitness = counts.reshape(cfg.population, cfg.evaluations).sum(axis=1).astype(np.float64)
+            state = ga.tell(cfg, state, fitness, time.perf_counter() - started)
+            ga.save_checkpoint(out / "checkpoint.json", cfg, world_to_json(world), state)
+            write_generations(out, state)
+            if progress is not None:
+                _, b, m = state.history[-1]
+                progress.set_postfix(best=f"{b:.0f}", mean=f"{m:.1f}")
+            ran += 1
+    finally:
+        if progress is not None:
+            progress.close()
+    return write_results(out, cfg, world, state)

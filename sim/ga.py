@@ -1,0 +1,194 @@
+"""The GA of spec §4 as an explicit state with ask/tell steps, checkpointed every generation.
+
+The state (population to evaluate, the last evaluated population and its fitness, the GA's RNG
+state, the generation and the history) is a plain dataclass; saving it after every generation
+and loading it again continues a run to exactly the result an uninterrupted run gives, because
+every evaluation's seeds are derived from the root seed and the generation, never from the
+GA's own stream.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from . import engine
+from .engine import KEY_BEHAVIOUR, KEY_GA, KEY_LAYOUT, WorldConfig, seeds
+from .errors import UserError
+from .params import BY_NAME, LOWER, NAMES, sample_population
+from .storage import write_json_atomic
+
+CHECKPOINT_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class GAConfig:
+    population: int = 100
+    generations: int = 100  # evaluated generations, the initial one included
+    evaluations: int = 8  # layouts per swarm per generation; fitness is their total
+    seed: int = 8
+    tournament_size: int = 2  # deterministic tournament with replacement
+    crossover_rate: float = 1.0  # probability that a child is a uniform crossover of its parents
+    mutation_rate: float = 0.1  # per gene
+    mutation_sd: float = 0.05  # N(0, sd) added to a mutated gene
+    elitism: int = 1  # best swarms copied unaltered
+    cap_probabilities: bool = True  # Decision: p_s and p_r capped at 1 (iAnt-Sim has no cap)
+    shared_layouts: bool = True  # Decision: one set of layouts per generation for every swarm
+
+    def __post_init__(self):
+        checks = [("population", self.population >= 2), ("generations", self.generations >= 1),
+                  ("evaluations", self.evaluations >= 1), ("tournament_size", self.tournament_size >= 1),
+                  ("crossover_rate", 0.0 <= self.crossover_rate <= 1.0),
+                  ("mutation_rate", 0.0 <= self.mutation_rate <= 1.0),
+                  ("mutation_sd", self.mutation_sd >= 0.0 and math.isfinite(self.mutation_sd)),
+                  ("elitism", 0 <= self.elitism < self.population), ("seed", self.seed >= 0)]
+        for name, ok in checks:
+            if not ok:
+                raise UserError(f"GA setting {name} = {getattr(self, name)!r} is out of range")
+
+
+@dataclass
+class GAState:
+    generation: int  # the generation `population` is for (0 = initial)
+    population: np.ndarray  # (P, 7): to be evaluated next
+    rng_state: dict
+    last_population: np.ndarray | None = None  # the last evaluated generation
+    last_fitness: np.ndarray | None = None
+    history: list = field(default_factory=list)  # [generation, best, mean] per evaluated generation
+    seconds: list = field(default_factory=list)  # wall time per generation (not part of the result)
+
+    def to_json(self) -> dict:
+        return {"format": CHECKPOINT_FORMAT, "generation": self.generation,
+                "population": self.population.tolist(), "rng_state": self.rng_state,
+                "last_population": None if self.last_population is None else self.last_population.tolist(),
+                "last_fitness": None if self.last_fitness is None else self.last_fitness.tolist(),
+                "history": self.history, "seconds": self.seconds}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "GAState":
+        if data.get("format") != CHECKPOINT_FORMAT:
+            raise UserError(f"checkpoint format {data.get('format')!r} is not {CHECKPOINT_FORMAT}")
+        lp = data.get("last_population")
+        lf = data.get("last_fitness")
+        return cls(int(data["generation"]), np.array(data["population"], dtype=np.float64),
+                   data["rng_state"], None if lp is None else np.array(lp, dtype=np.float64),
+                   None if lf is None else np.array(lf, dtype=np.float64),
+                   [list(h) for h in data["history"]], list(data.get("seconds", [])))
+
+
+def upper_bounds(cfg: GAConfig) -> np.ndarray:
+    upper = np.full(len(NAMES), np.inf)
+    if cfg.cap_probabilities:
+        for name in ("probability_switch_to_search", "probability_return_to_nest"):
+            upper[NAMES.index(name)] = BY_NAME[name].upper
+    return upper
+
+
+def _rng(state: dict) -> np.random.Generator:
+    g = np.random.Generator(np.random.PCG64())
+    g.bit_generator.state = state
+    return g
+
+
+def initial_state(cfg: GAConfig) -> GAState:
+    g = np.random.Generator(np.random.PCG64(seeds(cfg.seed, KEY_GA)))
+    pop = np.clip(sample_population(g, cfg.population), LOWER, upper_bounds(cfg))
+    return GAState(0, pop, g.bit_generator.state)
+
+
+def _ranked(fitness: np.ndarray) -> np.ndarray:
+    """Fitness with NaN as −∞: a failed evaluation can never be chosen or kept as best."""
+    return np.where(np.isfinite(fitness), fitness, -np.inf)
+
+
+def tournament(g: np.random.Generator, fitness: np.ndarray, size: int) -> int:
+    """The fittest of `size` individuals drawn with replacement (the first drawn wins ties)."""
+    picks = g.integers(0, fitness.shape[0], size)
+    return int(picks[np.argmax(fitness[picks])])
+
+
+def uniform_crossover(g: np.random.Generator, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.where(g.random(a.shape[0]) < 0.5, a, b)
+
+
+def mutate(g: np.random.Generator, child: np.ndarray, rate: float, sd: float) -> np.ndarray:
+    hit = g.random(child.shape[0]) < rate
+    return child + hit * g.normal(0.0, sd, child.shape[0])
+
+
+def breed(cfg: GAConfig, g: np.random.Generator, pop: np.ndarray, fitness: np.ndarray) -> np.ndarray:
+    """The next population: the elite unaltered, then children of tournament winners."""
+    ranked = _ranked(fitness)
+    elite = np.argsort(-ranked, kind="stable")[:cfg.elitism]
+    nxt = np.empty_like(pop)
+    nxt[:cfg.elitism] = pop[elite]
+    upper = upper_bounds(cfg)
+    for c in range(cfg.elitism, cfg.population):
+        a = pop[tournament(g, ranked, cfg.tournament_size)]
+        b = pop[tournament(g, ranked, cfg.tournament_size)]
+        child = uniform_crossover(g, a, b) if g.random() < cfg.crossover_rate else a.copy()
+        child = mutate(g, child, cfg.mutation_rate, cfg.mutation_sd)
+        nxt[c] = np.clip(child, LOWER, upper)
+    return nxt
+
+
+def generation_batch(cfg: GAConfig, state: GAState) -> engine.Batch:
+    """Every swarm of this generation on `evaluations` layouts: job (i, j) is row i·E + j."""
+    P, E, gen = cfg.population, cfg.evaluations, state.generation
+    params = np.repeat(state.population, E, axis=0)
+    if cfg.shared_layouts:
+        layout = [seeds(cfg.seed, KEY_LAYOUT, gen, j) for i in range(P) for j in range(E)]
+    else:
+        layout = [seeds(cfg.seed, KEY_LAYOUT, gen, j, i) for i in range(P) for j in range(E)]
+    behaviour = [seeds(cfg.seed, KEY_BEHAVIOUR, gen, i, j) for i in range(P) for j in range(E)]
+    return engine.make_batch(params, layout, behaviour)
+
+
+def tell(cfg: GAConfig, state: GAState, fitness: np.ndarray, seconds: float = 0.0) -> GAState:
+    """Records a generation's fitness and breeds the next population (unless it was the last)."""
+    ranked = _ranked(fitness)
+    finite = fitness[np.isfinite(fitness)]
+    state.history.append([state.generation, float(ranked.max()),
+                          float(finite.mean()) if finite.size else float("nan")])
+    state.seconds.append(round(seconds, 4))
+    state.last_population = state.population
+    state.last_fitness = np.asarray(fitness, dtype=np.float64)
+    if state.generation + 1 < cfg.generations:
+        g = _rng(state.rng_state)
+        state.population = breed(cfg, g, state.last_population, state.last_fitness)
+        state.rng_state = g.bit_generator.state
+    state.generation += 1
+    return state
+
+
+def done(cfg: GAConfig, state: GAState) -> bool:
+    return state.generation >= cfg.generations
+
+
+def best(state: GAState) -> tuple[np.ndarray, float]:
+    """The best swarm of the last evaluated generation and its fitness."""
+    i = int(np.argmax(_ranked(state.last_fitness)))
+    return state.last_population[i].copy(), float(state.last_fitness[i])
+
+
+def config_from_json(data: dict) -> GAConfig:
+    names = {f.name for f in fields(GAConfig)}
+    return GAConfig(**{k: v for k, v in data.items() if k in names})
+
+
+def save_checkpoint(path: Path, cfg: GAConfig, world: dict, state: GAState) -> None:
+    write_json_atomic(path, {"ga": asdict(cfg), "world": world, "state": state.to_json()})
+
+
+def load_checkpoint(path: Path) -> tuple[GAConfig, dict, GAState]:
+    try:
+        data = json.loads(Path(path).read_text())
+        return config_from_json(data["ga"]), data["world"], GAState.from_json(data["state"])
+    except FileNotFoundError:
+        raise UserError(f"{path}: no checkpoint to resume from") from None
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise UserError(f"{path}: damaged checkpoint ({exc})") from None

@@ -1,0 +1,368 @@
+"""One simulated hour of a CPFA swarm (spec §1–§3), compiled with numba.
+
+The simulation is event-driven per robot: a robot is only touched at the tick when something
+happens to it (it arrives at a cell, finishes a survey, reaches the nest), and straight-line
+travel jumps to its end. Robots are visited tick by tick in id order, so the world (resources,
+the shared pheromone list) is seen consistently and a seed gives the same hour every time.
+The cost therefore grows with the robots' actions, never with the grid's area per tick.
+
+The CPFA's decisions are sim.decisions' rules, compiled into this kernel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import rng
+from .decisions import (GO_PHEROMONE, GO_SITE_FIDELITY, PHEROMONE_FLOOR, clip_turn,
+                        informed_sigma, lays_pheromone, nest_decision, pheromone_strength,
+                        turning_ticks, weighted_choice)
+from .worlds import place_resources
+
+TICKS_PER_HOUR = 7200
+SURVEY_TICKS = 9
+
+# What happens to a robot at its next event tick.
+EV_FIRST_TRIP = 0
+EV_BEGIN_SEARCH = 1
+EV_ARRIVE_CELL = 2
+EV_SURVEY_DONE = 3
+EV_AT_NEST = 4
+EV_IDLE = 5  # never scheduled again (p_r = 0 robots still search; this is only for ticks ≥ T)
+
+# Indices of the behaviour switches (flags array).
+FLAG_SITE_FIDELITY = 0
+FLAG_PHEROMONES = 1
+FLAG_FIDELITY_DRAW_WITHOUT_FIND = 2
+N_FLAGS = 3
+
+# Indices of the per-run counters (stats array).
+ST_COLLECTED = 0
+ST_FINDS = 1
+ST_TRIPS = 2
+ST_PHEROMONES_LAID = 3
+ST_SITE_FIDELITY_TRIPS = 4
+ST_PHEROMONE_TRIPS = 5
+ST_UNINFORMED_TRIPS = 6
+ST_SEARCH_STEPS = 7
+ST_GIVE_UPS = 8
+N_STATS = 9
+
+# Kinds of trace rows (t, robot, x, y, kind): where a robot was when something happened.
+TR_DEPART = 0
+TR_SEARCH_START = 1
+TR_STEP = 2
+TR_FIND = 3
+TR_NEST = 4
+TR_PHEROMONE = 5  # robot = −1; x, y: the waypoint laid
+TRACE_COLUMNS = 5
+
+# The 8 neighbours in heading order: octant k points at angle k·π/4.
+DX = np.array([1, 1, 0, -1, -1, -1, 0, 1], dtype=np.int64)
+DY = np.array([0, 1, 1, 1, 0, -1, -1, -1], dtype=np.int64)
+QUARTER_PI = math.pi / 4.0
+TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True, inline="always")
+def _octant(h):
+    return int(math.floor(h / QUARTER_PI + 0.5)) % 8
+
+
+@njit(cache=True, inline="always")
+def _clip(v, hi):
+    if v < 0:
+        return 0
+    if v > hi:
+        return hi
+    return v
+
+
+@njit(cache=True, inline="always")
+def _sigma(slope, offset, d):
+    return max(0.0, slope * d + offset)
+
+
+@njit(cache=True, inline="always")
+def _chebyshev(x0, y0, x1, y1):
+    return max(abs(x1 - x0), abs(y1 - y0))
+
+
+@njit(cache=True)
+def _edge_point(cx, cy, h, width, height):
+    """Where a ray from (cx, cy) with heading h meets the grid's edge."""
+    dx = math.cos(h)
+    dy = math.sin(h)
+    s = 1e18
+    if dx > 1e-12:
+        s = min(s, (width - 1 - cx) / dx)
+    elif dx < -1e-12:
+        s = min(s, -cx / dx)
+    if dy > 1e-12:
+        s = min(s, (height - 1 - cy) / dy)
+    elif dy < -1e-12:
+        s = min(s, -cy / dy)
+    return (_clip(int(round(cx + s * dx)), width - 1), _clip(int(round(cy + s * dy)), height - 1))
+
+
+@njit(cache=True)
+def _perimeter_point(u, width, height):
+    """The point at fraction u of the way round the grid's edge."""
+    w = width - 1
+    hh = height - 1
+    s = u * (2 * w + 2 * hh)
+    if s < w:
+        ex, ey = s, 0.0
+    elif s < w + hh:
+        ex, ey = float(w), s - w
+    elif s < 2 * w + hh:
+        ex, ey = s - w - hh, float(hh)
+    else:
+        ex, ey = 0.0, s - 2 * w - hh
+    return _clip(int(round(ex)), w), _clip(int(round(ey)), hh)
+
+
+@njit(cache=True)
+def _trace(trace, n_trace, t, r, x, y, kind):
+    if n_trace < trace.shape[0]:
+        trace[n_trace, 0] = t
+        trace[n_trace, 1] = r
+        trace[n_trace, 2] = x
+        trace[n_trace, 3] = y
+        trace[n_trace, 4] = kind
+        return n_trace + 1
+    return n_trace
+
+
+@njit(cache=True)
+def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, stats, trace):
+    """Runs one hour on grid (resources placed; it is consumed). Returns resources delivered.
+
+    params: the 7 CPFA parameters in registry order; err: ErrorModel.as_array(); flags: the
+    switches (FLAG_*); state: the run's xoshiro256** state; stats: N_STATS counters (filled);
+    trace: (capacity, 5) int64 rows (TR_*), capacity 0 for none. Returns (delivered, rows).
+    """
+    p_s = params[0]
+    p_r = params[1]
+    omega = params[2]
+    lam_id = params[3]
+    lam_sf = params[4]
+    lam_lp = params[5]
+    lam_pd = params[6]
+    width, height = grid.shape
+    site_fidelity_on = flags[FLAG_SITE_FIDELITY] != 0
+    pheromones_on = flags[FLAG_PHEROMONES] != 0
+    draw_without_find = flags[FLAG_FIDELITY_DRAW_WITHOUT_FIND] != 0
+    p_detect = err[8]
+    p_neighbour = err[9]
+    for i in range(N_STATS):
+        stats[i] = 0
+
+    x = np.full(n_robots, nest_x, dtype=np.int64)
+    y = np.full(n_robots, nest_y, dtype=np.int64)
+    heading = np.zeros(n_robots)
+    next_t = np.zeros(n_robots, dtype=np.int64)
+    event = np.full(n_robots, EV_FIRST_TRIP, dtype=np.int64)
+    informed = np.zeros(n_robots, dtype=np.bool_)
+    steps = np.zeros(n_robots, dtype=np.int64)
+    carrying = np.zeros(n_robots, dtype=np.bool_)
+    find_c = np.zeros(n_robots, dtype=np.int64)
+    find_x = np.zeros(n_robots, dtype=np.int64)
+    find_y = np.zeros(n_robots, dtype=np.int64)
+
+    # The shared pheromone list. Waypoints are appended in time order and all decay at one
+    # rate, so the dead ones are always a prefix [0, head): pruning is moving head.
+    cap = 64
+    ph_x = np.empty(cap, dtype=np.int64)
+    ph_y = np.empty(cap, dtype=np.int64)
+    ph_t = np.empty(cap, dtype=np.int64)
+    ph_strength = np.empty(cap)
+    head = 0
+    n_ph = 0
+    n_trace = 0
+    delivered = 0
+
+    for t in range(ticks):
+        for r in range(n_robots):
+            while next_t[r] == t:
+                ev = event[r]
+                if ev == EV_FIRST_TRIP or ev == EV_AT_NEST:
+                    go = -1
+                    tx = 0
+                    ty = 0
+                    if ev == EV_AT_NEST:
+                        n_trace = _trace(trace, n_trace, t, r, x[r], y[r], TR_NEST)
+                        found = carrying[r]
+                        if found:
+                            delivered += 1
+                            carrying[r] = False
+                            if pheromones_on and lays_pheromone(float(find_c[r]), lam_lp, rng.uniform(state)):
+                                if n_ph == cap:  # make room: drop the dead prefix, else grow
+                                    live = n_ph - head
+                                    if live > cap // 2:
+                                        cap *= 2
+                                    nx_ = np.empty(cap, dtype=np.int64)
+                                    ny_ = np.empty(cap, dtype=np.int64)
+                                    nt_ = np.empty(cap, dtype=np.int64)
+                                    nx_[:live] = ph_x[head:n_ph]
+                                    ny_[:live] = ph_y[head:n_ph]
+                                    nt_[:live] = ph_t[head:n_ph]
+                                    ph_x = nx_
+                                    ph_y = ny_
+                                    ph_t = nt_
+                                    ph_strength = np.empty(cap)
+                                    head = 0
+                                    n_ph = live
+                                ph_x[n_ph] = find_x[r]
+                                ph_y[n_ph] = find_y[r]
+                                ph_t[n_ph] = t
+                                n_ph += 1
+                                stats[ST_PHEROMONES_LAID] += 1
+                                n_trace = _trace(trace, n_trace, t, -1, find_x[r], find_y[r], TR_PHEROMONE)
+                        live = 0
+                        if pheromones_on:
+                            while head < n_ph and pheromone_strength(lam_pd, t - ph_t[head]) < PHEROMONE_FLOOR:
+                                head += 1
+                            live = n_ph - head
+                        u_fidelity = rng.uniform(state)
+                        go = nest_decision(found and site_fidelity_on, float(find_c[r]), lam_sf,
+                                           live > 0, u_fidelity, draw_without_find and site_fidelity_on)
+                        if go == GO_SITE_FIDELITY:
+                            tx = find_x[r]
+                            ty = find_y[r]
+                        elif go == GO_PHEROMONE:
+                            for i in range(live):
+                                ph_strength[i] = pheromone_strength(lam_pd, t - ph_t[head + i])
+                            k = head + weighted_choice(ph_strength, live, rng.uniform(state))
+                            tx = ph_x[k]
+                            ty = ph_y[k]
+                    stats[ST_TRIPS] += 1
+                    n_trace = _trace(trace, n_trace, t, r, nest_x, nest_y, TR_DEPART)
+                    if go == GO_SITE_FIDELITY or go == GO_PHEROMONE:
+                        # informed travel: the cell reached misses the target by the travel error
+                        stats[ST_SITE_FIDELITY_TRIPS if go == GO_SITE_FIDELITY else ST_PHEROMONE_TRIPS] += 1
+                        d = math.hypot(tx - nest_x, ty - nest_y)
+                        ax = _clip(int(round(tx + rng.normal(state, _sigma(err[4], err[5], d)))), width - 1)
+                        ay = _clip(int(round(ty + rng.normal(state, _sigma(err[6], err[7], d)))), height - 1)
+                        n = _chebyshev(nest_x, nest_y, ax, ay)
+                        heading[r] = math.atan2(ay - nest_y, ax - nest_x) if n > 0 else rng.uniform(state) * TWO_PI
+                        x[r] = ax
+                        y[r] = ay
+                        informed[r] = True
+                        next_t[r] = t + n
+                    else:
+                        # uninformed travel toward the edge: first trip a uniform point on the
+                        # perimeter, later a uniform heading; switch to search with p_s a tick
+                        stats[ST_UNINFORMED_TRIPS] += 1
+                        if ev == EV_FIRST_TRIP:
+                            perimeter = 2 * (width - 1) + 2 * (height - 1)
+                            ex, ey = _perimeter_point(rng.uniform(state), width, height)
+                        else:
+                            ex, ey = _edge_point(nest_x, nest_y, rng.uniform(state) * TWO_PI, width, height)
+                        n = _chebyshev(nest_x, nest_y, ex, ey)
+                        k = rng.failures_before_success(state, p_s)
+                        if k < 0 or k > n:
+                            k = n
+                        if n > 0:
+                            x[r] = nest_x + int(round(k * (ex - nest_x) / n))
+                            y[r] = nest_y + int(round(k * (ey - nest_y) / n))
+                            heading[r] = math.atan2(ey - nest_y, ex - nest_x)
+                        else:
+                            heading[r] = rng.uniform(state) * TWO_PI
+                        informed[r] = False
+                        next_t[r] = t + k
+                    event[r] = EV_BEGIN_SEARCH
+                    continue
+
+                if ev == EV_ARRIVE_CELL:
+                    if grid[x[r], y[r]] != 0 and rng.uniform(state) < p_detect:
+                        grid[x[r], y[r]] = 0
+                        seen = 0
+                        for dx in range(-1, 2):
+                            for dy in range(-1, 2):
+                                xx = x[r] + dx
+                                yy = y[r] + dy
+                                if (dx != 0 or dy != 0) and 0 <= xx < width and 0 <= yy < height:
+                                    if grid[xx, yy] != 0 and rng.uniform(state) < p_neighbour:
+                                        seen += 1
+                        find_c[r] = 1 + seen
+                        # the find's location as the robot records it (localisation error)
+                        d = math.hypot(x[r] - nest_x, y[r] - nest_y)
+                        find_x[r] = _clip(int(round(x[r] + rng.normal(state, _sigma(err[0], err[1], d)))), width - 1)
+                        find_y[r] = _clip(int(round(y[r] + rng.normal(state, _sigma(err[2], err[3], d)))), height - 1)
+                        carrying[r] = True
+                        stats[ST_FINDS] += 1
+                        n_trace = _trace(trace, n_trace, t, r, x[r], y[r], TR_FIND)
+                        event[r] = EV_SURVEY_DONE
+                        next_t[r] = t + SURVEY_TICKS
+                        continue
+                elif ev == EV_SURVEY_DONE:
+                    n = _chebyshev(x[r], y[r], nest_x, nest_y)
+                    x[r] = nest_x
+                    y[r] = nest_y
+                    event[r] = EV_AT_NEST
+                    next_t[r] = t + n
+                    continue
+                else:  # EV_BEGIN_SEARCH
+                    steps[r] = 0
+                    n_trace = _trace(trace, n_trace, t, r, x[r], y[r], TR_SEARCH_START)
+
+                # One step of the correlated random walk (after a begin or a fruitless arrival).
+                if rng.uniform(state) < p_r:
+                    stats[ST_GIVE_UPS] += 1
+                    n = _chebyshev(x[r], y[r], nest_x, nest_y)
+                    x[r] = nest_x
+                    y[r] = nest_y
+                    event[r] = EV_AT_NEST
+                    next_t[r] = t + n
+                    continue
+                if informed[r]:
+                    sigma = informed_sigma(omega, lam_id, float(steps[r]))
+                else:
+                    sigma = omega
+                dtheta = clip_turn(rng.normal(state, sigma))
+                h = (heading[r] + dtheta) % TWO_PI
+                o = _octant(h)
+                nx = x[r] + DX[o]
+                ny = y[r] + DY[o]
+                while nx < 0 or nx >= width or ny < 0 or ny >= height:  # redraw off-grid headings
+                    h = rng.uniform(state) * TWO_PI
+                    o = _octant(h)
+                    nx = x[r] + DX[o]
+                    ny = y[r] + DY[o]
+                heading[r] = h
+                x[r] = nx
+                y[r] = ny
+                steps[r] += 1
+                stats[ST_SEARCH_STEPS] += 1
+                if trace.shape[0] > 0:
+                    n_trace = _trace(trace, n_trace, t, r, nx, ny, TR_STEP)
+                event[r] = EV_ARRIVE_CELL
+                next_t[r] = t + turning_ticks(dtheta) + 1
+    stats[ST_COLLECTED] = delivered
+    return delivered, n_trace
+
+
+@njit(cache=True, nogil=True)
+def run_batch(params, layout_states, behaviour_states, width, height, nest_x, nest_y,
+              pile_sizes, off_x, off_y, n_robots, ticks, err, flags, counts, stats):
+    """Runs len(params) hours, each on its own layout; fills counts and stats (rows per job).
+
+    Releases the GIL, so threads run batches in parallel. A job whose layout cannot be placed
+    gets count −1 (the caller turns that into an error).
+    """
+    grid = np.zeros((width, height), dtype=np.uint8)
+    no_trace = np.zeros((0, TRACE_COLUMNS), dtype=np.int64)
+    for j in range(params.shape[0]):
+        grid[:, :] = 0
+        lstate = layout_states[j].copy()
+        if place_resources(grid, nest_x, nest_y, pile_sizes, off_x, off_y, lstate) < 0:
+            counts[j] = -1
+            continue
+        bstate = behaviour_states[j].copy()
+        delivered, _ = simulate(params[j], grid, nest_x, nest_y, n_robots, ticks, err, flags,
+                                bstate, stats[j], no_trace)
+        counts[j] = delivered

@@ -1,0 +1,74 @@
+"""The simulator's random stream: xoshiro256** compiled with numba.
+
+A simulation carries its own 4-word state (an explicit array, never global state), seeded from
+numpy's SeedSequence, so a run is reproducible whatever thread or process it lands on.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_U53 = 1.0 / 9007199254740992.0  # 2**-53
+
+
+def seed_words(seq: np.random.SeedSequence) -> np.ndarray:
+    """Four uint64 words of state from a SeedSequence (never all zero)."""
+    words = seq.generate_state(4, dtype=np.uint64)
+    if not words.any():
+        words[0] = np.uint64(0x9E3779B97F4A7C15)
+    return words
+
+
+@njit(cache=True, inline="always")
+def _rotl(x, k):
+    return (x << np.uint64(k)) | (x >> np.uint64(64 - k))
+
+
+@njit(cache=True)
+def next_u64(s):
+    result = _rotl(s[1] * np.uint64(5), 7) * np.uint64(9)
+    t = s[1] << np.uint64(17)
+    s[2] ^= s[0]
+    s[3] ^= s[1]
+    s[1] ^= s[2]
+    s[0] ^= s[3]
+    s[2] ^= t
+    s[3] = _rotl(s[3], 45)
+    return result
+
+
+@njit(cache=True)
+def uniform(s):
+    """A double in [0, 1)."""
+    return float(next_u64(s) >> np.uint64(11)) * _U53
+
+
+@njit(cache=True)
+def below(s, n):
+    """An integer in [0, n) (n > 0)."""
+    return int(uniform(s) * n)
+
+
+@njit(cache=True)
+def normal(s, sigma):
+    """N(0, σ) by Box–Muller; σ = 0 gives 0 exactly."""
+    if sigma <= 0.0:
+        return 0.0
+    u1 = 1.0 - uniform(s)  # (0, 1]: log stays finite
+    u2 = uniform(s)
+    return sigma * math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+
+
+@njit(cache=True)
+def failures_before_success(s, p):
+    """Geometric draw: Bernoulli(p) failures before the first success; −1 for p = 0 (never)."""
+    if p >= 1.0:
+        return 0
+    if p <= 0.0:
+        return -1
+    u = 1.0 - uniform(s)
+    k = math.floor(math.log(u) / math.log1p(-p))
+    return int(min(k, 1e15))
