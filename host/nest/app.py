@@ -1,0 +1,308 @@
+"""The nest's HTTP/JSON API, its live stream and its dashboard (FastAPI on uvicorn).
+
+FastAPI because it validates every body against a declared model (clear 422s) and publishes
+the OpenAPI schema of exactly what it validates, which is the robot app's contract; uvicorn is
+its standard server. All writes go through one group-committing writer thread
+(host.nest.writer); reads use per-thread connections (WAL lets them run beside the writer).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import threading
+import time
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Callable
+
+from fastapi import Depends, FastAPI, Query, Request
+from fastapi.responses import FileResponse, JSONResponse, RedirectResponse, StreamingResponse
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
+
+from sim import __version__
+
+from . import db, principals, store
+from .errors import NestError
+from .limits import DEFAULT_MAX_BODY, BodySizeLimit
+from .models import Claim, Empty, NewPheromone, NewPrincipal, NewRun, Telemetry
+from .principals import Principal
+from .writer import Writer
+
+STATIC = Path(__file__).with_name("static")
+API = "/api/v1"
+TOKEN_CACHE_SECONDS = 5.0  # a revoked token stops working within this time
+STREAM_PERIOD = 0.5  # seconds between dashboard updates (one run tick)
+RunName = str
+
+
+class Nest:
+    """What the app's handlers share: the writer, read connections, the clock, the token cache."""
+
+    def __init__(self, path: Path, clock: Callable[[], float]):
+        self.path = Path(path)
+        self.clock = clock
+        self.writer = Writer(self.path)  # creates and migrates the database first
+        self._local = threading.local()
+        self._tokens: dict[str, tuple[Principal, float]] = {}
+
+    def reader(self):
+        conn = getattr(self._local, "conn", None)
+        if conn is None:
+            conn = self._local.conn = db.connect(self.path)
+        return conn
+
+    async def read(self, fn):
+        """Runs fn(conn, now) in one read transaction on a worker thread (a consistent snapshot)."""
+        def job():
+            conn = self.reader()
+            conn.execute("BEGIN")
+            try:
+                return fn(conn, self.clock())
+            finally:
+                conn.execute("COMMIT")
+        return await run_in_threadpool(job)
+
+    async def write(self, fn):
+        """Runs fn(conn, now) in the writer; returns once it is committed (or raises its refusal)."""
+        return await asyncio.wrap_future(self.writer.submit(lambda conn: fn(conn, self.clock())))
+
+    async def principal(self, token: str) -> Principal | None:
+        key = principals.token_hash(token)
+        hit = self._tokens.get(key)
+        if hit and hit[1] > time.monotonic():
+            return hit[0]
+        found = await run_in_threadpool(lambda: principals.lookup(self.reader(), token))
+        if found is not None:
+            self._tokens[key] = (found, time.monotonic() + TOKEN_CACHE_SECONDS)
+        return found
+
+
+bearer = HTTPBearer(auto_error=False, description="a robot's, operator's or viewer's token")
+
+
+def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = DEFAULT_MAX_BODY,
+               clock: Callable[[], float] = time.time) -> FastAPI:
+    holder: dict[str, Nest] = {}
+
+    @asynccontextmanager
+    async def lifespan(app):
+        holder["nest"] = app.state.nest = Nest(Path(db_path), clock)
+        try:
+            yield
+        finally:
+            app.state.nest.writer.close()
+
+    app = FastAPI(title="harvester nest", version=__version__, lifespan=lifespan,
+                  description="The swarm's shared state at the nest: pheromone waypoints, tags "
+                              "read once, telemetry. See host/nest/README.md.")
+    app.add_middleware(BodySizeLimit, max_body=max_body)
+
+    @app.exception_handler(NestError)
+    async def nest_error(request, exc: NestError):
+        headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
+        return JSONResponse(exc.body(), status_code=exc.status, headers=headers)
+
+    def nest(request: Request) -> Nest:
+        return request.app.state.nest
+
+    async def authenticated(request: Request,
+                            cred: HTTPAuthorizationCredentials | None = Depends(bearer)) -> Principal:
+        if cred is None:
+            raise NestError(401, "a bearer token is required (Authorization: Bearer TOKEN)")
+        found = await nest(request).principal(cred.credentials)
+        if found is None:
+            raise NestError(401, "unknown or revoked token")
+        return found
+
+    async def operator(who: Principal = Depends(authenticated)) -> Principal:
+        if who.role != "operator":
+            raise NestError(403, f"{who.name} is a {who.role}: this needs an operator token")
+        return who
+
+    async def viewer(request: Request,
+                     cred: HTTPAuthorizationCredentials | None = Depends(bearer)) -> Principal | None:
+        if open_view:
+            return None
+        who = await authenticated(request, cred)
+        if who.role not in ("viewer", "operator"):
+            raise NestError(403, f"{who.name} is a {who.role}: this needs a viewer token")
+        return who
+
+    async def robot_self(robot: str, who: Principal = Depends(authenticated)) -> Principal:
+        if who.role != "robot":
+            raise NestError(403, f"{who.name} is a {who.role}: only robots write here")
+        if who.name != robot:
+            raise NestError(403, f"robot {who.name} cannot write as robot {robot}")
+        return who
+
+    # ---- health and identity ----
+
+    @app.get(API + "/health", tags=["meta"])
+    async def health(request: Request):
+        version = await nest(request).read(lambda conn, now: db.schema_version(conn))
+        return {"status": "ok", "version": __version__, "schema_version": version}
+
+    @app.get(API + "/whoami", tags=["meta"])
+    async def whoami(who: Principal = Depends(authenticated)):
+        return {"name": who.name, "role": who.role}
+
+    # ---- principals ----
+
+    @app.post(API + "/robots", status_code=201, tags=["operator"])
+    async def add_robot(body: NewPrincipal, request: Request, who: Principal = Depends(operator)):
+        def add(conn, now):
+            try:
+                return principals.add(conn, body.name, "robot")
+            except principals.UserError as exc:
+                raise NestError(409, str(exc)) from None
+        token = await nest(request).write(add)
+        return {"name": body.name, "role": "robot", "token": token}
+
+    @app.get(API + "/robots", tags=["viewer"])
+    async def list_robots(request: Request, who=Depends(viewer)):
+        rows = await nest(request).read(lambda conn, now: principals.listing(conn, "robot"))
+        return [{k: r[k] for k in ("name", "role", "created_at")} for r in rows if not r["revoked_at"]]
+
+    # ---- runs ----
+
+    @app.post(API + "/runs", status_code=201, tags=["operator"])
+    async def start_run(body: NewRun, request: Request, who: Principal = Depends(operator)):
+        fields = body.model_dump()
+
+        def start(conn, now):
+            return store.start_run(conn, now, started_by=who.name, **fields).to_json(now)
+        return await nest(request).write(start)
+
+    @app.get(API + "/runs", tags=["viewer"])
+    async def list_runs(request: Request, who=Depends(viewer)):
+        return await nest(request).read(
+            lambda conn, now: [r.to_json(now) for r in store.list_runs(conn)])
+
+    @app.get(API + "/runs/current", tags=["robot"])
+    async def current_run(request: Request, who: Principal = Depends(authenticated)):
+        def current(conn, now):
+            run = store.current_run(conn)
+            if run is None:
+                raise NestError(404, "no run is active")
+            return run.to_json(now)
+        return await nest(request).read(current)
+
+    @app.get(API + "/runs/{run}", tags=["robot"])
+    async def get_run(run: RunName, request: Request, who: Principal = Depends(authenticated)):
+        return await nest(request).read(lambda conn, now: store.get_run(conn, run).to_json(now))
+
+    @app.post(API + "/runs/{run}/stop", tags=["operator"])
+    async def stop_run(run: RunName, request: Request, who: Principal = Depends(operator)):
+        return await nest(request).write(lambda conn, now: store.stop_run(conn, now, run).to_json(now))
+
+    # ---- robots' writes ----
+
+    @app.post(API + "/runs/{run}/robots/{robot}/claims", tags=["robot"],
+              responses={409: {"description": "the tag was already read (or the run is stopped)"}})
+    async def claim(run: RunName, robot: str, body: Claim, request: Request,
+                    who: Principal = Depends(robot_self)):
+        status, answer = await nest(request).write(
+            lambda conn, now: store.claim_tag(conn, now, run, robot, body.tag, body.request_id,
+                                              body.x, body.y))
+        return JSONResponse(answer, status_code=status)
+
+    @app.post(API + "/runs/{run}/robots/{robot}/pheromones", status_code=201, tags=["robot"])
+    async def lay_pheromone(run: RunName, robot: str, body: NewPheromone, request: Request,
+                            who: Principal = Depends(robot_self)):
+        return await nest(request).write(
+            lambda conn, now: store.lay_pheromone(conn, now, run, robot, body.x, body.y, body.count,
+                                                  body.request_id))
+
+    @app.post(API + "/runs/{run}/robots/{robot}/pheromone-choice", tags=["robot"])
+    async def pheromone_choice(run: RunName, robot: str, request: Request, body: Empty | None = None,
+                               who: Principal = Depends(robot_self)):
+        return await nest(request).write(
+            lambda conn, now: store.choose_pheromone(conn, now, run, robot))
+
+    @app.post(API + "/runs/{run}/robots/{robot}/telemetry", tags=["robot"])
+    async def telemetry(run: RunName, robot: str, body: Telemetry, request: Request,
+                        who: Principal = Depends(robot_self)):
+        poses = [p.model_dump() for p in body.poses]
+        events = [e.model_dump() for e in body.events]
+        return await nest(request).write(
+            lambda conn, now: store.add_telemetry(conn, now, run, robot, poses, events))
+
+    # ---- views ----
+
+    @app.get(API + "/runs/{run}/pheromones", tags=["viewer"])
+    async def pheromones(run: RunName, request: Request, who=Depends(viewer)):
+        return await nest(request).read(lambda conn, now: store.list_pheromones(conn, now, run))
+
+    @app.get(API + "/runs/{run}/state", tags=["viewer"])
+    async def state(run: RunName, request: Request, who=Depends(viewer),
+                    track: int = Query(200, ge=0, le=5000)):
+        return await nest(request).read(lambda conn, now: store.run_state(conn, now, run, track))
+
+    @app.get(API + "/runs/{run}/stream", tags=["viewer"],
+             response_class=StreamingResponse,
+             responses={200: {"content": {"text/event-stream": {}},
+                              "description": "server-sent `update` events"}})
+    async def stream(run: RunName, request: Request, who=Depends(viewer),
+                     after_pose: int = Query(0, ge=0), after_claim: int = Query(0, ge=0)):
+        the_nest = nest(request)
+        await the_nest.read(lambda conn, now: store.get_run(conn, run))  # 404 before streaming
+
+        def changes(conn, now, cursor):
+            r = store.get_run(conn, run)
+            tick = r.tick(now)
+            poses = store.poses_since(conn, r, cursor["pose"])
+            claims = store.claims_since(conn, r, cursor["claim"])
+            live = [store.waypoint_json(w, r, tick, s) for w, s in store.live_pheromones(conn, r, tick)]
+            return r.to_json(now), tick, poses, claims, live
+
+        async def events():
+            cursor = {"pose": after_pose, "claim": after_claim}
+            last_pheromones, last_status, quiet = None, None, 0
+            yield "retry: 2000\n\n"
+            while True:
+                run_json, tick, poses, claims, live = await the_nest.read(
+                    lambda conn, now: changes(conn, now, cursor))
+                if poses:
+                    cursor["pose"] = poses[-1]["id"]
+                if claims:
+                    cursor["claim"] = claims[-1]["id"]
+                ids = [w["id"] for w in live]
+                if poses or claims or ids != last_pheromones or run_json["status"] != last_status \
+                        or (live and quiet >= 4):
+                    latest = {}
+                    for p in poses:  # the dashboard wants where each robot is, and its path
+                        latest.setdefault(p["robot"], []).append(p)
+                    update = {"tick": round(tick, 4), "run": run_json, "claims": claims,
+                              "pheromones": live,
+                              "poses": [p for group in latest.values() for p in group[-50:]]}
+                    yield f"event: update\ndata: {json.dumps(update)}\n\n"
+                    last_pheromones, last_status, quiet = ids, run_json["status"], 0
+                else:
+                    quiet += 1
+                    if quiet % 20 == 0:
+                        yield ": keep-alive\n\n"
+                await asyncio.sleep(STREAM_PERIOD)
+
+        return StreamingResponse(events(), media_type="text/event-stream",
+                                 headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
+
+    # ---- dashboard ----
+
+    @app.get("/", include_in_schema=False)
+    async def root():
+        return RedirectResponse("/dashboard")
+
+    @app.get("/dashboard", include_in_schema=False)
+    async def dashboard():
+        # The page holds no data: it asks the API with the token from its URL's #fragment.
+        return FileResponse(STATIC / "dashboard.html", headers={"Cache-Control": "no-store"})
+
+    @app.get(API + "/dashboard-config", tags=["meta"])
+    async def dashboard_config():
+        return {"open_view": open_view}
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    return app

@@ -1,0 +1,214 @@
+"""`harvester nest …`: serve the nest, manage its principals and runs, export a run's log.
+
+The web framework is imported only by `serve` and `openapi`, so the rest of the CLI works
+without the host extra installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from sim.errors import UserError
+
+DEFAULT_DB = Path("runs/nest.db")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    nest = sub.add_parser("nest", help="the nest server: pheromones, read-once tags, telemetry, dashboard",
+                          description="The nest server and its operator commands (host/nest/README.md).")
+    nsub = nest.add_subparsers(dest="nest_command", metavar="NEST_COMMAND", required=True)
+
+    def with_db(p):
+        p.add_argument("--db", type=Path, default=DEFAULT_DB,
+                       help=f"the nest's SQLite database file (default {DEFAULT_DB})")
+        return p
+
+    p = with_db(nsub.add_parser("serve", help="run the nest server (HTTP/JSON API and dashboard)"))
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1; "
+                                                        "0.0.0.0 for the robots' network)")
+    p.add_argument("--port", type=int, default=8765, help="TCP port (default 8765)")
+    p.add_argument("--open-view", action="store_true",
+                   help="let anyone read the dashboard and views without a viewer token")
+    p.add_argument("--max-body", type=int, default=1 << 20, metavar="BYTES",
+                   help="largest request body accepted (default 1 MiB); larger gets 413")
+    p.set_defaults(func=cmd_serve)
+
+    for role in ("robot", "operator", "viewer"):
+        article = "an" if role == "operator" else "a"
+        p = with_db(nsub.add_parser(f"add-{role}", help=f"add {article} {role} and print its token once"))
+        p.add_argument("name", help="1-64 letters, digits, '_', '.', '-'")
+        p.set_defaults(func=cmd_add, role=role)
+
+    p = with_db(nsub.add_parser("revoke", help="revoke a principal's token (effective within 5 s)"))
+    p.add_argument("name")
+    p.set_defaults(func=cmd_revoke)
+
+    p = with_db(nsub.add_parser("principals", help="list robots, operators and viewers"))
+    p.set_defaults(func=cmd_principals)
+
+    p = with_db(nsub.add_parser("runs", help="list the runs"))
+    p.set_defaults(func=cmd_runs)
+
+    p = with_db(nsub.add_parser("start-run", help="start a run (the API's POST /api/v1/runs)"))
+    p.add_argument("name")
+    p.add_argument("--distribution", default="unspecified")
+    p.add_argument("--strategy", type=Path, help="strategy.json whose parameters the robots run")
+    p.add_argument("--rate-pheromone-decay", type=float,
+                   help="λ_pd per tick, when the robots run their own parameters")
+    p.add_argument("--arena", type=float, nargs=2, default=(10.0, 10.0), metavar=("WIDTH_M", "HEIGHT_M"))
+    p.add_argument("--tick-seconds", type=float, default=0.5)
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_start_run)
+
+    p = with_db(nsub.add_parser("stop-run", help="stop a run"))
+    p.add_argument("name")
+    p.set_defaults(func=cmd_stop_run)
+
+    p = with_db(nsub.add_parser("export", help="write a run's full log as CSV and JSON lines"))
+    p.add_argument("run", help="the run's name")
+    p.add_argument("-o", "--output", type=Path, help="output directory (default runs/nest-export/RUN)")
+    p.set_defaults(func=cmd_export)
+
+    p = nsub.add_parser("openapi", help="write the API's OpenAPI schema (JSON)")
+    p.add_argument("-o", "--output", type=Path, help="file to write (default: standard output)")
+    p.set_defaults(func=cmd_openapi)
+
+
+def open_db(path: Path, create: bool = True):
+    from . import db
+    return db.connect(path, create=create)
+
+
+def cmd_serve(args) -> int:
+    if not 0 < args.port < 65536:
+        raise UserError(f"--port {args.port} is not a TCP port")
+    if args.max_body < 1024:
+        raise UserError("--max-body must be at least 1024 bytes")
+    try:
+        import uvicorn
+        from .app import create_app
+    except ImportError as exc:
+        raise UserError(f"the nest server needs the host extra (pip install -e .[host]): {exc}") from None
+    open_db(args.db).close()  # fail here, plainly, on a bad file
+    app = create_app(args.db, open_view=args.open_view, max_body=args.max_body)
+    print(f"nest: serving {args.db} on http://{args.host}:{args.port} "
+          f"(dashboard /dashboard, API docs /docs){' with open view' if args.open_view else ''}",
+          flush=True)
+    uvicorn.run(app, host=args.host, port=args.port, log_level="warning", access_log=False,
+                timeout_graceful_shutdown=5)
+    return 0
+
+
+def cmd_add(args) -> int:
+    from . import principals
+    conn = open_db(args.db)
+    conn.execute("BEGIN IMMEDIATE")
+    try:
+        token = principals.add(conn, args.name, args.role)
+        conn.execute("COMMIT")
+    except BaseException:
+        conn.execute("ROLLBACK")
+        raise
+    print(f"{args.role} {args.name}: token {token}")
+    print("(shown once: only its hash is stored)")
+    return 0
+
+
+def cmd_revoke(args) -> int:
+    from . import principals
+    conn = open_db(args.db, create=False)
+    principals.revoke(conn, args.name)
+    print(f"revoked {args.name}")
+    return 0
+
+
+def cmd_principals(args) -> int:
+    from . import principals
+    rows = principals.listing(open_db(args.db, create=False))
+    for r in rows:
+        print(f"{r['role']:9} {r['name']:24} created {r['created_at']}"
+              + (f"  REVOKED {r['revoked_at']}" if r["revoked_at"] else ""))
+    if not rows:
+        print("no principals yet: add one with `harvester nest add-operator NAME`")
+    return 0
+
+
+def cmd_runs(args) -> int:
+    from . import store
+    now = time.time()
+    runs = store.list_runs(open_db(args.db, create=False))
+    for r in runs:
+        j = r.to_json(now)
+        print(f"{j['name']:24} {j['status']:8} started {j['started_at']}  tick {j['tick']:.1f}  "
+              f"{j['distribution']}  λ_pd={j['rate_pheromone_decay']:g}")
+    if not runs:
+        print("no runs yet")
+    return 0
+
+
+def in_transaction(conn, fn):
+    from .errors import NestError
+    conn.execute("BEGIN IMMEDIATE")
+    try:
+        result = fn()
+        conn.execute("COMMIT")
+        return result
+    except NestError as exc:
+        conn.execute("ROLLBACK")
+        raise UserError(exc.detail) from None
+    except BaseException:
+        conn.execute("ROLLBACK")
+        raise
+
+
+def cmd_start_run(args) -> int:
+    from . import principals, store
+    principals.check_name(args.name, "run name")
+    parameters = None
+    if args.strategy:
+        from sim.strategy import load_strategy
+        from sim.params import as_dict
+        parameters = as_dict(load_strategy(args.strategy).vector)
+    conn = open_db(args.db)
+    run = in_transaction(conn, lambda: store.start_run(
+        conn, time.time(), name=args.name, started_by="cli", distribution=args.distribution,
+        parameters=parameters, rate_pheromone_decay=args.rate_pheromone_decay,
+        arena={"width_m": args.arena[0], "height_m": args.arena[1]},
+        tick_seconds=args.tick_seconds, seed=args.seed))
+    print(f"run {run.name} started (λ_pd = {run.rate_pheromone_decay:g} per tick)")
+    return 0
+
+
+def cmd_stop_run(args) -> int:
+    from . import store
+    conn = open_db(args.db, create=False)
+    run = in_transaction(conn, lambda: store.stop_run(conn, time.time(), args.name))
+    print(f"run {run.name} stopped at tick {run.tick(time.time()):.1f}")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from .export import export_run
+    out = args.output or Path("runs/nest-export") / args.run
+    written = export_run(open_db(args.db, create=False), args.run, out)
+    for path in written:
+        print(f"wrote {path}")
+    return 0
+
+
+def cmd_openapi(args) -> int:
+    import tempfile
+    from .app import create_app
+    with tempfile.TemporaryDirectory() as tmp:  # the schema does not depend on the data
+        schema = create_app(Path(tmp) / "schema.db").openapi()
+    text = json.dumps(schema, indent=2, ensure_ascii=False) + "\n"
+    if args.output:
+        from sim.storage import write_text_atomic
+        write_text_atomic(args.output, text)
+        print(f"wrote {args.output}")
+    else:
+        print(text, end="")
+    return 0

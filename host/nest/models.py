@@ -1,0 +1,113 @@
+"""The API's request bodies, validated by pydantic: ids, finite numbers, sizes.
+
+Coordinates are checked against the run's arena by the store (the arena belongs to the run).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from sim.params import NAMES
+
+from .principals import NAME_PATTERN
+
+Name = Annotated[str, Field(pattern=NAME_PATTERN, description="1-64 of [A-Za-z0-9_.-]")]
+RequestId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_.:-]{1,64}$",
+                                 description="chosen by the robot; a retry repeats it")]
+TagId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_.:-]{1,64}$", description="the QR code's text")]
+Metres = Annotated[float, Field(allow_inf_nan=False, ge=-1e4, le=1e4)]
+Seq = Annotated[int, Field(ge=0, le=2**62)]
+
+STATES = ("at_nest", "travel", "search", "survey", "return", "avoid", "idle")
+EVENT_KINDS = ("find", "deliver", "pheromone_laid", "pheromone_followed", "site_fidelity",
+               "uninformed", "obstacle", "note", "error")
+MAX_RECORDS = 1000
+MAX_EVENT_DATA = 4096
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class NewPrincipal(Strict):
+    name: Name
+
+
+class Arena(Strict):
+    width_m: float = Field(10.0, gt=0, le=2000, allow_inf_nan=False)
+    height_m: float = Field(10.0, gt=0, le=2000, allow_inf_nan=False)
+
+
+class NewRun(Strict):
+    name: Name
+    distribution: str = Field("unspecified", pattern=r"^[a-z0-9_]{1,32}$",
+                              description="clustered, power_law, random, large, or your own name")
+    parameters: dict[str, float] | None = Field(
+        None, description="the 7 CPFA parameters the robots run, or null for their own")
+    rate_pheromone_decay: float | None = Field(None, ge=0, le=1e3, allow_inf_nan=False,
+                                               description="λ_pd per tick, when parameters is null")
+    arena: Arena = Field(default_factory=Arena)
+    tick_seconds: float = Field(0.5, gt=0, le=3600, allow_inf_nan=False)
+    seed: int = Field(0, ge=0, le=2**63 - 1)
+    notes: str = Field("", max_length=2000)
+
+    @field_validator("parameters")
+    @classmethod
+    def _known_parameters(cls, v):
+        if v is not None:
+            unknown = set(v) - set(NAMES)
+            missing = set(NAMES) - set(v)
+            if unknown or missing:
+                raise ValueError(f"need exactly the 7 CPFA parameters {', '.join(NAMES)}"
+                                 + (f"; unknown: {', '.join(sorted(unknown))}" if unknown else "")
+                                 + (f"; missing: {', '.join(sorted(missing))}" if missing else ""))
+        return v
+
+
+class Claim(Strict):
+    tag: TagId
+    request_id: RequestId
+    x: Metres
+    y: Metres
+
+
+class NewPheromone(Strict):
+    x: Metres
+    y: Metres
+    count: int = Field(ge=1, le=255, description="c: 1 + the neighbouring tags seen at the find")
+    request_id: RequestId
+
+
+class Empty(Strict):
+    pass
+
+
+class Pose(Strict):
+    seq: Seq
+    t: float | None = Field(None, allow_inf_nan=False, description="the robot's own clock, seconds")
+    x: Metres
+    y: Metres
+    heading_deg: float = Field(ge=0, lt=360, allow_inf_nan=False)
+    state: Literal[STATES]  # type: ignore[valid-type]
+
+
+class Event(Strict):
+    seq: Seq
+    t: float | None = Field(None, allow_inf_nan=False)
+    kind: Literal[EVENT_KINDS]  # type: ignore[valid-type]
+    data: dict = Field(default_factory=dict)
+
+    @field_validator("data")
+    @classmethod
+    def _small(cls, v):
+        import json
+        if len(json.dumps(v)) > MAX_EVENT_DATA:
+            raise ValueError(f"data is over {MAX_EVENT_DATA} bytes of JSON")
+        return v
+
+
+class Telemetry(Strict):
+    poses: list[Pose] = Field(default_factory=list, max_length=MAX_RECORDS)
+    events: list[Event] = Field(default_factory=list, max_length=MAX_RECORDS)

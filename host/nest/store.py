@@ -1,0 +1,323 @@
+"""The nest's operations on its database: runs, read-once tags, pheromones, telemetry, views.
+
+Every function takes a connection and the current time (unix seconds) as arguments, so the
+web app, the operator commands and the tests share one implementation and the tests can drive
+the run clock. Write functions are called inside a transaction (host.nest.writer); they refuse
+with NestError, which rolls back their own savepoint. Every value from a request reaches SQL
+as a bound parameter.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sqlite3
+
+import numpy as np
+
+from sim.decisions import PHEROMONE_FLOOR, pheromone_lifetime, pheromone_strength, weighted_choice
+from sim.params import as_dict, as_vector, parameter_hash
+
+from .errors import NestError
+from .principals import iso
+
+DEFAULT_ARENA = {"width_m": 10.0, "height_m": 10.0}  # the standard arena, nest at the centre
+DEFAULT_TICK_SECONDS = 0.5
+
+
+# ---- runs -------------------------------------------------------------------------------
+
+class Run:
+    """A run's row, with its clock: tick = (now − started_at) / tick_seconds, frozen at stop."""
+
+    def __init__(self, row: sqlite3.Row):
+        self.id = row["id"]
+        self.name = row["name"]
+        self.distribution = row["distribution"]
+        self.parameters = json.loads(row["parameters"]) if row["parameters"] else None
+        self.rate_pheromone_decay = row["rate_pheromone_decay"]
+        self.arena = json.loads(row["arena"])
+        self.tick_seconds = row["tick_seconds"]
+        self.seed = row["seed"]
+        self.notes = row["notes"]
+        self.started_at = row["started_at"]
+        self.stopped_at = row["stopped_at"]
+
+    @property
+    def running(self) -> bool:
+        return self.stopped_at is None
+
+    def tick(self, now: float) -> float:
+        end = now if self.stopped_at is None else self.stopped_at
+        return max(0.0, (end - self.started_at) / self.tick_seconds)
+
+    def check_inside(self, x: float, y: float, where: str) -> None:
+        hw, hh = self.arena["width_m"] / 2, self.arena["height_m"] / 2
+        if not (-hw <= x <= hw and -hh <= y <= hh):
+            raise NestError(422, f"{where}: ({x}, {y}) is outside the arena of run {self.name} "
+                                 f"(x in [{-hw}, {hw}], y in [{-hh}, {hh}] metres)")
+
+    def to_json(self, now: float) -> dict:
+        return {"name": self.name, "distribution": self.distribution,
+                "parameters": self.parameters,
+                "parameter_hash": (parameter_hash(as_vector(self.parameters))
+                                   if self.parameters else None),
+                "rate_pheromone_decay": self.rate_pheromone_decay, "arena": self.arena,
+                "tick_seconds": self.tick_seconds, "seed": self.seed, "notes": self.notes,
+                "status": "running" if self.running else "stopped",
+                "started_at": iso(self.started_at), "stopped_at": iso(self.stopped_at),
+                "tick": round(self.tick(now), 4)}
+
+
+def get_run(conn: sqlite3.Connection, name: str) -> Run:
+    row = conn.execute("SELECT * FROM runs WHERE name = ?", (name,)).fetchone()
+    if row is None:
+        raise NestError(404, f"no run named {name!r}")
+    return Run(row)
+
+
+def running_run(conn: sqlite3.Connection, name: str) -> Run:
+    run = get_run(conn, name)
+    if not run.running:
+        raise NestError(409, f"run {name!r} is stopped")
+    return run
+
+
+def current_run(conn: sqlite3.Connection) -> Run | None:
+    row = conn.execute("SELECT * FROM runs WHERE stopped_at IS NULL").fetchone()
+    return Run(row) if row else None
+
+
+def list_runs(conn: sqlite3.Connection) -> list[Run]:
+    return [Run(r) for r in conn.execute("SELECT * FROM runs ORDER BY started_at DESC, id DESC")]
+
+
+def start_run(conn, now: float, *, name: str, started_by: str, distribution: str = "unspecified",
+              parameters: dict | None = None, rate_pheromone_decay: float | None = None,
+              arena: dict | None = None, tick_seconds: float = DEFAULT_TICK_SECONDS,
+              seed: int = 0, notes: str = "") -> Run:
+    if parameters is not None:
+        try:
+            vector = as_vector(parameters)
+        except ValueError as exc:
+            raise NestError(422, f"parameters: {exc}") from None
+        parameters = as_dict(vector)
+        own = parameters["rate_pheromone_decay"]
+        if rate_pheromone_decay is not None and not math.isclose(rate_pheromone_decay, own):
+            raise NestError(422, f"rate_pheromone_decay {rate_pheromone_decay} disagrees with the "
+                                 f"strategy's {own}: give one of them")
+        rate_pheromone_decay = own
+    elif rate_pheromone_decay is None:
+        raise NestError(422, "give the strategy's parameters, or rate_pheromone_decay (λ_pd) "
+                             "when the robots run their own parameters")
+    if not (math.isfinite(rate_pheromone_decay) and rate_pheromone_decay >= 0):
+        raise NestError(422, "rate_pheromone_decay must be a finite number ≥ 0")
+    arena = dict(arena or DEFAULT_ARENA)
+    if conn.execute("SELECT 1 FROM runs WHERE name = ?", (name,)).fetchone():
+        raise NestError(409, f"a run named {name!r} already exists")
+    active = current_run(conn)
+    if active is not None:
+        raise NestError(409, f"run {active.name!r} is still running: stop it first")
+    conn.execute(
+        "INSERT INTO runs (name, distribution, parameters, rate_pheromone_decay, arena, tick_seconds,"
+        " seed, notes, started_at, started_by) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        (name, distribution, json.dumps(parameters) if parameters else None, rate_pheromone_decay,
+         json.dumps(arena), tick_seconds, seed, notes, now, started_by))
+    return get_run(conn, name)
+
+
+def stop_run(conn, now: float, name: str) -> Run:
+    run = running_run(conn, name)
+    conn.execute("UPDATE runs SET stopped_at = ? WHERE id = ?", (now, run.id))
+    return get_run(conn, name)
+
+
+# ---- tags are read once -------------------------------------------------------------------
+
+def claim_tag(conn, now: float, run_name: str, robot: str, tag: str, request_id: str,
+              x: float, y: float) -> tuple[int, dict]:
+    """(200, answer) for the robot that gets the tag, (409, refusal) for every later claim.
+
+    The answer to each (robot, request_id) is stored, so a retry gets it again, even after the
+    run stopped; a refusal is an answer too, not an error, so it is committed.
+    """
+    run = get_run(conn, run_name)
+    prev = conn.execute(
+        "SELECT tag, claim_id, granted FROM claim_requests WHERE run_id = ? AND robot = ?"
+        " AND request_id = ?", (run.id, robot, request_id)).fetchone()
+    if prev is not None:
+        if prev["tag"] != tag:
+            raise NestError(409, f"request id {request_id!r} was used for tag {prev['tag']!r}")
+        return claim_answer(conn, prev["claim_id"], bool(prev["granted"]))
+    if not run.running:
+        raise NestError(409, f"run {run_name!r} is stopped")
+    run.check_inside(x, y, "claim")
+    tick = run.tick(now)
+    winner = conn.execute("SELECT id FROM claims WHERE run_id = ? AND tag = ?",
+                          (run.id, tag)).fetchone()
+    if winner is None:
+        claim_id = conn.execute(
+            "INSERT INTO claims (run_id, tag, robot, request_id, x, y, tick) VALUES (?, ?, ?, ?, ?, ?, ?)",
+            (run.id, tag, robot, request_id, x, y, tick)).lastrowid
+        granted = True
+    else:
+        claim_id, granted = winner["id"], False
+    conn.execute("INSERT INTO claim_requests (run_id, robot, request_id, tag, claim_id, granted, tick)"
+                 " VALUES (?, ?, ?, ?, ?, ?, ?)", (run.id, robot, request_id, tag, claim_id,
+                                                   int(granted), tick))
+    return claim_answer(conn, claim_id, granted)
+
+
+def claim_answer(conn, claim_id: int, granted: bool) -> tuple[int, dict]:
+    row = conn.execute("SELECT tag, robot, tick FROM claims WHERE id = ?", (claim_id,)).fetchone()
+    body = {"tag": row["tag"], "granted": granted, "robot": row["robot"], "tick": row["tick"]}
+    if granted:
+        return 200, body
+    return 409, {"detail": f"tag {row['tag']} was already read", **body}
+
+
+# ---- pheromones ---------------------------------------------------------------------------
+
+def waypoint_json(row, run: Run, tick: float, strength: float | None = None) -> dict:
+    if strength is None:
+        strength = pheromone_strength(run.rate_pheromone_decay, tick - row["laid_tick"])
+    return {"id": row["id"], "robot": row["robot"], "x": row["x"], "y": row["y"],
+            "count": row["count"], "laid_tick": row["laid_tick"], "strength": round(strength, 6)}
+
+
+def lay_pheromone(conn, now: float, run_name: str, robot: str, x: float, y: float, count: int,
+                  request_id: str) -> dict:
+    run = get_run(conn, run_name)
+    prev = conn.execute("SELECT * FROM pheromones WHERE run_id = ? AND robot = ? AND request_id = ?",
+                        (run.id, robot, request_id)).fetchone()
+    if prev is not None:
+        if (prev["x"], prev["y"], prev["count"]) != (x, y, count):
+            raise NestError(409, f"request id {request_id!r} was used for another waypoint")
+        return waypoint_json(prev, run, prev["laid_tick"])  # the same answer as the first time
+    if not run.running:
+        raise NestError(409, f"run {run_name!r} is stopped")
+    run.check_inside(x, y, "pheromone")
+    tick = run.tick(now)
+    pid = conn.execute("INSERT INTO pheromones (run_id, robot, request_id, x, y, count, laid_tick)"
+                       " VALUES (?, ?, ?, ?, ?, ?, ?)",
+                       (run.id, robot, request_id, x, y, count, tick)).lastrowid
+    row = conn.execute("SELECT * FROM pheromones WHERE id = ?", (pid,)).fetchone()
+    return waypoint_json(row, run, tick)
+
+
+def live_pheromones(conn, run: Run, tick: float) -> list[tuple[sqlite3.Row, float]]:
+    """The waypoints whose strength e^(−λ_pd·age) is still at least PHEROMONE_FLOOR, oldest first."""
+    lifetime = pheromone_lifetime(run.rate_pheromone_decay)
+    oldest = tick - lifetime - 1.0 if math.isfinite(lifetime) else -math.inf  # index pre-filter
+    rows = conn.execute("SELECT * FROM pheromones WHERE run_id = ? AND laid_tick >= ? AND laid_tick <= ?"
+                        " ORDER BY laid_tick, id", (run.id, oldest, tick)).fetchall()
+    out = []
+    for row in rows:
+        s = pheromone_strength(run.rate_pheromone_decay, tick - row["laid_tick"])
+        if s >= PHEROMONE_FLOOR:
+            out.append((row, s))
+    return out
+
+
+def list_pheromones(conn, now: float, run_name: str) -> dict:
+    run = get_run(conn, run_name)
+    tick = run.tick(now)
+    return {"tick": round(tick, 4),
+            "waypoints": [waypoint_json(r, run, tick, s) for r, s in live_pheromones(conn, run, tick)]}
+
+
+def choose_pheromone(conn, now: float, run_name: str, robot: str) -> dict:
+    """A strength-weighted random live waypoint, or none; every choice is logged.
+
+    The uniform draw of the k-th choice comes from SeedSequence([run seed, k]), so the run's
+    choices are reproducible from its seed and survive a restart of the server.
+    """
+    run = running_run(conn, run_name)
+    tick = run.tick(now)
+    live = live_pheromones(conn, run, tick)
+    k = conn.execute("SELECT COALESCE(MAX(id), 0) + 1 FROM pheromone_choices").fetchone()[0]
+    u = float(np.random.default_rng(np.random.SeedSequence([run.seed, k])).random())
+    strengths = np.array([s for _, s in live], dtype=np.float64)
+    index = weighted_choice(strengths, len(live), u)
+    chosen = live[index] if index >= 0 else None
+    conn.execute("INSERT INTO pheromone_choices (id, run_id, robot, tick, u, pheromone_id)"
+                 " VALUES (?, ?, ?, ?, ?, ?)",
+                 (k, run.id, robot, tick, u, chosen[0]["id"] if chosen else None))
+    return {"tick": round(tick, 4),
+            "waypoint": waypoint_json(chosen[0], run, tick, chosen[1]) if chosen else None}
+
+
+# ---- telemetry ----------------------------------------------------------------------------
+
+def add_telemetry(conn, now: float, run_name: str, robot: str, poses: list[dict],
+                  events: list[dict]) -> dict:
+    """Stores a batch; a record whose seq is already stored (a retry) is counted as duplicate."""
+    run = running_run(conn, run_name)
+    for i, p in enumerate(poses):
+        run.check_inside(p["x"], p["y"], f"poses[{i}]")
+    tick = run.tick(now)
+    before = conn.total_changes
+    conn.executemany(
+        "INSERT OR IGNORE INTO poses (run_id, robot, seq, t, tick, x, y, heading_deg, state)"
+        " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        [(run.id, robot, p["seq"], p.get("t"), tick, p["x"], p["y"], p["heading_deg"], p["state"])
+         for p in poses])
+    poses_stored = conn.total_changes - before
+    before = conn.total_changes
+    conn.executemany(
+        "INSERT OR IGNORE INTO events (run_id, robot, seq, t, tick, kind, data)"
+        " VALUES (?, ?, ?, ?, ?, ?, ?)",
+        [(run.id, robot, e["seq"], e.get("t"), tick, e["kind"], json.dumps(e.get("data") or {}))
+         for e in events])
+    events_stored = conn.total_changes - before
+    return {"poses_stored": poses_stored, "poses_duplicate": len(poses) - poses_stored,
+            "events_stored": events_stored, "events_duplicate": len(events) - events_stored,
+            "tick": round(tick, 4)}
+
+
+# ---- views for the dashboard ------------------------------------------------------------------
+
+def claims_since(conn, run: Run, after_id: int = 0) -> list[dict]:
+    return [{"id": r["id"], "tag": r["tag"], "robot": r["robot"], "x": r["x"], "y": r["y"],
+             "tick": r["tick"]}
+            for r in conn.execute("SELECT * FROM claims WHERE run_id = ? AND id > ? ORDER BY id",
+                                  (run.id, after_id))]
+
+
+def poses_since(conn, run: Run, after_id: int, limit: int = 50_000) -> list[dict]:
+    return [{"id": r[0], "robot": r[1], "x": r[2], "y": r[3], "heading_deg": r[4], "state": r[5],
+             "tick": r[6]}
+            for r in conn.execute("SELECT id, robot, x, y, heading_deg, state, tick FROM poses"
+                                  " WHERE id > ? AND run_id = ? ORDER BY id LIMIT ?",
+                                  (after_id, run.id, limit))]
+
+
+def run_state(conn, now: float, run_name: str, track: int = 200) -> dict:
+    """The dashboard's snapshot: every robot's last pose and recent track, tags, pheromones."""
+    run = get_run(conn, run_name)
+    tick = run.tick(now)
+    claims = claims_since(conn, run)
+    claims_by_robot: dict[str, int] = {}
+    for c in claims:
+        claims_by_robot[c["robot"]] = claims_by_robot.get(c["robot"], 0) + 1
+    laid = dict(conn.execute("SELECT robot, COUNT(*) FROM pheromones WHERE run_id = ? GROUP BY robot",
+                             (run.id,)).fetchall())
+    robots = []
+    names = [r[0] for r in conn.execute("SELECT name FROM principals WHERE role = 'robot' ORDER BY name")]
+    for name in names:
+        rows = conn.execute("SELECT x, y, heading_deg, state, tick FROM poses WHERE run_id = ?"
+                            " AND robot = ? ORDER BY seq DESC LIMIT ?", (run.id, name, track)).fetchall()
+        if not rows:
+            continue
+        last = rows[0]
+        robots.append({"name": name, "state": last["state"], "x": last["x"], "y": last["y"],
+                       "heading_deg": last["heading_deg"], "tick": last["tick"],
+                       "claims": claims_by_robot.get(name, 0), "pheromones": laid.get(name, 0),
+                       "track": [[r["x"], r["y"]] for r in reversed(rows)]})
+    # The stream resumes after this pose (a global rowid: MAX over the rowid is instant).
+    last_pose = conn.execute("SELECT COALESCE(MAX(id), 0) FROM poses").fetchone()[0]
+    return {"run": run.to_json(now), "tick": round(tick, 4), "robots": robots,
+            "tags": claims,
+            "pheromones": [waypoint_json(r, run, tick, s) for r, s in live_pheromones(conn, run, tick)],
+            "collected": [[c["tick"], i + 1] for i, c in enumerate(sorted(claims, key=lambda c: c["tick"]))],
+            "last_pose_id": last_pose}
