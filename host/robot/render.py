@@ -1,0 +1,180 @@
+"""Rendered camera frames: what the down camera sees of tags on a floor, and what the front
+camera sees of the nest beacon. The tests, the benchmark and the virtual robot use them.
+
+Both renderers are deterministic given a numpy Generator. Floors are a smooth random
+texture with grain; the beacon is ray-cast as the exact cylinder of spec §6 through a pinhole
+camera, with its mirror image in a glossy floor and optional bright distractors.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from .tags import tag_image, tag_matrix
+
+BEACON_RADIUS_CM = 8.9
+BEACON_HEIGHT_CM = 33.0
+
+
+# ----------------------------------------------------------------------------- floor frames
+
+@dataclass(frozen=True)
+class PlacedTag:
+    """A printed tag on the floor as the camera sees it: centre and code side in pixels."""
+    tag_id: int
+    center: tuple[float, float]
+    side_px: float  # the code itself, without its white quiet zone
+    angle_deg: float = 0.0
+    family: str = "qr"
+    tilt: float = 0.0  # perspective: the far edge is (1 − tilt) as long as the near edge
+
+
+@dataclass(frozen=True)
+class Lighting:
+    gain: float = 1.0  # overall exposure (paper white ≈ 225·gain)
+    gradient: float = 0.0  # brightness falls by this fraction across the frame
+    gradient_angle_deg: float = 0.0
+    blur_sigma: float = 0.0  # Gaussian blur in pixels (defocus, motion)
+    noise_sd: float = 0.0  # sensor noise, grey levels
+
+
+def floor_texture(rng: np.random.Generator, width: int = 640, height: int = 480) -> np.ndarray:
+    """Concrete-like grey floor: blotches of a few tens of pixels plus fine grain."""
+    coarse = rng.normal(0.0, 1.0, (height // 32 + 2, width // 32 + 2)).astype(np.float32)
+    blotch = cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC)
+    grain = rng.normal(0.0, 1.0, (height, width)).astype(np.float32)
+    floor = 120.0 + 18.0 * blotch + 8.0 * grain
+    return np.clip(floor, 40, 190).astype(np.float32)
+
+
+def _tag_quad(t: PlacedTag, quiet_fraction: float) -> np.ndarray:
+    """Corners (clockwise from top-left) of the printed tag with its quiet zone."""
+    half = t.side_px * (1.0 + 2.0 * quiet_fraction) / 2.0
+    far = half * (1.0 - t.tilt)
+    local = np.array([[-far, -half], [far, -half], [half, half], [-half, half]], dtype=np.float64)
+    a = math.radians(t.angle_deg)
+    rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    return (local @ rot.T + np.asarray(t.center)).astype(np.float32)
+
+
+def floor_frame(tags: list[PlacedTag], rng: np.random.Generator, width: int = 640, height: int = 480,
+                lighting: Lighting = Lighting()) -> np.ndarray:
+    """A BGR frame of the floor seen from above with the given tags printed on white paper."""
+    img = floor_texture(rng, width, height)
+    for t in tags:
+        modules = tag_matrix(t.tag_id, t.family).shape[0]
+        quiet = 2
+        module_px = max(2, int(math.ceil(t.side_px / modules)) * 2)  # render finer, then warp down
+        printed = tag_image(t.tag_id, t.family, module_px=module_px, quiet_modules=quiet).astype(np.float32)
+        # Paper is not pure white and ink not pure black.
+        printed = 25.0 + printed * (225.0 - 25.0) / 255.0
+        s = printed.shape[0]
+        src = np.array([[0, 0], [s, 0], [s, s], [0, s]], dtype=np.float32)
+        dst = _tag_quad(t, quiet / modules)
+        m = cv2.getPerspectiveTransform(src, dst)
+        # Shrinking by warpPerspective alone aliases; pre-blur to the target scale.
+        shrink = s / max(1.0, float(np.linalg.norm(dst[1] - dst[0])))
+        if shrink > 1.5:
+            printed = cv2.GaussianBlur(printed, (0, 0), 0.4 * shrink)
+        warped = cv2.warpPerspective(printed, m, (width, height), flags=cv2.INTER_LINEAR,
+                                     borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        mask = cv2.warpPerspective(np.ones_like(printed), m, (width, height), flags=cv2.INTER_LINEAR,
+                                   borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        img = img * (1.0 - mask) + warped
+    return _expose(img, rng, lighting)
+
+
+def _expose(img: np.ndarray, rng: np.random.Generator, lighting: Lighting) -> np.ndarray:
+    h, w = img.shape
+    if lighting.gradient:
+        a = math.radians(lighting.gradient_angle_deg)
+        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+        ramp = ((xx - w / 2) * math.cos(a) + (yy - h / 2) * math.sin(a)) / math.hypot(w, h) + 0.5
+        img = img * (1.0 - lighting.gradient * ramp)
+    img = img * lighting.gain
+    if lighting.blur_sigma > 0:
+        img = cv2.GaussianBlur(img, (0, 0), lighting.blur_sigma)
+    if lighting.noise_sd > 0:
+        img = img + rng.normal(0.0, lighting.noise_sd, img.shape).astype(np.float32)
+    gray = np.clip(img, 0, 255).astype(np.uint8)
+    return cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+
+
+# ----------------------------------------------------------------------------- beacon scenes
+
+@dataclass(frozen=True)
+class FrontCamera:
+    """A level pinhole camera on the robot: its horizontal field of view and its height."""
+    width: int = 640
+    height: int = 480
+    hfov_deg: float = 60.0
+    height_cm: float = 10.0
+
+    @property
+    def focal_px(self) -> float:
+        return (self.width / 2.0) / math.tan(math.radians(self.hfov_deg) / 2.0)
+
+
+@dataclass(frozen=True)
+class Light:
+    """A bright distractor (a lamp, a glint): an ellipse at a pixel position."""
+    center: tuple[float, float]
+    axes: tuple[float, float]
+    level: float = 255.0
+
+
+@dataclass(frozen=True)
+class BeaconScene:
+    distance_cm: float  # from the camera to the beacon's axis (the nest centre)
+    bearing_deg: float  # positive: the beacon is to the right of the camera's axis
+    reflectivity: float = 0.9  # of the floor: the mirror image's brightness relative to the beacon
+    beacon_level: float = 252.0
+    lights: tuple[Light, ...] = field(default_factory=tuple)
+    noise_sd: float = 2.0
+
+
+def beacon_frame(scene: BeaconScene, rng: np.random.Generator, camera: FrontCamera = FrontCamera()) -> np.ndarray:
+    """A BGR frame of the lit beacon in a dim room, ray-cast through the camera."""
+    w, h, f = camera.width, camera.height, camera.focal_px
+    cy = h / 2.0
+    # Room: a wall brightening upwards above the horizon, a darker floor below it.
+    rows = np.arange(h, dtype=np.float32)[:, None]
+    room = np.where(rows < cy, 70.0 + 60.0 * (cy - rows) / cy, 55.0 + 20.0 * (rows - cy) / cy)
+    img = np.broadcast_to(room, (h, w)).astype(np.float32).copy()
+
+    # Ray-cast: camera frame x right, y down, z forward; pixels sampled at their centres.
+    u = (np.arange(w, dtype=np.float64) + 0.5 - w / 2.0) / f
+    v = (np.arange(h, dtype=np.float64) + 0.5 - h / 2.0) / f
+    b = math.radians(scene.bearing_deg)
+    bx, bz = scene.distance_cm * math.sin(b), scene.distance_cm * math.cos(b)
+    r = BEACON_RADIUS_CM
+    # Intersection of the ray (t·u, t·1) with the circle of radius r around (bx, bz) in x–z.
+    qa = u * u + 1.0
+    qb = -2.0 * (u * bx + bz)
+    qc = bx * bx + bz * bz - r * r
+    disc = qb * qb - 4.0 * qa * qc
+    hit = disc >= 0
+    t = np.where(hit, (-qb - np.sqrt(np.where(hit, disc, 0.0))) / (2.0 * qa), np.inf)  # per column
+    # Height of the hit point above the floor for each row: camera height − t·v.
+    y_world = camera.height_cm - np.outer(v, t)
+    beacon = (y_world >= 0.0) & (y_world <= BEACON_HEIGHT_CM) & hit[None, :]
+    mirror = (y_world < 0.0) & (y_world >= -BEACON_HEIGHT_CM) & hit[None, :]
+    # Lambert-ish shading across the cylinder keeps its rim a little darker, as a diffuser does.
+    shade = np.ones(w)
+    if hit.any():
+        xs = u[hit] * t[hit] - bx
+        shade[hit] = 0.97 + 0.03 * np.sqrt(np.clip(1.0 - (xs / r) ** 2, 0.0, 1.0))
+    img[mirror] = (scene.beacon_level * scene.reflectivity * shade[None, :].repeat(h, 0))[mirror]
+    img[beacon] = (scene.beacon_level * shade[None, :].repeat(h, 0))[beacon]
+    for light in scene.lights:
+        cv2.ellipse(img, (int(round(light.center[0])), int(round(light.center[1]))),
+                    (int(round(light.axes[0])), int(round(light.axes[1]))), 0, 0, 360,
+                    float(light.level), thickness=-1, lineType=cv2.LINE_AA)
+    img = cv2.GaussianBlur(img, (0, 0), 0.7)  # lens softness
+    if scene.noise_sd > 0:
+        img = img + rng.normal(0.0, scene.noise_sd, img.shape).astype(np.float32)
+    return cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
