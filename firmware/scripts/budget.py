@@ -1,0 +1,36 @@
+# PlatformIO post-script: prints the Uno image's flash and static RAM use against the project's
+# budgets (custom_flash_budget / custom_ram_budget in platformio.ini) after every link, and fails
+# the build past either. tests/firmware checks the same figures on the built ELF.
+Import("env")  # noqa: F821  (SCons injects it)
+
+import re
+import subprocess
+import sys
+
+
+def _sizes(elf):
+    out = subprocess.run(["avr-size", "-A", "-d", elf], check=True, capture_output=True,
+                         text=True).stdout
+    sec = {m.group(1): int(m.group(2))
+           for m in re.finditer(r"^(\.\w+)\s+(\d+)", out, re.M)}
+    flash = sec.get(".text", 0) + sec.get(".data", 0)
+    ram = sec.get(".data", 0) + sec.get(".bss", 0) + sec.get(".noinit", 0)
+    return flash, ram
+
+
+def check_budget(source, target, env):  # noqa: ARG001
+    elf = str(target[0])
+    flash, ram = _sizes(elf)
+    flash_max = int(env.GetProjectOption("custom_flash_budget"))
+    ram_max = int(env.GetProjectOption("custom_ram_budget"))
+    print(f"Budget: flash {flash} of {flash_max} B ({100.0 * flash / flash_max:.1f}%), "
+          f"static RAM {ram} of {ram_max} B ({100.0 * ram / ram_max:.1f}%)")
+    over = [f"{name} {used} B > {limit} B" for name, used, limit in
+            (("flash", flash, flash_max), ("static RAM", ram, ram_max)) if used > limit]
+    if over:
+        sys.stderr.write("Error: over budget: " + ", ".join(over) + "\n")
+        env.Exit(1)
+
+
+env.AddPostAction("$BUILD_DIR/${PROGNAME}.elf",  # noqa: F821
+                  env.VerboseAction(check_budget, "Checking the budgets"))  # noqa: F821
