@@ -17,8 +17,8 @@ import numpy as np
 from numba import njit
 
 from . import rng
-from .decisions import (GO_PHEROMONE, GO_SITE_FIDELITY, PHEROMONE_FLOOR, clip_turn,
-                        informed_sigma, lays_pheromone, nest_decision, pheromone_strength,
+from .decisions import (GO_PHEROMONE, GO_SITE_FIDELITY, clip_turn, informed_sigma,
+                        lays_pheromone, nest_decision, pheromone_lifetime, pheromone_strength,
                         turning_ticks, weighted_choice)
 from .worlds import place_resources
 
@@ -69,7 +69,9 @@ TWO_PI = 2.0 * math.pi
 
 @njit(cache=True, inline="always")
 def _octant(h):
-    return int(math.floor(h / QUARTER_PI + 0.5)) % 8
+    """The neighbour nearest heading h ∈ [0, 2π)."""
+    o = int(h / QUARTER_PI + 0.5)
+    return 0 if o >= 8 else o
 
 
 @njit(cache=True, inline="always")
@@ -158,6 +160,9 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     draw_without_find = flags[FLAG_FIDELITY_DRAW_WITHOUT_FIND] != 0
     p_detect = err[8]
     p_neighbour = err[9]
+    log_q_switch = math.log1p(-p_s) if 0.0 < p_s < 1.0 else 0.0
+    # a waypoint is gone once older than its lifetime (strength below PHEROMONE_FLOOR)
+    pheromone_life = pheromone_lifetime(lam_pd)
     for i in range(N_STATS):
         stats[i] = 0
 
@@ -184,6 +189,8 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     n_ph = 0
     n_trace = 0
     delivered = 0
+    spare_normal = 0.0  # Box–Muller gives normals in pairs: keep the second for the next turn
+    have_spare = False
 
     for t in range(ticks):
         for r in range(n_robots):
@@ -224,7 +231,7 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                                 n_trace = _trace(trace, n_trace, t, -1, find_x[r], find_y[r], TR_PHEROMONE)
                         live = 0
                         if pheromones_on:
-                            while head < n_ph and pheromone_strength(lam_pd, t - ph_t[head]) < PHEROMONE_FLOOR:
+                            while head < n_ph and t - ph_t[head] > pheromone_life:
                                 head += 1
                             live = n_ph - head
                         u_fidelity = rng.uniform(state)
@@ -248,7 +255,7 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                         ax = _clip(int(round(tx + rng.normal(state, _sigma(err[4], err[5], d)))), width - 1)
                         ay = _clip(int(round(ty + rng.normal(state, _sigma(err[6], err[7], d)))), height - 1)
                         n = _chebyshev(nest_x, nest_y, ax, ay)
-                        heading[r] = math.atan2(ay - nest_y, ax - nest_x) if n > 0 else rng.uniform(state) * TWO_PI
+                        heading[r] = (math.atan2(ay - nest_y, ax - nest_x) % TWO_PI) if n > 0 else rng.uniform(state) * TWO_PI
                         x[r] = ax
                         y[r] = ay
                         informed[r] = True
@@ -260,18 +267,17 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                         if ev == EV_FIRST_TRIP:
                             perimeter = 2 * (width - 1) + 2 * (height - 1)
                             ex, ey = _perimeter_point(rng.uniform(state), width, height)
+                            heading[r] = math.atan2(ey - nest_y, ex - nest_x) % TWO_PI
                         else:
-                            ex, ey = _edge_point(nest_x, nest_y, rng.uniform(state) * TWO_PI, width, height)
+                            heading[r] = rng.uniform(state) * TWO_PI
+                            ex, ey = _edge_point(nest_x, nest_y, heading[r], width, height)
                         n = _chebyshev(nest_x, nest_y, ex, ey)
-                        k = rng.failures_before_success(state, p_s)
+                        k = rng.failures_before_success(state, p_s, log_q_switch)
                         if k < 0 or k > n:
                             k = n
                         if n > 0:
                             x[r] = nest_x + int(round(k * (ex - nest_x) / n))
                             y[r] = nest_y + int(round(k * (ey - nest_y) / n))
-                            heading[r] = math.atan2(ey - nest_y, ex - nest_x)
-                        else:
-                            heading[r] = rng.uniform(state) * TWO_PI
                         informed[r] = False
                         next_t[r] = t + k
                     event[r] = EV_BEGIN_SEARCH
@@ -313,7 +319,8 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                 # One step of the correlated random walk (after a begin or a fruitless arrival).
                 if rng.uniform(state) < p_r:
                     stats[ST_GIVE_UPS] += 1
-                    n = _chebyshev(x[r], y[r], nest_x, nest_y)
+                    # at least a tick, so a robot giving up at the nest cannot loop within a tick
+                    n = max(1, _chebyshev(x[r], y[r], nest_x, nest_y))
                     x[r] = nest_x
                     y[r] = nest_y
                     event[r] = EV_AT_NEST
@@ -323,8 +330,18 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                     sigma = informed_sigma(omega, lam_id, float(steps[r]))
                 else:
                     sigma = omega
-                dtheta = clip_turn(rng.normal(state, sigma))
-                h = (heading[r] + dtheta) % TWO_PI
+                if have_spare:
+                    z = spare_normal
+                    have_spare = False
+                else:
+                    z, spare_normal = rng.normal_pair(state)
+                    have_spare = True
+                dtheta = clip_turn(sigma * z)
+                h = heading[r] + dtheta  # |dθ| ≤ π, so one wrap keeps h in [0, 2π)
+                if h >= TWO_PI:
+                    h -= TWO_PI
+                elif h < 0.0:
+                    h += TWO_PI
                 o = _octant(h)
                 nx = x[r] + DX[o]
                 ny = y[r] + DY[o]

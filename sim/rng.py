@@ -43,7 +43,8 @@ def next_u64(s):
 @njit(cache=True)
 def uniform(s):
     """A double in [0, 1)."""
-    return float(next_u64(s) >> np.uint64(11)) * _U53
+    # through int64: the 53-bit value fits, and signed int → double is one instruction
+    return float(np.int64(next_u64(s) >> np.uint64(11))) * _U53
 
 
 @njit(cache=True)
@@ -63,12 +64,26 @@ def normal(s, sigma):
 
 
 @njit(cache=True)
-def failures_before_success(s, p):
-    """Geometric draw: Bernoulli(p) failures before the first success; −1 for p = 0 (never)."""
+def normal_pair(s):
+    """Two independent N(0, 1) draws by Box–Muller (both of its outputs)."""
+    u1 = 1.0 - uniform(s)
+    u2 = uniform(s)
+    r = math.sqrt(-2.0 * math.log(u1))
+    a = 2.0 * math.pi * u2
+    return r * math.cos(a), r * math.sin(a)
+
+
+@njit(cache=True)
+def failures_before_success(s, p, log_q):
+    """Geometric draw: Bernoulli(p) failures before the first success; −1 for p = 0 (never).
+
+    One draw stands for a run of per-tick trials (same distribution); log_q = log(1 − p),
+    computed once by the caller.
+    """
     if p >= 1.0:
         return 0
     if p <= 0.0:
         return -1
     u = 1.0 - uniform(s)
-    k = math.floor(math.log(u) / math.log1p(-p))
+    k = math.floor(math.log(u) / log_q)
     return int(min(k, 1e15))

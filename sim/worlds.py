@@ -164,12 +164,14 @@ _OFFSETS_CACHE: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
 def pile_offsets(max_size: int) -> tuple[np.ndarray, np.ndarray]:
     """Cell offsets sorted by distance from a pile's centre (ties by angle): the first n make
-    the compact, round pile of n resources."""
+    the compact, round pile of n resources. The centre is a cell corner, so 4 make a 2×2
+    square and 16 a 4×4 one rather than a lopsided cross."""
     if max_size not in _OFFSETS_CACHE:
         r = int(math.ceil(pile_radius(max_size))) + 2
         ys, xs = np.mgrid[-r:r + 1, -r:r + 1]
         xs, ys = xs.ravel(), ys.ravel()
-        order = np.lexsort((np.arctan2(ys, xs), xs * xs + ys * ys))[:max_size]
+        fx, fy = xs - 0.5, ys - 0.5
+        order = np.lexsort((np.arctan2(fy, fx), np.round(fx * fx + fy * fy, 9)))[:max_size]
         _OFFSETS_CACHE[max_size] = (xs[order].astype(np.int64), ys[order].astype(np.int64))
     return _OFFSETS_CACHE[max_size]
 

@@ -1,0 +1,141 @@
+"""Pictures: a run's fitness curve, and one simulated hour drawn (PNG, optionally a GIF)."""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from . import kernel, rng  # noqa: E402
+from .decisions import PHEROMONE_FLOOR, pheromone_strength  # noqa: E402
+from .engine import KEY_BEHAVIOUR, KEY_LAYOUT, WorldConfig, seeds  # noqa: E402
+from .errors import UserError  # noqa: E402
+from .storage import write_bytes_atomic  # noqa: E402
+from .worlds import make_layout  # noqa: E402
+
+
+def read_generations(run: Path) -> np.ndarray:
+    """(G, 3): generation, best, mean from a run folder's generations.csv."""
+    path = Path(run) / "generations.csv"
+    try:
+        rows = list(csv.DictReader(path.read_text().splitlines()))
+    except FileNotFoundError:
+        raise UserError(f"{run}: no generations.csv (is it a run folder of `harvester evolve`?)") from None
+    try:
+        data = np.array([[float(r["generation"]), float(r["best"]), float(r["mean"])] for r in rows])
+    except (KeyError, ValueError, TypeError) as exc:
+        raise UserError(f"{path}: damaged ({exc})") from None
+    if data.size == 0:
+        raise UserError(f"{path}: no generation recorded yet")
+    return data
+
+
+def save_figure(fig, path: Path) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    write_bytes_atomic(Path(path), buf.getvalue())
+
+
+def plot_fitness(run: Path, out: Path) -> None:
+    data = read_generations(run)
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    ax.plot(data[:, 0], data[:, 1], label="best", color="tab:red")
+    ax.plot(data[:, 0], data[:, 2], label="mean", color="tab:blue")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("fitness (resources collected)")
+    ax.set_title(f"{Path(run).name}: fitness per generation")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    save_figure(fig, out)
+
+
+def simulate_traced(vector, world: WorldConfig, seed: int):
+    """One hour with its trace: (initial grid, final grid, trace rows, stats)."""
+    d = world.distribution
+    grid0 = make_layout(d, seeds(seed, KEY_LAYOUT, 0))
+    grid = grid0.copy()
+    stats = np.zeros(kernel.N_STATS, dtype=np.int64)
+    capacity = world.robots * world.ticks * 2 + 16
+    trace = np.zeros((capacity, kernel.TRACE_COLUMNS), dtype=np.int64)
+    nx, ny = d.nest
+    _, rows = kernel.simulate(np.asarray(vector, dtype=np.float64), grid, nx, ny, world.robots,
+                              world.ticks, world.error.as_array(), world.switches.as_array(),
+                              rng.seed_words(seeds(seed, KEY_BEHAVIOUR, 0)), stats, trace)
+    return grid0, grid, trace[:rows], stats
+
+
+def _draw(ax, world, grid0, trace, t_end, vector):
+    d = world.distribution
+    ax.set_facecolor("#f4efe6")
+    ax.set_xlim(-0.5, d.width - 0.5)
+    ax.set_ylim(-0.5, d.height - 0.5)
+    ax.set_aspect("equal")
+    # resources picked up by t_end
+    finds = trace[(trace[:, 4] == kernel.TR_FIND) & (trace[:, 0] <= (t_end if t_end is not None else 1 << 62))]
+    taken = np.zeros_like(grid0, dtype=bool)
+    taken[finds[:, 2], finds[:, 3]] = True
+    remaining = np.argwhere((grid0 != 0) & ~taken)
+    # the grid as an image: green = resource left, grey = collected (grid is indexed [x, y])
+    image = np.zeros((d.height, d.width, 4))
+    image[(grid0 != 0).T & ~taken.T] = matplotlib.colors.to_rgba("#2e7d32")
+    image[taken.T] = matplotlib.colors.to_rgba("#9e9e9e")
+    ax.imshow(image, origin="lower", interpolation="nearest", zorder=1)
+    ax.plot([], [], "s", color="#2e7d32", label="resource left")
+    ax.plot([], [], "s", color="#9e9e9e", label="collected")
+    cmap = plt.get_cmap("tab10")
+    limit = t_end if t_end is not None else 1 << 62
+    for r in range(world.robots):
+        rows = trace[(trace[:, 1] == r) & (trace[:, 0] <= limit)]
+        if rows.size:
+            ax.plot(rows[:, 2], rows[:, 3], lw=0.4, alpha=0.6, color=cmap(r % 10))
+            ax.plot(rows[-1, 2], rows[-1, 3], "o", ms=3, color=cmap(r % 10))
+    ph = trace[(trace[:, 4] == kernel.TR_PHEROMONE) & (trace[:, 0] <= limit)]
+    if ph.size:
+        now = t_end if t_end is not None else world.ticks
+        strength = np.array([pheromone_strength(float(vector[6]), float(now - t)) for t in ph[:, 0]])
+        alive = strength >= PHEROMONE_FLOOR
+        if alive.any():
+            colours = np.tile(matplotlib.colors.to_rgba("#7b1fa2"), (int(alive.sum()), 1))
+            colours[:, 3] = np.clip(strength[alive], 0.15, 1.0)  # fainter as it decays
+            ax.scatter(ph[alive, 2], ph[alive, 3], s=40 * strength[alive] + 4, facecolors="none",
+                       edgecolors=colours, label="pheromone waypoint")
+    nx, ny = d.nest
+    ax.plot(nx, ny, marker="*", ms=14, color="#f9a825", markeredgecolor="black", label="nest", zorder=5)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def render_hour(vector, world: WorldConfig, seed: int, png: Path, gif: Path | None = None,
+                frames: int = 60) -> int:
+    grid0, grid, trace, stats = simulate_traced(vector, world, seed)
+    fig, ax = plt.subplots(figsize=(7, 7))
+    _draw(ax, world, grid0, trace, None, vector)
+    ax.set_title(f"{world.distribution.name}, {world.robots} robots, error {world.error.name}: "
+                 f"{stats[kernel.ST_COLLECTED]} of {int(grid0.sum())} collected in "
+                 f"{world.ticks / 7200:.2g} h")
+    ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
+    save_figure(fig, png)
+    if gif is not None:
+        from matplotlib.animation import FuncAnimation, PillowWriter
+
+        fig, ax = plt.subplots(figsize=(5, 5))
+        times = np.linspace(0, world.ticks, frames).astype(int)
+
+        def frame(i):
+            ax.clear()
+            _draw(ax, world, grid0, trace, times[i], vector)
+            ax.set_title(f"t = {times[i] / 2 / 60:.1f} min")
+
+        anim = FuncAnimation(fig, frame, frames=frames)
+        tmp = Path(gif).with_name(f".{Path(gif).name}.tmp.gif")
+        anim.save(tmp, writer=PillowWriter(fps=10))
+        plt.close(fig)
+        tmp.replace(gif)
+    return int(stats[kernel.ST_COLLECTED])
