@@ -70,6 +70,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = with_db(nsub.add_parser("export", help="write a run's full log as CSV and JSON lines"))
     p.add_argument("run", help="the run's name")
     p.add_argument("-o", "--output", type=Path, help="output directory (default runs/nest-export/RUN)")
+    p.add_argument("--png", action="store_true",
+                   help="also draw the run with the simulator's picture of an hour (run.png)")
     p.set_defaults(func=cmd_export)
 
     p = nsub.add_parser("openapi", help="write the API's OpenAPI schema (JSON)")
@@ -194,6 +196,10 @@ def cmd_export(args) -> int:
     from .export import export_run
     out = args.output or Path("runs/nest-export") / args.run
     written = export_run(open_db(args.db, create=False), args.run, out)
+    if args.png:
+        from .export import render_export
+        render_export(out, out / "run.png")
+        written.append(out / "run.png")
     for path in written:
         print(f"wrote {path}")
     return 0

@@ -1,0 +1,182 @@
+"""A run's full log as files for analysis: CSV per table, one time-ordered JSON lines file, and
+the simulator's trace format (so sim.pictures can draw a real run like a simulated hour).
+
+Coordinates are metres from the nest; the cell columns and trace.csv use the simulator's grid
+(8 cm cells, nest at the grid's centre cell), as spec §1 defines it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from sim.errors import UserError
+
+from . import store
+
+CELL_M = 0.08  # spec §1: one cell is 8 cm × 8 cm
+TRACE_HEADER = ["tick", "robot", "x", "y", "kind"]  # sim.kernel's trace columns
+
+
+@contextlib.contextmanager
+def atomic_text(path: Path):
+    """A text file written beside path and renamed over it when complete (streams, unlike
+    sim.storage's helpers, since a run's log can be large)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="") as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+class Grid:
+    """The simulator's grid over a run's arena."""
+
+    def __init__(self, arena: dict):
+        self.width = max(3, math.ceil(arena["width_m"] / CELL_M))
+        self.height = max(3, math.ceil(arena["height_m"] / CELL_M))
+        self.nest = (self.width // 2, self.height // 2)
+
+    def cell(self, x: float, y: float) -> tuple[int, int]:
+        cx = min(max(int(round(x / CELL_M)) + self.nest[0], 0), self.width - 1)
+        cy = min(max(int(round(y / CELL_M)) + self.nest[1], 0), self.height - 1)
+        return cx, cy
+
+
+def export_run(conn, run_name: str, out: Path) -> list[Path]:
+    from sim import kernel
+
+    try:
+        run = store.get_run(conn, run_name)
+    except store.NestError as exc:
+        raise UserError(exc.detail) from None
+    out = Path(out)
+    grid = Grid(run.arena)
+    conn.execute("BEGIN")  # one consistent snapshot, even while the server is writing
+    try:
+        robots = [r[0] for r in conn.execute(
+            "SELECT robot FROM poses WHERE run_id = ? UNION SELECT robot FROM events WHERE run_id = ?"
+            " UNION SELECT robot FROM claims WHERE run_id = ? UNION SELECT robot FROM pheromones"
+            " WHERE run_id = ? ORDER BY 1", (run.id,) * 4)]
+        index = {name: i for i, name in enumerate(robots)}
+        written = []
+        tables = {
+            "poses": ("SELECT tick, robot, seq, t, x, y, heading_deg, state FROM poses WHERE run_id = ?"
+                      " ORDER BY id", ["tick", "robot", "seq", "t", "x_m", "y_m", "heading_deg", "state"]),
+            "events": ("SELECT tick, robot, seq, t, kind, data FROM events WHERE run_id = ? ORDER BY id",
+                       ["tick", "robot", "seq", "t", "kind", "data"]),
+            "claims": ("SELECT tick, robot, tag, x, y, request_id FROM claims WHERE run_id = ? ORDER BY id",
+                       ["tick", "robot", "tag", "x_m", "y_m", "request_id"]),
+            "pheromones": ("SELECT laid_tick, robot, id, x, y, count FROM pheromones WHERE run_id = ?"
+                           " ORDER BY id", ["tick", "robot", "id", "x_m", "y_m", "count"]),
+            "pheromone_choices": ("SELECT tick, robot, pheromone_id, u FROM pheromone_choices"
+                                  " WHERE run_id = ? ORDER BY id", ["tick", "robot", "pheromone_id", "u"]),
+        }
+        spatial = {"poses", "claims", "pheromones"}
+        for name, (sql, header) in tables.items():
+            path = out / f"{name}.csv"
+            with atomic_text(path) as f:
+                w = csv.writer(f)
+                w.writerow(header + (["x_cell", "y_cell"] if name in spatial else []))
+                for row in conn.execute(sql, (run.id,)):
+                    row = list(row)
+                    if name in spatial:
+                        row += grid.cell(row[header.index("x_m")], row[header.index("y_m")])
+                    w.writerow(row)
+            written.append(path)
+
+        # Every record, ordered by the run clock (ties: the order they were stored in).
+        path = out / "log.jsonl"
+        with atomic_text(path) as f:
+            rows = conn.execute(
+                "SELECT tick, 0 AS k, id, 'pose' AS type, robot, json_object('seq', seq, 't', t,"
+                " 'x', x, 'y', y, 'heading_deg', heading_deg, 'state', state) FROM poses WHERE run_id = ?1"
+                " UNION ALL SELECT tick, 1, id, 'event', robot, json_object('seq', seq, 't', t,"
+                " 'kind', kind, 'data', json(data)) FROM events WHERE run_id = ?1"
+                " UNION ALL SELECT tick, 2, id, 'claim', robot, json_object('tag', tag, 'x', x, 'y', y,"
+                " 'request_id', request_id) FROM claims WHERE run_id = ?1"
+                " UNION ALL SELECT laid_tick, 3, id, 'pheromone', robot, json_object('id', id, 'x', x,"
+                " 'y', y, 'count', count) FROM pheromones WHERE run_id = ?1"
+                " UNION ALL SELECT tick, 4, id, 'pheromone_choice', robot, json_object('pheromone_id',"
+                " pheromone_id, 'u', u) FROM pheromone_choices WHERE run_id = ?1"
+                " ORDER BY 1, 2, 3", (run.id,))
+            for tick, _, _, kind, robot, fields in rows:
+                f.write(json.dumps({"type": kind, "tick": tick, "robot": robot, **json.loads(fields)})
+                        + "\n")
+        written.append(path)
+
+        # The simulator's trace: steps for poses, finds for read tags, waypoints for pheromones.
+        path = out / "trace.csv"
+        with atomic_text(path) as f:
+            w = csv.writer(f)
+            w.writerow(TRACE_HEADER)
+            rows = conn.execute(
+                "SELECT tick, robot, x, y, ?2 FROM poses WHERE run_id = ?1"
+                " UNION ALL SELECT tick, robot, x, y, ?3 FROM claims WHERE run_id = ?1"
+                " UNION ALL SELECT laid_tick, NULL, x, y, ?4 FROM pheromones WHERE run_id = ?1"
+                " ORDER BY 1", (run.id, kernel.TR_STEP, kernel.TR_FIND, kernel.TR_PHEROMONE))
+            for tick, robot, x, y, kind in rows:
+                w.writerow([int(math.floor(tick)), index[robot] if robot is not None else -1,
+                            *grid.cell(x, y), kind])
+        written.append(path)
+
+        meta = {"run": run.to_json(time.time()), "robots": robots,
+                "grid": {"width": grid.width, "height": grid.height, "nest": list(grid.nest),
+                         "cell_m": CELL_M},
+                "counts": {name: conn.execute(f"SELECT COUNT(*) FROM {name} WHERE run_id = ?",
+                                              (run.id,)).fetchone()[0] for name in tables},
+                "files": [p.name for p in written]}
+    finally:
+        conn.execute("COMMIT")
+    path = out / "run.json"
+    with atomic_text(path) as f:
+        f.write(json.dumps(meta, indent=2, ensure_ascii=False) + "\n")
+    written.append(path)
+    return written
+
+
+def render_export(folder: Path, png: Path) -> None:
+    """Draws an exported run with the simulator's own picture of an hour (sim.pictures)."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from sim import pictures
+
+    folder = Path(folder)
+    try:
+        meta = json.loads((folder / "run.json").read_text())
+        trace = np.loadtxt(folder / "trace.csv", delimiter=",", skiprows=1, dtype=np.int64, ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise UserError(f"{folder}: not a nest export ({exc})") from None
+    g = meta["grid"]
+    dist = SimpleNamespace(name=meta["run"]["distribution"], width=g["width"], height=g["height"],
+                           nest=tuple(g["nest"]))
+    ticks = int(math.ceil(meta["run"]["tick"]))
+    world = SimpleNamespace(distribution=dist, robots=len(meta["robots"]), ticks=ticks)
+    # The tags the robots read are the resources we know of (the others were never seen).
+    grid0 = np.zeros((g["width"], g["height"]), dtype=np.int8)
+    finds = trace[trace[:, 4] == pictures.kernel.TR_FIND] if trace.size else trace
+    if finds.size:
+        grid0[finds[:, 2], finds[:, 3]] = 1
+    vector = np.zeros(7)
+    vector[6] = meta["run"]["rate_pheromone_decay"]  # the picture fades waypoints with λ_pd
+    fig, ax = pictures.plt.subplots(figsize=(7, 7))
+    pictures._draw(ax, world, grid0, trace.reshape(-1, 5), None, vector)
+    ax.set_title(f"nest run {meta['run']['name']}: {len(meta['robots'])} robots, "
+                 f"{int(finds.shape[0]) if finds.size else 0} tags read in {ticks / 7200 * 60:.1f} min")
+    ax.legend(loc="upper right", fontsize=7, framealpha=0.8, markerscale=2)
+    pictures.save_figure(fig, png)
