@@ -10,6 +10,7 @@ from sim.errors import UserError
 
 def register(sub: argparse._SubParsersAction) -> None:
     _register_tags(sub)
+    _register_beacon(sub)
 
 
 # ----------------------------------------------------------------------------- tags
@@ -69,4 +70,138 @@ def cmd_tags_print(args) -> int:
     ids = parse_ids(args.ids)
     files = write_sheet(args.output, ids, args.family, args.size_mm)
     print(f"wrote {len(ids)} {args.family} tags ({args.size_mm:g} mm) to {', '.join(map(str, files))}")
+    return 0
+
+
+# ----------------------------------------------------------------------------- beacon
+
+def _register_beacon(sub) -> None:
+    from .beacon import DEFAULT_HFOV_DEG, DEFAULT_MASK_BELOW, DEFAULT_THRESHOLD
+
+    p = sub.add_parser("beacon", help="nest beacon: fit the distance model, find the beacon in images")
+    bsub = p.add_subparsers(dest="beacon_command", metavar="ACTION", required=True)
+
+    def detector_options(q, with_calibration: bool) -> None:
+        if with_calibration:
+            q.add_argument("--calibration", type=Path,
+                           help="beacon.json from `harvester beacon calibrate` (default: the virtual camera's fit)")
+        q.add_argument("--threshold", type=int, default=None,
+                       help=f"grey level counted as lit (default {DEFAULT_THRESHOLD}, or the calibration's)")
+        q.add_argument("--hfov", type=float, default=None,
+                       help=f"camera's horizontal field of view, degrees (default {DEFAULT_HFOV_DEG:g})")
+        q.add_argument("--mask-below", type=float, default=None,
+                       help=f"ignore rows below this fraction of the height: the horizon, where floor "
+                            f"reflections start (default {DEFAULT_MASK_BELOW:g}; 1 = no mask)")
+
+    c = bsub.add_parser("calibrate", help="fit distance = a·area^b + c from images at measured distances")
+    c.add_argument("measurements", type=Path,
+                   help="CSV with columns image,distance_cm (image paths relative to the CSV)")
+    c.add_argument("-o", "--output", type=Path, required=True, help="where to write beacon.json")
+    detector_options(c, with_calibration=False)
+    c.set_defaults(func=cmd_beacon_calibrate)
+
+    f = bsub.add_parser("find", help="print the beacon's bearing, size and distance in each image")
+    f.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
+    detector_options(f, with_calibration=True)
+    f.set_defaults(func=cmd_beacon_find)
+
+    r = bsub.add_parser("render", help="write rendered beacon scenes and their measurements.csv "
+                                       "(to try calibrate without a robot)")
+    r.add_argument("-o", "--output", type=Path, required=True, help="folder for the images and the CSV")
+    r.add_argument("--distances", default="100,150,200,300,400,500",
+                   help="distances to the beacon's axis in cm (default 100,150,200,300,400,500)")
+    r.add_argument("--bearing", type=float, default=0.0, help="bearing of the beacon, degrees (default 0)")
+    r.add_argument("--seed", type=int, default=0)
+    r.set_defaults(func=cmd_beacon_render)
+
+
+def _detector(args, calibration=None):
+    from .beacon import BeaconDetector
+
+    mask = "calibration" if args.mask_below is None else (None if args.mask_below >= 1.0 else args.mask_below)
+    return BeaconDetector(calibration, threshold=args.threshold, hfov_deg=args.hfov, mask_below=mask)
+
+
+def _read_measurements(path: Path) -> list[tuple[Path, float]]:
+    import csv
+
+    if not path.is_file():
+        raise UserError(f"{path}: no such file")
+    rows = []
+    with path.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        if not reader.fieldnames or not {"image", "distance_cm"} <= set(reader.fieldnames):
+            raise UserError(f"{path}: needs a header line with the columns image,distance_cm")
+        for n, row in enumerate(reader, start=2):
+            try:
+                distance = float(row["distance_cm"])
+            except (TypeError, ValueError):
+                raise UserError(f"{path}:{n}: distance_cm {row['distance_cm']!r} is not a number") from None
+            if not row["image"]:
+                raise UserError(f"{path}:{n}: no image named")
+            rows.append((path.parent / row["image"], distance))
+    return rows
+
+
+def cmd_beacon_calibrate(args) -> int:
+    from .beacon import calibrate_from_images
+
+    rows = _read_measurements(args.measurements)
+    images = [read_image(p) for p, _ in rows]
+    distances = [d for _, d in rows]
+    cal, sightings = calibrate_from_images(images, distances, _detector(args))
+    print(f"distance = {cal.a:.6g} * area^{cal.b:.6g} + {cal.c:.6g} cm  (area in px at {cal.width}x{cal.height})")
+    from .beacon import on_axis_area
+
+    worst = 0.0
+    for (path, d), s in zip(rows, sightings):
+        fitted = cal.distance_cm(on_axis_area(s.area_px, s.bearing_deg), cal.width, cal.height)
+        worst = max(worst, abs(fitted - d) / d)
+        print(f"  {path.name}: area {s.area_px} px, bearing {s.bearing_deg:+.1f}°, "
+              f"measured {d:g} cm, fitted {fitted:.1f} cm")
+    cal.save(args.output)
+    print(f"wrote {args.output} (largest misfit {100 * worst:.1f} %)")
+    return 0
+
+
+def cmd_beacon_find(args) -> int:
+    from .beacon import BeaconCalibration, virtual_calibration
+
+    cal = BeaconCalibration.load(args.calibration) if args.calibration else virtual_calibration()
+    detector = _detector(args, cal)
+    images = [(p, read_image(p)) for p in args.images]
+    seen = 0
+    for path, image in images:
+        s = detector.detect(image)
+        if s is None:
+            print(f"{path}: no beacon (nothing at or above grey {detector.threshold} above the mask)")
+            continue
+        seen += 1
+        print(f"{path}: bearing {s.bearing_deg:+.2f}°, area {s.area_px} px, distance {s.distance_cm:.1f} cm")
+    return 0 if seen else 1
+
+
+def cmd_beacon_render(args) -> int:
+    import cv2
+    import numpy as np
+
+    from sim.storage import write_bytes_atomic, write_text_atomic
+
+    from .render import BeaconScene, beacon_frame
+
+    try:
+        distances = [float(x) for x in args.distances.split(",") if x.strip()]
+    except ValueError:
+        raise UserError(f"--distances {args.distances!r}: give numbers in cm, e.g. 100,200,300") from None
+    if not distances or min(distances) <= 20:
+        raise UserError("--distances: give distances above 20 cm (the beacon's radius is 8.9 cm)")
+    rng = np.random.default_rng(args.seed)
+    lines = ["image,distance_cm"]
+    for d in distances:
+        name = f"beacon_{d:g}cm.png"
+        ok, png = cv2.imencode(".png", beacon_frame(BeaconScene(d, args.bearing), rng))
+        write_bytes_atomic(args.output / name, png.tobytes())
+        lines.append(f"{name},{d:g}")
+    write_text_atomic(args.output / "measurements.csv", "\n".join(lines) + "\n")
+    print(f"wrote {len(distances)} scenes and {args.output / 'measurements.csv'}")
     return 0

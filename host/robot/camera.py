@@ -1,0 +1,133 @@
+"""Camera sources: a device, a video file, a folder of images, or frames rendered from a
+simulated world. Each gives BGR frames through read() and raises CameraError when it cannot,
+so the app can stop the motors and say what went wrong.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from sim.errors import UserError
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+
+
+class CameraError(UserError):
+    """A camera that cannot be opened or stops giving frames."""
+
+
+class DeviceCamera:
+    """A camera by its OpenCV device index (e.g. 0 for /dev/video0)."""
+
+    def __init__(self, index: int, width: int | None = 640, height: int | None = 480):
+        self.name = f"camera {index}"
+        self._cap = cv2.VideoCapture(index)
+        if not self._cap.isOpened():
+            self._cap.release()
+            raise CameraError(f"{self.name}: cannot open the device (is it plugged in and free?)")
+        if width:
+            self._cap.set(cv2.CAP_PROP_FRAME_WIDTH, width)
+        if height:
+            self._cap.set(cv2.CAP_PROP_FRAME_HEIGHT, height)
+
+    def read(self) -> np.ndarray:
+        ok, frame = self._cap.read()
+        if not ok or frame is None:
+            raise CameraError(f"{self.name}: the device stopped giving frames")
+        return frame
+
+    def close(self) -> None:
+        self._cap.release()
+
+
+class VideoFileSource:
+    """Frames of a video file, in order; loop=True starts again at the end."""
+
+    def __init__(self, path: Path, loop: bool = False):
+        self.path = Path(path)
+        self.name = str(self.path)
+        self.loop = loop
+        if not self.path.is_file():
+            raise CameraError(f"{self.path}: no such video file")
+        self._cap = cv2.VideoCapture(str(self.path))
+        if not self._cap.isOpened():
+            raise CameraError(f"{self.path}: not a video OpenCV can read")
+        self._frames = 0
+
+    def read(self) -> np.ndarray:
+        ok, frame = self._cap.read()
+        if (not ok or frame is None) and self.loop and self._frames:
+            self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+            ok, frame = self._cap.read()
+        if not ok or frame is None:
+            raise CameraError(f"{self.path}: no more frames after {self._frames}")
+        self._frames += 1
+        return frame
+
+    def close(self) -> None:
+        self._cap.release()
+
+
+class ImageFolderSource:
+    """The images of a folder in name order; loop=True starts again after the last."""
+
+    def __init__(self, folder: Path, loop: bool = False):
+        self.folder = Path(folder)
+        self.name = str(self.folder)
+        self.loop = loop
+        if not self.folder.is_dir():
+            raise CameraError(f"{self.folder}: no such folder")
+        self.files = sorted(p for p in self.folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not self.files:
+            raise CameraError(f"{self.folder}: no images ({', '.join(IMAGE_SUFFIXES)})")
+        self._next = 0
+
+    def read(self) -> np.ndarray:
+        if self._next >= len(self.files):
+            if not self.loop:
+                raise CameraError(f"{self.folder}: no more images after {len(self.files)}")
+            self._next = 0
+        path = self.files[self._next]
+        self._next += 1
+        frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if frame is None:
+            raise CameraError(f"{path}: not an image OpenCV can read")
+        return frame
+
+    def close(self) -> None:
+        pass
+
+
+class SyntheticSource:
+    """Frames rendered on demand from a simulated world (the virtual robot's cameras)."""
+
+    def __init__(self, render: Callable[[], np.ndarray], name: str = "synthetic"):
+        self.name = name
+        self._render = render
+
+    def read(self) -> np.ndarray:
+        return self._render()
+
+    def close(self) -> None:
+        pass
+
+
+def open_source(spec: str, loop: bool = False):
+    """'0' or 'device:0' → a device; a folder → its images; a file → a video."""
+    text = str(spec)
+    if text.startswith("device:"):
+        text = text[len("device:"):]
+        if not text.isdigit():
+            raise CameraError(f"camera {spec!r}: a device is device:N with N a number")
+    if text.isdigit():
+        return DeviceCamera(int(text))
+    path = Path(text)
+    if path.is_dir():
+        return ImageFolderSource(path, loop)
+    if path.is_file():
+        return VideoFileSource(path, loop)
+    raise CameraError(f"camera {spec!r}: not a device number, a folder of images or a video file")
