@@ -182,7 +182,7 @@ def waypoint_json(row, run: Run, tick: float, strength: float | None = None) -> 
     if strength is None:
         strength = pheromone_strength(run.rate_pheromone_decay, tick - row["laid_tick"])
     return {"id": row["id"], "robot": row["robot"], "x": row["x"], "y": row["y"],
-            "count": row["count"], "laid_tick": row["laid_tick"], "strength": round(strength, 6)}
+            "count": row["count"], "laid_tick": row["laid_tick"], "strength": float(f"{strength:.6g}")}
 
 
 def lay_pheromone(conn, now: float, run_name: str, robot: str, x: float, y: float, count: int,
