@@ -4,10 +4,10 @@
 #define HARVESTER_ERROR_CODES_H
 
 #define ERR_BAD_CHECKSUM 1 /* the frame's checksum does not match its bytes */
-#define ERR_BAD_FRAME 2 /* a framed line without a well-formed *HH checksum, with a byte outside printable ASCII, or with no command */
+#define ERR_BAD_FRAME 2 /* a framed line without a well-formed *HH checksum at its end, or with a byte outside printable ASCII */
 #define ERR_LINE_TOO_LONG 3 /* the framed line is longer than 48 bytes */
 #define ERR_BAD_SEQ 4 /* the sequence number is missing or not an integer from 0 to 65535 */
-#define ERR_UNKNOWN_COMMAND 5 /* no such command */
+#define ERR_UNKNOWN_COMMAND 5 /* no such command, or none after the sequence number */
 #define ERR_BAD_ARGUMENT 6 /* wrong number of arguments or an argument that is not a number */
 #define ERR_OUT_OF_RANGE 7 /* an argument is outside the command's range */
 #define ERR_BUSY 8 /* a motion is running: wait for its event, or send STOP first */

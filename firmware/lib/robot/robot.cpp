@@ -1,0 +1,360 @@
+#include "robot.h"
+
+#include <string.h>
+
+#include "board.h"
+#include "cpfa_params.h"
+#include "error_codes.h"
+#include "progmem.h"
+
+static const char DISTRIBUTION[] PROGMEM = CPFA_EVOLVED_DISTRIBUTION;
+static const char ERROR_MODEL[] PROGMEM = CPFA_EVOLVED_ERROR;
+static const char INFORMATION[] PROGMEM = CPFA_EVOLVED_INFORMATION;
+
+static const char *error_nameP(uint8_t code) {
+  switch (code) {
+#define ERROR_CASE(c, NAME) \
+  case c: return PSTR(#NAME);
+    HARVESTER_ERROR_CODES(ERROR_CASE)
+#undef ERROR_CASE
+    default: return PSTR("UNKNOWN");
+  }
+}
+
+static const char *cal_nameP(CalStatus s) {
+  switch (s) {
+    case CAL_OK: return PSTR("ok");
+    case CAL_BAD: return PSTR("bad");
+    default: return PSTR("none");
+  }
+}
+
+Robot::Robot(Hardware &hw, ByteSink &out)
+    : hw_(hw), out_(out), mag_(hw), motion_(*this), cal_status_(CAL_NONE),
+      heartbeat_ms_(HEARTBEAT_DEFAULT_MS), last_frame_ms_(0), last_error_(0) {
+  cal_.ox = cal_.oy = 0;
+}
+
+void Robot::begin(const char *reset_causeP) {
+  hw_.set_motors(0, 0);
+  mag_.detect();
+  uint8_t rec[CAL_RECORD_SIZE];
+  hw_.eeprom_read(CAL_EEPROM_ADDR, rec, CAL_RECORD_SIZE);
+  CalRecord cal;
+  cal_status_ = cal_decode(rec, (uint8_t)mag_.chip(), &cal);
+  if (cal_status_ == CAL_OK) {
+    cal_.ox = cal.ox;
+    cal_.oy = cal.oy;
+  }
+  last_frame_ms_ = hw_.millis();
+  out_.begin('!');
+  out_.textP(PSTR("BOOT"));
+  write_identity();
+  out_.keyP(PSTR("reset"));
+  out_.textP(reset_causeP);
+  out_.end();
+}
+
+void Robot::write_identity() {
+  out_.keyP(PSTR("fw"));
+  out_.textP(PSTR(FIRMWARE_VERSION));
+  out_.keyP(PSTR("proto"));
+  out_.u32(PROTOCOL_VERSION);
+  out_.keyP(PSTR("mag"));
+  out_.textP(mag_.nameP());
+  out_.keyP(PSTR("cal"));
+  out_.textP(cal_nameP(cal_status_));
+  out_.keyP(PSTR("hash"));
+  out_.hex8(CPFA_PARAMS_HASH_U32);
+}
+
+bool Robot::read_heading(float *deg) {
+  MagReading m;
+  if (!mag_.read(&m)) return false;
+  *deg = heading_from_xy(m.x, m.y, cal_, MAG_MIRROR != 0);
+  return true;
+}
+
+void Robot::feed(uint8_t byte) {
+  LineAssembler::Result r = lines_.feed(byte);
+  if (r == LineAssembler::LINE) handle_line(lines_.line(), lines_.length());
+  else if (r == LineAssembler::TOO_LONG) reply_error(false, 0, ERR_LINE_TOO_LONG);
+}
+
+void Robot::poll() {
+  uint32_t now = hw_.millis();
+  if (motion_.busy() && now - last_frame_ms_ > heartbeat_ms_) motion_.stop(now, END_HEARTBEAT);
+  motion_.update(now);
+  MotionEnd e;
+  if (motion_.take_end(&e)) report_end(e);
+}
+
+void Robot::handle_line(char *line, uint8_t len) {
+  Frame f;
+  bool seq_known;
+  uint8_t err = parse_frame(line, len, f, &seq_known);
+  if (err != ERR_BAD_FRAME && err != ERR_BAD_CHECKSUM) last_frame_ms_ = hw_.millis();
+  if (err) {
+    reply_error(seq_known, f.seq, err);
+    return;
+  }
+  dispatch(f);
+  /* A STOP (or the heartbeat) may have ended a motion: report it right after the reply. */
+  MotionEnd e;
+  if (motion_.take_end(&e)) report_end(e);
+}
+
+void Robot::reply_error(bool seq_known, uint16_t seq, uint8_t code) {
+  last_error_ = code;
+  out_.begin('<');
+  if (seq_known) out_.u32(seq);
+  else out_.ch('-');
+  out_.textP(PSTR(" ERR "));
+  out_.u32(code);
+  out_.space();
+  out_.textP(error_nameP(code));
+  out_.end();
+}
+
+void Robot::reply_ok(uint16_t seq) {
+  out_.begin('<');
+  out_.u32(seq);
+  out_.textP(PSTR(" OK"));
+}
+
+/* Argument checks shared by the commands: count, form, range. */
+struct Args {
+  const Frame &f;
+  uint8_t error;
+  explicit Args(const Frame &frame, uint8_t count) : f(frame), error(0) {
+    if (frame.argc != count) error = ERR_BAD_ARGUMENT;
+  }
+  float decimal(uint8_t i, float lo, float hi, bool hi_inclusive = true) {
+    float v = 0;
+    if (error) return v;
+    if (!parse_decimal(f.args[i], &v)) error = ERR_BAD_ARGUMENT;
+    else if (v < lo || v > hi || (!hi_inclusive && v >= hi)) error = ERR_OUT_OF_RANGE;
+    return v;
+  }
+  int32_t integer(uint8_t i, int32_t lo, int32_t hi) {
+    int32_t v = 0;
+    if (error) return v;
+    if (!parse_integer(f.args[i], &v)) error = ERR_BAD_ARGUMENT;
+    else if (v < lo || v > hi) error = ERR_OUT_OF_RANGE;
+    return v;
+  }
+};
+
+static bool is(const char *cmd, const char *nameP) { return strcmp_P(cmd, nameP) == 0; }
+
+void Robot::dispatch(const Frame &f) {
+  const char *c = f.cmd;
+  uint32_t now = hw_.millis();
+  bool motion = is(c, PSTR("ALIGN")) || is(c, PSTR("TURN")) || is(c, PSTR("DRIVE")) ||
+                is(c, PSTR("MOTORS")) || is(c, PSTR("CAL"));
+  bool plain = is(c, PSTR("PING")) || is(c, PSTR("INFO")) || is(c, PSTR("STATUS")) ||
+               is(c, PSTR("HEADING")) || is(c, PSTR("MAG")) || is(c, PSTR("RANGE")) ||
+               is(c, PSTR("PARAMS")) || is(c, PSTR("STOP"));
+  if (plain) {
+    Args a(f, 0);
+    if (a.error) {
+      reply_error(true, f.seq, a.error);
+      return;
+    }
+  }
+  if (is(c, PSTR("STOP"))) {
+    motion_.stop(now, END_STOP);
+    reply_ok(f.seq);
+    out_.end();
+  } else if (is(c, PSTR("PING"))) {
+    reply_ok(f.seq);
+    out_.end();
+  } else if (is(c, PSTR("INFO"))) {
+    reply_ok(f.seq);
+    write_identity();
+    out_.end();
+  } else if (is(c, PSTR("STATUS"))) {
+    reply_ok(f.seq);
+    out_.keyP(PSTR("state"));
+    out_.textP(motion_nameP(motion_.kind()));
+    out_.keyP(PSTR("uptime"));
+    out_.u32(now);
+    out_.keyP(PSTR("err"));
+    out_.u32(last_error_);
+    out_.keyP(PSTR("hb"));
+    out_.u32(heartbeat_ms_);
+    out_.keyP(PSTR("left"));
+    out_.i32(motion_.left());
+    out_.keyP(PSTR("right"));
+    out_.i32(motion_.right());
+    out_.end();
+  } else if (is(c, PSTR("HEADING"))) {
+    float h;
+    if (mag_.chip() == MAG_NONE) reply_error(true, f.seq, ERR_NO_COMPASS);
+    else if (!read_heading(&h)) reply_error(true, f.seq, ERR_SENSOR_FAILED);
+    else {
+      reply_ok(f.seq);
+      out_.space();
+      out_.fixed1(h >= 359.95f ? 0.0f : h);
+      out_.end();
+    }
+  } else if (is(c, PSTR("MAG"))) {
+    MagReading m;
+    if (mag_.chip() == MAG_NONE) reply_error(true, f.seq, ERR_NO_COMPASS);
+    else if (!mag_.read(&m)) reply_error(true, f.seq, ERR_SENSOR_FAILED);
+    else {
+      reply_ok(f.seq);
+      out_.keyP(PSTR("x"));
+      out_.i32(m.x);
+      out_.keyP(PSTR("y"));
+      out_.i32(m.y);
+      out_.keyP(PSTR("z"));
+      out_.i32(m.z);
+      out_.end();
+    }
+  } else if (is(c, PSTR("RANGE"))) {
+    uint16_t r = hw_.read_range_cm();
+    reply_ok(f.seq);
+    out_.space();
+    out_.u32(r);
+    out_.end();
+  } else if (is(c, PSTR("PARAMS"))) {
+    reply_ok(f.seq);
+    out_.keyP(PSTR("p_s"));
+    out_.sci(CPFA_PROBABILITY_SWITCH_TO_SEARCH);
+    out_.keyP(PSTR("p_r"));
+    out_.sci(CPFA_PROBABILITY_RETURN_TO_NEST);
+    out_.keyP(PSTR("omega"));
+    out_.sci(CPFA_UNINFORMED_SEARCH_VARIATION);
+    out_.keyP(PSTR("lambda_id"));
+    out_.sci(CPFA_RATE_INFORMED_SEARCH_DECAY);
+    out_.keyP(PSTR("lambda_sf"));
+    out_.sci(CPFA_RATE_SITE_FIDELITY);
+    out_.keyP(PSTR("lambda_lp"));
+    out_.sci(CPFA_RATE_LAYING_PHEROMONE);
+    out_.keyP(PSTR("lambda_pd"));
+    out_.sci(CPFA_RATE_PHEROMONE_DECAY);
+    out_.keyP(PSTR("hash"));
+    out_.hex8(CPFA_PARAMS_HASH_U32);
+    out_.keyP(PSTR("format"));
+    out_.u32(CPFA_PARAMS_FORMAT);
+    out_.keyP(PSTR("distribution"));
+    out_.quotedP(DISTRIBUTION);
+    out_.keyP(PSTR("robots"));
+    out_.u32(CPFA_EVOLVED_ROBOTS);
+    out_.keyP(PSTR("error"));
+    out_.quotedP(ERROR_MODEL);
+    out_.keyP(PSTR("information"));
+    out_.quotedP(INFORMATION);
+    out_.keyP(PSTR("fitness"));
+    out_.sci(CPFA_EVOLVED_FITNESS);
+    out_.keyP(PSTR("seed"));
+    out_.u32(CPFA_EVOLVED_SEED);
+    out_.end();
+  } else if (is(c, PSTR("HB"))) {
+    Args a(f, 1);
+    int32_t ms = a.integer(0, HEARTBEAT_MIN_MS, HEARTBEAT_MAX_MS);
+    if (a.error) {
+      reply_error(true, f.seq, a.error);
+      return;
+    }
+    heartbeat_ms_ = (uint16_t)ms;
+    reply_ok(f.seq);
+    out_.space();
+    out_.u32(heartbeat_ms_);
+    out_.end();
+  } else if (motion) {
+    uint8_t nargs = is(c, PSTR("MOTORS")) ? 3 : 1;
+    Args a(f, nargs);
+    float deg = 0, cm = 0;
+    int32_t left = 0, right = 0, ms = 0;
+    MotionKind kind;
+    if (is(c, PSTR("ALIGN"))) {
+      kind = MOTION_ALIGN;
+      deg = a.decimal(0, 0.0f, 360.0f, false);
+    } else if (is(c, PSTR("TURN"))) {
+      kind = MOTION_TURN;
+      deg = a.decimal(0, -360.0f, 360.0f);
+    } else if (is(c, PSTR("DRIVE"))) {
+      kind = MOTION_DRIVE;
+      cm = a.decimal(0, 1.0f, (float)DRIVE_MAX_CM);
+    } else if (is(c, PSTR("MOTORS"))) {
+      kind = MOTION_MOTORS;
+      left = a.integer(0, -MOTOR_PWM_MAX, MOTOR_PWM_MAX);
+      right = a.integer(1, -MOTOR_PWM_MAX, MOTOR_PWM_MAX);
+      ms = a.integer(2, 1, (int32_t)MOTORS_MAX_MS);
+    } else {
+      kind = MOTION_CAL;
+      ms = a.integer(0, (int32_t)CAL_MIN_MS, (int32_t)CAL_MAX_MS);
+    }
+    uint8_t err = a.error;
+    bool needs_compass = kind == MOTION_ALIGN || kind == MOTION_TURN || kind == MOTION_CAL;
+    if (!err && needs_compass && mag_.chip() == MAG_NONE) err = ERR_NO_COMPASS;
+    if (!err && motion_.busy()) err = ERR_BUSY;
+    if (err) {
+      reply_error(true, f.seq, err);
+      return;
+    }
+    reply_ok(f.seq);
+    out_.end();
+    switch (kind) {
+      case MOTION_ALIGN: motion_.start_align(f.seq, now, deg); break;
+      case MOTION_TURN: motion_.start_turn(f.seq, now, deg); break;
+      case MOTION_DRIVE: motion_.start_drive(f.seq, now, cm, mag_.chip() != MAG_NONE); break;
+      case MOTION_MOTORS: motion_.start_motors(f.seq, now, (int16_t)left, (int16_t)right, (uint32_t)ms); break;
+      default: motion_.start_cal(f.seq, now, (uint32_t)ms); break;
+    }
+  } else {
+    reply_error(true, f.seq, ERR_UNKNOWN_COMMAND);
+  }
+}
+
+void Robot::save_calibration(const MotionEnd &e) {
+  CalRecord rec = e.cal;
+  rec.chip = (uint8_t)mag_.chip();
+  uint8_t buf[CAL_RECORD_SIZE];
+  cal_encode(rec, buf);
+  hw_.eeprom_write(CAL_EEPROM_ADDR, buf, CAL_RECORD_SIZE);
+  cal_.ox = rec.ox;
+  cal_.oy = rec.oy;
+  cal_status_ = CAL_OK;
+}
+
+void Robot::report_end(const MotionEnd &e) {
+  bool done = e.reason == END_DONE;
+  if (done && e.kind == MOTION_CAL) save_calibration(e);
+  out_.begin('!');
+  out_.textP(done ? PSTR("DONE ") : PSTR("STOPPED "));
+  out_.u32(e.seq);
+  out_.space();
+  out_.textP(motion_nameP(e.kind));
+  if (!done) {
+    out_.keyP(PSTR("reason"));
+    out_.textP(end_reason_nameP(e.reason));
+  }
+  if (e.kind == MOTION_DRIVE) {
+    out_.keyP(PSTR("cm"));
+    out_.fixed1(e.cm);
+    if (e.reason == END_OBSTACLE) {
+      out_.keyP(PSTR("range"));
+      out_.u32(e.range_cm);
+    }
+  }
+  if (e.has_heading && e.kind != MOTION_CAL) {
+    out_.keyP(PSTR("heading"));
+    out_.fixed1(e.heading >= 359.95f ? 0.0f : e.heading);
+  }
+  if (e.kind == MOTION_CAL && done) {
+    out_.keyP(PSTR("ox"));
+    out_.i32(e.cal.ox);
+    out_.keyP(PSTR("oy"));
+    out_.i32(e.cal.oy);
+    out_.keyP(PSTR("sx"));
+    out_.i32(e.cal.sx);
+    out_.keyP(PSTR("sy"));
+    out_.i32(e.cal.sy);
+  }
+  out_.keyP(PSTR("ms"));
+  out_.u32(e.ms);
+  out_.end();
+}

@@ -1,0 +1,118 @@
+/* main.cpp: the Arduino glue. Everything the robot does lives in firmware/lib (Robot); this
+ * file only connects it to the Uno's Serial, Wire, EEPROM, motor pins, ranger and watchdog. */
+#include <Arduino.h>
+#include <EEPROM.h>
+#include <Wire.h>
+#include <avr/wdt.h>
+
+#include "board.h"
+#include "robot.h"
+
+/* The reset cause, read before anything clears it. */
+static uint8_t reset_flags __attribute__((section(".noinit")));
+void read_reset_flags() __attribute__((naked, used, section(".init3")));
+void read_reset_flags() {
+  reset_flags = MCUSR;
+  MCUSR = 0;
+  wdt_disable(); /* a watchdog reset leaves the watchdog running: keep it off until set-up ends */
+}
+
+static const char *reset_causeP() {
+  if (reset_flags & _BV(WDRF)) return PSTR("watchdog");
+  if (reset_flags & _BV(BORF)) return PSTR("brownout");
+  if (reset_flags & _BV(EXTRF)) return PSTR("external");
+  if (reset_flags & _BV(PORF)) return PSTR("power");
+  return PSTR("unknown");
+}
+
+class UnoHardware : public Hardware {
+ public:
+  uint32_t millis() override { return ::millis(); }
+
+  void set_motors(int16_t left, int16_t right) override {
+    drive(PIN_MOTOR_LEFT_PWM, PIN_MOTOR_LEFT_DIR, left);
+    drive(PIN_MOTOR_RIGHT_PWM, PIN_MOTOR_RIGHT_DIR, right);
+  }
+
+  uint16_t read_range_cm() override {
+    digitalWrite(PIN_RANGE_TRIGGER, LOW);
+    delayMicroseconds(2);
+    digitalWrite(PIN_RANGE_TRIGGER, HIGH);
+    delayMicroseconds(RANGE_TRIGGER_US);
+    digitalWrite(PIN_RANGE_TRIGGER, LOW);
+    unsigned long us = pulseIn(PIN_RANGE_ECHO, HIGH, RANGE_TIMEOUT_US);
+    unsigned long cm = us / RANGE_US_PER_CM;
+    return (us == 0 || cm > RANGE_MAX_CM) ? RANGE_MAX_CM : (uint16_t)cm;
+  }
+
+  void eeprom_read(uint16_t addr, uint8_t *buf, uint8_t n) override {
+    for (uint8_t i = 0; i < n; ++i) buf[i] = EEPROM.read(addr + i);
+  }
+
+  void eeprom_write(uint16_t addr, const uint8_t *buf, uint8_t n) override {
+    for (uint8_t i = 0; i < n; ++i) {
+      EEPROM.update(addr + i, buf[i]);
+      wdt_reset(); /* each byte written takes 3.4 ms */
+    }
+  }
+
+  bool write_reg(uint8_t addr, uint8_t reg, uint8_t value) override {
+    Wire.beginTransmission(addr);
+    Wire.write(reg);
+    Wire.write(value);
+    return Wire.endTransmission() == 0;
+  }
+
+  bool read_regs(uint8_t addr, uint8_t reg, uint8_t *buf, uint8_t n) override {
+    Wire.beginTransmission(addr);
+    Wire.write(reg);
+    if (Wire.endTransmission() != 0) return false;
+    if (Wire.requestFrom(addr, n) != n) return false;
+    for (uint8_t i = 0; i < n; ++i) buf[i] = (uint8_t)Wire.read();
+    return true;
+  }
+
+ private:
+  static void drive(uint8_t pwm_pin, uint8_t dir_pin, int16_t speed) {
+    bool forward = speed >= 0;
+    uint16_t duty = forward ? speed : -speed;
+    if (duty > MOTOR_PWM_MAX) duty = MOTOR_PWM_MAX;
+    digitalWrite(dir_pin, forward == (MOTOR_DIR_FORWARD_LEVEL != 0) ? HIGH : LOW);
+    analogWrite(pwm_pin, duty);
+  }
+};
+
+class SerialSink : public ByteSink {
+ public:
+  void put(uint8_t byte) override { Serial.write(byte); }
+};
+
+static UnoHardware hardware;
+static SerialSink serial_sink;
+static Robot robot(hardware, serial_sink);
+
+void setup() {
+  /* Motors off before anything else. */
+  pinMode(PIN_MOTOR_LEFT_PWM, OUTPUT);
+  pinMode(PIN_MOTOR_RIGHT_PWM, OUTPUT);
+  pinMode(PIN_MOTOR_LEFT_DIR, OUTPUT);
+  pinMode(PIN_MOTOR_RIGHT_DIR, OUTPUT);
+  hardware.set_motors(0, 0);
+  pinMode(PIN_RANGE_TRIGGER, OUTPUT);
+  digitalWrite(PIN_RANGE_TRIGGER, LOW);
+  pinMode(PIN_RANGE_ECHO, INPUT);
+
+  Serial.begin(SERIAL_BAUD);
+  Wire.begin();
+  Wire.setClock(I2C_CLOCK_HZ);
+  Wire.setWireTimeout(I2C_TIMEOUT_US, true); /* a stuck bus must not hang the loop */
+  wdt_enable(WDTO_250MS);
+  robot.begin(reset_causeP());
+}
+
+void loop() {
+  wdt_reset();
+  /* Bytes first, so a STOP is handled before the motion is stepped again. */
+  for (int n = Serial.available(); n > 0; --n) robot.feed((uint8_t)Serial.read());
+  robot.poll();
+}
