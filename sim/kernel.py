@@ -49,7 +49,8 @@ ST_PHEROMONE_TRIPS = 5
 ST_UNINFORMED_TRIPS = 6
 ST_SEARCH_STEPS = 7
 ST_GIVE_UPS = 8
-N_STATS = 9
+ST_RESOURCE_VISITS = 9  # search steps that ended on a resource cell (detected or not)
+N_STATS = 10
 
 # Kinds of trace rows (t, robot, x, y, kind): where a robot was when something happened.
 TR_DEPART = 0
@@ -108,6 +109,38 @@ def _edge_point(cx, cy, h, width, height):
     elif dy < -1e-12:
         s = min(s, -cy / dy)
     return (_clip(int(round(cx + s * dx)), width - 1), _clip(int(round(cy + s * dy)), height - 1))
+
+
+@njit(cache=True)
+def perturb(x, y, d, slope_x, offset_x, slope_y, offset_y, width, height, state):
+    """(x, y) displaced by N(0, σ(d)) on each axis, rounded and clipped to the grid (spec §3)."""
+    px = _clip(int(round(x + rng.normal(state, _sigma(slope_x, offset_x, d)))), width - 1)
+    py = _clip(int(round(y + rng.normal(state, _sigma(slope_y, offset_y, d)))), height - 1)
+    return px, py
+
+
+@njit(cache=True)
+def survey(grid, x, y, p_neighbour, state):
+    """The density survey after a find at (x, y): 1 + the neighbours detected (each with p)."""
+    width, height = grid.shape
+    seen = 0
+    for dx in range(-1, 2):
+        for dy in range(-1, 2):
+            xx = x + dx
+            yy = y + dy
+            if (dx != 0 or dy != 0) and 0 <= xx < width and 0 <= yy < height:
+                if grid[xx, yy] != 0 and rng.uniform(state) < p_neighbour:
+                    seen += 1
+    return 1 + seen
+
+
+@njit(cache=True)
+def prune_pheromones(ph_t, head, n_ph, t, lifetime):
+    """The new start of the live waypoints: those laid more than `lifetime` ticks before t are
+    gone. Waypoints are in time order and share one decay rate, so the dead form a prefix."""
+    while head < n_ph and t - ph_t[head] > lifetime:
+        head += 1
+    return head
 
 
 @njit(cache=True)
@@ -231,8 +264,7 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                                 n_trace = _trace(trace, n_trace, t, -1, find_x[r], find_y[r], TR_PHEROMONE)
                         live = 0
                         if pheromones_on:
-                            while head < n_ph and t - ph_t[head] > pheromone_life:
-                                head += 1
+                            head = prune_pheromones(ph_t, head, n_ph, t, pheromone_life)
                             live = n_ph - head
                         u_fidelity = rng.uniform(state)
                         go = nest_decision(found and site_fidelity_on, float(find_c[r]), lam_sf,
@@ -252,8 +284,7 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                         # informed travel: the cell reached misses the target by the travel error
                         stats[ST_SITE_FIDELITY_TRIPS if go == GO_SITE_FIDELITY else ST_PHEROMONE_TRIPS] += 1
                         d = math.hypot(tx - nest_x, ty - nest_y)
-                        ax = _clip(int(round(tx + rng.normal(state, _sigma(err[4], err[5], d)))), width - 1)
-                        ay = _clip(int(round(ty + rng.normal(state, _sigma(err[6], err[7], d)))), height - 1)
+                        ax, ay = perturb(tx, ty, d, err[4], err[5], err[6], err[7], width, height, state)
                         n = _chebyshev(nest_x, nest_y, ax, ay)
                         heading[r] = (math.atan2(ay - nest_y, ax - nest_x) % TWO_PI) if n > 0 else rng.uniform(state) * TWO_PI
                         x[r] = ax
@@ -284,21 +315,15 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                     continue
 
                 if ev == EV_ARRIVE_CELL:
+                    if grid[x[r], y[r]] != 0:
+                        stats[ST_RESOURCE_VISITS] += 1
                     if grid[x[r], y[r]] != 0 and rng.uniform(state) < p_detect:
                         grid[x[r], y[r]] = 0
-                        seen = 0
-                        for dx in range(-1, 2):
-                            for dy in range(-1, 2):
-                                xx = x[r] + dx
-                                yy = y[r] + dy
-                                if (dx != 0 or dy != 0) and 0 <= xx < width and 0 <= yy < height:
-                                    if grid[xx, yy] != 0 and rng.uniform(state) < p_neighbour:
-                                        seen += 1
-                        find_c[r] = 1 + seen
+                        find_c[r] = survey(grid, x[r], y[r], p_neighbour, state)
                         # the find's location as the robot records it (localisation error)
                         d = math.hypot(x[r] - nest_x, y[r] - nest_y)
-                        find_x[r] = _clip(int(round(x[r] + rng.normal(state, _sigma(err[0], err[1], d)))), width - 1)
-                        find_y[r] = _clip(int(round(y[r] + rng.normal(state, _sigma(err[2], err[3], d)))), height - 1)
+                        find_x[r], find_y[r] = perturb(x[r], y[r], d, err[0], err[1], err[2], err[3],
+                                                       width, height, state)
                         carrying[r] = True
                         stats[ST_FINDS] += 1
                         n_trace = _trace(trace, n_trace, t, r, x[r], y[r], TR_FIND)
