@@ -55,7 +55,9 @@ function setupArena(run) {
   for (let y = Math.ceil(-h / 2); y <= h / 2; y++)
     el("line", { class: "gridline", y1: y, y2: y, x1: -w / 2, x2: w / 2, "stroke-width": w / 1000 }, g);
   view.scale = Math.max(w, h);
-  $("nest").firstElementChild.setAttribute("stroke-width", view.scale / 800);
+  const nest = $("nest").firstElementChild;  // the beacon (8.9 cm), drawn large enough to see
+  nest.setAttribute("r", Math.max(0.089, view.scale / 70));
+  nest.setAttribute("stroke-width", view.scale / 800);
 }
 
 function robotEntry(name) {

@@ -1,0 +1,98 @@
+"""The dashboard in a real headless Chromium (Debian's chromium, driven by Playwright): robots
+posting telemetry appear and move on the map, a claimed tag shows as collected, a pheromone
+is drawn, and the page refuses to show anything without a viewer token."""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+
+import httpx
+import pytest
+
+from nest_helpers import Tokens, make_db
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+LAUNCH_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+               "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+pytestmark = pytest.mark.skipif(shutil.which("chromium") is None,
+                                reason="Debian's chromium is not installed (tools/setup.sh test installs it as root)")
+
+
+@pytest.fixture
+def browser_page(tmp_path):
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with tempfile.TemporaryDirectory(prefix="nest-chromium-") as profile:
+        with sync_api.sync_playwright() as p:
+            context = p.chromium.launch_persistent_context(
+                profile, executable_path=CHROMIUM, headless=True, args=LAUNCH_ARGS)
+            try:
+                yield context.pages[0] if context.pages else context.new_page()
+            finally:
+                context.close()
+
+
+def post(server, path, token, body):
+    r = httpx.post(server.url + path, json=body, headers=Tokens.auth(token), timeout=10)
+    assert r.status_code in (200, 201), r.text
+    return r.json()
+
+
+def test_robots_appear_move_and_collect_on_the_live_map(tmp_path, server_factory, browser_page):
+    tokens = make_db(tmp_path / "nest.db", n_robots=2)
+    server = server_factory(tokens.path)
+    post(server, "/api/v1/runs", tokens.operator, {"name": "live", "rate_pheromone_decay": 0.001})
+    r1, r2 = tokens.robots["r1"], tokens.robots["r2"]
+    post(server, "/api/v1/runs/live/robots/r1/telemetry", r1,
+         {"poses": [{"seq": 0, "x": 1.0, "y": 1.0, "heading_deg": 0.0, "state": "travel"}]})
+
+    page = browser_page
+    page.goto(f"{server.url}/dashboard#token={tokens.viewer}")
+    dot = 'circle.robot[data-robot="r1"]'
+    page.wait_for_selector(dot, state="attached", timeout=20_000)
+    assert (page.get_attribute(dot, "cx"), page.get_attribute(dot, "cy")) == ("1", "1")
+    page.wait_for_function("document.getElementById('connection').textContent === 'live'", timeout=20_000)
+
+    # Live updates: r1 moves, r2 appears, both without reloading the page.
+    post(server, "/api/v1/runs/live/robots/r1/telemetry", r1,
+         {"poses": [{"seq": 1, "x": 2.0, "y": -1.5, "heading_deg": 90.0, "state": "search"}]})
+    post(server, "/api/v1/runs/live/robots/r2/telemetry", r2,
+         {"poses": [{"seq": 0, "x": -3.0, "y": 0.5, "heading_deg": 180.0, "state": "travel"}]})
+    page.wait_for_function(f"document.querySelector('{dot}').getAttribute('cx') === '2'", timeout=20_000)
+    assert page.get_attribute(dot, "cy") == "-1.5"
+    assert page.get_attribute('polyline.track[data-robot="r1"]', "points") == "1,1 2,-1.5"
+    page.wait_for_selector('circle.robot[data-robot="r2"]', state="attached", timeout=20_000)
+    assert page.get_attribute('circle.robot[data-robot="r2"]', "cx") == "-3"
+    row = page.inner_text('#robot-table tr[data-robot="r1"]')
+    assert "search" in row and "2.00" in row and "-1.50" in row
+
+    # A claimed tag shows as collected; a laid pheromone is drawn; the chart counts the tag.
+    post(server, "/api/v1/runs/live/robots/r1/claims", r1, {"tag": "Q7", "request_id": "c1", "x": 2.0, "y": -1.5})
+    post(server, "/api/v1/runs/live/robots/r1/pheromones", r1, {"x": 2.0, "y": -1.5, "count": 3, "request_id": "p1"})
+    page.wait_for_selector('rect.tag.collected[data-tag="Q7"]', state="attached", timeout=20_000)
+    page.wait_for_selector("circle.pheromone", state="attached", timeout=20_000)
+    page.wait_for_function("document.getElementById('collected-count').textContent === '1'", timeout=20_000)
+    assert float(page.get_attribute('rect.tag.collected[data-tag="Q7"]', "x")) == pytest.approx(2.0, abs=0.1)
+    assert page.get_attribute("circle.pheromone", "cx") == "2"
+
+    # A reload rebuilds the same picture from the snapshot.
+    page.reload()
+    page.wait_for_selector('rect.tag.collected[data-tag="Q7"]', state="attached", timeout=20_000)
+    assert page.get_attribute(dot, "cx") == "2"
+
+
+def test_the_dashboard_shows_nothing_without_a_viewer_token(tmp_path, server_factory, browser_page):
+    tokens = make_db(tmp_path / "nest.db", n_robots=1)
+    server = server_factory(tokens.path)
+    post(server, "/api/v1/runs", tokens.operator, {"name": "closed", "rate_pheromone_decay": 0.001})
+    post(server, "/api/v1/runs/closed/robots/r1/telemetry", tokens.robots["r1"],
+         {"poses": [{"seq": 0, "x": 1.0, "y": 1.0, "heading_deg": 0.0, "state": "travel"}]})
+    page = browser_page
+    page.goto(f"{server.url}/dashboard")
+    page.wait_for_function("document.getElementById('message').textContent.includes('401')", timeout=20_000)
+    assert page.query_selector("circle.robot") is None
+    page.goto(f"{server.url}/dashboard#token={tokens.robots['r1']}")  # a robot is not a viewer
+    page.reload()
+    page.wait_for_function("document.getElementById('message').textContent.includes('403')", timeout=20_000)
+    assert page.query_selector("circle.robot") is None
