@@ -14,7 +14,7 @@ from . import __version__
 from .errors import UserError
 
 # Modules that add subcommands: each has register(subparsers) and sets args.func.
-COMMAND_MODULES = ("sim.commands", "host.cli")
+COMMAND_MODULES = ("sim.commands", "sim.experiments.commands", "host.cli")
 
 
 def build_parser() -> argparse.ArgumentParser:

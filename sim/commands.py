@@ -79,9 +79,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", type=Path, required=True, help="where to write cpfa_params.h")
     p.set_defaults(func=cmd_header)
 
-    p = sub.add_parser("plot", help="plot a run's fitness curve (best and mean per generation)")
-    p.add_argument("run", type=Path, help="a run folder (with generations.csv)")
-    p.add_argument("-o", "--output", type=Path, required=True, help="PNG to write")
+    p = sub.add_parser("plot", help="plot a run's fitness curve, or redraw an experiment's figures")
+    p.add_argument("run", type=Path, help="a run folder (with generations.csv) or an experiment's report folder")
+    p.add_argument("-o", "--output", type=Path, help="PNG to write (a run), or the folder for an experiment's figures (default: the report folder)")
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("render", help="draw one simulated hour of a strategy",
@@ -219,6 +219,14 @@ def cmd_header(args) -> int:
 def cmd_plot(args) -> int:
     from .pictures import plot_fitness
 
+    if (Path(args.run) / "experiment.json").is_file():
+        from .experiments.report import replot  # an experiment's report folder
+
+        for path in replot(Path(args.run), args.output):
+            print(f"wrote {path}")
+        return 0
+    if args.output is None:
+        raise UserError("plot: give -o FILE.png for a run folder's fitness curve")
     plot_fitness(args.run, args.output)
     print(f"wrote {args.output}")
     return 0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from robot_harness import BUILD, RobotSim, build_harness, build_probe
+from robot_harness import BUILD, RobotSim, build_firmware, build_harness, build_probe
 
 
 @pytest.fixture(scope="session")
@@ -15,6 +15,11 @@ def harness_bin():
 @pytest.fixture(scope="session")
 def probe_elf():
     return build_probe()
+
+
+@pytest.fixture(scope="session")
+def firmware_elf():
+    return build_firmware()
 
 
 @pytest.fixture

@@ -63,6 +63,22 @@ def build_probe() -> Path:
     return BUILD / "probe" / "probe.elf"
 
 
+def build_firmware() -> Path:
+    """The robot firmware's Uno image, built with the project's PlatformIO set-up
+    (`tools/platformio/pio run -e uno`); HARVESTER_FIRMWARE_ELF names a prebuilt one."""
+    prebuilt = os.environ.get("HARVESTER_FIRMWARE_ELF")
+    if prebuilt:
+        return Path(prebuilt)
+    pio = ROOT / "tools" / "platformio" / "pio"
+    if not pio.exists():
+        pytest.skip("tools/platformio/pio not found")
+    proc = subprocess.run([str(pio), "run", "-e", "uno"], cwd=ROOT, capture_output=True,
+                          text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"pio run -e uno failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}")
+    return ROOT / ".pio" / "build" / "uno" / "firmware.elf"
+
+
 class HarnessError(RuntimeError):
     pass
 
@@ -81,10 +97,12 @@ class RobotSim:
 
     def __init__(self, harness: Path, elf: Path, *, mag: str = "hmc",
                  offset: tuple[float, float] = (0.0, 0.0), heading: float = 0.0,
-                 wall: float | None = None, speed: float = 0.0, extra: tuple[str, ...] = (),
-                 log: Path | None = None):
+                 wall: float | None = None, speed: float = 0.0, hold: bool = False,
+                 extra: tuple[str, ...] = (), log: Path | None = None):
         args = [str(harness), "--mag", mag, "--offset", f"{offset[0]},{offset[1]}",
                 "--heading", str(heading), "--speed", str(speed), *extra]
+        if hold:
+            args.append("--hold")
         if wall is not None:
             args += ["--wall", str(wall)]
         self.log_path = log
@@ -134,6 +152,10 @@ class RobotSim:
     def wait(self, sim_seconds: float) -> dict:
         """Lets the simulated clock advance; returns the state at the end."""
         return self.command(f"wait {sim_seconds}", timeout=60 + 5 * sim_seconds)
+
+    def go(self) -> None:
+        """Releases an MCU started with hold=True from reset."""
+        self.command("go")
 
     def set_wall(self, cm: float | None) -> None:
         self.command("wall none" if cm is None else f"wall {cm}")

@@ -20,6 +20,8 @@
  *   offset <x> <y>          hard-iron offset in milligauss, in the sensor's X/Y frame
  *   events <n>              motor changes with sequence number >= n: [seq, t, left, right]
  *   rxlines <n>             simulated times at which the n-th and later host lines ended
+ *   go                      release the MCU from reset (with --hold: the host opens the port
+ *                           first and then sees the boot banner, as an Uno resets on open)
  *   quit
  */
 #define _GNU_SOURCE
@@ -83,10 +85,11 @@ static struct {
 	double wall_cm;            /* initial wall distance, < 0 = none */
 	double heading;            /* initial heading, degrees */
 	const char *link;          /* optional symlink to the pty */
+	int hold;                  /* MCU held in reset until "go" */
 } opt = {
 	.mcu = "atmega328p", .freq = 16000000, .mag = 1, .field_mg = 250, .field_z_mg = 420,
-	.vmax = 16.3, .deadband = 30, .tau = 0.12, .track = 14.0, .bias = 0.02,
-	.dir_forward_level = 0, .wall_cm = -1, .heading = 0,
+	.vmax = 16.3, .deadband = 30, .tau = 0.08, .track = 14.0, .bias = 0.02,
+	.dir_forward_level = 1, .wall_cm = -1, .heading = 0,
 };
 
 static avr_t *avr;
@@ -611,7 +614,7 @@ static void set_wall(double cm)
 
 static void reply_state(void)
 {
-	const char *cpu = avr->state == cpu_Crashed ? "crashed" : avr->state == cpu_Done ? "done"
+	const char *cpu = opt.hold ? "held" : avr->state == cpu_Crashed ? "crashed" : avr->state == cpu_Done ? "done"
 		: avr->state == cpu_Sleeping ? "sleeping" : "running";
 	double range = ranger_cm();
 	reply("{\"ok\":true,\"t\":%.6f,\"x\":%.4f,\"y\":%.4f,\"heading\":%.4f,\"odometer\":%.4f,"
@@ -685,6 +688,9 @@ static void ctl_command(char *line)
 		reply_events(n >= 2 ? (long)a : 0);
 	} else if (!strcmp(cmd, "rxlines")) {
 		reply_rxlines(n >= 2 ? (long)a : 0);
+	} else if (!strcmp(cmd, "go")) {
+		opt.hold = 0;
+		reply("{\"ok\":true}");
 	} else if (!strcmp(cmd, "quit")) {
 		reply("{\"ok\":true}");
 		quitting = 1;
@@ -763,10 +769,11 @@ static void usage(void)
 	        "  --heading DEG          initial compass heading (default 0)\n"
 	        "  --wall CM              a wall CM ahead of the ranger (default none)\n"
 	        "  --speed R              at most R simulated seconds per second; 0 = flat out (default 0)\n"
-	        "  --forward-level 0|1    direction pin level that drives a wheel forward (default 0)\n"
+	        "  --forward-level 0|1    direction pin level that drives a wheel forward (default 1)\n"
 	        "  --bias B               left wheel (1+B) times as strong as the right (default 0.02)\n"
 	        "  --deadband PWM         PWM below which a wheel does not move (default 30)\n"
-	        "  --tau S                wheel speed time constant, seconds (default 0.12)\n"
+	        "  --tau S                wheel speed time constant, seconds (default 0.08)\n"
+	        "  --hold                 keep the MCU in reset until the control command 'go'\n"
 	        "  --link PATH            also make PATH a symlink to the serial pty\n");
 	exit(2);
 }
@@ -777,7 +784,7 @@ int main(int argc, char **argv)
 		{"mag", 1, 0, 'm'}, {"offset", 1, 0, 'o'}, {"field", 1, 0, 'f'},
 		{"heading", 1, 0, 'h'}, {"wall", 1, 0, 'w'}, {"speed", 1, 0, 's'},
 		{"forward-level", 1, 0, 'F'}, {"bias", 1, 0, 'b'}, {"deadband", 1, 0, 'd'},
-		{"tau", 1, 0, 't'}, {"link", 1, 0, 'l'}, {0, 0, 0, 0},
+		{"tau", 1, 0, 't'}, {"link", 1, 0, 'l'}, {"hold", 0, 0, 'H'}, {0, 0, 0, 0},
 	};
 	int c;
 	while ((c = getopt_long(argc, argv, "", longopts, NULL)) != -1) {
@@ -798,6 +805,7 @@ int main(int argc, char **argv)
 		case 'd': opt.deadband = atof(optarg); break;
 		case 't': opt.tau = atof(optarg); if (opt.tau <= 0) usage(); break;
 		case 'l': opt.link = optarg; break;
+		case 'H': opt.hold = 1; break;
 		default: usage();
 		}
 	}
@@ -875,7 +883,7 @@ int main(int argc, char **argv)
 	double wall0 = wall_clock(), sim0 = sim_time();
 	struct pollfd pfd[2] = {{.fd = 0, .events = POLLIN}, {.fd = pty_master, .events = POLLIN}};
 	while (!quitting) {
-		int cpu_alive = avr->state != cpu_Crashed && avr->state != cpu_Done;
+		int cpu_alive = !opt.hold && avr->state != cpu_Crashed && avr->state != cpu_Done;
 		for (int i = 0; cpu_alive && i < 20000; i++) {
 			int state = avr_run(avr);
 			if (avr->pc == 0) {
@@ -902,7 +910,7 @@ int main(int argc, char **argv)
 		}
 		if (txlen)
 			txflush();
-		if (wait_until >= 0 && (sim_time() >= wait_until || !cpu_alive)) {
+		if (wait_until >= 0 && (sim_time() >= wait_until || (!cpu_alive && !opt.hold))) {
 			wait_until = -1;
 			reply_state();
 			ctl_drain();

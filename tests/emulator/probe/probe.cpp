@@ -34,7 +34,7 @@ static uint8_t readRegs(uint8_t addr, uint8_t reg, uint8_t *buf, uint8_t n) {
 }
 
 static void motor(uint8_t pwmPin, uint8_t dirPin, int v) {
-  digitalWrite(dirPin, v < 0 ? HIGH : LOW);
+  digitalWrite(dirPin, v < 0 ? LOW : HIGH);  // HIGH drives the wheel forward
   analogWrite(pwmPin, constrain(abs(v), 0, 255));
 }
 
