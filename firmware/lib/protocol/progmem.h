@@ -10,6 +10,8 @@
 #define PSTR(s) (s)
 #define pgm_read_byte(p) (*(const unsigned char *)(p))
 #define strcmp_P(a, b) strcmp((a), (b))
+#define strlen_P(a) strlen(a)
+#define pgm_read_float(p) (*(const float *)(p))
 #endif
 
 #endif

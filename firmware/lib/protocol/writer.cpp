@@ -82,29 +82,32 @@ void FrameWriter::sci(float v) {
     ch('-');
     v = -v;
   }
+  /* Bring v into [1, 10) by powers of ten (no pow/log: they cost flash on the AVR). */
   int exp10 = 0;
-  uint32_t mant = 0; /* 7 significant digits: 1000000..9999999 */
+  uint32_t mant = 0; /* 7 significant digits */
   if (v != 0.0f) {
-    exp10 = (int)floorf(log10f(v));
-    /* Scale in double on the desktop, float on the AVR (where double is float). */
-    double scaled = (double)v / pow(10.0, exp10 - 6);
-    mant = (uint32_t)lround(scaled);
-    if (mant >= 10000000u) {
-      mant = (mant + 5u) / 10u;
+    while (v >= 10.0f) {
+      v /= 10.0f;
       ++exp10;
-    } else if (mant < 1000000u) {
-      mant = (uint32_t)lround(scaled * 10.0);
+    }
+    while (v < 1.0f) {
+      v *= 10.0f;
       --exp10;
+    }
+    mant = (uint32_t)lroundf(v * 1e6f);
+    if (mant >= 10000000u) { /* 9.9999999 rounded up */
+      mant /= 10u;
+      ++exp10;
     }
   }
   char digits[7];
-  for (int i = 6; i >= 0; --i) {
+  for (int8_t i = 6; i >= 0; --i) {
     digits[i] = (char)('0' + mant % 10);
     mant /= 10;
   }
   ch(digits[0]);
   ch('.');
-  for (int i = 1; i < 7; ++i) ch(digits[i]);
+  for (uint8_t i = 1; i < 7; ++i) ch(digits[i]);
   ch('e');
   ch(exp10 < 0 ? '-' : '+');
   int e = exp10 < 0 ? -exp10 : exp10;

@@ -145,168 +145,144 @@ struct Args {
   }
 };
 
-static bool is(const char *cmd, const char *nameP) { return strcmp_P(cmd, nameP) == 0; }
+enum Command : uint8_t {
+  CMD_PING, CMD_INFO, CMD_STATUS, CMD_HEADING, CMD_MAG, CMD_RANGE, CMD_PARAMS, CMD_STOP, CMD_HB,
+  CMD_ALIGN, CMD_TURN, CMD_DRIVE, CMD_MOTORS, CMD_CAL, CMD_COUNT
+};
+/* Names in Command order, NUL-separated, in flash. */
+static const char COMMAND_NAMES[] PROGMEM =
+    "PING\0INFO\0STATUS\0HEADING\0MAG\0RANGE\0PARAMS\0STOP\0HB\0ALIGN\0TURN\0DRIVE\0MOTORS\0CAL\0";
+/* Arguments each command takes. */
+static const uint8_t COMMAND_ARGS[CMD_COUNT] PROGMEM = {0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 3, 1};
+
+static uint8_t lookup_command(const char *cmd) {
+  const char *name = COMMAND_NAMES;
+  for (uint8_t i = 0; i < CMD_COUNT; ++i) {
+    if (strcmp_P(cmd, name) == 0) return i;
+    name += strlen_P(name) + 1;
+  }
+  return CMD_COUNT;
+}
 
 void Robot::dispatch(const Frame &f) {
-  const char *c = f.cmd;
-  uint32_t now = hw_.millis();
-  bool motion = is(c, PSTR("ALIGN")) || is(c, PSTR("TURN")) || is(c, PSTR("DRIVE")) ||
-                is(c, PSTR("MOTORS")) || is(c, PSTR("CAL"));
-  bool plain = is(c, PSTR("PING")) || is(c, PSTR("INFO")) || is(c, PSTR("STATUS")) ||
-               is(c, PSTR("HEADING")) || is(c, PSTR("MAG")) || is(c, PSTR("RANGE")) ||
-               is(c, PSTR("PARAMS")) || is(c, PSTR("STOP"));
-  if (plain) {
-    Args a(f, 0);
-    if (a.error) {
-      reply_error(true, f.seq, a.error);
-      return;
-    }
+  uint8_t cmd = lookup_command(f.cmd);
+  if (cmd == CMD_COUNT) {
+    reply_error(true, f.seq, ERR_UNKNOWN_COMMAND);
+    return;
   }
-  if (is(c, PSTR("STOP"))) {
-    motion_.stop(now, END_STOP);
-    reply_ok(f.seq);
-    out_.end();
-  } else if (is(c, PSTR("PING"))) {
-    reply_ok(f.seq);
-    out_.end();
-  } else if (is(c, PSTR("INFO"))) {
-    reply_ok(f.seq);
-    write_identity();
-    out_.end();
-  } else if (is(c, PSTR("STATUS"))) {
-    reply_ok(f.seq);
-    out_.keyP(PSTR("state"));
-    out_.textP(motion_nameP(motion_.kind()));
-    out_.keyP(PSTR("uptime"));
-    out_.u32(now);
-    out_.keyP(PSTR("err"));
-    out_.u32(last_error_);
-    out_.keyP(PSTR("hb"));
-    out_.u32(heartbeat_ms_);
-    out_.keyP(PSTR("left"));
-    out_.i32(motion_.left());
-    out_.keyP(PSTR("right"));
-    out_.i32(motion_.right());
-    out_.end();
-  } else if (is(c, PSTR("HEADING"))) {
-    float h;
-    if (mag_.chip() == MAG_NONE) reply_error(true, f.seq, ERR_NO_COMPASS);
-    else if (!read_heading(&h)) reply_error(true, f.seq, ERR_SENSOR_FAILED);
-    else {
-      reply_ok(f.seq);
+  uint32_t now = hw_.millis();
+  Args a(f, pgm_read_byte(&COMMAND_ARGS[cmd]));
+  float deg = 0, cm = 0;
+  int32_t left = 0, right = 0, ms = 0;
+  switch (cmd) {
+    case CMD_HB: ms = a.integer(0, HEARTBEAT_MIN_MS, HEARTBEAT_MAX_MS); break;
+    case CMD_ALIGN: deg = a.decimal(0, 0.0f, 360.0f, false); break;
+    case CMD_TURN: deg = a.decimal(0, -360.0f, 360.0f); break;
+    case CMD_DRIVE: cm = a.decimal(0, 1.0f, (float)DRIVE_MAX_CM); break;
+    case CMD_MOTORS:
+      left = a.integer(0, -MOTOR_PWM_MAX, MOTOR_PWM_MAX);
+      right = a.integer(1, -MOTOR_PWM_MAX, MOTOR_PWM_MAX);
+      ms = a.integer(2, 1, (int32_t)MOTORS_MAX_MS);
+      break;
+    case CMD_CAL: ms = a.integer(0, (int32_t)CAL_MIN_MS, (int32_t)CAL_MAX_MS); break;
+    default: break;
+  }
+  uint8_t err = a.error;
+  bool needs_compass = cmd == CMD_HEADING || cmd == CMD_MAG || cmd == CMD_ALIGN ||
+                       cmd == CMD_TURN || cmd == CMD_CAL;
+  if (!err && needs_compass && mag_.chip() == MAG_NONE) err = ERR_NO_COMPASS;
+  if (!err && cmd >= CMD_ALIGN && motion_.busy()) err = ERR_BUSY;
+  MagReading m;
+  if (!err && (cmd == CMD_HEADING || cmd == CMD_MAG) && !mag_.read(&m)) err = ERR_SENSOR_FAILED;
+  if (err) {
+    reply_error(true, f.seq, err);
+    return;
+  }
+  if (cmd == CMD_STOP) motion_.stop(now, END_STOP);
+  uint16_t range = cmd == CMD_RANGE ? hw_.read_range_cm() : 0;
+
+  reply_ok(f.seq);
+  switch (cmd) {
+    case CMD_INFO: write_identity(); break;
+    case CMD_STATUS:
+      out_.keyP(PSTR("state"));
+      out_.textP(motion_nameP(motion_.kind()));
+      out_.keyP(PSTR("uptime"));
+      out_.u32(now);
+      out_.keyP(PSTR("err"));
+      out_.u32(last_error_);
+      out_.keyP(PSTR("hb"));
+      out_.u32(heartbeat_ms_);
+      out_.keyP(PSTR("left"));
+      out_.i32(motion_.left());
+      out_.keyP(PSTR("right"));
+      out_.i32(motion_.right());
+      break;
+    case CMD_HEADING: {
+      float h = heading_from_xy(m.x, m.y, cal_, MAG_MIRROR != 0);
       out_.space();
       out_.fixed1(h >= 359.95f ? 0.0f : h);
-      out_.end();
+      break;
     }
-  } else if (is(c, PSTR("MAG"))) {
-    MagReading m;
-    if (mag_.chip() == MAG_NONE) reply_error(true, f.seq, ERR_NO_COMPASS);
-    else if (!mag_.read(&m)) reply_error(true, f.seq, ERR_SENSOR_FAILED);
-    else {
-      reply_ok(f.seq);
+    case CMD_MAG:
       out_.keyP(PSTR("x"));
       out_.i32(m.x);
       out_.keyP(PSTR("y"));
       out_.i32(m.y);
       out_.keyP(PSTR("z"));
       out_.i32(m.z);
-      out_.end();
-    }
-  } else if (is(c, PSTR("RANGE"))) {
-    uint16_t r = hw_.read_range_cm();
-    reply_ok(f.seq);
-    out_.space();
-    out_.u32(r);
-    out_.end();
-  } else if (is(c, PSTR("PARAMS"))) {
-    reply_ok(f.seq);
-    out_.keyP(PSTR("p_s"));
-    out_.sci(CPFA_PROBABILITY_SWITCH_TO_SEARCH);
-    out_.keyP(PSTR("p_r"));
-    out_.sci(CPFA_PROBABILITY_RETURN_TO_NEST);
-    out_.keyP(PSTR("omega"));
-    out_.sci(CPFA_UNINFORMED_SEARCH_VARIATION);
-    out_.keyP(PSTR("lambda_id"));
-    out_.sci(CPFA_RATE_INFORMED_SEARCH_DECAY);
-    out_.keyP(PSTR("lambda_sf"));
-    out_.sci(CPFA_RATE_SITE_FIDELITY);
-    out_.keyP(PSTR("lambda_lp"));
-    out_.sci(CPFA_RATE_LAYING_PHEROMONE);
-    out_.keyP(PSTR("lambda_pd"));
-    out_.sci(CPFA_RATE_PHEROMONE_DECAY);
-    out_.keyP(PSTR("hash"));
-    out_.hex8(CPFA_PARAMS_HASH_U32);
-    out_.keyP(PSTR("format"));
-    out_.u32(CPFA_PARAMS_FORMAT);
-    out_.keyP(PSTR("distribution"));
-    out_.quotedP(DISTRIBUTION);
-    out_.keyP(PSTR("robots"));
-    out_.u32(CPFA_EVOLVED_ROBOTS);
-    out_.keyP(PSTR("error"));
-    out_.quotedP(ERROR_MODEL);
-    out_.keyP(PSTR("information"));
-    out_.quotedP(INFORMATION);
-    out_.keyP(PSTR("fitness"));
-    out_.sci(CPFA_EVOLVED_FITNESS);
-    out_.keyP(PSTR("seed"));
-    out_.u32(CPFA_EVOLVED_SEED);
-    out_.end();
-  } else if (is(c, PSTR("HB"))) {
-    Args a(f, 1);
-    int32_t ms = a.integer(0, HEARTBEAT_MIN_MS, HEARTBEAT_MAX_MS);
-    if (a.error) {
-      reply_error(true, f.seq, a.error);
-      return;
-    }
-    heartbeat_ms_ = (uint16_t)ms;
-    reply_ok(f.seq);
-    out_.space();
-    out_.u32(heartbeat_ms_);
-    out_.end();
-  } else if (motion) {
-    uint8_t nargs = is(c, PSTR("MOTORS")) ? 3 : 1;
-    Args a(f, nargs);
-    float deg = 0, cm = 0;
-    int32_t left = 0, right = 0, ms = 0;
-    MotionKind kind;
-    if (is(c, PSTR("ALIGN"))) {
-      kind = MOTION_ALIGN;
-      deg = a.decimal(0, 0.0f, 360.0f, false);
-    } else if (is(c, PSTR("TURN"))) {
-      kind = MOTION_TURN;
-      deg = a.decimal(0, -360.0f, 360.0f);
-    } else if (is(c, PSTR("DRIVE"))) {
-      kind = MOTION_DRIVE;
-      cm = a.decimal(0, 1.0f, (float)DRIVE_MAX_CM);
-    } else if (is(c, PSTR("MOTORS"))) {
-      kind = MOTION_MOTORS;
-      left = a.integer(0, -MOTOR_PWM_MAX, MOTOR_PWM_MAX);
-      right = a.integer(1, -MOTOR_PWM_MAX, MOTOR_PWM_MAX);
-      ms = a.integer(2, 1, (int32_t)MOTORS_MAX_MS);
-    } else {
-      kind = MOTION_CAL;
-      ms = a.integer(0, (int32_t)CAL_MIN_MS, (int32_t)CAL_MAX_MS);
-    }
-    uint8_t err = a.error;
-    bool needs_compass = kind == MOTION_ALIGN || kind == MOTION_TURN || kind == MOTION_CAL;
-    if (!err && needs_compass && mag_.chip() == MAG_NONE) err = ERR_NO_COMPASS;
-    if (!err && motion_.busy()) err = ERR_BUSY;
-    if (err) {
-      reply_error(true, f.seq, err);
-      return;
-    }
-    reply_ok(f.seq);
-    out_.end();
-    switch (kind) {
-      case MOTION_ALIGN: motion_.start_align(f.seq, now, deg); break;
-      case MOTION_TURN: motion_.start_turn(f.seq, now, deg); break;
-      case MOTION_DRIVE: motion_.start_drive(f.seq, now, cm, mag_.chip() != MAG_NONE); break;
-      case MOTION_MOTORS: motion_.start_motors(f.seq, now, (int16_t)left, (int16_t)right, (uint32_t)ms); break;
-      default: motion_.start_cal(f.seq, now, (uint32_t)ms); break;
-    }
-  } else {
-    reply_error(true, f.seq, ERR_UNKNOWN_COMMAND);
+      break;
+    case CMD_RANGE:
+      out_.space();
+      out_.u32(range);
+      break;
+    case CMD_PARAMS: write_params(); break;
+    case CMD_HB:
+      heartbeat_ms_ = (uint16_t)ms;
+      out_.space();
+      out_.u32(heartbeat_ms_);
+      break;
+    default: break;
   }
+  out_.end();
+  switch (cmd) {
+    case CMD_ALIGN: motion_.start_align(f.seq, now, deg); break;
+    case CMD_TURN: motion_.start_turn(f.seq, now, deg); break;
+    case CMD_DRIVE: motion_.start_drive(f.seq, now, cm, mag_.chip() != MAG_NONE); break;
+    case CMD_MOTORS: motion_.start_motors(f.seq, now, (int16_t)left, (int16_t)right, (uint32_t)ms); break;
+    case CMD_CAL: motion_.start_cal(f.seq, now, (uint32_t)ms); break;
+    default: break;
+  }
+}
+
+void Robot::write_params() {
+  static const char KEYS[] PROGMEM = "p_s\0p_r\0omega\0lambda_id\0lambda_sf\0lambda_lp\0lambda_pd\0";
+  static const float VALUES[7] PROGMEM = {CPFA_PROBABILITY_SWITCH_TO_SEARCH, CPFA_PROBABILITY_RETURN_TO_NEST,
+                           CPFA_UNINFORMED_SEARCH_VARIATION,  CPFA_RATE_INFORMED_SEARCH_DECAY,
+                           CPFA_RATE_SITE_FIDELITY,           CPFA_RATE_LAYING_PHEROMONE,
+                           CPFA_RATE_PHEROMONE_DECAY};
+  const char *key = KEYS;
+  for (uint8_t i = 0; i < 7; ++i) {
+    out_.keyP(key);
+    out_.sci(pgm_read_float(&VALUES[i]));
+    key += strlen_P(key) + 1;
+  }
+  out_.keyP(PSTR("hash"));
+  out_.hex8(CPFA_PARAMS_HASH_U32);
+  out_.keyP(PSTR("format"));
+  out_.u32(CPFA_PARAMS_FORMAT);
+  out_.keyP(PSTR("distribution"));
+  out_.quotedP(DISTRIBUTION);
+  out_.keyP(PSTR("robots"));
+  out_.u32(CPFA_EVOLVED_ROBOTS);
+  out_.keyP(PSTR("error"));
+  out_.quotedP(ERROR_MODEL);
+  out_.keyP(PSTR("information"));
+  out_.quotedP(INFORMATION);
+  out_.keyP(PSTR("fitness"));
+  out_.sci(CPFA_EVOLVED_FITNESS);
+  out_.keyP(PSTR("seed"));
+  out_.u32(CPFA_EVOLVED_SEED);
 }
 
 void Robot::save_calibration(const MotionEnd &e) {

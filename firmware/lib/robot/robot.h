@@ -52,6 +52,7 @@ class Robot : private MotionIO {
   void reply_error(bool seq_known, uint16_t seq, uint8_t code);
   void reply_ok(uint16_t seq); /* begins "<SEQ OK"; the caller adds values and end()s */
   void write_identity();       /* fw=... proto=... mag=... cal=... hash=... */
+  void write_params();         /* the strategy compiled in */
   void report_end(const MotionEnd &e);
   void save_calibration(const MotionEnd &e);
 

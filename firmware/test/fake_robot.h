@@ -1,0 +1,189 @@
+/* fake_robot.h: the desktop stand-in for the iAnt, shared by the native tests. A simulated
+ * clock, a differential-drive plant (wheel PWMs -> turn rate and speed, with a first-order
+ * motor lag and a deadband), a compass chip played register by register on a fake I2C bus
+ * (HMC5883L or QMC5883L, with an optional hard-iron offset), a wall for the ranger, an EEPROM
+ * and a sink that splits the firmware's output into lines. */
+#ifndef HARVESTER_FAKE_ROBOT_H
+#define HARVESTER_FAKE_ROBOT_H
+
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "board.h"
+#include "crc8.h"
+#include "magnetometer.h"
+#include "robot.h"
+#include "writer.h"
+
+struct LineSink : ByteSink {
+  std::vector<std::string> lines;
+  std::string partial;
+  void put(uint8_t b) override {
+    if (b == '\n') {
+      lines.push_back(partial);
+      partial.clear();
+    } else {
+      partial.push_back((char)b);
+    }
+  }
+  std::vector<std::string> take() {
+    std::vector<std::string> out;
+    out.swap(lines);
+    return out;
+  }
+};
+
+/* A frame with its checksum appended: "<body>*HH". */
+inline std::string framed(const std::string &body) {
+  char hh[4];
+  snprintf(hh, sizeof hh, "%02X", crc8(body.data(), body.size()));
+  return body + "*" + hh;
+}
+
+/* True if the line ends in a correct "*HH". */
+inline bool crc_ok(const std::string &line) {
+  if (line.size() < 4 || line[line.size() - 3] != '*') return false;
+  unsigned v = 0;
+  if (sscanf(line.c_str() + line.size() - 2, "%2X", &v) != 1) return false;
+  return crc8(line.data(), line.size() - 3) == v;
+}
+
+/* The line without its "*HH". */
+inline std::string body_of(const std::string &line) {
+  return line.size() >= 3 ? line.substr(0, line.size() - 3) : line;
+}
+
+class FakeRobot : public Hardware {
+ public:
+  /* plant */
+  double heading = 0;        /* degrees, clockwise */
+  double travelled_cm = 0;
+  double wall_cm = 1e9;      /* distance to a wall ahead at the start */
+  double deg_per_s_per_pwm = 1.2;
+  double lag_s = 0.05;
+  int deadband = 40;
+  double drift_deg_per_s = 0; /* a bias that turns the robot while driving */
+  double left_eff = 0, right_eff = 0;
+  /* compass */
+  MagChip chip = MAG_HMC5883L;
+  double field = 400;
+  int16_t iron_x = 0, iron_y = 0;
+  bool mag_fails = false;
+  /* log */
+  uint32_t now = 0;
+  int16_t left = 0, right = 0;
+  int motor_writes = 0;
+  int moving_writes = 0;       /* writes of a non-zero PWM */
+  uint8_t eeprom[1024];
+  uint16_t range_reads = 0;
+
+  FakeRobot() { memset(eeprom, 0xFF, sizeof eeprom); }
+
+  uint32_t millis() override { return now; }
+  void set_motors(int16_t l, int16_t r) override {
+    left = l;
+    right = r;
+    ++motor_writes;
+    if (l || r) ++moving_writes;
+  }
+  uint16_t read_range_cm() override {
+    ++range_reads;
+    double d = wall_cm - travelled_cm;
+    if (d < 0) d = 0;
+    return d > RANGE_MAX_CM ? RANGE_MAX_CM : (uint16_t)d;
+  }
+  void eeprom_read(uint16_t addr, uint8_t *buf, uint8_t n) override { memcpy(buf, eeprom + addr, n); }
+  void eeprom_write(uint16_t addr, const uint8_t *buf, uint8_t n) override { memcpy(eeprom + addr, buf, n); }
+
+  int16_t mag_x() const { return (int16_t)lround(field * cos(heading * M_PI / 180) + iron_x); }
+  int16_t mag_y() const { return (int16_t)lround(field * sin(heading * M_PI / 180) + iron_y); }
+
+  bool write_reg(uint8_t addr, uint8_t, uint8_t) override { return present(addr); }
+  bool read_regs(uint8_t addr, uint8_t reg, uint8_t *buf, uint8_t n) override {
+    if (!present(addr) || mag_fails) return false;
+    uint8_t regs[16] = {0};
+    int16_t x = mag_x(), y = mag_y(), z = -50;
+    if (chip == MAG_HMC5883L) {
+      regs[3] = x >> 8; regs[4] = x & 0xFF; regs[5] = z >> 8; regs[6] = z & 0xFF;
+      regs[7] = y >> 8; regs[8] = y & 0xFF;
+      regs[10] = 'H'; regs[11] = '4'; regs[12] = '3';
+    } else {
+      regs[0] = x & 0xFF; regs[1] = x >> 8; regs[2] = y & 0xFF; regs[3] = y >> 8;
+      regs[4] = z & 0xFF; regs[5] = z >> 8; regs[0x0D] = 0xFF;
+    }
+    for (uint8_t i = 0; i < n; ++i) buf[i] = regs[(reg + i) & 15];
+    return true;
+  }
+
+  /* Advances the plant and the clock by ms milliseconds. */
+  void advance(uint32_t ms) {
+    for (uint32_t i = 0; i < ms; ++i) {
+      double dt = 0.001, a = dt / (lag_s + dt);
+      left_eff += a * (effective(left) - left_eff);
+      right_eff += a * (effective(right) - right_eff);
+      heading += ((left_eff - right_eff) / 2 * deg_per_s_per_pwm + drift_deg_per_s * (left_eff + right_eff) / 510) * dt;
+      heading = fmod(fmod(heading, 360) + 360, 360);
+      travelled_cm += (left_eff + right_eff) / 2 / 255 * ROBOT_SPEED_CM_PER_S * dt;
+      ++now;
+    }
+  }
+
+ private:
+  bool present(uint8_t addr) const {
+    return (chip == MAG_HMC5883L && addr == MAG_HMC5883L_ADDR) ||
+           (chip == MAG_QMC5883L && addr == MAG_QMC5883L_ADDR);
+  }
+  double effective(int16_t pwm) const { return std::abs(pwm) < deadband ? 0 : pwm; }
+};
+
+/* A robot on the fake, with helpers to send frames and run the loop. */
+struct Bench {
+  FakeRobot hw;
+  LineSink out;
+  Robot robot{hw, out};
+  uint16_t seq = 0;
+
+  void boot() { robot.begin("power"); }
+  void send_raw(const std::string &bytes) {
+    for (char c : bytes) robot.feed((uint8_t)c);
+  }
+  /* Sends ">SEQ body*HH\n" and returns the sequence number used. */
+  uint16_t send(const std::string &body) {
+    uint16_t s = ++seq;
+    send_raw(framed(">" + std::to_string(s) + " " + body) + "\n");
+    return s;
+  }
+  /* Runs the main loop for ms milliseconds, 1 ms per pass. */
+  void run(uint32_t ms) {
+    for (uint32_t i = 0; i < ms; ++i) {
+      hw.advance(1);
+      robot.poll();
+    }
+  }
+  /* Runs until a line starting with prefix appears (or ms pass); returns it or "". */
+  std::string run_until(const std::string &prefix, uint32_t ms) {
+    for (uint32_t i = 0; i < ms; ++i) {
+      for (auto &l : out.lines)
+        if (l.compare(0, prefix.size(), prefix) == 0) return l;
+      hw.advance(1);
+      robot.poll();
+    }
+    for (auto &l : out.lines)
+      if (l.compare(0, prefix.size(), prefix) == 0) return l;
+    return "";
+  }
+};
+
+/* The value of key=... in a line's body, or "" when absent. */
+inline std::string field(const std::string &line, const std::string &key) {
+  std::string b = " " + body_of(line) + " ";
+  size_t p = b.find(" " + key + "=");
+  if (p == std::string::npos) return "";
+  p += key.size() + 2;
+  return b.substr(p, b.find(' ', p) - p);
+}
+
+#endif
