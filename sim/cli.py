@@ -28,7 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as exc:
-            if exc.name != name:  # a real missing dependency, not an absent part
+            if not name.startswith(exc.name or "?"):  # a missing dependency, not an absent part
                 raise
             continue
         module.register(sub)

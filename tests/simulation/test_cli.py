@@ -136,3 +136,17 @@ def test_bad_input_gets_a_clear_error(tmp_path, args, message):
 def test_unknown_command_and_no_command():
     assert harvester("frobnicate", check=False).returncode == 2
     assert harvester(check=False).returncode == 2
+
+
+def test_evolve_on_dask_local_equals_local_threads(tmp_path):
+    common = ["--distribution", "random", "--population", "6", "--generations", "2", "--evaluations", "2",
+              "--seed", "9"]
+    harvester("evolve", *common, "--dask-local", "2", "--out", tmp_path / "dask")
+    harvester("evolve", *common, "--workers", "1", "--out", tmp_path / "local")
+    for name in ("generations.csv", "strategy.json", "cpfa_params.h"):
+        assert (tmp_path / "dask" / name).read_text() == (tmp_path / "local" / name).read_text()
+
+
+def test_resume_refuses_contradicting_settings(run_dir):
+    p = harvester("evolve", "--out", run_dir, "--resume", "--population", "50", check=False)
+    assert p.returncode == 2 and "differs from the run's" in p.stderr
