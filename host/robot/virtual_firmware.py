@@ -1,0 +1,437 @@
+"""A stand-in for the robot's firmware: the serial protocol of firmware/README.md spoken over
+a pseudo-terminal, driving a simulated body instead of motors.
+
+It serves `harvester robot --virtual` and the link's tests, which also inject the faults a
+real cable shows: lost and garbled replies, noise, a reset, an unplugged port. The real
+firmware, run in the simavr emulator, is tested against the same link in tests/robot.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import select
+import tempfile
+import threading
+import time
+import tty
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from .protocol import MAX_COMMAND_BYTES, PROTOCOL_VERSION, crc8, error_code, seal
+
+DRIVE_CM_PER_S = 16.3
+TURN_DEG_PER_S = 90.0
+OBSTACLE_CM = 30.0
+_NUMBER = re.compile(r"^-?[0-9]+(\.[0-9]+)?$")
+_TAIL = re.compile(rb"\*([0-9A-Fa-f]{2})$")
+
+
+def _canonical_seq(text: str) -> bool:
+    """0…65535 in plain decimal: no sign, no leading zero (the firmware's rule)."""
+    return text.isdigit() and (text == "0" or not text.startswith("0")) and int(text) <= 65535
+
+
+def wrap_deg(a: float) -> float:
+    return a % 360.0
+
+
+@dataclass
+class Body:
+    """The simulated robot: position in cm (x east, y north), compass heading in degrees
+    (0 north, clockwise). range_fn(body) gives the ultrasonic reading (300 = nothing)."""
+    x: float = 0.0
+    y: float = 0.0
+    heading: float = 0.0
+    range_fn: Callable[["Body"], float] | None = None
+    left: int = 0
+    right: int = 0
+
+    def range_cm(self) -> float:
+        return 300.0 if self.range_fn is None else max(2.0, min(300.0, self.range_fn(self)))
+
+    def advance(self, cm: float) -> None:
+        h = math.radians(self.heading)
+        self.x += cm * math.sin(h)
+        self.y += cm * math.cos(h)
+
+
+@dataclass
+class Motion:
+    seq: int
+    command: str
+    started_ms: float
+    target: float = 0.0  # ALIGN: heading; TURN: degrees left to turn; DRIVE: cm left; MOTORS/CAL: ms
+    done_cm: float = 0.0
+
+
+@dataclass
+class Faults:
+    """Faults to inject, each counted down as it is used."""
+    drop_replies: int = 0  # replies never sent
+    garble_replies: int = 0  # replies sent with a wrong checksum
+    garble_commands: int = 0  # commands treated as if their bytes were corrupted on the wire
+    noise_before_reply: bytes = b""  # bytes sent once before the next reply
+
+
+class VirtualFirmware:
+    """The protocol and the motions, stepped in simulated milliseconds."""
+
+    def __init__(self, body: Body | None = None, params: dict | None = None, params_hash: str = "00000000",
+                 protocol: int = PROTOCOL_VERSION, firmware: str = "0.1.0-virtual", magnetometer: str = "HMC5883L"):
+        self.body = body or Body()
+        self.params = params or {}
+        self.params_hash = params_hash
+        self.protocol = protocol
+        self.firmware = firmware
+        self.magnetometer = magnetometer
+        self.faults = Faults()
+        self.now_ms = 0.0
+        self.heartbeat_ms = 300
+        self.last_frame_ms = 0.0
+        self.motion: Motion | None = None
+        self.last_error = 0
+        self.frames_ok = 0
+        self.log: list[str] = []  # every command line received, for tests
+
+    # ------------------------------------------------------------------ boot and frames
+
+    def boot(self, reason: str = "power") -> list[bytes]:
+        self.motion = None
+        self.body.left = self.body.right = 0
+        self.heartbeat_ms = 300
+        return [self._event(f"BOOT fw={self.firmware} proto={self.protocol} mag={self.magnetometer} cal=ok "
+                            f"hash={self.params_hash} reset={reason}")]
+
+    def _event(self, text: str) -> bytes:
+        return seal(b"!" + text.encode())
+
+    def _reply(self, seq, text: str) -> bytes:
+        out = seal(f"<{seq} {text}".encode())
+        f = self.faults
+        if f.noise_before_reply:
+            out, f.noise_before_reply = f.noise_before_reply + out, b""
+        if f.garble_replies:
+            f.garble_replies -= 1
+            out = out[:-3] + (b"00" if not out.endswith(b"00\n") else b"11") + b"\n"
+        if f.drop_replies:
+            f.drop_replies -= 1
+            return b""
+        return out
+
+    def _err(self, seq, name: str) -> bytes:
+        code = error_code(name)
+        self.last_error = code
+        return self._reply(seq, f"ERR {code} {name}")
+
+    def handle_line(self, line: bytes) -> list[bytes]:
+        """One line from the host (without its \\n) → the bytes to send back."""
+        line = line.replace(b"\r", b"")
+        if not line.startswith(b">"):
+            return []
+        if len(line) > MAX_COMMAND_BYTES:
+            return [self._err("-", "LINE_TOO_LONG")]
+        if any(b < 0x20 or b > 0x7E for b in line):
+            return [self._err("-", "BAD_FRAME")]
+        m = _TAIL.search(line)
+        if not m:
+            return [self._err("-", "BAD_FRAME")]
+        body = line[:m.start()]
+        if crc8(body) != int(m.group(1), 16) or self.faults.garble_commands:
+            if self.faults.garble_commands:
+                self.faults.garble_commands -= 1
+            return [self._err("-", "BAD_CHECKSUM")]
+        self.last_frame_ms = self.now_ms  # any checksummed frame feeds the heartbeat
+        self.frames_ok += 1
+        words = body[1:].decode().split()
+        if not words or not _canonical_seq(words[0]):
+            return [self._err("-", "BAD_SEQ")]
+        seq = int(words[0])
+        self.log.append(" ".join(words[1:]))
+        if len(words) < 2:
+            return [self._err(seq, "UNKNOWN_COMMAND")]
+        handler = getattr(self, "_cmd_" + words[1], None) if words[1].isupper() else None
+        if handler is None:
+            return [self._err(seq, "UNKNOWN_COMMAND")]
+        return handler(seq, words[2:])
+
+    # ------------------------------------------------------------------ commands
+
+    def _args(self, seq, args, n: int, ranges, integer: bool = False):
+        if len(args) != n or not all(_NUMBER.match(a) and len(a) <= 9 for a in args):
+            return None, [self._err(seq, "BAD_ARGUMENT")]
+        if integer and any("." in a for a in args):
+            return None, [self._err(seq, "BAD_ARGUMENT")]
+        values = [float(a) for a in args]
+        for v, (lo, hi, hi_open) in zip(values, ranges):
+            if v < lo or v > hi or (hi_open and v >= hi):
+                return None, [self._err(seq, "OUT_OF_RANGE")]
+        return values, None
+
+    def _no_args(self, seq, args):
+        return None if not args else [self._err(seq, "BAD_ARGUMENT")]
+
+    def _cmd_PING(self, seq, args):
+        return self._no_args(seq, args) or [self._reply(seq, "OK")]
+
+    def _cmd_INFO(self, seq, args):
+        return self._no_args(seq, args) or [self._reply(
+            seq, f"OK fw={self.firmware} proto={self.protocol} mag={self.magnetometer} cal=ok hash={self.params_hash}")]
+
+    def _cmd_STATUS(self, seq, args):
+        state = self.motion.command if self.motion else "IDLE"
+        return self._no_args(seq, args) or [self._reply(
+            seq, f"OK state={state} uptime={int(self.now_ms)} err={self.last_error} hb={self.heartbeat_ms} "
+                 f"left={self.body.left} right={self.body.right}")]
+
+    def _cmd_HEADING(self, seq, args):
+        return self._no_args(seq, args) or [self._reply(seq, f"OK {wrap_deg(self.body.heading):.1f}")]
+
+    def _cmd_MAG(self, seq, args):
+        h = math.radians(self.body.heading)
+        return self._no_args(seq, args) or [self._reply(
+            seq, f"OK x={int(400 * math.cos(h))} y={int(400 * math.sin(h))} z=-300")]
+
+    def _cmd_RANGE(self, seq, args):
+        return self._no_args(seq, args) or [self._reply(seq, f"OK {int(round(self.body.range_cm()))}")]
+
+    def _cmd_PARAMS(self, seq, args):
+        p = self.params
+        keys = ("p_s", "p_r", "omega", "lambda_id", "lambda_sf", "lambda_lp", "lambda_pd")
+        text = " ".join(f"{k}={float(p.get(k, 0.0)):.6e}" for k in keys)
+        return self._no_args(seq, args) or [self._reply(
+            seq, f'OK {text} hash={self.params_hash} format=1 distribution="virtual" robots=1 '
+                 f'error="none" information="on" fitness=0.000000e+00 seed=0')]
+
+    def _cmd_HB(self, seq, args):
+        v, err = self._args(seq, args, 1, [(50, 10000, False)], integer=True)
+        if err:
+            return err
+        self.heartbeat_ms = int(v[0])
+        return [self._reply(seq, f"OK {self.heartbeat_ms}")]
+
+    def _start(self, seq, command, target) -> list[bytes]:
+        if self.motion is not None:
+            return [self._err(seq, "BUSY")]
+        self.motion = Motion(seq, command, self.now_ms, target)
+        self.last_frame_ms = self.now_ms
+        return [self._reply(seq, "OK")]
+
+    def _cmd_ALIGN(self, seq, args):
+        v, err = self._args(seq, args, 1, [(0, 360, True)])
+        return err or self._start(seq, "ALIGN", v[0])
+
+    def _cmd_TURN(self, seq, args):
+        v, err = self._args(seq, args, 1, [(-360, 360, False)])
+        return err or self._start(seq, "TURN", v[0])
+
+    def _cmd_DRIVE(self, seq, args):
+        v, err = self._args(seq, args, 1, [(1, 500, False)])
+        return err or self._start(seq, "DRIVE", v[0])
+
+    def _cmd_MOTORS(self, seq, args):
+        v, err = self._args(seq, args, 3, [(-255, 255, False), (-255, 255, False), (1, 10000, False)], integer=True)
+        if err:
+            return err
+        out = self._start(seq, "MOTORS", v[2])
+        if self.motion and self.motion.seq == seq:
+            self.body.left, self.body.right = int(v[0]), int(v[1])
+        return out
+
+    def _cmd_CAL(self, seq, args):
+        v, err = self._args(seq, args, 1, [(2000, 30000, False)], integer=True)
+        return err or self._start(seq, "CAL", v[0])
+
+    def _cmd_STOP(self, seq, args):
+        if self._no_args(seq, args):
+            return self._no_args(seq, args)
+        out = [self._reply(seq, "OK")]
+        if self.motion is not None:
+            out.append(self._end("STOPPED", "reason=stop"))
+        return out
+
+    # ------------------------------------------------------------------ motion
+
+    def _end(self, kind: str, extra: str = "") -> bytes:
+        """The motion's closing event, with the fields firmware/README.md lists."""
+        m = self.motion
+        self.motion = None
+        self.body.left = self.body.right = 0
+        heading = f"heading={wrap_deg(self.body.heading):.1f}"
+        fields = {"ALIGN": [heading], "TURN": [heading], "MOTORS": [],
+                  "DRIVE": [f"cm={m.done_cm:.1f}", heading] if kind == "DONE" else [f"cm={m.done_cm:.1f}"],
+                  "CAL": ["ox=0", "oy=0", "sx=800", "sy=800"]}[m.command]
+        if kind == "STOPPED" and m.command == "DRIVE":
+            fields = fields + extra.split()[1:] + [heading]  # cm, range (an obstacle), heading
+            extra = extra.split()[0]
+        words = [kind, str(m.seq), m.command] + ([extra] if extra else []) + fields
+        words.append(f"ms={int(self.now_ms - m.started_ms)}")
+        return self._event(" ".join(words))
+
+    def step(self, dt_ms: float, wall_since_frame_ms: float | None = None) -> list[bytes]:
+        """Advances simulated time; returns any events. The heartbeat is judged on
+        wall_since_frame_ms when given (a virtual robot may run faster than real time)."""
+        self.now_ms += dt_ms
+        m = self.motion
+        if m is None:
+            return []
+        quiet = wall_since_frame_ms if wall_since_frame_ms is not None else self.now_ms - self.last_frame_ms
+        if quiet > self.heartbeat_ms:
+            return [self._end("STOPPED", "reason=heartbeat")]
+        if m.command in ("ALIGN", "TURN"):
+            if m.command == "ALIGN":
+                err = (m.target - self.body.heading + 180.0) % 360.0 - 180.0
+            else:
+                err = m.target
+            turn = math.copysign(min(abs(err), TURN_DEG_PER_S * dt_ms / 1000.0), err)
+            self.body.heading = wrap_deg(self.body.heading + turn)
+            if m.command == "TURN":
+                m.target -= turn
+            if abs(err - turn) < 0.05:
+                return [self._end("DONE")]
+        elif m.command == "DRIVE":
+            if self.body.range_cm() < OBSTACLE_CM:
+                return [self._end("STOPPED", f"reason=obstacle range={int(self.body.range_cm())}")]
+            step = min(m.target - m.done_cm, DRIVE_CM_PER_S * dt_ms / 1000.0)
+            self.body.advance(step)
+            m.done_cm += step
+            if m.done_cm >= m.target - 1e-9:
+                return [self._end("DONE")]
+        elif self.now_ms - m.started_ms >= m.target:  # MOTORS, CAL
+            return [self._end("DONE")]
+        return []
+
+
+class PtyPort:
+    """Serves a VirtualFirmware on a pseudo-terminal. `path` is a stable symlink to the pty, like
+    /dev/serial/by-id/…, so an unplug and replug can hand the host a new pty at the same name.
+
+    time_scale > 1 runs the body's motions faster than real time (the heartbeat stays in real time).
+    """
+
+    def __init__(self, firmware: VirtualFirmware, time_scale: float = 1.0, path: Path | None = None,
+                 boot_on_open: bool = True):
+        self.firmware = firmware
+        self.time_scale = time_scale
+        self._dir = None
+        if path is None:
+            self._dir = tempfile.TemporaryDirectory(prefix="harvester-vport-")
+            path = Path(self._dir.name) / "ttyVIRTUAL0"
+        self.path = Path(path)
+        self._lock = threading.RLock()
+        self._master = self._slave = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._boot_on_open = boot_on_open
+
+    def start(self) -> "PtyPort":
+        self._plug(boot=self._boot_on_open)
+        self._thread = threading.Thread(target=self._serve, name="virtual-firmware", daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread:
+            self._thread.join(timeout=2)
+        self._unplug()
+        if self._dir:
+            self._dir.cleanup()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _plug(self, boot: bool) -> None:
+        with self._lock:
+            master, slave = os.openpty()
+            tty.setraw(slave)  # no echo, no newline translation: a plain byte pipe like USB serial
+            tty.setraw(master)
+            self._master, self._slave = master, slave
+            tmp = self.path.with_name(self.path.name + ".new")
+            if tmp.exists() or tmp.is_symlink():
+                tmp.unlink()
+            tmp.symlink_to(os.ttyname(slave))
+            os.replace(tmp, self.path)
+            self._buf = bytearray()
+            self._last_frame_wall = time.monotonic()
+            if boot:
+                self._send(self.firmware.boot())
+
+    def _unplug(self) -> None:
+        with self._lock:
+            for fd in (self._master, self._slave):
+                if fd is not None:
+                    try:
+                        os.close(fd)
+                    except OSError:
+                        pass
+            self._master = self._slave = None
+            if self.path.is_symlink():
+                self.path.unlink()
+
+    def unplug(self) -> None:
+        """The cable is pulled: the port vanishes and the board loses power (motors off)."""
+        with self._lock:
+            self._unplug()
+            self.firmware.motion = None
+            self.firmware.body.left = self.firmware.body.right = 0
+
+    def replug(self) -> None:
+        """The cable is back: a new port at the same path, and the board boots."""
+        self._plug(boot=True)
+
+    def reset(self, reason: str = "external") -> None:
+        """The board resets (as when the port is opened): the banner, all motion gone."""
+        with self._lock:
+            self._send(self.firmware.boot(reason))
+
+    def inject(self, data: bytes) -> None:
+        """Raw bytes on the wire towards the host (noise)."""
+        with self._lock:
+            self._send([data])
+
+    def _send(self, chunks) -> None:
+        data = b"".join(chunks)
+        if data and self._master is not None:
+            try:
+                os.write(self._master, data)
+            except OSError:
+                pass
+
+    def _serve(self) -> None:
+        last = time.monotonic()
+        while not self._stop.is_set():
+            master = self._master
+            if master is None:
+                time.sleep(0.005)
+                last = time.monotonic()
+                continue
+            try:
+                ready, _, _ = select.select([master], [], [], 0.005)
+                data = os.read(master, 4096) if ready else b""
+            except OSError:
+                data = b""
+                time.sleep(0.005)
+            with self._lock:
+                if self._master is None:
+                    continue
+                self._buf.extend(data)
+                while b"\n" in self._buf:
+                    nl = self._buf.index(b"\n")
+                    line = bytes(self._buf[:nl])
+                    del self._buf[:nl + 1]
+                    before = self.firmware.frames_ok
+                    out = self.firmware.handle_line(line)
+                    if self.firmware.frames_ok != before:
+                        self._last_frame_wall = time.monotonic()
+                    self._send(out)
+                now = time.monotonic()
+                dt = (now - last) * 1000.0
+                last = now
+                quiet = (now - self._last_frame_wall) * 1000.0
+                self._send(self.firmware.step(dt * self.time_scale, wall_since_frame_ms=quiet))
