@@ -26,6 +26,7 @@ from sim import __version__
 
 from . import db, principals, store
 from .errors import NestError
+from .fastpath import TelemetryFastPath
 from .limits import DEFAULT_MAX_BODY, BodySizeLimit
 from .models import Claim, Empty, NewPheromone, NewPrincipal, NewRun, Telemetry
 from .principals import Principal
@@ -67,13 +68,17 @@ class Nest:
 
     async def write(self, fn):
         """Runs fn(conn, now) in the writer; returns once it is committed (or raises its refusal)."""
-        return await asyncio.wrap_future(self.writer.submit(lambda conn: fn(conn, self.clock())))
+        return await self.writer.run(lambda conn: fn(conn, self.clock()))
+
+    def cached_principal(self, token: str) -> Principal | None:
+        hit = self._tokens.get(principals.token_hash(token))
+        return hit[0] if hit and hit[1] > time.monotonic() else None
 
     async def principal(self, token: str) -> Principal | None:
+        hit = self.cached_principal(token)
+        if hit is not None:
+            return hit
         key = principals.token_hash(token)
-        hit = self._tokens.get(key)
-        if hit and hit[1] > time.monotonic():
-            return hit[0]
         found = await run_in_threadpool(lambda: principals.lookup(self.reader(), token))
         if found is not None:
             self._tokens[key] = (found, time.monotonic() + TOKEN_CACHE_SECONDS)
@@ -98,7 +103,8 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
     app = FastAPI(title="harvester nest", version=__version__, lifespan=lifespan,
                   description="The swarm's shared state at the nest: pheromone waypoints, tags "
                               "read once, telemetry. See host/nest/README.md.")
-    app.add_middleware(BodySizeLimit, max_body=max_body)
+    app.add_middleware(TelemetryFastPath, fastapi_app=app)
+    app.add_middleware(BodySizeLimit, max_body=max_body)  # added last: runs first
 
     @app.exception_handler(NestError)
     async def nest_error(request, exc: NestError):

@@ -2,13 +2,15 @@
 
 Each request hands the writer a function of the connection; the writer runs a batch of them,
 each in its own savepoint (so one refusal does not undo its neighbours), commits the batch with
-one fsync, and only then resolves the requests' futures. SQLite allows one writer at a time
-anyway, and serialising the writes here is what makes "exactly one claim wins" a plain
-consequence of the UNIQUE constraint instead of a race.
+one fsync, and only then answers the requests. SQLite allows one writer at a time anyway, and
+serialising the writes here is what makes "exactly one claim wins" a plain consequence of the
+UNIQUE constraint instead of a race. The answers of a batch reach the event loop in one
+wake-up, not one per request.
 """
 
 from __future__ import annotations
 
+import asyncio
 import queue
 import sqlite3
 import threading
@@ -30,12 +32,22 @@ class Writer:
         self._thread.start()
 
     def submit(self, fn: Callable[[sqlite3.Connection], Any]) -> Future:
+        """From any thread: a concurrent.futures.Future of fn's result, set after the commit."""
         fut: Future = Future()
         if self._closed:
             fut.set_exception(RuntimeError("the nest's writer is closed"))
-            return fut
-        self._queue.put((fn, fut))
+        else:
+            self._queue.put((fn, fut))
         return fut
+
+    async def run(self, fn: Callable[[sqlite3.Connection], Any]) -> Any:
+        """From the event loop: fn's result once committed, or the exception it raised."""
+        if self._closed:
+            raise RuntimeError("the nest's writer is closed")
+        loop = asyncio.get_running_loop()
+        fut = loop.create_future()
+        self._queue.put((fn, (loop, fut)))
+        return await fut
 
     def close(self) -> None:
         if not self._closed:
@@ -59,41 +71,57 @@ class Writer:
                     self._queue.put(None)  # finish this batch, then stop
                     break
                 batch.append(nxt)
-            self._run_batch(batch)
+            self._answer(self._run_batch(batch))
 
-    def _run_batch(self, batch) -> None:
+    def _run_batch(self, batch) -> list:
         conn = self._conn
         outcomes = []
         try:
             conn.execute("BEGIN IMMEDIATE")
-            for fn, fut in batch:
-                if not fut.set_running_or_notify_cancel():
-                    continue
+            for fn, target in batch:
                 conn.execute("SAVEPOINT request")
                 try:
                     result = fn(conn)
                 except BaseException as exc:  # the request's own refusal or failure
                     conn.execute("ROLLBACK TO request")
                     conn.execute("RELEASE request")
-                    outcomes.append((fut, None, exc))
+                    outcomes.append((target, None, exc))
                 else:
                     conn.execute("RELEASE request")
-                    outcomes.append((fut, result, None))
+                    outcomes.append((target, result, None))
             conn.execute("COMMIT")
         except BaseException as exc:  # the commit itself failed: nothing of the batch is durable
             try:
                 conn.execute("ROLLBACK")
             except sqlite3.Error:
                 pass
-            for fn, fut in batch:
-                if not fut.done():
-                    fut.set_exception(exc)
-            for fut, _, _ in outcomes:
-                if not fut.done():
-                    fut.set_exception(exc)
-            return
-        for fut, result, exc in outcomes:  # acknowledged only now, after the commit
-            if exc is None:
-                fut.set_result(result)
+            return [(target, None, exc) for _, target in batch]
+        return outcomes  # acknowledged only now, after the commit
+
+    @staticmethod
+    def _answer(outcomes) -> None:
+        by_loop: dict = {}
+        for target, result, exc in outcomes:
+            if isinstance(target, Future):
+                if exc is None:
+                    target.set_result(result)
+                else:
+                    target.set_exception(exc)
             else:
-                fut.set_exception(exc)
+                loop, fut = target
+                by_loop.setdefault(loop, []).append((fut, result, exc))
+        for loop, items in by_loop.items():
+            try:
+                loop.call_soon_threadsafe(_resolve, items)
+            except RuntimeError:  # that loop has closed: nobody is waiting any more
+                pass
+
+
+def _resolve(items) -> None:
+    for fut, result, exc in items:
+        if fut.cancelled():  # the client went away; the write is committed all the same
+            continue
+        if exc is None:
+            fut.set_result(result)
+        else:
+            fut.set_exception(exc)

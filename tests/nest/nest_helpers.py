@@ -17,7 +17,7 @@ import pytest
 from host.nest import db, principals
 
 ROOT = Path(__file__).resolve().parents[2]
-HARVESTER = [sys.executable, "-m", "sim.cli"]
+NEST = [sys.executable, "-m", "host.nest"]  # the same commands as `harvester nest`
 
 
 @dataclass
@@ -83,7 +83,7 @@ class Server:
     def start(self, timeout: float = 60.0) -> "Server":
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(
-            HARVESTER + ["nest", "serve", "--db", str(self.db_path), "--port", str(self.port), *self.extra],
+            NEST + ["serve", "--db", str(self.db_path), "--port", str(self.port), *self.extra],
             cwd=ROOT, env=env, stdout=open(self.log, "ab"), stderr=subprocess.STDOUT)
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:

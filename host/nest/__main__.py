@@ -1,0 +1,29 @@
+"""`python -m host.nest …`: the nest's commands on their own, the same as `harvester nest …`
+(handy on the nest's computer, which needs no simulator)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from sim.errors import UserError
+
+from .commands import register
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m host.nest")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    register(sub)
+    args = parser.parse_args(["nest", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        return int(args.func(args) or 0)
+    except UserError as exc:
+        print(f"nest {args.nest_command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
