@@ -40,9 +40,11 @@
 #define TURN_PWM 140
 #define TURN_PWM_MIN 70
 #define TURN_PWM_FULL_DEG 30.0f /* heading errors above this turn at TURN_PWM */
-#define ALIGN_STOP_DEG 1.0f /* motors off within this */
-#define ALIGN_DONE_DEG 2.0f /* done once within this ... */
-#define ALIGN_SETTLE_MS 200 /* ... for this long */
+#define ALIGN_STOP_DEG 1.0f /* motors off when the heading ahead is within this */
+#define ALIGN_LOOKAHEAD_S 0.1f /* how far ahead: about the wheels' time constant */
+#define ALIGN_DONE_DEG 1.5f /* done once within this (the spec's 2 deg, less sensor noise) ... */
+#define ALIGN_SETTLE_MS 200 /* ... for this long, motors off ... */
+#define ALIGN_STILL_DEG_S 3.0f /* ... and no longer turning */
 #define ALIGN_TIMEOUT_MS 20000UL
 #define COMPASS_PERIOD_MS 10
 #define RANGE_PERIOD_MS 60 /* the ranger's recommended cycle */

@@ -58,15 +58,16 @@ inline std::string body_of(const std::string &line) {
 
 class FakeRobot : public Hardware {
  public:
-  /* plant */
+  /* plant: wheel ground speed linear in PWM beyond a deadband, first-order lag */
   double heading = 0;        /* degrees, clockwise */
   double travelled_cm = 0;
   double wall_cm = 1e9;      /* distance to a wall ahead at the start */
-  double deg_per_s_per_pwm = 1.2;
-  double lag_s = 0.05;
-  int deadband = 40;
-  double drift_deg_per_s = 0; /* a bias that turns the robot while driving */
-  double left_eff = 0, right_eff = 0;
+  double vmax = ROBOT_SPEED_CM_PER_S; /* cm/s at PWM 255 */
+  int deadband = 30;
+  double lag_s = 0.08;
+  double track_cm = 14;
+  double bias = 0;           /* the left wheel is (1 + bias) times as strong: pulls right */
+  double v_left = 0, v_right = 0;
   /* compass */
   MagChip chip = MAG_HMC5883L;
   double field = 400;
@@ -121,12 +122,12 @@ class FakeRobot : public Hardware {
   /* Advances the plant and the clock by ms milliseconds. */
   void advance(uint32_t ms) {
     for (uint32_t i = 0; i < ms; ++i) {
-      double dt = 0.001, a = dt / (lag_s + dt);
-      left_eff += a * (effective(left) - left_eff);
-      right_eff += a * (effective(right) - right_eff);
-      heading += ((left_eff - right_eff) / 2 * deg_per_s_per_pwm + drift_deg_per_s * (left_eff + right_eff) / 510) * dt;
+      double dt = 0.001, k = 1 - exp(-dt / lag_s);
+      v_left += k * (target(left, 1 + bias) - v_left);
+      v_right += k * (target(right, 1) - v_right);
+      heading += (v_left - v_right) / track_cm * (180 / M_PI) * dt;
       heading = fmod(fmod(heading, 360) + 360, 360);
-      travelled_cm += (left_eff + right_eff) / 2 / 255 * ROBOT_SPEED_CM_PER_S * dt;
+      travelled_cm += (v_left + v_right) / 2 * dt;
       ++now;
     }
   }
@@ -136,7 +137,12 @@ class FakeRobot : public Hardware {
     return (chip == MAG_HMC5883L && addr == MAG_HMC5883L_ADDR) ||
            (chip == MAG_QMC5883L && addr == MAG_QMC5883L_ADDR);
   }
-  double effective(int16_t pwm) const { return std::abs(pwm) < deadband ? 0 : pwm; }
+  double target(int16_t pwm, double strength) const {
+    int d = std::abs(pwm);
+    if (d <= deadband) return 0;
+    double v = vmax * strength * (d - deadband) / (255.0 - deadband);
+    return pwm < 0 ? -v : v;
+  }
 };
 
 /* A robot on the fake, with helpers to send frames and run the loop. */

@@ -44,6 +44,7 @@ void Motion::begin(MotionKind kind, uint16_t seq, uint32_t now) {
   have_heading_ = settling_ = range_started_ = false;
   sensor_failures_ = 0;
   turned_ = 0;
+  rate_ = 0;
   end_.has_heading = false;
   end_.cm = 0;
   end_.range_cm = 0;
@@ -141,6 +142,7 @@ void Motion::step_rotate(uint32_t now) {
     return;
   }
   if (now - last_compass_ms_ < COMPASS_PERIOD_MS) return;
+  uint32_t dt_ms = now - last_compass_ms_;
   last_compass_ms_ = now;
   float h;
   if (!io_.read_heading(&h)) {
@@ -148,29 +150,34 @@ void Motion::step_rotate(uint32_t now) {
     return;
   }
   sensor_failures_ = 0;
-  if (kind_ == MOTION_TURN && have_heading_) turned_ += wrap180(h - last_heading_);
+  if (have_heading_) {
+    float step = wrap180(h - last_heading_);
+    if (kind_ == MOTION_TURN) turned_ += step;
+    rate_ = 0.5f * (rate_ + step * 1000.0f / (float)dt_ms); /* deg/s, lightly smoothed */
+  }
   last_heading_ = h;
   have_heading_ = true;
-  /* Positive error: turn clockwise (heading grows). */
+  /* Positive error: turn clockwise (heading grows). The robot coasts on after its motors
+   * stop, so decide on the heading it is heading for, ALIGN_LOOKAHEAD_S ahead. */
   float err = (kind_ == MOTION_ALIGN) ? wrap180(target_ - h) : target_ - turned_;
-  float mag = fabsf(err);
-  if (settling_) {
-    if (mag > ALIGN_DONE_DEG) {
-      settling_ = false;
-    } else {
-      if (now - settle_ms_ >= ALIGN_SETTLE_MS) finish(now, END_DONE);
-      return;
-    }
-  }
-  if (mag <= ALIGN_STOP_DEG) {
+  float ahead = err - rate_ * ALIGN_LOOKAHEAD_S;
+  bool close = fabsf(err) <= ALIGN_DONE_DEG;
+  if (settling_ && !close) settling_ = false;
+  if (fabsf(ahead) <= ALIGN_STOP_DEG || settling_) {
     motors(0, 0);
-    settling_ = true;
-    settle_ms_ = now;
+    if (!close) return;
+    if (!settling_) {
+      settling_ = true;
+      settle_ms_ = now;
+    } else if (now - settle_ms_ >= ALIGN_SETTLE_MS && fabsf(rate_) < ALIGN_STILL_DEG_S) {
+      finish(now, END_DONE);
+    }
     return;
   }
+  float mag = fabsf(ahead);
   float share = mag >= TURN_PWM_FULL_DEG ? 1.0f : mag / TURN_PWM_FULL_DEG;
   int16_t pwm = (int16_t)lroundf(TURN_PWM_MIN + (TURN_PWM - TURN_PWM_MIN) * share);
-  if (err > 0)
+  if (ahead > 0)
     motors(pwm, (int16_t)-pwm);
   else
     motors((int16_t)-pwm, pwm);

@@ -67,7 +67,7 @@ class Motion {
   uint16_t seq_;
   uint32_t start_ms_, duration_ms_, last_compass_ms_, last_range_ms_, settle_ms_;
   float target_;  /* align: absolute heading; turn: rotation wanted; drive: heading held */
-  float turned_, last_heading_;
+  float turned_, last_heading_, rate_;
   bool have_heading_, settling_, hold_, range_started_;
   uint8_t sensor_failures_;
   ExtremesTracker extremes_;
