@@ -112,13 +112,14 @@ class RobotSim:
                                      start_new_session=True)
         _live.add(self)
         self.serial = None
+        self._rx = b""
         self._replies: queue.Queue[bytes] = queue.Queue()
         threading.Thread(target=self._pump, daemon=True).start()
         try:
             hello = self._reply(timeout=20)
             self.pty = hello["pty"]
             import serial  # pyserial, from the project's host extra
-            self.serial = serial.Serial(self.pty, BAUD, timeout=0.05)
+            self.serial = serial.Serial(self.pty, BAUD, timeout=0.02)
         except BaseException:
             self.close()
             raise
@@ -185,12 +186,12 @@ class RobotSim:
     def read_line(self, timeout: float = 10.0) -> str | None:
         """The next line from the firmware (without its line ending), or None on timeout."""
         end = time.monotonic() + timeout
-        buf = b""
-        while time.monotonic() < end:
-            buf += self.serial.read_until(b"\n")
-            if buf.endswith(b"\n"):
-                return buf.decode("ascii", "replace").rstrip("\r\n")
-        return None
+        while b"\n" not in self._rx:
+            if time.monotonic() >= end:
+                return None           # a partial line stays buffered for the next call
+            self._rx += self.serial.read(max(1, self.serial.in_waiting))
+        line, self._rx = self._rx.split(b"\n", 1)
+        return line.decode("latin-1").rstrip("\r")
 
     def ask(self, text: str, timeout: float = 10.0) -> str | None:
         self.write_line(text)

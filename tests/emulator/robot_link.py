@@ -93,7 +93,7 @@ class Link:
     seq: int = 0
     events: list[Line] = field(default_factory=list)
     replies: list[Line] = field(default_factory=list)
-    keepalive_s: float = 0.1      # wall seconds between heartbeats while waiting on a motion
+    keepalive_s: float = 0.05     # wall seconds between heartbeats while waiting on a motion
     _beats: set[int] = field(default_factory=set)
 
     def send(self, body: str) -> int:
@@ -119,6 +119,15 @@ class Link:
             if time.monotonic() > end:
                 raise AssertionError(f"no reply to seq {seq} within {timeout} s")
             self.pump(0.05)
+
+    def next_reply(self, timeout: float = 10.0) -> Line:
+        """The oldest reply not yet taken, whatever its SEQ."""
+        end = time.monotonic() + timeout
+        while not self.replies:
+            if time.monotonic() > end:
+                raise AssertionError(f"no reply within {timeout} s")
+            self.pump(0.05)
+        return self.replies.pop(0)
 
     def call(self, body: str, timeout: float = 10.0) -> Line:
         return self.reply_to(self.send(body), timeout)

@@ -1,7 +1,10 @@
 """The robot firmware's real Uno binary (.pio/build/uno/firmware.elf) running in the simavr robot
 harness: what firmware/README.md promises, checked against the robot model's ground truth.
 
-Times in assertions are simulated time (the harness's clock), never wall time.
+Times in assertions are simulated time (the harness's clock), never wall time.  Tests whose
+motion outlasts the 300 ms heartbeat run the clock at most MOTION_SPEED times real time: the host
+keeps the heartbeat by the wall clock, as a real host does, and a busy machine then slows the
+simulation instead of starving the heartbeat.
 """
 from __future__ import annotations
 
@@ -16,6 +19,7 @@ pytestmark = pytest.mark.slow
 
 HMC_COUNTS_PER_MG = 1090 / 1000    # the firmware's HMC5883L gain (config B 0x20)
 CHIP_NAMES = {"hmc": "HMC5883L", "qmc": "QMC5883L", "none": "none"}
+MOTION_SPEED = 1.5
 
 
 def angle_error(a: float, b: float) -> float:
@@ -100,7 +104,7 @@ def test_range_reports_the_wall(start_robot, firmware_elf):
 # ------------------------------------------------------------------ motion
 
 def test_align_reaches_targets_all_around_the_circle(start_robot, firmware_elf):
-    robot, link, _ = boot(start_robot, firmware_elf, heading=10.0)
+    robot, link, _ = boot(start_robot, firmware_elf, heading=10.0, speed=MOTION_SPEED)
     targets = [float(t) for t in range(0, 360, 30)] + [359.5, 0.5, 181.0]
     random.Random(4).shuffle(targets)
     for target in targets:
@@ -116,7 +120,7 @@ def test_align_reaches_targets_all_around_the_circle(start_robot, firmware_elf):
 
 def test_calibration_removes_a_hard_iron_offset(start_robot, firmware_elf):
     offset = (150.0, -100.0)                        # milligauss, on the robot
-    robot, link, _ = boot(start_robot, firmware_elf, offset=offset)
+    robot, link, _ = boot(start_robot, firmware_elf, offset=offset, speed=MOTION_SPEED)
     worst = 0.0
     for heading in range(0, 360, 45):
         robot.set_heading(heading)
@@ -126,6 +130,7 @@ def test_calibration_removes_a_hard_iron_offset(start_robot, firmware_elf):
 
     seq, event = link.motion("CAL 8000", timeout=90)
     assert event.name == "DONE", event.raw
+    robot.wait(0.5)                                 # the spin coasts out
     assert int(event.fields["ox"]) == pytest.approx(offset[0] * HMC_COUNTS_PER_MG, abs=8)
     assert int(event.fields["oy"]) == pytest.approx(offset[1] * HMC_COUNTS_PER_MG, abs=8)
     for heading in [20.0, 110.0, 200.0, 290.0]:
@@ -139,7 +144,7 @@ def test_calibration_removes_a_hard_iron_offset(start_robot, firmware_elf):
 
 
 def test_drive_100_cm_ends_within_3_cm_of_100_cm(start_robot, firmware_elf):
-    robot, link, _ = boot(start_robot, firmware_elf, heading=60.0)
+    robot, link, _ = boot(start_robot, firmware_elf, heading=60.0, speed=MOTION_SPEED)
     start = robot.state()
     seq, event = link.motion("DRIVE 100", timeout=90)
     assert event.name == "DONE", event.raw
@@ -151,7 +156,7 @@ def test_drive_100_cm_ends_within_3_cm_of_100_cm(start_robot, firmware_elf):
 
 
 def test_wall_at_25_cm_stops_the_drive(start_robot, firmware_elf):
-    robot, link, _ = boot(start_robot, firmware_elf, wall=25.0)
+    robot, link, _ = boot(start_robot, firmware_elf, wall=25.0, speed=MOTION_SPEED)
     seq, event = link.motion("DRIVE 100", timeout=60)
     assert event.name == "STOPPED" and event.fields["reason"] == "obstacle", event.raw
     assert abs(int(float(event.fields["range"])) - 25) <= 2
@@ -162,7 +167,7 @@ def test_wall_at_25_cm_stops_the_drive(start_robot, firmware_elf):
 
 
 def test_obstacle_met_while_driving_reports_the_distance_driven(start_robot, firmware_elf):
-    robot, link, _ = boot(start_robot, firmware_elf, wall=80.0)
+    robot, link, _ = boot(start_robot, firmware_elf, wall=80.0, speed=MOTION_SPEED)
     seq, event = link.motion("DRIVE 100", timeout=60)
     assert event.name == "STOPPED" and event.fields["reason"] == "obstacle", event.raw
     end = robot.wait(0.5)
@@ -188,7 +193,7 @@ def test_heartbeat_stops_the_motors_when_the_host_goes_quiet(start_robot, firmwa
 
 
 def test_stop_during_a_drive_halts_within_50_ms(start_robot, firmware_elf):
-    robot, link, _ = boot(start_robot, firmware_elf)
+    robot, link, _ = boot(start_robot, firmware_elf, speed=MOTION_SPEED)
     seq = link.send("DRIVE 300")
     assert link.reply_to(seq).ok
     running = keep_alive_for(robot, link, 1.0)
@@ -215,8 +220,8 @@ def _crc_frame(body: bytes, rng: random.Random) -> bytes:
 
 
 def bad_line(rng: random.Random, seq: int) -> tuple[bytes, int | None, bool]:
-    """One random or malformed line: (bytes with newline, expected error code or None for any
-    error, whether it is framed).  None of them is a valid command."""
+    """One random or malformed line: (bytes with newline, the error code it must get, whether
+    it is framed; unframed lines get no reply).  None of them is a valid command."""
     s = str(seq).encode()
     kind = rng.random()
     if kind < 0.25:                                 # unframed noise: dropped, no reply
@@ -226,7 +231,7 @@ def bad_line(rng: random.Random, seq: int) -> tuple[bytes, int | None, bool]:
     if kind < 0.30:                                 # framed noise, no checksum
         body = b">" + bytes(rng.choice(range(256)) for _ in range(rng.randint(0, 40)))
         body = body.replace(b"\n", b"").replace(b"\r", b"").replace(b"*", b"")
-        return body + b"\n", None, True
+        return body + b"\n", 2, True
     if kind < 0.45:                                 # a good command with a wrong checksum
         good = frame(b">" + s + b" " + rng.choice([b"PING", b"DRIVE 50", b"ALIGN 90",
                                                     b"MOTORS 200 200 1000", b"STATUS"]))
@@ -267,31 +272,30 @@ def test_random_and_malformed_lines_never_move_a_motor_nor_reset(start_robot, fi
     robot, link, _ = boot(start_robot, firmware_elf, wall=100.0)
     link.sync()
     rng = random.Random(20261213)
-    window = 0                                      # unanswered bytes in the firmware's buffer
-    framed = errors = 0
+    window = 0                                      # bytes not yet known to be consumed
+    framed = 0
     for n in range(10_000):
         seq = n % 60000 + 1
         data, code, is_framed = bad_line(rng, seq)
-        if window + len(data) > 60 and window:      # never overrun the 64-byte receive buffer
-            link.sync(timeout=10)
+        if window and window + len(data) > 60:      # never overrun the 64-byte receive buffer
+            assert link.call("PING").ok
+            assert not link.replies, f"a dropped line got a reply: {link.replies[0].raw}"
             window = 0
         robot.serial.write(data)
         window += len(data)
         if not is_framed:
             continue
         framed += 1
-        reply = link.reply_to(seq if code in (5, 6, 7) else None, timeout=10)
+        reply = link.next_reply()
         window = 0
-        assert reply.error_code is not None, (data, reply.raw)
-        if code is not None:
-            assert reply.error_code == code, (data, reply.raw)
-        errors += 1
+        assert reply.error_code == code, (data, reply.raw)
+        assert reply.seq == (seq if code >= 5 else None), (data, reply.raw)
         assert not link.replies, (data, [r.raw for r in link.replies])   # exactly one reply
-    link.sync()
+    assert link.call("PING").ok
+    assert not link.replies and not link.events, [x.raw for x in link.replies + link.events]
     state = robot.state()
-    assert framed == errors > 7000
+    assert framed > 7000
     assert state["motor_changes"] == 0 and state["motor_on_changes"] == 0
     assert state["resets"] == 0
-    assert not link.events, [e.raw for e in link.events]
     status = link.call("STATUS")
     assert status.fields["state"] == "IDLE" and status.fields["left"] == "0"
