@@ -1,6 +1,7 @@
 # PlatformIO post-script: prints the Uno image's flash and static RAM use against the project's
-# budgets (custom_flash_budget / custom_ram_budget in platformio.ini) after every link, and fails
-# the build past either. tests/firmware checks the same figures on the built ELF.
+# budgets (custom_flash_budget / custom_ram_budget in platformio.ini) on every build (with the
+# size check PlatformIO always runs, which uploads also wait for), and fails past either.
+# tests/firmware checks the same figures on the built ELF.
 Import("env")  # noqa: F821  (SCons injects it)
 
 import re
@@ -19,7 +20,7 @@ def _sizes(elf):
 
 
 def check_budget(source, target, env):  # noqa: ARG001
-    elf = str(target[0])
+    elf = env.subst("$BUILD_DIR/${PROGNAME}${PROGSUFFIX}")
     flash, ram = _sizes(elf)
     flash_max = int(env.GetProjectOption("custom_flash_budget"))
     ram_max = int(env.GetProjectOption("custom_ram_budget"))
@@ -32,5 +33,5 @@ def check_budget(source, target, env):  # noqa: ARG001
         env.Exit(1)
 
 
-env.AddPostAction("$BUILD_DIR/${PROGNAME}.elf",  # noqa: F821
+env.AddPostAction("checkprogsize",  # noqa: F821
                   env.VerboseAction(check_budget, "Checking the budgets"))  # noqa: F821
