@@ -27,6 +27,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import psutil
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -155,9 +157,12 @@ def main(argv=None) -> int:
                            headers={"Authorization": f"Bearer {op}"})
             r.raise_for_status()
             robots = [Robot(n, t, port, "bench") for n, t in tokens.items()]
-            cpu0 = os.times()
+            server = psutil.Process(proc.pid)
+            server_cpu0, cpu0 = sum(server.cpu_times()[:2]), os.times()
+            load0 = os.getloadavg()[0]
             elapsed = asyncio.run(drive(robots, args.rate, args.seconds, args.seed))
-            cpu1 = os.times()
+            server_cpu, cpu1 = sum(server.cpu_times()[:2]) - server_cpu0, os.times()
+            load1 = os.getloadavg()[0]
         finally:
             proc.terminate()
             proc.wait(timeout=30)
@@ -178,6 +183,9 @@ def main(argv=None) -> int:
         "service_ms": {k: round(1000 * v, 2) for k, v in (
             ("median", statistics.median(svc)), ("p99", percentile(svc, 99)))} if svc else {},
         "client_cpu_s": round((cpu1.user - cpu0.user) + (cpu1.system - cpu0.system), 1),
+        "server_cpu_s": round(server_cpu, 1),
+        "server_cpu_ms_per_request": round(1000 * server_cpu / max(acked, 1), 3),
+        "load_average_before_after": [round(load0, 2), round(load1, 2)],  # the machine is shared
     }
     print(json.dumps(result, indent=2))
     if errors:
@@ -186,7 +194,8 @@ def main(argv=None) -> int:
     print(f"{args.robots} robots × {args.rate:g} Hz × {args.seconds:g} s: {acked}/{sent} acknowledged, "
           f"{stored} stored ({'nothing lost' if not lost and acked == sent else f'{sent - stored} missing'}); "
           f"latency median {result['latency_ms'].get('median')} ms, p99 {result['latency_ms'].get('p99')} ms; "
-          f"{result['sustained_rps']} requests/s")
+          f"{result['sustained_rps']} requests/s; server CPU {result['server_cpu_ms_per_request']} ms/request; "
+          f"load average {load0:.2f} → {load1:.2f}")
     if args.json:
         args.json.write_text(json.dumps(result, indent=2) + "\n")
     return 0 if acked == sent == stored else 1

@@ -34,7 +34,7 @@ from .writer import Writer
 
 STATIC = Path(__file__).with_name("static")
 API = "/api/v1"
-TOKEN_CACHE_SECONDS = 5.0  # a revoked token stops working within this time
+REVOCATION_CHECK_SECONDS = 1.0  # a revoked token stops working within this time
 STREAM_PERIOD = 0.5  # seconds between dashboard updates (one run tick)
 RunName = str
 
@@ -47,7 +47,9 @@ class Nest:
         self.clock = clock
         self.writer = Writer(self.path)  # creates and migrates the database first
         self._local = threading.local()
-        self._tokens: dict[str, tuple[Principal, float]] = {}
+        self._tokens: dict[str, Principal] = {}  # token hash → principal
+        self._revocation_mark = None
+        self._next_revocation_check = 0.0
 
     def reader(self):
         conn = getattr(self._local, "conn", None)
@@ -71,25 +73,37 @@ class Nest:
         return await self.writer.run(lambda conn: fn(conn, self.clock()))
 
     def cached_principal(self, token: str) -> Principal | None:
-        hit = self._tokens.get(principals.token_hash(token))
-        return hit[0] if hit and hit[1] > time.monotonic() else None
+        """The token's principal if it is in the cache (no database access)."""
+        self._check_revocations()
+        return self._tokens.get(principals.token_hash(token))
 
     async def principal(self, token: str) -> Principal | None:
         hit = self.cached_principal(token)
         if hit is not None:
             return hit
-        key = principals.token_hash(token)
         found = await run_in_threadpool(lambda: principals.lookup(self.reader(), token))
         if found is not None:
-            self._tokens[key] = (found, time.monotonic() + TOKEN_CACHE_SECONDS)
+            self._tokens[principals.token_hash(token)] = found
         return found
+
+    def _check_revocations(self) -> None:
+        """Empties the token cache when a token was revoked (by the CLI, say): checked at most
+        every REVOCATION_CHECK_SECONDS with one tiny indexed query."""
+        now = time.monotonic()
+        if now < self._next_revocation_check:
+            return
+        self._next_revocation_check = now + REVOCATION_CHECK_SECONDS
+        mark = principals.revocation_mark(self.reader())
+        if mark != self._revocation_mark:
+            self._revocation_mark = mark
+            self._tokens.clear()
 
 
 bearer = HTTPBearer(auto_error=False, description="a robot's, operator's or viewer's token")
 
 
 def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = DEFAULT_MAX_BODY,
-               clock: Callable[[], float] = time.time) -> FastAPI:
+               clock: Callable[[], float] = time.time) -> "NestApp":
     holder: dict[str, Nest] = {}
 
     @asynccontextmanager
@@ -103,8 +117,6 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
     app = FastAPI(title="harvester nest", version=__version__, lifespan=lifespan,
                   description="The swarm's shared state at the nest: pheromone waypoints, tags "
                               "read once, telemetry. See host/nest/README.md.")
-    app.add_middleware(TelemetryFastPath, fastapi_app=app)
-    app.add_middleware(BodySizeLimit, max_body=max_body)  # added last: runs first
 
     @app.exception_handler(NestError)
     async def nest_error(request, exc: NestError):
@@ -311,4 +323,23 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
         return {"open_view": open_view}
 
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
-    return app
+    return NestApp(app, max_body)
+
+
+class NestApp:
+    """What is served: the body size limit and the telemetry fast path, in front of the
+    FastAPI app (outside its middleware stack, which is most of a small request's cost)."""
+
+    def __init__(self, api: FastAPI, max_body: int):
+        self.api = api
+        self._asgi = BodySizeLimit(TelemetryFastPath(api, api), max_body=max_body)
+
+    async def __call__(self, scope, receive, send):
+        await self._asgi(scope, receive, send)
+
+    @property
+    def state(self):
+        return self.api.state
+
+    def openapi(self) -> dict:
+        return self.api.openapi()

@@ -42,7 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         p.add_argument("name", help="1-64 letters, digits, '_', '.', '-'")
         p.set_defaults(func=cmd_add, role=role)
 
-    p = with_db(nsub.add_parser("revoke", help="revoke a principal's token (effective within 5 s)"))
+    p = with_db(nsub.add_parser("revoke", help="revoke a principal's token (a running server refuses it within 1 s)"))
     p.add_argument("name")
     p.set_defaults(func=cmd_revoke)
 
@@ -100,6 +100,7 @@ def cmd_serve(args) -> int:
           f"(dashboard /dashboard, API docs /docs){' with open view' if args.open_view else ''}",
           flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level="warning", access_log=False,
+                proxy_headers=False,
                 timeout_graceful_shutdown=5)
     return 0
 

@@ -3,7 +3,7 @@ machinery.
 
 768 robots posting at 2 Hz is 1,536 requests a second, and on a small nest computer most of a
 request's CPU goes to routing and dependency solving, not to the work. This middleware answers
-only the common case (the robot's own, cached token; a body that the same pydantic model
+only the common case (the robot's own token; a body that the same pydantic model
 accepts) and hands everything else to the FastAPI route, which gives the documented answers
 and stays the OpenAPI description. Both call the same store.add_telemetry.
 """
@@ -37,7 +37,8 @@ class TelemetryFastPath:
         principal = None
         for key, value in scope["headers"]:
             if key == b"authorization" and value[:7].lower() == b"bearer ":
-                principal = nest.cached_principal(value[7:].strip().decode("latin-1"))
+                token = value[7:].strip().decode("latin-1")
+                principal = nest.cached_principal(token) or await nest.principal(token)
         body = await read_body(receive)
         if principal is not None and principal.role == "robot" and principal.name == match[2]:
             try:

@@ -65,6 +65,11 @@ def lookup(conn: sqlite3.Connection, token: str) -> Principal | None:
     return Principal(row[0], row[1]) if row else None
 
 
+def revocation_mark(conn: sqlite3.Connection) -> tuple:
+    """Changes whenever a token is revoked (the server's token cache watches it)."""
+    return tuple(conn.execute("SELECT COUNT(revoked_at), MAX(revoked_at) FROM principals").fetchone())
+
+
 def listing(conn: sqlite3.Connection, role: str | None = None) -> list[dict]:
     sql = "SELECT name, role, created_at, revoked_at FROM principals"
     args: tuple = ()
