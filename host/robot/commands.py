@@ -11,6 +11,7 @@ from sim.errors import UserError
 def register(sub: argparse._SubParsersAction) -> None:
     _register_tags(sub)
     _register_beacon(sub)
+    _register_link(sub)
 
 
 # ----------------------------------------------------------------------------- tags
@@ -205,3 +206,104 @@ def cmd_beacon_render(args) -> int:
     write_text_atomic(args.output / "measurements.csv", "\n".join(lines) + "\n")
     print(f"wrote {len(distances)} scenes and {args.output / 'measurements.csv'}")
     return 0
+
+
+# ----------------------------------------------------------------------------- link
+
+def _register_link(sub) -> None:
+    p = sub.add_parser("link", help="send firmware commands over serial and print the replies "
+                                    "(an interactive console without commands)",
+                       description="Each COMMAND is one firmware command line, quoted when it has "
+                                   "arguments: harvester link --port /dev/ttyACM0 INFO 'TURN 90' 'DRIVE 20'. "
+                                   "Motions wait for their !DONE/!STOPPED event, keeping the heartbeat fed.")
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--port", help="serial port (/dev/ttyACM0, /dev/serial/by-id/…, or a pyserial URL)")
+    where.add_argument("--virtual", action="store_true", help="talk to the stand-in firmware (no robot needed)")
+    p.add_argument("--baud", type=int, default=115200)
+    p.add_argument("--timeout", type=float, default=0.5, help="reply timeout in seconds (default 0.5)")
+    p.add_argument("--motion-timeout", type=float, default=60.0,
+                   help="longest wait for a motion's end in seconds (default 60)")
+    p.add_argument("commands", nargs="*", metavar="COMMAND")
+    p.set_defaults(func=cmd_link)
+
+
+def _run_link_command(link, text: str, motion_timeout: float) -> bool:
+    """Sends one command line and prints what came back; False when the firmware refused it."""
+    from .link import FirmwareError, MotionLost
+    from .protocol import MOTION_COMMANDS
+
+    words = text.split()
+    if not words:
+        return True
+    command, args = words[0].upper(), words[1:]
+    try:
+        if command in MOTION_COMMANDS:
+            event = link.move(command, *args, timeout=motion_timeout)
+            print(f"{text}: OK, then {event.raw.rsplit('*', 1)[0]}")
+        else:
+            reply = link.request(command, *args)
+            print(f"{text}: {reply.raw.split(' ', 1)[1].rsplit('*', 1)[0]}")
+        return True
+    except FirmwareError as exc:
+        from .protocol import error_meaning
+
+        print(f"{text}: ERR {exc.code} {exc.name} ({error_meaning(exc.code)})")
+        return False
+    except MotionLost as exc:
+        print(f"{text}: {exc}")
+        return False
+    except ValueError as exc:  # an argument the protocol cannot carry
+        print(f"{text}: not sent: {exc}")
+        return False
+
+
+def cmd_link(args) -> int:
+    import sys
+
+    from .link import Link
+
+    port_server = None
+    if args.virtual:
+        from .virtual_firmware import PtyPort, VirtualFirmware
+
+        port_server = PtyPort(VirtualFirmware()).start()
+        port = str(port_server.path)
+    else:
+        port = args.port
+    link = Link(port, baudrate=args.baud, reply_timeout=args.timeout)
+    try:
+        info = link.open()
+        print(f"connected to {port}: firmware {info.firmware}, protocol {info.protocol}, "
+              f"compass {info.magnetometer} (calibration {info.calibration}), strategy hash {info.params_hash}")
+        ok = True
+        if args.commands:
+            for text in args.commands:
+                ok &= _run_link_command(link, text, args.motion_timeout)
+            return 0 if ok else 1
+        interactive = sys.stdin.isatty()
+        if interactive:
+            print("one command per line (e.g. PING, STATUS, TURN 90, DRIVE 20); Ctrl-C stops the motors; "
+                  "quit or Ctrl-D ends")
+        while True:
+            try:
+                line = input("> " if interactive else "")
+            except EOFError:
+                break
+            except KeyboardInterrupt:
+                print("\nstopping the motors")
+                link.stop()
+                continue
+            if line.strip().lower() in ("quit", "exit"):
+                break
+            try:
+                ok &= _run_link_command(link, line, args.motion_timeout)
+            except KeyboardInterrupt:
+                print("\nstopping the motors")
+                link.stop()
+        return 0 if ok else 1
+    finally:
+        try:
+            link.__exit__(None, None, None)
+        finally:
+            if port_server is not None:
+                port_server.close()

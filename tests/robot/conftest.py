@@ -11,3 +11,78 @@ def qr_photos() -> Path:
     if not QR_PHOTOS.is_dir():
         pytest.skip(f"real QR photos not present at {QR_PHOTOS} (../shared/testdata/qr-photos)")
     return QR_PHOTOS
+
+
+class NestServer:
+    """The real nest app (host/nest) served by uvicorn on a loopback port in this process;
+    stop() and start() again on the same port make an outage the client sees as one."""
+
+    def __init__(self, db_path: Path):
+        import socket
+
+        from host.nest import db, principals
+
+        self.db_path = db_path
+        conn = db.connect(db_path)
+        conn.execute("BEGIN")
+        self.operator = principals.add(conn, "op", "operator")
+        self.viewer = principals.add(conn, "wall", "viewer")
+        self.robots = {name: principals.add(conn, name, "robot") for name in ("r1", "r2")}
+        conn.execute("COMMIT")
+        conn.close()
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            self.port = s.getsockname()[1]
+        self.url = f"http://127.0.0.1:{self.port}"
+        self._server = self._thread = None
+
+    def start(self) -> "NestServer":
+        import threading
+        import time
+
+        import uvicorn
+
+        from host.nest.app import create_app
+
+        config = uvicorn.Config(create_app(self.db_path), host="127.0.0.1", port=self.port,
+                                log_level="warning", lifespan="on")
+        self._server = uvicorn.Server(config)
+        self._thread = threading.Thread(target=self._server.run, daemon=True)
+        self._thread.start()
+        deadline = time.monotonic() + 20
+        while not self._server.started:
+            if time.monotonic() > deadline or not self._thread.is_alive():
+                raise RuntimeError("the nest server did not start")
+            time.sleep(0.02)
+        return self
+
+    def stop(self) -> None:
+        if self._server is not None:
+            self._server.should_exit = True
+            self._thread.join(timeout=20)
+            self._server = None
+
+    def api(self, method: str, path: str, token: str, body=None):
+        import httpx
+
+        return httpx.request(method, self.url + "/api/v1" + path, json=body, timeout=5,
+                             headers={"Authorization": f"Bearer {token}"})
+
+    def start_run(self, name: str = "t1", **fields) -> dict:
+        r = self.api("POST", "/runs", self.operator, {"name": name, "rate_pheromone_decay": 0.01, **fields})
+        assert r.status_code == 201, r.text
+        return r.json()
+
+    def state(self, run: str = "t1") -> dict:
+        r = self.api("GET", f"/runs/{run}/state?track=1000", self.viewer)
+        assert r.status_code == 200, r.text
+        return r.json()
+
+
+@pytest.fixture
+def nest_server(tmp_path):
+    server = NestServer(tmp_path / "nest.db").start()
+    try:
+        yield server
+    finally:
+        server.stop()

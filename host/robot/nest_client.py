@@ -1,0 +1,289 @@
+"""The robot's client of the nest server (host/nest/README.md, API v1), with an outbox on disk.
+
+Every claim, pheromone and telemetry record is first written to the outbox (a SQLite file, so
+a crash or a power cut loses nothing that was queued), then delivered in order. When the
+server is unreachable the records wait there and go out, oldest first, as soon as it answers
+again; each carries the request id or sequence number it was queued with, so a delivery that
+was answered but whose answer was lost is repeated without a second effect. A tag claimed
+twice is settled by the server's read-once rule (409: someone had it first).
+
+Questions whose answer only matters now (which pheromone to follow) are not queued: without
+the server, the robot goes on with site fidelity and uninformed search.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sqlite3
+import threading
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+import httpx
+
+from sim.errors import UserError
+
+log = logging.getLogger(__name__)
+API = "/api/v1"
+TELEMETRY_BATCH = 1000  # the server's limit per list
+
+
+class NestUnavailable(Exception):
+    """The server did not answer (network, timeout, 5xx): try again later."""
+
+
+class NestRefused(UserError):
+    """The server answered no for a reason retrying will not change (token, role, bad data)."""
+
+
+@dataclass(frozen=True)
+class ClaimResult:
+    tag: str
+    granted: bool
+    robot: str | None
+    tick: float | None
+
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS outbox (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    kind TEXT NOT NULL,           -- claim | pheromone | pose | event
+    run TEXT,                     -- the run it belongs to (NULL: the current one at delivery)
+    body TEXT NOT NULL,
+    queued_at REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS counters (name TEXT PRIMARY KEY, value INTEGER NOT NULL);
+CREATE TABLE IF NOT EXISTS settled (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    kind TEXT NOT NULL, run TEXT, body TEXT NOT NULL, status INTEGER NOT NULL, answer TEXT NOT NULL,
+    settled_at REAL NOT NULL
+);
+"""
+
+
+class Outbox:
+    """Queued records in a SQLite file: FIFO, durable per record, counters that survive restarts."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._lock = threading.Lock()
+        try:
+            self._db = sqlite3.connect(str(self.path), isolation_level=None, check_same_thread=False)
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=FULL")
+            self._db.executescript(_SCHEMA)
+        except sqlite3.DatabaseError as exc:
+            raise UserError(f"{self.path}: cannot use it as the robot's outbox ({exc})") from None
+
+    def close(self) -> None:
+        self._db.close()
+
+    def next_counter(self, name: str) -> int:
+        with self._lock:
+            self._db.execute("BEGIN IMMEDIATE")
+            row = self._db.execute("SELECT value FROM counters WHERE name = ?", (name,)).fetchone()
+            value = 0 if row is None else row[0] + 1
+            self._db.execute("INSERT OR REPLACE INTO counters (name, value) VALUES (?, ?)", (name, value))
+            self._db.execute("COMMIT")
+            return value
+
+    def put(self, kind: str, run: str | None, body: dict) -> int:
+        with self._lock:
+            cur = self._db.execute("INSERT INTO outbox (kind, run, body, queued_at) VALUES (?, ?, ?, ?)",
+                                   (kind, run, json.dumps(body), time.time()))
+            return cur.lastrowid
+
+    def head(self, limit: int) -> list[tuple[int, str, str | None, dict]]:
+        with self._lock:
+            rows = self._db.execute("SELECT id, kind, run, body FROM outbox ORDER BY id LIMIT ?", (limit,)).fetchall()
+        return [(i, k, r, json.loads(b)) for i, k, r, b in rows]
+
+    def settle(self, ids: list[int], status: int, answer: dict) -> None:
+        """Removes delivered records, keeping the server's answer (a claim's outcome, a refusal)."""
+        with self._lock:
+            self._db.execute("BEGIN IMMEDIATE")
+            for i in ids:
+                row = self._db.execute("SELECT kind, run, body FROM outbox WHERE id = ?", (i,)).fetchone()
+                if row is None:
+                    continue
+                if row[0] in ("claim", "pheromone") or status >= 400:
+                    self._db.execute("INSERT INTO settled (kind, run, body, status, answer, settled_at) "
+                                     "VALUES (?, ?, ?, ?, ?, ?)", (*row, status, json.dumps(answer), time.time()))
+                self._db.execute("DELETE FROM outbox WHERE id = ?", (i,))
+            self._db.execute("COMMIT")
+
+    def __len__(self) -> int:
+        with self._lock:
+            return self._db.execute("SELECT COUNT(*) FROM outbox").fetchone()[0]
+
+    def settled(self, kind: str | None = None) -> list[dict]:
+        with self._lock:
+            rows = self._db.execute("SELECT kind, run, body, status, answer FROM settled ORDER BY id").fetchall()
+        return [{"kind": k, "run": r, "body": json.loads(b), "status": s, "answer": json.loads(a)}
+                for k, r, b, s, a in rows if kind is None or k == kind]
+
+
+class NestClient:
+    def __init__(self, url: str, token: str, outbox: Path, robot: str | None = None, timeout: float = 2.0,
+                 transport: httpx.BaseTransport | None = None):
+        self.url = url.rstrip("/")
+        self.outbox = Outbox(outbox)
+        self._http = httpx.Client(base_url=self.url, timeout=timeout, transport=transport,
+                                  headers={"Authorization": f"Bearer {token}"})
+        self.robot = robot
+        self.run: str | None = None
+        self.reachable = False
+        self.claims: list[ClaimResult] = []  # outcomes known so far, in delivery order
+
+    def close(self) -> None:
+        self._http.close()
+        self.outbox.close()
+
+    # ------------------------------------------------------------------ HTTP
+
+    def _call(self, method: str, path: str, body: dict | None = None) -> httpx.Response:
+        try:
+            r = self._http.request(method, API + path, json=body)
+        except httpx.TransportError as exc:
+            self.reachable = False
+            raise NestUnavailable(f"{self.url}: {exc.__class__.__name__}: {exc}") from None
+        if r.status_code >= 500:
+            self.reachable = False
+            raise NestUnavailable(f"{self.url}{API}{path}: server error {r.status_code}")
+        self.reachable = True
+        if r.status_code in (401, 403):
+            raise NestRefused(f"the nest refused this robot's token ({r.status_code}: {_detail(r)}): "
+                              "check the token given with --token (harvester nest add-robot NAME prints one)")
+        return r
+
+    def connect(self) -> str:
+        """Learns who this token is and which run is active; raises NestUnavailable if unreachable."""
+        who = self._call("GET", "/whoami").json()
+        if who.get("role") != "robot":
+            raise NestRefused(f"the token given is a {who.get('role')}'s ({who.get('name')}), not a robot's")
+        self.robot = who["name"]
+        self.refresh_run()
+        return self.robot
+
+    def refresh_run(self) -> str | None:
+        r = self._call("GET", "/runs/current")
+        self.run = r.json()["name"] if r.status_code == 200 else None
+        return self.run
+
+    # ------------------------------------------------------------------ what the robot sends
+
+    def _request_id(self) -> str:
+        return f"{self.robot or 'robot'}-{uuid.uuid4().hex[:16]}"
+
+    def claim(self, tag: str, x_m: float, y_m: float) -> ClaimResult | None:
+        """Reports a tag read at (x, y) m; the outcome if the server answered now, else None (queued)."""
+        self.outbox.put("claim", self.run, {"tag": str(tag), "request_id": self._request_id(),
+                                            "x": round(x_m, 4), "y": round(y_m, 4)})
+        before = len(self.claims)
+        self.flush()
+        return self.claims[-1] if len(self.claims) > before and self.claims[-1].tag == str(tag) else None
+
+    def lay_pheromone(self, x_m: float, y_m: float, count: int) -> None:
+        self.outbox.put("pheromone", self.run, {"x": round(x_m, 4), "y": round(y_m, 4), "count": int(count),
+                                                "request_id": self._request_id()})
+        self.flush()
+
+    def pose(self, t: float, x_m: float, y_m: float, heading_deg: float, state: str) -> None:
+        """Queues a pose; poses go out with the next flush (batched)."""
+        self.outbox.put("pose", self.run, {"seq": self.outbox.next_counter("pose"), "t": round(t, 3),
+                                           "x": round(x_m, 4), "y": round(y_m, 4),
+                                           "heading_deg": round(heading_deg % 360.0, 2), "state": state})
+
+    def event(self, t: float, kind: str, data: dict | None = None) -> None:
+        self.outbox.put("event", self.run, {"seq": self.outbox.next_counter("event"), "t": round(t, 3),
+                                            "kind": kind, "data": data or {}})
+
+    def pheromone_choice(self) -> dict | None:
+        """A waypoint chosen by the server (∝ strength), or None; NestUnavailable when unreachable."""
+        run = self._run_for(None)
+        r = self._call("POST", f"/runs/{run}/robots/{self.robot}/pheromone-choice", {})
+        if r.status_code != 200:
+            raise NestUnavailable(f"pheromone choice: {r.status_code} {_detail(r)}")
+        return r.json()["waypoint"]
+
+    # ------------------------------------------------------------------ delivery
+
+    def _run_for(self, queued_run: str | None) -> str:
+        if queued_run:
+            return queued_run
+        if self.robot is None:
+            self.connect()
+        if self.run is None:
+            self.refresh_run()
+        if self.run is None:
+            raise NestUnavailable("no run is active at the nest")
+        return self.run
+
+    def flush(self) -> int:
+        """Delivers queued records in order until the outbox is empty or the server is unreachable;
+        returns how many records went out. Never raises NestUnavailable."""
+        sent = 0
+        try:
+            if self.robot is None:
+                self.connect()
+            while True:
+                head = self.outbox.head(TELEMETRY_BATCH)
+                if not head:
+                    return sent
+                first_id, kind, run, body = head[0]
+                run = self._run_for(run)
+                base = f"/runs/{run}/robots/{self.robot}"
+                if kind in ("pose", "event"):
+                    # Consecutive telemetry of one run goes in one batch, still in order.
+                    batch = [(i, k, b) for i, k, r, b in _prefix(head, lambda k, r: k in ("pose", "event") and
+                                                                  (r or run) == run)]
+                    payload = {"poses": [b for _, k, b in batch if k == "pose"],
+                               "events": [b for _, k, b in batch if k == "event"]}
+                    r = self._call("POST", base + "/telemetry", payload)
+                    self._settle([i for i, _, _ in batch], r, "telemetry")
+                    sent += len(batch)
+                    continue
+                path = base + ("/claims" if kind == "claim" else "/pheromones")
+                r = self._call("POST", path, body)
+                if kind == "claim" and r.status_code in (200, 409):
+                    a = r.json()
+                    self.claims.append(ClaimResult(a.get("tag", body["tag"]), bool(a.get("granted")),
+                                                   a.get("robot"), a.get("tick")))
+                self._settle([first_id], r, kind)
+                sent += 1
+        except NestUnavailable as exc:
+            log.info("nest unreachable, %d record(s) wait in the outbox: %s", len(self.outbox), exc)
+            return sent
+
+    def _settle(self, ids: list[int], r: httpx.Response, what: str) -> None:
+        try:
+            answer = r.json()
+        except ValueError:
+            answer = {"detail": r.text[:200]}
+        if r.status_code == 404:
+            # The run is gone from the server; retrying cannot help, and blocking would lose later records.
+            log.error("%s dropped to the settled log: %s", what, _detail(r))
+        elif r.status_code >= 400 and not (what == "claim" and r.status_code == 409):
+            log.error("the nest refused a %s (%s: %s); kept in the settled log", what, r.status_code, _detail(r))
+        self.outbox.settle(ids, r.status_code, answer if isinstance(answer, dict) else {"answer": answer})
+
+
+def _prefix(head, keep):
+    out = []
+    for item in head:
+        if not keep(item[1], item[2]):
+            break
+        out.append(item)
+    return out
+
+
+def _detail(r: httpx.Response) -> str:
+    try:
+        d = r.json().get("detail")
+    except (ValueError, AttributeError):
+        return r.text[:200]
+    return d if isinstance(d, str) else json.dumps(d)[:300]

@@ -1,0 +1,125 @@
+"""The nest client against the real nest server app on loopback, through outages."""
+
+import httpx
+import pytest
+
+from host.robot.nest_client import NestClient, NestRefused, NestUnavailable
+
+
+def _client(server, tmp_path, robot="r1", **kw):
+    # A generous timeout: the machine is shared, and a timed-out delivery (rightly) stays queued.
+    return NestClient(server.url, server.robots[robot], tmp_path / f"{robot}-outbox.sqlite", timeout=10.0, **kw)
+
+
+def test_claims_are_read_once_across_robots(nest_server, tmp_path):
+    nest_server.start_run()
+    r1, r2 = _client(nest_server, tmp_path, "r1"), _client(nest_server, tmp_path, "r2")
+    assert r1.connect() == "r1" and r1.run == "t1"
+    first = r1.claim("T017", 1.2, -0.35)
+    assert first.granted and first.robot == "r1"
+    second = r2.claim("T017", 1.2, -0.35)
+    assert not second.granted and second.robot == "r1"  # the server's read-once rule
+    assert len(r1.outbox) == len(r2.outbox) == 0
+    r1.close(), r2.close()
+
+
+def test_an_outage_queues_everything_on_disk_and_delivers_it_in_order(nest_server, tmp_path):
+    nest_server.start_run()
+    client = _client(nest_server, tmp_path)
+    client.connect()
+    client.pose(0.0, 0.0, 0.0, 0.0, "at_nest")
+    assert client.flush() == 1
+    nest_server.stop()  # the outage
+    tags = ["T001", "T002", "T003"]
+    for i, tag in enumerate(tags):
+        client.pose(1.0 + i, 0.1 * i, 0.2, 90.0, "search")
+        assert client.claim(tag, 0.1 * i, 0.2) is None  # queued, not answered
+        client.event(1.0 + i, "find", {"tag": tag, "count": 1})
+    client.lay_pheromone(0.2, 0.2, 3)
+    with pytest.raises(NestUnavailable):
+        client.pheromone_choice()
+    assert not client.reachable and len(client.outbox) == 10
+    client.close()  # the app stops too: the outbox is a file
+
+    nest_server.start()
+    again = _client(nest_server, tmp_path)
+    assert again.flush() == 10 and len(again.outbox) == 0
+    state = nest_server.state()
+    claimed = sorted(state["tags"], key=lambda t: t["tick"])
+    assert [t["tag"] for t in claimed] == tags and {t["robot"] for t in claimed} == {"r1"}
+    me = next(r for r in state["robots"] if r["name"] == "r1")
+    assert me["claims"] == 3 and me["pheromones"] == 1 and len(me["track"]) == 4
+    assert again.pheromone_choice()["count"] == 3
+    # Counters survived the restart: the next pose is new to the server, not a duplicate.
+    again.pose(9.0, 0.5, 0.5, 0.0, "return")
+    assert again.flush() == 1
+    me = next(r for r in nest_server.state()["robots"] if r["name"] == "r1")
+    assert len(me["track"]) == 5
+    again.close()
+
+
+def test_a_tag_claimed_meanwhile_is_settled_by_the_server(nest_server, tmp_path):
+    nest_server.start_run()
+    r1, r2 = _client(nest_server, tmp_path, "r1"), _client(nest_server, tmp_path, "r2")
+    r1.connect()
+    r2.connect()
+    nest_server.stop()
+    assert r1.claim("T050", 0.5, 0.5) is None
+    nest_server.start()
+    assert r2.claim("T050", 0.5, 0.5).granted  # r2 reached the nest first
+    r1.flush()
+    outcome = r1.outbox.settled("claim")
+    assert len(outcome) == 1 and outcome[0]["status"] == 409 and outcome[0]["answer"]["robot"] == "r2"
+    assert r1.claims[-1].granted is False and len(r1.outbox) == 0  # settled, nothing lost or stuck
+    r1.close(), r2.close()
+
+
+class LosesAnswers(httpx.HTTPTransport):
+    """Delivers the request, then loses the answer (as a dropped Wi-Fi link does)."""
+
+    def __init__(self, lose: int):
+        super().__init__()
+        self.lose = lose
+
+    def handle_request(self, request):
+        response = super().handle_request(request)
+        if self.lose and request.method == "POST":
+            self.lose -= 1
+            response.close()
+            raise httpx.ReadTimeout("answer lost", request=request)
+        return response
+
+
+def test_a_lost_answer_is_repeated_without_a_second_effect(nest_server, tmp_path):
+    nest_server.start_run()
+    client = _client(nest_server, tmp_path, transport=LosesAnswers(lose=2))
+    client.connect()
+    assert client.claim("T100", 0.3, 0.3) is None  # the server stored it; the answer was lost
+    client.lay_pheromone(0.3, 0.3, 2)  # blocked behind the claim: in order
+    assert len(client.outbox) == 2
+    assert client.flush() == 2
+    assert client.claims[-1].granted  # the repeat got the first answer back
+    state = nest_server.state()
+    assert [t["tag"] for t in state["tags"]] == ["T100"] and len(state["pheromones"]) == 1
+    client.close()
+
+
+def test_no_active_run_keeps_records_until_one_starts(nest_server, tmp_path):
+    client = _client(nest_server, tmp_path)
+    client.connect()
+    assert client.run is None
+    client.pose(0.0, 0.0, 0.0, 0.0, "idle")
+    assert client.flush() == 0 and len(client.outbox) == 1
+    nest_server.start_run("t2")
+    assert client.flush() == 1 and client.run == "t2"
+    client.close()
+
+
+def test_a_bad_token_is_a_clear_error(nest_server, tmp_path):
+    client = NestClient(nest_server.url, "not-a-token", tmp_path / "o.sqlite")
+    with pytest.raises(NestRefused, match="refused this robot's token"):
+        client.connect()
+    viewer = NestClient(nest_server.url, nest_server.viewer, tmp_path / "v.sqlite")
+    with pytest.raises(NestRefused, match="not a robot's"):
+        viewer.connect()
+    client.close(), viewer.close()
