@@ -1,0 +1,189 @@
+"""`harvester experiment error-tolerance|flexibility|scalability --out DIR [...]`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+from ..errors import UserError
+from .settings import PRESETS, QUICK_CHANGES, with_overrides
+
+# command-line option → Settings field (all default to None: "not given")
+OPTIONS = {"population": int, "generations": int, "evaluations": int, "repeats": int, "runs": int,
+           "ticks": int, "seed": int, "robots": int, "reference_size": int, "neighbour_detection": float,
+           "tournament_size": int, "crossover_rate": float, "mutation_rate": float, "mutation_sd": float,
+           "elitism": int}
+
+
+def _int_list(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated whole numbers, got {text!r}") from None
+    if not values or any(v < 1 for v in values):
+        raise argparse.ArgumentTypeError(f"expected positive whole numbers, got {text!r}")
+    return values
+
+
+def _name_list(text: str) -> tuple[str, ...]:
+    values = tuple(x.strip() for x in text.split(",") if x.strip())
+    if not values:
+        raise argparse.ArgumentTypeError("expected at least one name")
+    return values
+
+
+def _common(p: argparse.ArgumentParser, study: str) -> None:
+    p.add_argument("--out", type=Path, required=True, help="the report folder")
+    p.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                   help="paper (default): the spec's settings; quick: "
+                        + ", ".join(f"{k} {','.join(map(str, v)) if isinstance(v, list) else v}"
+                                    for k, v in QUICK_CHANGES.items()
+                                    if study == "scalability" or k != "large_sizes"))
+    p.add_argument("--resume", action="store_true",
+                   help="continue the experiment in --out, skipping finished units (keeps its settings)")
+    g = p.add_argument_group("GA and measurement (override the preset)")
+    g.add_argument("--repeats", type=int, help="independent evolutions per condition (paper 10)")
+    g.add_argument("--population", type=int, help="swarms per generation (paper 100)")
+    g.add_argument("--generations", type=int, help="generations (paper 100)")
+    g.add_argument("--evaluations", type=int, help="hours per swarm per generation (paper 8)")
+    g.add_argument("--runs", type=int, help="hours on new layouts measuring each final strategy (paper 100)")
+    g.add_argument("--ticks", type=int, help="ticks of 0.5 s per hour-long run (default 7200)")
+    g.add_argument("--seed", type=int, help="the root seed of every unit (default 1)")
+    g.add_argument("--tournament-size", type=int, help="default 2")
+    g.add_argument("--crossover-rate", type=float, help="default 1.0")
+    g.add_argument("--mutation-rate", type=float, help="per gene, default 0.1")
+    g.add_argument("--mutation-sd", type=float, help="default 0.05")
+    g.add_argument("--elitism", type=int, help="default 1")
+    g.add_argument("--no-probability-cap", action="store_true", default=None,
+                   help="iAnt-Sim's reading: do not cap p_s and p_r at 1")
+    g.add_argument("--layouts", choices=["shared", "per-swarm"], default=None,
+                   help="shared (default): every swarm of a generation on the same layouts")
+    g.add_argument("--neighbour-detection", type=float,
+                   help="the iAnt error's neighbour detection (paper 0.43; iAnt-Sim uses 0.55)")
+    w = p.add_argument_group("the worlds")
+    if study in ("error-tolerance", "flexibility"):
+        w.add_argument("--robots", type=int, help="swarm size (default 6)")
+        w.add_argument("--distributions", type=_name_list,
+                       help="comma-separated: built-in names or .toml/.json files (default clustered,powerlaw,random)")
+    else:
+        w.add_argument("--standard-sizes", type=_int_list,
+                       help="(a) swarm sizes in the standard arena (default 1,3,6)")
+        w.add_argument("--sizes", type=_int_list, dest="large_sizes",
+                       help="(b) swarm sizes in the large arena (default 1,3,6,12,24,48,96,192,384,768)")
+        w.add_argument("--reference-size", type=int,
+                       help="(b) the size whose strategy is measured on every size (default 6)")
+        w.add_argument("--part", choices=["standard", "large", "both"], default=None,
+                       help="run (a) the standard arena, (b) the large arena, or both (default)")
+    x = p.add_mutually_exclusive_group()
+    x.add_argument("--workers", type=int, default=None, help="local worker threads (default: all cores)")
+    x.add_argument("--dask-scheduler", metavar="ADDR", help="use a running Dask cluster, tcp://HOST:PORT")
+    x.add_argument("--dask-local", type=int, metavar="K", help="start a local Dask cluster of K workers")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("experiment", help="run one of the paper's studies and write its report",
+                       description="The three studies of Hecker & Moses (2015), each a list of resumable "
+                                   "evolutions and measurements, with a report (report.md, figures, "
+                                   "raw records) in --out.")
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+    studies = p.add_subparsers(dest="study", metavar="STUDY")
+    helps = {"error-tolerance": "strategies evolved with and without the iAnt error, measured with error",
+             "flexibility": "strategies evolved on each distribution measured on every distribution",
+             "scalability": "efficiency per robot against swarm size, standard and large arena"}
+    for name, text in helps.items():
+        q = studies.add_parser(name, help=text, description=text + ".")
+        _common(q, name)
+        q.set_defaults(func=cmd_experiment)
+
+
+def overrides_from_args(args) -> dict:
+    out = {k: getattr(args, k) for k in OPTIONS if getattr(args, k, None) is not None}
+    for name in ("distributions", "standard_sizes", "large_sizes"):
+        if getattr(args, name, None) is not None:
+            out[name] = getattr(args, name)
+    if getattr(args, "part", None):
+        out["parts"] = ("standard", "large") if args.part == "both" else (args.part,)
+    if args.no_probability_cap:
+        out["cap_probabilities"] = False
+    if args.layouts:
+        out["shared_layouts"] = args.layouts == "shared"
+    return out
+
+
+def _describe_executor(executor, args) -> str:
+    workers = getattr(executor, "workers", None)
+    if args.dask_scheduler:
+        return f"Dask cluster at {args.dask_scheduler} ({workers} threads)"
+    if args.dask_local:
+        return f"local Dask cluster of {args.dask_local} workers"
+    return f"{workers} local threads"
+
+
+def run_experiment(study: str, out: Path, preset: str | None = None, overrides: dict | None = None,
+                   resume: bool = False, executor=None, executor_label: str = "in-process",
+                   stop_after: int | None = None, log=print) -> Path | None:
+    """Plans, runs (skipping finished units), gathers the records and writes the report.
+    Returns report.md, or None when stopped early by stop_after (used to test resuming)."""
+    from . import records, report
+    from .units import run_units
+
+    out = Path(out)
+    overrides = dict(overrides or {})
+    module = report.STUDIES[study]
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{out} exists and is not a folder")
+    if resume:
+        data = report.read_experiment(out)
+        if data["study"] != study:
+            raise UserError(f"{out} holds a {data['study']} experiment, not {study}")
+        if preset is not None and preset != data["preset"]:
+            raise UserError(f"--preset {preset} differs from the experiment's {data['preset']!r}: "
+                            "a resumed experiment keeps its own settings")
+        saved = data["settings"]
+        for key, value in sorted(overrides.items()):
+            have = saved.get(key)
+            have = tuple(have) if isinstance(have, list) else have
+            if have != value:
+                raise UserError(f"--{key.replace('_', '-')} {value} differs from the experiment's {have!r}: "
+                                "a resumed experiment keeps its own settings")
+        s = report.settings_of(data)
+    else:
+        if out.exists() and any(out.iterdir()):
+            raise UserError(f"{out} is not empty: use --resume to continue its experiment, or another --out")
+        preset = preset or "paper"
+        s = with_overrides(PRESETS[preset], overrides)
+        data = report.new_experiment(study, preset, {k: list(v) if isinstance(v, tuple) else v
+                                                     for k, v in overrides.items()}, s)
+    plan = module.plan(s)  # refuses bad conditions before anything is written
+    out.mkdir(parents=True, exist_ok=True)
+    report.write_experiment(out, data)
+    started_at = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S")
+    started = time.perf_counter()
+    summary = None
+    try:
+        summary = run_units(out, plan, s, executor, stop_after=stop_after, log=log)
+    finally:
+        data["sessions"].append({
+            "started": started_at, "seconds": round(time.perf_counter() - started, 2),
+            "units_run": len(summary.ran) if summary else None,
+            "units_skipped": len(summary.skipped) if summary else None,
+            "executor": executor_label, "command": " ".join(sys.argv[1:]) or None})
+        report.write_experiment(out, data)
+    if len(summary.ran) + len(summary.skipped) < len(plan):
+        return None
+    recs = records.gather(out, plan)
+    return report.write_report(out, data, plan, recs)
+
+
+def cmd_experiment(args) -> int:
+    from ..executors import open_executor
+
+    overrides = overrides_from_args(args)
+    with open_executor(args.workers, args.dask_scheduler, args.dask_local) as executor:
+        path = run_experiment(args.study, args.out, args.preset, overrides, args.resume, executor,
+                              _describe_executor(executor, args))
+    print(f"wrote {path} (figures and records/ beside it)")
+    return 0

@@ -1,0 +1,133 @@
+"""An experiment's report folder: experiment.json, report.md, the figures, the records.
+
+    DIR/experiment.json   the study, preset, settings and every session that worked on it
+    DIR/report.md         settings, tables, figures, what was run and how long it took
+    DIR/*.png             the figures, redrawn from DIR/records/ by `harvester plot DIR`
+    DIR/records/          the flat records (see records.py)
+    DIR/units/            one folder per evolution or evaluation (see units.py)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+from pathlib import Path
+
+from .. import __version__
+from ..errors import UserError
+from ..storage import write_json_atomic, write_text_atomic
+from . import error_tolerance, flexibility, records, scalability
+from .settings import PRESETS, Settings, show
+from .tables import markdown
+from .units import Evaluation, Evolution, unit_seconds
+
+FORMAT = 1
+STUDIES = {m.NAME: m for m in (error_tolerance, flexibility, scalability)}
+
+
+def read_experiment(root: Path) -> dict:
+    path = Path(root) / "experiment.json"
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise UserError(f"{root}: not an experiment's folder (no experiment.json)") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise UserError(f"{path}: damaged ({exc})") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT or data.get("study") not in STUDIES:
+        raise UserError(f"{path}: not an experiment description of format {FORMAT} "
+                        f"(study one of {', '.join(STUDIES)})")
+    return data
+
+
+def write_experiment(root: Path, data: dict) -> None:
+    write_json_atomic(Path(root) / "experiment.json", data)
+
+
+def new_experiment(study: str, preset: str, overrides: dict, s: Settings) -> dict:
+    return {"format": FORMAT, "study": study, "preset": preset, "overrides": overrides,
+            "settings": s.to_json(), "harvester_version": __version__, "sessions": []}
+
+
+def settings_of(data: dict) -> Settings:
+    return Settings.from_json(data["settings"])
+
+
+def replot(report_dir: Path, out_dir: Path | None = None) -> list[Path]:
+    """Redraws every figure of a report folder from its records; returns the files written."""
+    report_dir = Path(report_dir)
+    data = read_experiment(report_dir)
+    recs = records.load(report_dir)
+    out = Path(out_dir) if out_dir is not None else report_dir
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{out} exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    return [path for path, _ in STUDIES[data["study"]].draw(recs, settings_of(data), out)]
+
+
+def _hours(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.1f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.2f} h"
+
+
+def write_report(root: Path, data: dict, plan: list, recs: records.Records) -> Path:
+    root = Path(root)
+    study = STUDIES[data["study"]]
+    s = settings_of(data)
+    figures = study.draw(recs, s, root)
+    evolutions = [u for u in plan if isinstance(u, Evolution)]
+    evaluations = [u for u in plan if isinstance(u, Evaluation)]
+    ga_hours = s.population * s.generations * s.evaluations
+    eval_hours = sum(u.runs for u in evaluations)
+    compute = unit_seconds(root, plan)
+    paper = PRESETS["paper"].to_json()
+    used = {k: v for k, v in data["settings"].items() if k in study.USES}
+    changed = {k: v for k, v in used.items() if paper.get(k) != v}
+
+    lines = [f"# {study.TITLE}", "", study.describe(s), "", "## What was run", ""]
+    lines.append(f"- preset `{data['preset']}`" + (
+        f"; differences from the paper's settings: {'; '.join(f'{k} = {show(v)}' for k, v in changed.items())}"
+        if changed else " (the paper's settings)")
+        + (f"; given on the command line: {'; '.join(f'{k} = {show(v)}' for k, v in data['overrides'].items())}"
+           if data.get("overrides") else ""))
+    lines.append(f"- {len(evolutions)} evolutions of {s.population} swarms × {s.generations} generations × "
+                 f"{s.evaluations} hours ({ga_hours:,} simulated hours each) and {len(evaluations)} "
+                 f"measurements of a final strategy ({eval_hours:,} simulated hours in all)")
+    per_evo = compute["evolution"] / len(evolutions) if evolutions else 0.0
+    lines.append(f"- compute time recorded by the units: evolutions {_hours(compute['evolution'])} "
+                 f"(mean {_hours(per_evo)} each), measurements {_hours(compute['evaluation'])}")
+    sessions = data.get("sessions", [])
+    total_wall = sum(x["seconds"] for x in sessions)
+    lines.append(f"- wall time of the command: {_hours(total_wall)} in {len(sessions)} session(s), on "
+                 f"{platform.node() or 'this machine'} ({os.cpu_count()} cores; shared with other work, "
+                 f"so times are an upper bound)")
+    lines += ["", markdown(["session started (UTC)", "wall time", "units run", "units already done", "executor"],
+                           [[x["started"], _hours(x["seconds"]), x["units_run"], x["units_skipped"],
+                             x["executor"]] for x in sessions]), ""]
+    lines += ["## Settings", "", markdown(["setting", "value"],
+                                          [[f"`{k}`", show(v)] for k, v in used.items()]), ""]
+    lines.append(f"harvester {data.get('harvester_version', __version__)}; every unit's seed is spawned from "
+                 f"the root seed {s.seed} by the unit's name (study, condition, repeat).")
+    lines.append("")
+    for title, body in study.sections(recs, s):
+        lines += [f"## {title}", "", body, ""]
+    lines += ["## Figures", ""]
+    for path, caption in figures:
+        lines += [f"![{caption}]({Path(path).name})", "", f"*{caption}* — `{Path(path).name}`", ""]
+    lines += ["## Records", "",
+              f"- `records/evaluations.jsonl`: {len(recs.evaluations)} measured hours, one line each "
+              "(the strategy's `evolved_*` conditions and `repeat`, the world it ran in, `collected`, "
+              "`per_robot` and the simulator's counters)",
+              f"- `records/generations.jsonl`: {len(recs.generations)} lines, best and mean fitness of every "
+              "evolution's generations",
+              f"- `records/strategies.jsonl`: {len(recs.strategies)} evolved strategies (the 7 parameters, "
+              "fitness, hash, seed)",
+              "- `units/`: every evolution's folder (config, checkpoint, generations.csv, strategy.json, "
+              "cpfa_params.h) and every measurement's records",
+              "", f"Redraw the figures with `harvester plot {root}`.", ""]
+    path = root / "report.md"
+    write_text_atomic(path, "\n".join(lines))
+    return path
