@@ -4,14 +4,17 @@
 # tests/firmware checks the same figures on the built ELF.
 Import("env")  # noqa: F821  (SCons injects it)
 
+import os
 import re
 import subprocess
 import sys
 
 
-def _sizes(elf):
-    out = subprocess.run(["avr-size", "-A", "-d", elf], check=True, capture_output=True,
-                         text=True).stdout
+def _sizes(elf, env):
+    # The size tool of the platform in use (a registry toolchain is not on the user's PATH).
+    sysenv = dict(os.environ, PATH=str(env["ENV"]["PATH"]))
+    out = subprocess.run([env.subst("$SIZETOOL") or "avr-size", "-A", "-d", elf], check=True,
+                         capture_output=True, text=True, env=sysenv).stdout
     sec = {m.group(1): int(m.group(2))
            for m in re.finditer(r"^(\.\w+)\s+(\d+)", out, re.M)}
     flash = sec.get(".text", 0) + sec.get(".data", 0)
@@ -21,7 +24,7 @@ def _sizes(elf):
 
 def check_budget(source, target, env):  # noqa: ARG001
     elf = env.subst("$BUILD_DIR/${PROGNAME}${PROGSUFFIX}")
-    flash, ram = _sizes(elf)
+    flash, ram = _sizes(elf, env)
     flash_max = int(env.GetProjectOption("custom_flash_budget"))
     ram_max = int(env.GetProjectOption("custom_ram_budget"))
     print(f"Budget: flash {flash} of {flash_max} B ({100.0 * flash / flash_max:.1f}%), "
