@@ -86,7 +86,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("render", help="draw one simulated hour of a strategy",
                        description="Draws resources left and collected, robot tracks, pheromone "
-                                   "waypoints and the nest after one simulated hour.")
+                                   "waypoints and the nest after one simulated hour. The world "
+                                   "defaults to the conditions the strategy was evolved for.")
     p.add_argument("strategy", type=Path, help="strategy.json")
     _world_options(p)
     p.add_argument("--seed", type=int, default=1, help="seed of the layout and the run (default 1)")
@@ -247,8 +248,12 @@ def cmd_render(args) -> int:
 
 def _strategy_defaults(s) -> dict:
     """render draws the conditions a strategy was evolved for unless told otherwise."""
+    from .worlds import BUILTIN
+
     c = s.conditions
     out = {}
+    if c.get("distribution") in BUILTIN:
+        out["distribution"] = c["distribution"]
     if isinstance(c.get("robots"), int) and c["robots"] > 0:
         out["robots"] = c["robots"]
     if c.get("error") in ("none", "iant"):

@@ -20,6 +20,9 @@ from .storage import write_bytes_atomic  # noqa: E402
 from .worlds import make_layout  # noqa: E402
 
 
+TRACE_ROWS_MAX = 4_000_000  # 160 MB of trace at most
+
+
 def read_generations(run: Path) -> np.ndarray:
     """(G, 3): generation, best, mean from a run folder's generations.csv."""
     path = Path(run) / "generations.csv"
@@ -62,7 +65,9 @@ def simulate_traced(vector, world: WorldConfig, seed: int):
     grid0 = make_layout(d, seeds(seed, KEY_LAYOUT, 0))
     grid = grid0.copy()
     stats = np.zeros(kernel.N_STATS, dtype=np.int64)
-    capacity = world.robots * world.ticks * 2 + 16
+    # every event of every robot fits, up to TRACE_ROWS_MAX (later events of a huge swarm are
+    # not drawn rather than exhausting memory)
+    capacity = min(world.robots * world.ticks * 2 + 16, TRACE_ROWS_MAX)
     trace = np.zeros((capacity, kernel.TRACE_COLUMNS), dtype=np.int64)
     nx, ny = d.nest
     _, rows = kernel.simulate(np.asarray(vector, dtype=np.float64), grid, nx, ny, world.robots,
