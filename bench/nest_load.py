@@ -134,6 +134,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--json", type=Path, help="also write the figures to this JSON file")
+    ap.add_argument("--server-args", default="", help="extra options of `nest serve`, e.g. "
+                                                      "'--loop asyncio --http h11'")
     args = ap.parse_args(argv)
     if not (1 <= args.robots <= 2000 and 0 < args.rate <= 20 and 0 < args.seconds <= 600):
         raise SystemExit("bounded benchmark: 1-2000 robots, rate ≤ 20 Hz, at most 600 s")
@@ -148,7 +150,7 @@ def main(argv=None) -> int:
         conn.close()
         port = free_port()
         proc = subprocess.Popen([sys.executable, "-m", "host.nest", "serve", "--db", str(path),
-                                 "--port", str(port)], cwd=ROOT, stdout=subprocess.DEVNULL)
+                                 "--port", str(port), *args.server_args.split()], cwd=ROOT, stdout=subprocess.DEVNULL)
         try:
             wait_healthy(port, proc)
             import httpx
@@ -174,7 +176,7 @@ def main(argv=None) -> int:
     acked = sum(r.acked for r in robots)
     errors = [e for r in robots for e in r.errors]
     result = {
-        "robots": args.robots, "rate_hz": args.rate, "seconds": args.seconds, "cpus": os.cpu_count(),
+        "server_args": args.server_args, "robots": args.robots, "rate_hz": args.rate, "seconds": args.seconds, "cpus": os.cpu_count(),
         "sent": sent, "acknowledged": acked, "stored": stored, "errors": len(errors),
         "elapsed_s": round(elapsed, 2), "sustained_rps": round(acked / elapsed, 1),
         "latency_ms": {k: round(1000 * v, 2) for k, v in (

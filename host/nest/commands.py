@@ -34,6 +34,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="let anyone read the dashboard and views without a viewer token")
     p.add_argument("--max-body", type=int, default=1 << 20, metavar="BYTES",
                    help="largest request body accepted (default 1 MiB); larger gets 413")
+    p.add_argument("--loop", choices=("auto", "asyncio", "uvloop"), default="auto",
+                   help="event loop (default auto: uvloop when installed)")
+    p.add_argument("--http", choices=("auto", "h11", "httptools"), default="auto",
+                   help="HTTP parser (default auto: httptools when installed)")
     p.set_defaults(func=cmd_serve)
 
     for role in ("robot", "operator", "viewer"):
@@ -100,8 +104,7 @@ def cmd_serve(args) -> int:
           f"(dashboard /dashboard, API docs /docs){' with open view' if args.open_view else ''}",
           flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level="warning", access_log=False,
-                proxy_headers=False,
-                timeout_graceful_shutdown=5)
+                proxy_headers=False, loop=args.loop, http=args.http, timeout_graceful_shutdown=5)
     return 0
 
 
