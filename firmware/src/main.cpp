@@ -111,6 +111,12 @@ void setup() {
 }
 
 void loop() {
+#ifdef HARVESTER_HANG_AFTER_MS
+  /* Test builds only (env uno_watchdog_test): a loop that hangs, for the watchdog to end. */
+  if (millis() > HARVESTER_HANG_AFTER_MS && reset_flags == _BV(PORF))
+    for (;;) {
+    }
+#endif
   wdt_reset();
   /* Bytes first, so a STOP is handled before the motion is stepped again. */
   for (int n = Serial.available(); n > 0; --n) robot.feed((uint8_t)Serial.read());
