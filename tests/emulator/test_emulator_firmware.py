@@ -2,9 +2,10 @@
 harness: what firmware/README.md promises, checked against the robot model's ground truth.
 
 Times in assertions are simulated time (the harness's clock), never wall time.  Tests whose
-motion outlasts the 300 ms heartbeat run the clock at most MOTION_SPEED times real time: the host
-keeps the heartbeat by the wall clock, as a real host does, and a busy machine then slows the
-simulation instead of starving the heartbeat.
+motion outlasts the heartbeat run the clock at most MOTION_SPEED times real time and set the
+heartbeat to MOTION_HEARTBEAT_MS: the host keeps the heartbeat by the wall clock, as a real host
+does, and a loaded machine that stalls the test process for a moment must not stop the motion.
+The heartbeat's own test uses the default 300 ms.
 """
 from __future__ import annotations
 
@@ -20,19 +21,25 @@ pytestmark = pytest.mark.slow
 HMC_COUNTS_PER_MG = 1090 / 1000    # the firmware's HMC5883L gain (config B 0x20)
 CHIP_NAMES = {"hmc": "HMC5883L", "qmc": "QMC5883L", "none": "none"}
 MOTION_SPEED = 1.5
+MOTION_HEARTBEAT_MS = 2000
 
 
 def angle_error(a: float, b: float) -> float:
     return abs((a - b + 180) % 360 - 180)
 
 
-def boot(start_robot, elf, **options) -> tuple[RobotSim, Link, Line]:
+def boot(start_robot, elf, motion: bool = False, **options) -> tuple[RobotSim, Link, Line]:
     """Opens the port while the MCU is held in reset, then releases it, so the boot banner is
-    seen the way a host sees it after opening a real Uno's port."""
+    seen the way a host sees it after opening a real Uno's port.  `motion`: a test of long
+    motions (clock and heartbeat as explained at the top)."""
+    if motion:
+        options["speed"] = MOTION_SPEED
     robot = start_robot(elf, hold=True, **options)
     link = Link(robot)
     robot.go()
     banner = link.wait_event("BOOT", timeout=30, keepalive=False)
+    if motion:
+        assert link.call(f"HB {MOTION_HEARTBEAT_MS}").ok
     return robot, link, banner
 
 
@@ -104,7 +111,7 @@ def test_range_reports_the_wall(start_robot, firmware_elf):
 # ------------------------------------------------------------------ motion
 
 def test_align_reaches_targets_all_around_the_circle(start_robot, firmware_elf):
-    robot, link, _ = boot(start_robot, firmware_elf, heading=10.0, speed=MOTION_SPEED)
+    robot, link, _ = boot(start_robot, firmware_elf, heading=10.0, motion=True)
     targets = [float(t) for t in range(0, 360, 30)] + [359.5, 0.5, 181.0]
     random.Random(4).shuffle(targets)
     for target in targets:
@@ -120,7 +127,7 @@ def test_align_reaches_targets_all_around_the_circle(start_robot, firmware_elf):
 
 def test_calibration_removes_a_hard_iron_offset(start_robot, firmware_elf):
     offset = (150.0, -100.0)                        # milligauss, on the robot
-    robot, link, _ = boot(start_robot, firmware_elf, offset=offset, speed=MOTION_SPEED)
+    robot, link, _ = boot(start_robot, firmware_elf, offset=offset, motion=True)
     worst = 0.0
     for heading in range(0, 360, 45):
         robot.set_heading(heading)
@@ -144,7 +151,7 @@ def test_calibration_removes_a_hard_iron_offset(start_robot, firmware_elf):
 
 
 def test_drive_100_cm_ends_within_3_cm_of_100_cm(start_robot, firmware_elf):
-    robot, link, _ = boot(start_robot, firmware_elf, heading=60.0, speed=MOTION_SPEED)
+    robot, link, _ = boot(start_robot, firmware_elf, heading=60.0, motion=True)
     start = robot.state()
     seq, event = link.motion("DRIVE 100", timeout=90)
     assert event.name == "DONE", event.raw
@@ -156,7 +163,7 @@ def test_drive_100_cm_ends_within_3_cm_of_100_cm(start_robot, firmware_elf):
 
 
 def test_wall_at_25_cm_stops_the_drive(start_robot, firmware_elf):
-    robot, link, _ = boot(start_robot, firmware_elf, wall=25.0, speed=MOTION_SPEED)
+    robot, link, _ = boot(start_robot, firmware_elf, wall=25.0, motion=True)
     seq, event = link.motion("DRIVE 100", timeout=60)
     assert event.name == "STOPPED" and event.fields["reason"] == "obstacle", event.raw
     assert abs(int(float(event.fields["range"])) - 25) <= 2
@@ -167,7 +174,7 @@ def test_wall_at_25_cm_stops_the_drive(start_robot, firmware_elf):
 
 
 def test_obstacle_met_while_driving_reports_the_distance_driven(start_robot, firmware_elf):
-    robot, link, _ = boot(start_robot, firmware_elf, wall=80.0, speed=MOTION_SPEED)
+    robot, link, _ = boot(start_robot, firmware_elf, wall=80.0, motion=True)
     seq, event = link.motion("DRIVE 100", timeout=60)
     assert event.name == "STOPPED" and event.fields["reason"] == "obstacle", event.raw
     end = robot.wait(0.5)
@@ -193,7 +200,7 @@ def test_heartbeat_stops_the_motors_when_the_host_goes_quiet(start_robot, firmwa
 
 
 def test_stop_during_a_drive_halts_within_50_ms(start_robot, firmware_elf):
-    robot, link, _ = boot(start_robot, firmware_elf, speed=MOTION_SPEED)
+    robot, link, _ = boot(start_robot, firmware_elf, motion=True)
     seq = link.send("DRIVE 300")
     assert link.reply_to(seq).ok
     running = keep_alive_for(robot, link, 1.0)
@@ -272,25 +279,39 @@ def test_random_and_malformed_lines_never_move_a_motor_nor_reset(start_robot, fi
     robot, link, _ = boot(start_robot, firmware_elf, wall=100.0)
     link.sync()
     rng = random.Random(20261213)
-    window = 0                                      # bytes not yet known to be consumed
+    # Lines are pipelined, but the bytes the firmware may not have consumed yet never exceed
+    # its 64-byte receive buffer, so a line lost to an overrun is the firmware's fault.
+    outstanding: list[tuple[bytes, int, int]] = []   # framed lines awaiting their reply
+    window = 0                                       # bytes not yet known to be consumed
+    trailing = 0                                     # of which sent after the last framed line
     framed = 0
+
+    def collect() -> None:
+        nonlocal window
+        for data, code, seq in outstanding:
+            reply = link.next_reply()
+            assert reply.error_code == code, (data, reply.raw)
+            assert reply.seq == (seq if code >= 5 else None), (data, reply.raw)
+        outstanding.clear()
+        window = trailing
+
     for n in range(10_000):
         seq = n % 60000 + 1
         data, code, is_framed = bad_line(rng, seq)
-        if window and window + len(data) > 60:      # never overrun the 64-byte receive buffer
-            assert link.call("PING").ok
-            assert not link.replies, f"a dropped line got a reply: {link.replies[0].raw}"
-            window = 0
+        if window and window + len(data) > 60:
+            collect()
+            if window and window + len(data) > 60:   # only dropped lines are in the buffer
+                assert link.call("PING").ok
+                assert not link.replies, f"a dropped line got a reply: {link.replies[0].raw}"
+                window = trailing = 0
         robot.serial.write(data)
         window += len(data)
-        if not is_framed:
-            continue
-        framed += 1
-        reply = link.next_reply()
-        window = 0
-        assert reply.error_code == code, (data, reply.raw)
-        assert reply.seq == (seq if code >= 5 else None), (data, reply.raw)
-        assert not link.replies, (data, [r.raw for r in link.replies])   # exactly one reply
+        trailing += len(data)
+        if is_framed:
+            framed += 1
+            outstanding.append((data, code, seq))
+            trailing = 0
+    collect()
     assert link.call("PING").ok
     assert not link.replies and not link.events, [x.raw for x in link.replies + link.events]
     state = robot.state()
