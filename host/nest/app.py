@@ -28,7 +28,9 @@ from . import db, principals, store
 from .errors import NestError
 from .fastpath import TelemetryFastPath
 from .limits import DEFAULT_MAX_BODY, BodySizeLimit
-from .models import Claim, Empty, NewPheromone, NewPrincipal, NewRun, Telemetry
+from .models import (Claim, ClaimAnswer, ClaimRefusal, Empty, Error, Health, NewPheromone,
+                     NewPrincipal, NewRun, NewToken, PheromoneChoice, PheromoneList, PrincipalInfo,
+                     RunInfo, RunState, Telemetry, TelemetryAnswer, Waypoint, WhoAmI)
 from .principals import Principal
 from .writer import Writer
 
@@ -99,6 +101,13 @@ class Nest:
             self._tokens.clear()
 
 
+def refusals(*codes: int) -> dict:
+    """The OpenAPI description of a route's refusals."""
+    text = {401: "no valid token", 403: "this token may not do this", 404: "no such run",
+            409: "conflict (see the detail)", 413: "body too large", 422: "invalid input"}
+    return {c: {"model": Error, "description": text[c]} for c in codes if c != 422}
+
+
 bearer = HTTPBearer(auto_error=False, description="a robot's, operator's or viewer's token")
 
 
@@ -158,18 +167,19 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
 
     # ---- health and identity ----
 
-    @app.get(API + "/health", tags=["meta"])
+    @app.get(API + "/health", tags=["meta"], response_model=Health)
     async def health(request: Request):
         version = await nest(request).read(lambda conn, now: db.schema_version(conn))
         return {"status": "ok", "version": __version__, "schema_version": version}
 
-    @app.get(API + "/whoami", tags=["meta"])
+    @app.get(API + "/whoami", tags=["meta"], response_model=WhoAmI, responses=refusals(401))
     async def whoami(who: Principal = Depends(authenticated)):
         return {"name": who.name, "role": who.role}
 
     # ---- principals ----
 
-    @app.post(API + "/robots", status_code=201, tags=["operator"])
+    @app.post(API + "/robots", status_code=201, tags=["operator"], response_model=NewToken,
+              responses=refusals(401, 403, 409, 413))
     async def add_robot(body: NewPrincipal, request: Request, who: Principal = Depends(operator)):
         def add(conn, now):
             try:
@@ -179,14 +189,16 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
         token = await nest(request).write(add)
         return {"name": body.name, "role": "robot", "token": token}
 
-    @app.get(API + "/robots", tags=["viewer"])
+    @app.get(API + "/robots", tags=["viewer"], response_model=list[PrincipalInfo],
+             responses=refusals(401, 403))
     async def list_robots(request: Request, who=Depends(viewer)):
         rows = await nest(request).read(lambda conn, now: principals.listing(conn, "robot"))
         return [{k: r[k] for k in ("name", "role", "created_at")} for r in rows if not r["revoked_at"]]
 
     # ---- runs ----
 
-    @app.post(API + "/runs", status_code=201, tags=["operator"])
+    @app.post(API + "/runs", status_code=201, tags=["operator"], response_model=RunInfo,
+              responses=refusals(401, 403, 409, 413))
     async def start_run(body: NewRun, request: Request, who: Principal = Depends(operator)):
         fields = body.model_dump()
 
@@ -194,12 +206,12 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
             return store.start_run(conn, now, started_by=who.name, **fields).to_json(now)
         return await nest(request).write(start)
 
-    @app.get(API + "/runs", tags=["viewer"])
+    @app.get(API + "/runs", tags=["viewer"], response_model=list[RunInfo], responses=refusals(401, 403))
     async def list_runs(request: Request, who=Depends(viewer)):
         return await nest(request).read(
             lambda conn, now: [r.to_json(now) for r in store.list_runs(conn)])
 
-    @app.get(API + "/runs/current", tags=["robot"])
+    @app.get(API + "/runs/current", tags=["robot"], response_model=RunInfo, responses=refusals(401, 404))
     async def current_run(request: Request, who: Principal = Depends(authenticated)):
         def current(conn, now):
             run = store.current_run(conn)
@@ -208,18 +220,21 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
             return run.to_json(now)
         return await nest(request).read(current)
 
-    @app.get(API + "/runs/{run}", tags=["robot"])
+    @app.get(API + "/runs/{run}", tags=["robot"], response_model=RunInfo, responses=refusals(401, 404))
     async def get_run(run: RunName, request: Request, who: Principal = Depends(authenticated)):
         return await nest(request).read(lambda conn, now: store.get_run(conn, run).to_json(now))
 
-    @app.post(API + "/runs/{run}/stop", tags=["operator"])
+    @app.post(API + "/runs/{run}/stop", tags=["operator"], response_model=RunInfo,
+              responses=refusals(401, 403, 404, 409))
     async def stop_run(run: RunName, request: Request, who: Principal = Depends(operator)):
         return await nest(request).write(lambda conn, now: store.stop_run(conn, now, run).to_json(now))
 
     # ---- robots' writes ----
 
-    @app.post(API + "/runs/{run}/robots/{robot}/claims", tags=["robot"],
-              responses={409: {"description": "the tag was already read (or the run is stopped)"}})
+    @app.post(API + "/runs/{run}/robots/{robot}/claims", tags=["robot"], response_model=ClaimAnswer,
+              responses={**refusals(401, 403, 404, 413),
+                         409: {"model": ClaimRefusal, "description": "the tag was already read (or the "
+                               "run is stopped, or the request id was used for another tag)"}})
     async def claim(run: RunName, robot: str, body: Claim, request: Request,
                     who: Principal = Depends(robot_self)):
         status, answer = await nest(request).write(
@@ -227,20 +242,23 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
                                               body.x, body.y))
         return JSONResponse(answer, status_code=status)
 
-    @app.post(API + "/runs/{run}/robots/{robot}/pheromones", status_code=201, tags=["robot"])
+    @app.post(API + "/runs/{run}/robots/{robot}/pheromones", status_code=201, tags=["robot"],
+              response_model=Waypoint, responses=refusals(401, 403, 404, 409, 413))
     async def lay_pheromone(run: RunName, robot: str, body: NewPheromone, request: Request,
                             who: Principal = Depends(robot_self)):
         return await nest(request).write(
             lambda conn, now: store.lay_pheromone(conn, now, run, robot, body.x, body.y, body.count,
                                                   body.request_id))
 
-    @app.post(API + "/runs/{run}/robots/{robot}/pheromone-choice", tags=["robot"])
+    @app.post(API + "/runs/{run}/robots/{robot}/pheromone-choice", tags=["robot"],
+              response_model=PheromoneChoice, responses=refusals(401, 403, 404, 409))
     async def pheromone_choice(run: RunName, robot: str, request: Request, body: Empty | None = None,
                                who: Principal = Depends(robot_self)):
         return await nest(request).write(
             lambda conn, now: store.choose_pheromone(conn, now, run, robot))
 
-    @app.post(API + "/runs/{run}/robots/{robot}/telemetry", tags=["robot"])
+    @app.post(API + "/runs/{run}/robots/{robot}/telemetry", tags=["robot"], response_model=TelemetryAnswer,
+              responses=refusals(401, 403, 404, 409, 413))
     async def telemetry(run: RunName, robot: str, body: Telemetry, request: Request,
                         who: Principal = Depends(robot_self)):
         poses = [p.model_dump() for p in body.poses]
@@ -250,11 +268,13 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
 
     # ---- views ----
 
-    @app.get(API + "/runs/{run}/pheromones", tags=["viewer"])
+    @app.get(API + "/runs/{run}/pheromones", tags=["viewer"], response_model=PheromoneList,
+             responses=refusals(401, 403, 404))
     async def pheromones(run: RunName, request: Request, who=Depends(viewer)):
         return await nest(request).read(lambda conn, now: store.list_pheromones(conn, now, run))
 
-    @app.get(API + "/runs/{run}/state", tags=["viewer"])
+    @app.get(API + "/runs/{run}/state", tags=["viewer"], response_model=RunState,
+             responses=refusals(401, 403, 404))
     async def state(run: RunName, request: Request, who=Depends(viewer),
                     track: int = Query(200, ge=0, le=5000)):
         return await nest(request).read(lambda conn, now: store.run_state(conn, now, run, track))

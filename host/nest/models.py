@@ -111,3 +111,118 @@ class Event(Strict):
 class Telemetry(Strict):
     poses: list[Pose] = Field(default_factory=list, max_length=MAX_RECORDS)
     events: list[Event] = Field(default_factory=list, max_length=MAX_RECORDS)
+
+
+# ---- replies (documented in the OpenAPI schema; the robot app's contract) ----
+
+class Error(BaseModel):
+    detail: str
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+    version: str
+    schema_version: int
+
+
+class WhoAmI(BaseModel):
+    name: str
+    role: Literal["robot", "operator", "viewer"]
+
+
+class NewToken(BaseModel):
+    name: str
+    role: Literal["robot"]
+    token: str = Field(description="shown only in this reply; the server keeps its SHA-256")
+
+
+class PrincipalInfo(BaseModel):
+    name: str
+    role: str
+    created_at: str
+
+
+class RunInfo(BaseModel):
+    name: str
+    distribution: str
+    parameters: dict[str, float] | None
+    parameter_hash: str | None = Field(description="8 hex digits, as the firmware reports")
+    rate_pheromone_decay: float
+    arena: Arena
+    tick_seconds: float
+    seed: int
+    notes: str
+    status: Literal["running", "stopped"]
+    started_at: str
+    stopped_at: str | None
+    tick: float = Field(description="the run clock now (frozen once stopped)")
+
+
+class ClaimAnswer(BaseModel):
+    tag: str
+    granted: bool
+    robot: str = Field(description="who read the tag (this robot when granted)")
+    tick: float = Field(description="when it was read")
+
+
+class ClaimRefusal(ClaimAnswer):
+    detail: str
+
+
+class Waypoint(BaseModel):
+    id: int
+    robot: str
+    x: float
+    y: float
+    count: int
+    laid_tick: float
+    strength: float = Field(description="e^(−λ_pd·age) now")
+
+
+class PheromoneChoice(BaseModel):
+    tick: float
+    waypoint: Waypoint | None
+
+
+class PheromoneList(BaseModel):
+    tick: float
+    waypoints: list[Waypoint]
+
+
+class TelemetryAnswer(BaseModel):
+    poses_stored: int
+    poses_duplicate: int = Field(description="already stored (a retry): ignored")
+    events_stored: int
+    events_duplicate: int
+    tick: float
+
+
+class ClaimedTag(BaseModel):
+    id: int
+    tag: str
+    robot: str
+    x: float
+    y: float
+    tick: float
+
+
+class RobotStatus(BaseModel):
+    name: str
+    state: str
+    x: float
+    y: float
+    heading_deg: float
+    tick: float
+    claims: int
+    pheromones: int
+    track: list[tuple[float, float]]
+
+
+class RunState(BaseModel):
+    run: RunInfo
+    tick: float
+    robots: list[RobotStatus]
+    tags: list[ClaimedTag]
+    pheromones: list[Waypoint]
+    collected: list[tuple[float, int]] = Field(description="[tick, tags read so far] at each read")
+    last_pose_id: int = Field(description="pass as after_pose to /stream to continue from here")

@@ -171,18 +171,14 @@ def test_bad_telemetry_gets_422(client, tokens, pose_change, words):
 def test_telemetry_size_limits(client, tokens):
     start_run(client, tokens)
     h = A(tokens.robots["r1"])
-    too_many = {"events": [{"seq": i, "kind": "note"} for i in range(1001)]}
+    too_many = {"events": [{"seq": i, "kind": "note"} for i in range(1001)]}  # about 30 KiB
     r = client.post("/api/v1/runs/t1/robots/r1/telemetry", json=too_many, headers=h)
-    assert r.status_code == 413 or r.status_code == 422  # over 64 KiB here, or over 1000 records
+    assert r.status_code == 422 and "1000" in r.text
     big_data = {"events": [{"seq": 0, "kind": "note", "data": {"text": "x" * 5000}}]}
-    assert client.post("/api/v1/runs/t1/robots/r1/telemetry", json=big_data, headers=h).status_code == 422
-    many = {"poses": [{**POSE, "seq": i} for i in range(1001)]}
-    from fastapi.testclient import TestClient
-
-    from host.nest.app import create_app
-    with TestClient(create_app(tokens.path)) as roomy:  # the default 1 MiB limit
-        r = roomy.post("/api/v1/runs/t1/robots/r1/telemetry", json=many, headers=h)
-        assert r.status_code == 422 and "1000" in r.text
+    r = client.post("/api/v1/runs/t1/robots/r1/telemetry", json=big_data, headers=h)
+    assert r.status_code == 422 and "4096 bytes" in r.text
+    exactly = {"events": [{"seq": i, "kind": "note"} for i in range(1000)]}
+    assert client.post("/api/v1/runs/t1/robots/r1/telemetry", json=exactly, headers=h).json()["events_stored"] == 1000
 
 
 def test_bodies_over_the_limit_get_413_declared_or_chunked(client, tokens):
@@ -319,3 +315,14 @@ def test_the_openapi_schema_documents_every_endpoint(client):
         assert path in paths, path
     assert "HTTPBearer" in schema["components"]["securitySchemes"]
     assert "Telemetry" in schema["components"]["schemas"]
+
+
+def test_the_committed_openapi_file_is_current(tmp_path):
+    """host/nest/openapi.json is what the robot app is written against: regenerate it with
+    `python -m host.nest openapi -o host/nest/openapi.json` when the API changes."""
+    import json
+    from pathlib import Path
+
+    from host.nest.app import create_app
+    committed = json.loads((Path(__file__).resolve().parents[2] / "host/nest/openapi.json").read_text())
+    assert committed == json.loads(json.dumps(create_app(tmp_path / "s.db").openapi()))
