@@ -24,7 +24,8 @@ LineAssembler::Result LineAssembler::feed(uint8_t byte) {
       }
       len_ = 0;
       state_ = FRAMED;
-      /* fall through: store the '>' */
+      /* store the '>' as the line's first byte */
+      // fall through
     case FRAMED:
       if (len_ >= FRAME_MAX_LEN) {
         state_ = OVERFLOW;
