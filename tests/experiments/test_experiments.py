@@ -1,0 +1,345 @@
+"""The three studies end to end (quick preset, reduced further), their statistics on fixed data,
+resuming after an interruption, redrawing the figures, and bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from sim import evolution
+from sim.experiments import error_tolerance, flexibility, report, scalability, stats
+from sim.experiments.commands import run_experiment
+from sim.experiments.records import Records
+from sim.experiments.settings import PRESETS, Settings, with_overrides
+from sim.experiments.units import Evaluation, Evolution, folder, unit_seed
+
+# An even smaller scale than the quick preset, so every study runs in seconds.
+TINY = ["--preset", "quick", "--population", "6", "--generations", "2", "--evaluations", "1",
+        "--repeats", "2", "--runs", "3", "--workers", "2"]
+TINY_SETTINGS = {"population": 6, "generations": 2, "evaluations": 1, "repeats": 2, "runs": 3}
+SCALABILITY = ["--standard-sizes", "1,3", "--sizes", "1,6,12"]
+
+
+def harvester(*args, check=True, timeout=600):
+    proc = subprocess.run([sys.executable, "-m", "sim.cli", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, env={**os.environ, "CI": "true"})
+    if check and proc.returncode != 0:
+        raise AssertionError(f"harvester {' '.join(map(str, args))} failed:\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+@pytest.fixture(scope="module")
+def done(tmp_path_factory):
+    """Each study run once, uninterrupted, through the command line."""
+    base = tmp_path_factory.mktemp("experiments")
+    out = {}
+    for study, extra in (("error-tolerance", []), ("flexibility", []), ("scalability", SCALABILITY)):
+        out[study] = base / study
+        harvester("experiment", study, "--out", out[study], *TINY, *extra)
+    return out
+
+
+def read_records(root: Path) -> dict[str, bytes]:
+    return {name: (root / "records" / f"{name}.jsonl").read_bytes()
+            for name in ("evaluations", "generations", "strategies")}
+
+
+def jsonl(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line]
+
+
+# --- the report of each study ----------------------------------------------------------
+
+EXPECTED = {
+    "error-tolerance": (["Efficiency in a world with error", "Error tolerance", "Evolved parameters"],
+                        ["fitness_curves.png", "efficiency.png", "parameters.png", "pheromones.png"]),
+    "flexibility": (["Flexibility E2/E1", "Efficiency (resources per hour", "Is E2 different from E1?",
+                     "Evolved parameters"], ["flexibility.png", "fitness_curves.png"]),
+    "scalability": (["(a) Standard arena, power law, with error", "(a) Evolved parameters",
+                     "(b) Large arena, with error", "(b) Evolved parameters against swarm size, information on",
+                     "(b) Evolved parameters against swarm size, information off"],
+                    ["standard_efficiency.png", "standard_fitness_curves.png", "large_efficiency_per_robot.png",
+                     "large_parameters.png", "large_fitness_curves.png"]),
+}
+
+
+@pytest.mark.parametrize("study", sorted(EXPECTED))
+def test_report_has_every_table_and_figure(done, study):
+    root = done[study]
+    text = (root / "report.md").read_text()
+    headings, pictures = EXPECTED[study]
+    for h in headings + ["What was run", "Settings", "Figures", "Records"]:
+        assert re.search(r"^## " + re.escape(h), text, re.M), h
+    for name in pictures:
+        assert f"]({name})" in text, name
+        with Image.open(root / name) as im:
+            assert im.format == "PNG" and im.size[0] > 300
+    # every table is a well-formed markdown table (same number of cells on every row)
+    for block in re.findall(r"((?:^\|.*\|\n)+)", text, re.M):
+        widths = {line.count("|") for line in block.strip().splitlines()}
+        assert len(widths) == 1, block
+    data = json.loads((root / "experiment.json").read_text())
+    assert data["study"] == study and data["preset"] == "quick"
+    assert data["overrides"]["population"] == 6 and len(data["sessions"]) == 1
+    assert "wall time of the command" in text and "preset `quick`" in text
+
+
+@pytest.mark.parametrize("study", sorted(EXPECTED))
+def test_records_match_the_plan(done, study):
+    """One evaluation record per planned hour, one strategy per evolution, generations of each."""
+    root = done[study]
+    s = report.settings_of(json.loads((root / "experiment.json").read_text()))
+    plan = report.STUDIES[study].plan(s)
+    evolutions = [u for u in plan if isinstance(u, Evolution)]
+    evaluations = [u for u in plan if isinstance(u, Evaluation)]
+    ev = jsonl(root / "records" / "evaluations.jsonl")
+    assert len(ev) == sum(u.runs for u in evaluations) == len(evaluations) * 3
+    assert len(jsonl(root / "records" / "strategies.jsonl")) == len(evolutions)
+    assert len(jsonl(root / "records" / "generations.jsonl")) == len(evolutions) * 2
+    for r in ev:
+        assert r["per_robot"] == pytest.approx(r["collected"] / r["robots"])
+        assert 0 <= r["collected"] <= r["finds"]
+    for u in plan:
+        assert (folder(root, u) / "done.json").is_file()
+    for u in evolutions:
+        assert (folder(root, u) / "cpfa_params.h").is_file()
+
+
+def test_error_tolerance_conditions(done):
+    ev = jsonl(done["error-tolerance"] / "records" / "evaluations.jsonl")
+    # evolved with and without error, always measured with error, 6 robots, 3 distributions
+    assert {(r["evolved_error"], r["error"]) for r in ev} == {("none", "iant"), ("iant", "iant")}
+    assert {r["distribution"] for r in ev} == {"clustered", "powerlaw", "random"}
+    assert all(r["distribution"] == r["evolved_distribution"] and r["robots"] == 6 for r in ev)
+    # the table's numbers are the records' numbers
+    text = (done["error-tolerance"] / "report.md").read_text()
+    e1 = np.mean([r["collected"] for r in ev if r["evolved_distribution"] == "random" and r["evolved_error"] == "none"])
+    e2 = np.mean([r["collected"] for r in ev if r["evolved_distribution"] == "random" and r["evolved_error"] == "iant"])
+    row = next(line for line in text.splitlines() if line.startswith("| random | ") and "%" in line)
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == f"{e1:.1f}" and cells[2] == f"{e2:.1f}"
+    assert cells[3] == f"{100 * (e2 - e1) / e1:.0f}%"
+
+
+def test_flexibility_covers_every_pair(done):
+    ev = jsonl(done["flexibility"] / "records" / "evaluations.jsonl")
+    pairs = {(r["evolved_distribution"], r["distribution"]) for r in ev}
+    names = ("clustered", "powerlaw", "random")
+    assert pairs == {(a, b) for a in names for b in names}
+    text = (done["flexibility"] / "report.md").read_text()
+    table = text.split("## Flexibility E2/E1")[1].split("\n\n")[1].splitlines()
+    for i, line in enumerate(table[2:]):  # the diagonal is the reference: 100%
+        assert [c.strip() for c in line.strip("|").split("|")][1 + i] == "100%"
+
+
+def test_scalability_curves(done):
+    ev = jsonl(done["scalability"] / "records" / "evaluations.jsonl")
+    large = [r for r in ev if r["part"] == "large"]
+    # evolved for each size on its own size, info on and off; the 6-robot strategy on every size
+    own = {(r["evolved_information"], r["robots"]) for r in large if r["evolved_robots"] == r["robots"]}
+    assert own == {(i, n) for i in ("on", "off") for n in (1, 6, 12)}
+    assert {r["robots"] for r in large if r["evolved_robots"] == 6} == {1, 6, 12}
+    assert all(r["information"] == r["evolved_information"] for r in large)
+    assert all(r["distribution"] == "large" and r["error"] == "iant" for r in large)
+    assert {r["robots"] for r in ev if r["part"] == "standard"} == {1, 3}
+    assert all(r["distribution"] == "powerlaw" for r in ev if r["part"] == "standard")
+
+
+# --- statistics on fixed data -----------------------------------------------------------
+
+def test_ratio_and_tolerance():
+    assert stats.ratio(90.0, 120.0) == pytest.approx(0.75)
+    assert stats.tolerance(150.0, 120.0) == pytest.approx(0.25)
+    assert stats.tolerance(60.0, 120.0) == pytest.approx(-0.5)
+    assert math.isnan(stats.ratio(1.0, 0.0)) and math.isnan(stats.tolerance(1.0, 0.0))
+
+
+def test_t_tests_against_closed_forms():
+    # Student, n = 2 + 2 (df 2): t = (2 − 5)/sqrt(2·(1/2 + 1/2)); the t(2) CDF is 1/2 + t/(2√(2 + t²))
+    r = stats.t_test([1, 3], [4, 6], welch=False)
+    t = -3 / math.sqrt(2)
+    assert r.t == pytest.approx(t) and r.df == pytest.approx(2)
+    assert r.p == pytest.approx(1 - abs(t) / math.sqrt(2 + t * t))
+    # Welch with equal n and variances is Student's
+    w = stats.t_test([1, 3], [4, 6])
+    assert (w.t, w.df, w.p) == pytest.approx((r.t, r.df, r.p))
+    # Welch, unequal variances: t = −2.5/√(5/12 + 5/3), df by Welch–Satterthwaite
+    w = stats.t_test([1, 2, 3, 4], [2, 4, 6, 8])
+    va, vb = 5 / 3 / 4, 20 / 3 / 4
+    assert w.t == pytest.approx(-2.5 / math.sqrt(va + vb))
+    assert w.df == pytest.approx((va + vb) ** 2 / (va ** 2 / 3 + vb ** 2 / 3))
+    # Student, unequal variances 8 and 2: pooled (8 + 2)/2 = 5, t = (2 − 10)/√(5·(1/2 + 1/2)), df 2
+    s = stats.t_test([0, 4], [9, 11], welch=False)
+    t2 = -8 / math.sqrt(5)
+    assert s.t == pytest.approx(t2) and s.df == 2
+    assert s.p == pytest.approx(1 - abs(t2) / math.sqrt(2 + t2 * t2))
+    assert math.isnan(stats.t_test([1], [2, 3]).p)
+
+
+def fake_records(values: dict[tuple, list[float]], keys: tuple[str, ...], runs_per_unit: int) -> Records:
+    """Evaluation records: for every condition tuple, its values split into units of runs_per_unit."""
+    rows = []
+    for cond, vals in values.items():
+        for u in range(len(vals) // runs_per_unit):
+            for i, v in enumerate(vals[u * runs_per_unit:(u + 1) * runs_per_unit]):
+                rec = dict(zip(keys, cond))
+                rec.update(unit=f"{cond}/{u}", run=i, collected=v)
+                rec.setdefault("robots", 6)
+                rec["per_robot"] = v / rec["robots"]
+                rows.append(rec)
+    return Records(rows, [], [])
+
+
+def test_error_tolerance_statistics_on_fixed_records():
+    # two strategies per condition, two hours each: means of strategies 10, 14 (E1) and 15, 21 (E2)
+    recs = fake_records({("clustered", "none"): [9, 11, 13, 15], ("clustered", "iant"): [14, 16, 20, 22]},
+                        ("evolved_distribution", "evolved_error"), 2)
+    (row,) = error_tolerance.tolerance_rows(recs, ["clustered"])
+    assert row["E1"].mean == 12 and row["E2"].mean == 18
+    assert row["tolerance"] == pytest.approx(0.5)
+    # Welch over the strategy means [15, 21] vs [10, 14]: t = 6/√(18/2 + 8/2)
+    assert row["test_strategies"].t == pytest.approx(6 / math.sqrt(13))
+    assert row["test_strategies"].n_a == 2 and row["test_hours"].n_a == 4
+    assert row["E1"].sd == pytest.approx(np.std([9, 11, 13, 15], ddof=1))
+
+
+def test_flexibility_matrix_on_fixed_records():
+    names = ["clustered", "random"]
+    values = {("clustered", "clustered"): [100, 100], ("clustered", "random"): [80, 80],
+              ("random", "random"): [50, 50], ("random", "clustered"): [60, 60]}
+    # key order: (measured on, evolved for)
+    recs = fake_records(values, ("distribution", "evolved_distribution"), 2)
+    means, _, flex = flexibility.matrix(recs, names)
+    assert means[0, 1] == 80 and means[1, 0] == 60
+    assert flex == pytest.approx(np.array([[1.0, 0.8], [1.2, 1.0]]))
+
+
+def test_scalability_per_robot_curve_on_fixed_records():
+    rows = [{"robots": 1, "per_robot": 10.0}, {"robots": 1, "per_robot": 12.0},
+            {"robots": 4, "per_robot": 8.0}, {"robots": 4, "per_robot": 14.0}]
+    curve = scalability.per_robot_curve(rows, [1, 4])
+    assert [c[1].mean for c in curve] == [11.0, 11.0]
+    rows[2]["per_robot"] = 5.5  # mean 9.75 at 4 robots: E2/E1 = 9.75/11
+    curve = scalability.per_robot_curve(rows, [1, 4])
+    assert curve[1][2] == pytest.approx(9.75 / 11) and curve[0][2] == 1.0
+
+
+# --- seeds, resume, replot --------------------------------------------------------------
+
+def test_every_unit_has_its_own_seed():
+    s = with_overrides(PRESETS["quick"], {"large_sizes": (1, 6, 12)})
+    keys = [f"{u.study}/{u.key}" for m in (error_tolerance, flexibility, scalability) for u in m.plan(s)]
+    assert len(set(keys)) == len(keys)
+    seeds = {unit_seed(s.seed, k) for k in keys}
+    assert len(seeds) == len(keys)
+    assert unit_seed(1, keys[0]) == unit_seed(1, keys[0]) != unit_seed(2, keys[0])
+
+
+def test_resume_after_interruptions_gives_identical_records(done, tmp_path):
+    """Stopped after some units, then in the middle of an evolution, then resumed twice."""
+    root = tmp_path / "et"
+    kw = dict(preset="quick", overrides=TINY_SETTINGS, log=lambda _: None)
+    assert run_experiment("error-tolerance", root, stop_after=5, **kw) is None
+    s = report.settings_of(json.loads((root / "experiment.json").read_text()))
+    plan = error_tolerance.plan(s)
+    nxt = next(u for u in plan if not (folder(root, u) / "done.json").exists())
+    if isinstance(nxt, Evaluation):  # make the next unit an evolution interrupted after 1 generation
+        assert run_experiment("error-tolerance", root, resume=True, stop_after=1, **kw) is None
+        nxt = next(u for u in plan if not (folder(root, u) / "done.json").exists())
+    assert isinstance(nxt, Evolution)
+    assert evolution.run(s.ga(nxt.seed(s)), nxt.world, folder(root, nxt), None, stop_after=1,
+                         show_progress=False) is None
+    assert (folder(root, nxt) / "checkpoint.json").exists()
+    path = run_experiment("error-tolerance", root, resume=True, **{**kw, "overrides": {}})
+    assert path == root / "report.md"
+    assert read_records(root) == read_records(done["error-tolerance"])
+    data = json.loads((root / "experiment.json").read_text())
+    assert len(data["sessions"]) == 3 and data["sessions"][-1]["units_skipped"] > 0
+
+
+def test_killed_command_resumes_to_the_same_records(done, tmp_path):
+    """SIGKILL of the real command while it works, then `--resume`."""
+    root = tmp_path / "flex"
+    proc = subprocess.Popen([sys.executable, "-m", "sim.cli", "experiment", "flexibility", "--out", str(root),
+                             *TINY], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "CI": "true"})
+    try:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and len(list(root.glob("units/*/*/*/done.json"))) < 3:
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=60)
+    assert proc.returncode == -signal.SIGKILL, "the command finished before it could be killed"
+    assert not (root / "report.md").exists()
+    harvester("experiment", "flexibility", "--out", root, "--resume", "--workers", "1")
+    assert read_records(root) == read_records(done["flexibility"])
+
+
+def test_plot_redraws_every_figure_from_the_records(done, tmp_path):
+    root = done["scalability"]
+    names = EXPECTED["scalability"][1]
+    p = harvester("plot", root, "-o", tmp_path / "again")
+    for name in names:
+        assert (tmp_path / "again" / name).is_file()
+        assert f"again/{name}" in p.stdout
+    # in place, after the figures are gone
+    for name in names:
+        (root / name).unlink()
+    harvester("plot", root)
+    assert all((root / name).is_file() for name in names)
+
+
+# --- bad input ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("args, message", [
+    (["error-tolerance", "--repeats", "0"], "repeats must be a positive integer"),
+    (["scalability", "--sizes", "1,x"], "comma-separated whole numbers"),
+    (["scalability", "--sizes", "1,3", "--reference-size", "6"], "reference swarm size 6"),
+    (["flexibility", "--distributions", "clustered,nowhere"], "unknown distribution 'nowhere'"),
+    (["error-tolerance", "--population", "1"], "population"),
+    (["flexibility", "--resume"], "not an experiment's folder"),
+])
+def test_bad_input_gets_a_clear_error(tmp_path, args, message):
+    p = harvester("experiment", args[0], "--out", tmp_path / "x", *args[1:], check=False)
+    assert p.returncode == 2, p.stderr
+    assert message in p.stderr and "Traceback" not in p.stderr
+    assert not (tmp_path / "x" / "units").exists()
+
+
+def test_refuses_to_mix_experiments_or_settings(done, tmp_path):
+    root = done["error-tolerance"]
+    before = read_records(root)
+    for args, message in ([["error-tolerance"], "is not empty"],
+                          [["flexibility", "--resume"], "holds a error-tolerance experiment"],
+                          [["error-tolerance", "--resume", "--runs", "7"], "--runs 7 differs"],
+                          [["error-tolerance", "--resume", "--preset", "paper"], "--preset paper differs"]):
+        p = harvester("experiment", args[0], "--out", root, *args[1:], check=False)
+        assert p.returncode == 2 and message in p.stderr, (args, p.stderr)
+    assert read_records(root) == before
+    # resuming a finished experiment runs nothing and rewrites the same records
+    p = harvester("experiment", "error-tolerance", "--out", root, "--resume", "--population", "6")
+    assert "[" not in p.stdout.split("wrote")[0]
+    assert read_records(root) == before
+    p = harvester("experiment", check=False)
+    assert p.returncode == 2 and "error-tolerance" in p.stdout
+
+
+def test_paper_preset_is_the_spec():
+    s = PRESETS["paper"]
+    assert (s.population, s.generations, s.evaluations, s.repeats, s.runs, s.robots) == (100, 100, 8, 10, 100, 6)
+    assert s.large_sizes == (1, 3, 6, 12, 24, 48, 96, 192, 384, 768) and s.standard_sizes == (1, 3, 6)
+    ga = s.ga(5)
+    assert (ga.tournament_size, ga.mutation_rate, ga.mutation_sd, ga.elitism) == (2, 0.1, 0.05, 1)
+    assert Settings.from_json(s.to_json()) == s
