@@ -206,7 +206,7 @@ TEST(Noise, RandomAndMalformedInputNeverMovesAMotor) {
     /* the test needs its lines intact: strip newlines out of the noise */
     for (auto &c : line) if (c == '\n') c = ' ';
     bool is_framed = !line.empty() && line[0] == '>';
-    /* a flipped bit can, rarely, make another valid frame: those are allowed to act */
+    /* (CRC-8 catches every single-bit error, so not even case 3 may ever act) */
     framed_lines += is_framed;
     b.send_raw(line + "\n");
     b.run(1);
