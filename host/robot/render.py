@@ -62,9 +62,10 @@ def _tag_quad(t: PlacedTag, quiet_fraction: float) -> np.ndarray:
 
 
 def floor_frame(tags: list[PlacedTag], rng: np.random.Generator, width: int = 640, height: int = 480,
-                lighting: Lighting = Lighting()) -> np.ndarray:
-    """A BGR frame of the floor seen from above with the given tags printed on white paper."""
-    img = floor_texture(rng, width, height)
+                lighting: Lighting = Lighting(), texture: np.ndarray | None = None) -> np.ndarray:
+    """A BGR frame of the floor seen from above with the given tags printed on white paper
+    (texture: a floor_texture to reuse, as a robot moving over one floor does)."""
+    img = floor_texture(rng, width, height) if texture is None else texture.astype(np.float32, copy=True)
     for t in tags:
         modules = tag_matrix(t.tag_id, t.family).shape[0]
         quiet = 2
@@ -157,7 +158,7 @@ def beacon_frame(scene: BeaconScene, rng: np.random.Generator, camera: FrontCame
     qb = -2.0 * (u * bx + bz)
     qc = bx * bx + bz * bz - r * r
     disc = qb * qb - 4.0 * qa * qc
-    hit = disc >= 0
+    hit = (disc >= 0) & (bz > r)  # a beacon beside or behind the camera is not in the picture
     t = np.where(hit, (-qb - np.sqrt(np.where(hit, disc, 0.0))) / (2.0 * qa), np.inf)  # per column
     # Height of the hit point above the floor for each row: camera height − t·v.
     y_world = camera.height_cm - np.outer(v, t)

@@ -16,6 +16,7 @@ import tempfile
 import threading
 import time
 import tty
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -48,14 +49,23 @@ class Body:
     range_fn: Callable[["Body"], float] | None = None
     left: int = 0
     right: int = 0
+    # A real robot's wheels and compass are not perfect: it covers (1 + scale_error) of the
+    # distance it reports, heading_bias degrees off the compass heading it holds.
+    scale_error: float = 0.0
+    heading_bias: float = 0.0
+    farthest: float = 0.0  # the greatest distance from (0, 0) ever reached (the fence test)
+    trail: deque = field(default_factory=lambda: deque(maxlen=20000))  # recent true positions
 
     def range_cm(self) -> float:
         return 300.0 if self.range_fn is None else max(2.0, min(300.0, self.range_fn(self)))
 
     def advance(self, cm: float) -> None:
-        h = math.radians(self.heading)
-        self.x += cm * math.sin(h)
-        self.y += cm * math.cos(h)
+        h = math.radians(self.heading + self.heading_bias)
+        actual = cm * (1.0 + self.scale_error)
+        self.x += actual * math.sin(h)
+        self.y += actual * math.cos(h)
+        self.farthest = max(self.farthest, math.hypot(self.x, self.y))
+        self.trail.append((self.x, self.y))
 
 
 @dataclass
@@ -412,7 +422,8 @@ class PtyPort:
                 last = time.monotonic()
                 continue
             try:
-                ready, _, _ = select.select([master], [], [], 0.005)
+                # Poll fast while a motion runs (its end is due), gently when idle.
+                ready, _, _ = select.select([master], [], [], 0.001 if self.firmware.motion else 0.005)
                 data = os.read(master, 4096) if ready else b""
             except OSError:
                 data = b""

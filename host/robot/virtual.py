@@ -1,0 +1,236 @@
+"""The robot without hardware: a simulated world (tags on the floor, the lit beacon at the
+nest), the stand-in firmware driving a simulated body over a pseudo-terminal, and camera
+frames rendered from the body's true pose. The app runs against it unchanged: the same link,
+the same detectors, the same controller.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .camera import SyntheticSource
+from .controller import FIRMWARE_PARAM_KEYS, RobotGeometry
+from .render import (BEACON_RADIUS_CM, BeaconScene, FrontCamera, Lighting, PlacedTag, beacon_frame,
+                     floor_frame, floor_texture)
+from .virtual_firmware import Body, PtyPort, VirtualFirmware
+
+CELL_CM = 8.0  # one resource per 8 cm cell, as in the simulator
+TAG_CM = 2.0
+RANGER_CONE_DEG = 15.0
+
+
+@dataclass
+class World:
+    """Tags by id at (x, y, angle) in cm around the beacon at (0, 0)."""
+    tags: dict[int, tuple[float, float, float]] = field(default_factory=dict)
+    beacon_lit: bool = True
+
+    @classmethod
+    def piles(cls, rng: np.random.Generator, sizes=(16, 8, 8, 4, 4, 1, 1, 1, 1), radius_cm: float = 350.0,
+              clear_cm: float = 80.0) -> "World":
+        """Compact round piles on the 8 cm grid, within radius_cm, none within clear_cm of the nest."""
+        occupied: set[tuple[int, int]] = set()
+        tags: dict[int, tuple[float, float, float]] = {}
+        next_id = 0
+        for size in sizes:
+            for _ in range(200):
+                r = math.sqrt(rng.uniform((clear_cm + 30) ** 2, radius_cm ** 2))
+                a = rng.uniform(0, 2 * math.pi)
+                cx, cy = round(r * math.sin(a) / CELL_CM), round(r * math.cos(a) / CELL_CM)
+                cells = sorted(((i, j) for i in range(cx - 5, cx + 6) for j in range(cy - 5, cy + 6)),
+                               key=lambda c: (c[0] - cx) ** 2 + (c[1] - cy) ** 2)[:size]
+                if not any((i + di, j + dj) in occupied for i, j in cells for di in (-1, 0, 1) for dj in (-1, 0, 1)):
+                    break
+            for i, j in cells:
+                occupied.add((i, j))
+                tags[next_id] = (i * CELL_CM, j * CELL_CM, float(rng.uniform(0, 360)))
+                next_id += 1
+        return cls(tags)
+
+    @classmethod
+    def scattered(cls, rng: np.random.Generator, n: int, r_min_cm: float = 80.0, r_max_cm: float = 250.0) -> "World":
+        """n single tags on distinct cells, uniform over the ring r_min_cm … r_max_cm."""
+        cells: dict[tuple[int, int], None] = {}
+        while len(cells) < n:
+            r = math.sqrt(rng.uniform(r_min_cm ** 2, r_max_cm ** 2))
+            a = rng.uniform(0, 2 * math.pi)
+            cells.setdefault((round(r * math.sin(a) / CELL_CM), round(r * math.cos(a) / CELL_CM)))
+        return cls({k: (i * CELL_CM, j * CELL_CM, float(rng.uniform(0, 360))) for k, (i, j) in enumerate(cells)})
+
+    def ranger(self, body: Body, radius_cm: float) -> float:
+        """Ultrasound from the robot's front: the beacon's surface when it is in the cone."""
+        h = math.radians(body.heading)
+        fx, fy = body.x + radius_cm * math.sin(h), body.y + radius_cm * math.cos(h)
+        d = math.hypot(fx, fy)
+        bearing = math.degrees(math.atan2(-fx, -fy)) - body.heading
+        bearing = (bearing + 180.0) % 360.0 - 180.0
+        if abs(bearing) > RANGER_CONE_DEG or d - BEACON_RADIUS_CM > 300.0:
+            return 300.0
+        return max(2.0, d - BEACON_RADIUS_CM)
+
+
+class DownView:
+    """The down camera: the floor patch ahead of the robot, with the tags that lie in it."""
+
+    def __init__(self, world: World, body: Body, geometry: RobotGeometry, rng: np.random.Generator,
+                 width: int = 640, height: int = 480):
+        self.world, self.body, self.g, self.rng = world, body, geometry, rng
+        self.width, self.height = width, height
+        self.textures = [floor_texture(rng, width, height) for _ in range(4)]
+        self._n = 0
+
+    def render(self) -> np.ndarray:
+        b, g = self.body, self.g
+        h = math.radians(b.heading)
+        cx = b.x + g.down_offset_cm * math.sin(h)
+        cy = b.y + g.down_offset_cm * math.cos(h)
+        half_w, half_h = self.width / 2 / g.down_px_per_cm, self.height / 2 / g.down_px_per_cm
+        placed = []
+        for tag_id, (tx, ty, angle) in self.world.tags.items():
+            dx, dy = tx - cx, ty - cy
+            if dx * dx + dy * dy > (half_w + half_h) ** 2:
+                continue
+            forward = dx * math.sin(h) + dy * math.cos(h)
+            right = dx * math.cos(h) - dy * math.sin(h)
+            if abs(right) < half_w - 1.5 and abs(forward) < half_h - 1.5:  # whole tag in view
+                px = 320.0 + right * g.down_px_per_cm
+                py = 240.0 - forward * g.down_px_per_cm
+                placed.append(PlacedTag(tag_id, (px, py), TAG_CM * g.down_px_per_cm, angle - b.heading))
+        self._n += 1
+        texture = self.textures[self._n % len(self.textures)]
+        return floor_frame(placed, self.rng, self.width, self.height,
+                           Lighting(blur_sigma=0.5, gain=0.95), texture=texture)  # the textures carry grain
+
+
+class FrontView:
+    """The front camera, at the robot's front, looking along its heading."""
+
+    def __init__(self, world: World, body: Body, geometry: RobotGeometry, rng: np.random.Generator,
+                 camera: FrontCamera = FrontCamera()):
+        self.world, self.body, self.g, self.rng, self.camera = world, body, geometry, rng, camera
+
+    def render(self) -> np.ndarray:
+        b = self.body
+        h = math.radians(b.heading)
+        fx, fy = b.x + self.g.robot_radius_cm * math.sin(h), b.y + self.g.robot_radius_cm * math.cos(h)
+        distance = max(BEACON_RADIUS_CM + 1.0, math.hypot(fx, fy))
+        bearing = (math.degrees(math.atan2(-fx, -fy)) - b.heading + 180.0) % 360.0 - 180.0
+        scene = BeaconScene(distance, bearing, beacon_level=252.0 if self.world.beacon_lit else 120.0,
+                            reflectivity=0.8)
+        return beacon_frame(scene, self.rng, self.camera)
+
+
+class VirtualRobot:
+    """The stand-in firmware on a pty, a body in a world, and its two cameras."""
+
+    def __init__(self, world: World, rng: np.random.Generator, params: dict | None = None,
+                 params_hash: str = "00000000", geometry: RobotGeometry = RobotGeometry(),
+                 time_scale: float = 1.0, scale_error: float = 0.03, heading_bias: float = 2.0,
+                 start_heading: float = 0.0):
+        self.world = world
+        self.body = Body(heading=start_heading, scale_error=scale_error, heading_bias=heading_bias)
+        self.body.range_fn = lambda body: world.ranger(body, geometry.robot_radius_cm)
+        firmware_params = {key: params[name] for key, name in FIRMWARE_PARAM_KEYS.items()} if params else {}
+        self.firmware = VirtualFirmware(self.body, firmware_params, params_hash)
+        self.port = PtyPort(self.firmware, time_scale=time_scale)
+        self.down = SyntheticSource(DownView(world, self.body, geometry, rng).render, "virtual down camera")
+        self.front = SyntheticSource(FrontView(world, self.body, geometry, rng).render, "virtual front camera")
+
+    @property
+    def path(self) -> str:
+        return str(self.port.path)
+
+    def clock(self) -> float:
+        """The simulated robot's clock, seconds."""
+        return self.firmware.now_ms / 1000.0
+
+    def start(self) -> "VirtualRobot":
+        self.port.start()
+        return self
+
+    def close(self) -> None:
+        self.port.close()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class LocalNest:
+    """The real nest server app on a loopback port in this process (for --virtual), with a
+    robot and a viewer token and a run started."""
+
+    def __init__(self, db_path: Path, robot: str = "virtual-1", run: str | None = None, port: int = 0,
+                 rate_pheromone_decay: float = 0.01):
+        import socket
+
+        from host.nest import db, principals
+
+        self.db_path = Path(db_path)
+        conn = db.connect(self.db_path)
+        conn.execute("BEGIN")
+        existing = {r[0] for r in conn.execute("SELECT name FROM principals")}
+        suffix = 1
+        name = robot
+        while name in existing:  # a reused database keeps its principals; make fresh ones
+            suffix += 1
+            name = f"{robot}-{suffix}"
+        self.robot = name
+        self.robot_token = principals.add(conn, name, "robot")
+        self.operator_token = principals.add(conn, f"{name}-operator", "operator")
+        self.viewer_token = principals.add(conn, f"{name}-viewer", "viewer")
+        conn.execute("COMMIT")
+        conn.close()
+        if not port:
+            with socket.socket() as s:
+                s.bind(("127.0.0.1", 0))
+                port = s.getsockname()[1]
+        self.port = port
+        self.url = f"http://127.0.0.1:{port}"
+        self.run_name = run or f"virtual-{int(time.time())}"
+        self._rate = rate_pheromone_decay
+        self._server = self._thread = None
+
+    @property
+    def dashboard(self) -> str:
+        return f"{self.url}/dashboard#token={self.viewer_token}"
+
+    def start(self) -> "LocalNest":
+        import httpx
+        import uvicorn
+
+        from host.nest.app import create_app
+
+        self._server = uvicorn.Server(uvicorn.Config(create_app(self.db_path), host="127.0.0.1", port=self.port,
+                                                     log_level="warning", lifespan="on"))
+        self._thread = threading.Thread(target=self._server.run, name="nest-server", daemon=True)
+        self._thread.start()
+        deadline = time.monotonic() + 30
+        while not self._server.started:
+            if time.monotonic() > deadline or not self._thread.is_alive():
+                raise RuntimeError("the local nest server did not start")
+            time.sleep(0.02)
+        auth = {"Authorization": f"Bearer {self.operator_token}"}
+        current = httpx.get(self.url + "/api/v1/runs/current", headers=auth, timeout=10)
+        if current.status_code == 200:
+            self.run_name = current.json()["name"]
+        else:
+            r = httpx.post(self.url + "/api/v1/runs", headers=auth, timeout=10,
+                           json={"name": self.run_name, "rate_pheromone_decay": self._rate,
+                                 "notes": "harvester robot --virtual"})
+            r.raise_for_status()
+        return self
+
+    def stop(self) -> None:
+        if self._server is not None:
+            self._server.should_exit = True
+            self._thread.join(timeout=20)
+            self._server = None
