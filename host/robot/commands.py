@@ -12,6 +12,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     _register_tags(sub)
     _register_beacon(sub)
     _register_link(sub)
+    _register_robot(sub)
 
 
 # ----------------------------------------------------------------------------- tags
@@ -307,3 +308,172 @@ def cmd_link(args) -> int:
         finally:
             if port_server is not None:
                 port_server.close()
+
+
+# ----------------------------------------------------------------------------- robot
+
+def _register_robot(sub) -> None:
+    from .tags import DEFAULT_DETECTOR, DETECTORS
+
+    p = sub.add_parser("robot", help="run the robot's companion app: the CPFA over the serial link, "
+                                     "cameras and the nest server (--virtual: no hardware)",
+                       description="Forages with the CPFA. The strategy is the one flashed in the firmware "
+                                   "unless --strategy is given. Without hardware, --virtual runs the same app "
+                                   "against a simulated robot and a local nest server with its dashboard.")
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--port", help="the robot's serial port")
+    where.add_argument("--virtual", action="store_true", help="a simulated robot, world and cameras")
+    p.add_argument("--down-camera", help="tag camera: device number, folder of images or video file")
+    p.add_argument("--front-camera", help="beacon camera: device number, folder of images or video file")
+    p.add_argument("--nest", help="nest server URL, e.g. http://nest.local:8765 (--virtual: a local one by default)")
+    p.add_argument("--token", help="this robot's token (harvester nest add-robot NAME prints it)")
+    p.add_argument("--strategy", type=Path, help="strategy.json to run instead of the firmware's parameters")
+    p.add_argument("--beacon-calibration", type=Path, help="beacon.json from `harvester beacon calibrate`")
+    p.add_argument("--detector", choices=DETECTORS, default=DEFAULT_DETECTOR, help="tag decoder")
+    p.add_argument("--outbox", type=Path, help="where claims and telemetry wait when the nest is unreachable "
+                                               "(default runs/robot/outbox.sqlite)")
+    p.add_argument("--trips", type=int, help="stop after this many trips (default: run until Ctrl-C)")
+    p.add_argument("--minutes", type=float, help="stop after this many minutes of the robot's clock")
+    p.add_argument("--seed", type=int, default=None, help="random seed of the CPFA's draws (and the virtual world)")
+    v = p.add_argument_group("virtual robot")
+    v.add_argument("--speed", type=float, default=1.0, help="simulated seconds per second (default 1: real time)")
+    v.add_argument("--world", choices=("piles", "scattered"), default="piles",
+                   help="tag layout: piles of 16, 8, 8, 4, 4 and singles, or 150 scattered tags (default piles)")
+    v.add_argument("--db", type=Path, default=Path("runs/virtual/nest.db"),
+                   help="the local nest server's database (default runs/virtual/nest.db)")
+    v.add_argument("--keep-serving", action="store_true", help="keep the local nest and its dashboard up afterwards")
+    p.set_defaults(func=cmd_robot)
+
+
+def _strategy_params(path: Path | None):
+    if path is None:
+        return None, None
+    from sim.params import as_dict
+    from sim.strategy import load_strategy
+
+    s = load_strategy(path)
+    return as_dict(s.vector), s.hash
+
+
+def cmd_robot(args) -> int:
+    import logging
+
+    import numpy as np
+
+    from .beacon import BeaconCalibration, BeaconDetector, virtual_calibration
+    from .controller import Controller, params_from_firmware
+    from .link import Link
+    from .nest_client import NestClient
+    from .tags import make_detector
+
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    if args.trips is not None and args.trips < 1:
+        raise UserError("--trips must be at least 1")
+    if args.speed <= 0:
+        raise UserError("--speed must be positive")
+    strategy, strategy_hash = _strategy_params(args.strategy)
+    seed = args.seed if args.seed is not None else int(np.random.SeedSequence().entropy % 2**32)
+    rng = np.random.default_rng(seed)
+    cleanup = []
+    try:
+        if args.virtual:
+            from sim.params import as_dict
+            from sim.strategy import load_strategy
+
+            from .virtual import LocalNest, VirtualRobot, World
+
+            flashed = load_strategy(Path(__file__).resolve().parents[2] / "firmware" / "default_strategy.json")
+            world = World.piles(rng) if args.world == "piles" else World.scattered(rng, 150)
+            robot = VirtualRobot(world, rng, as_dict(flashed.vector), flashed.hash, time_scale=args.speed).start()
+            cleanup.append(robot.close)
+            port, clock = robot.path, robot.clock
+            down, front = robot.down, robot.front
+            calibration = (BeaconCalibration.load(args.beacon_calibration) if args.beacon_calibration
+                           else virtual_calibration())
+            if args.nest:
+                if not args.token:
+                    raise UserError("--nest needs --token (the robot's token)")
+                url, token = args.nest, args.token
+            else:
+                nest = LocalNest(args.db).start()
+                cleanup.append(nest.stop)
+                url, token = nest.url, nest.robot_token
+                print(f"nest server at {nest.url}, run {nest.run_name!r}; watch it forage on the dashboard:\n"
+                      f"  {nest.dashboard}")
+            outbox = args.outbox or Path("runs/virtual") / f"outbox-{url.split('//')[-1].replace(':', '-')}.sqlite"
+        else:
+            import time
+
+            from .camera import open_source
+
+            if not (args.down_camera and args.front_camera):
+                raise UserError("a real robot needs --down-camera and --front-camera (device numbers, "
+                                "folders of images or video files)")
+            if not (args.nest and args.token):
+                raise UserError("a real robot needs --nest URL and --token (harvester nest add-robot NAME)")
+            port, clock = args.port, time.monotonic
+            down = open_source(args.down_camera)
+            cleanup.append(down.close)
+            front = open_source(args.front_camera)
+            cleanup.append(front.close)
+            if args.beacon_calibration:
+                calibration = BeaconCalibration.load(args.beacon_calibration)
+            else:
+                calibration = virtual_calibration()
+                print("note: no --beacon-calibration: using the virtual camera's distance fit; "
+                      "calibrate yours with `harvester beacon calibrate`")
+            url, token = args.nest, args.token
+            outbox = args.outbox or Path("runs/robot/outbox.sqlite")
+
+        link = Link(port)
+        info = link.open()
+        cleanup.append(lambda: link.__exit__(None, None, None))
+        if strategy is None:
+            params = params_from_firmware(link.params())
+            source = f"the firmware's flashed strategy (hash {info.params_hash})"
+        else:
+            params = strategy
+            source = f"{args.strategy} (hash {strategy_hash})"
+            if strategy_hash != info.params_hash:
+                source += f"; the firmware carries {info.params_hash}"
+        print(f"robot on {port}: firmware {info.firmware}, compass {info.magnetometer}; CPFA from {source}; seed {seed}")
+        client = NestClient(url, token, outbox)
+        cleanup.append(client.close)
+        controller = Controller(link, down, front, make_detector(args.detector), BeaconDetector(calibration),
+                                params, rng, nest=client, clock=clock)
+        max_seconds = None if args.minutes is None else args.minutes * 60.0
+        record = controller.record
+        while args.trips is None or record.trips < args.trips:
+            finds_before, fixes_before = len(record.finds), len(record.fixes)
+            controller.run(max_trips=record.trips + 1, max_seconds=max_seconds)
+            if max_seconds is not None and controller._t() >= max_seconds:
+                break
+            found = record.finds[finds_before:]
+            what = ", ".join(f"{f.tag} (c={f.count})" for f in found) or "nothing"
+            fix = record.fixes[fixes_before:]
+            where = (f"fix by {fix[-1][2]}, corrected {_moved(fix[-1]):.1f} cm" if fix
+                     else "no fix (beacon not found)")
+            print(f"trip {record.trips}: found {what}; {where}; next: {record.decisions[-1]}; "
+                  f"outbox {len(client.outbox)}")
+        print(f"done: {record.trips} trips, {len(record.finds)} finds, {len(record.fixes)} fixes, "
+              f"{record.localisation_failures} localisation failures, {len(client.outbox)} records still queued")
+        if args.virtual and args.keep_serving and not args.nest:
+            import time
+
+            print("nest still serving; Ctrl-C ends")
+            while True:
+                time.sleep(1)
+        return 0
+    finally:
+        for close in reversed(cleanup):
+            try:
+                close()
+            except Exception as exc:  # a failing close must not hide the run's own error
+                logging.getLogger(__name__).warning("while closing: %s", exc)
+
+
+def _moved(fix) -> float:
+    import math
+
+    before, after, _ = fix
+    return math.hypot(before.x - after.x, before.y - after.y)

@@ -145,3 +145,17 @@ def test_a_camera_failure_stops_the_motors_with_a_clear_error(virtual):
     with pytest.raises(CameraError, match="stopped giving frames"):
         ctl.run(max_trips=1)
     assert robot.firmware.log[-1] == "STOP" and robot.firmware.motion is None
+
+
+def test_an_unplugged_cable_mid_run_is_reconnected_and_the_run_goes_on(virtual):
+    import threading
+
+    robot, link = virtual(seed=0)
+    ctl = _controller(robot, link)
+    threading.Timer(0.3, robot.port.unplug).start()
+    threading.Timer(0.7, robot.port.replug).start()
+    record = ctl.run(max_trips=3)
+    _assert_cpfa_sequence(record.states)
+    assert link.stats["reconnects"] >= 1
+    assert "STOP" in robot.firmware.log  # the link stopped the motors on reconnecting
+    assert record.trips == 3 and record.fixes
