@@ -338,10 +338,6 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
         # The page holds no data: it asks the API with the token from its URL's #fragment.
         return FileResponse(STATIC / "dashboard.html", headers={"Cache-Control": "no-store"})
 
-    @app.get(API + "/dashboard-config", tags=["meta"])
-    async def dashboard_config():
-        return {"open_view": open_view}
-
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
     return NestApp(app, max_body)
 

@@ -89,8 +89,13 @@ class Pose(Strict):
     t: float | None = Field(None, allow_inf_nan=False, description="the robot's own clock, seconds")
     x: Metres
     y: Metres
-    heading_deg: float = Field(ge=0, lt=360, allow_inf_nan=False)
+    heading_deg: float = Field(ge=0, le=360, allow_inf_nan=False, description="compass, 0 = north; 360 is 0")
     state: Literal[STATES]  # type: ignore[valid-type]
+
+    @field_validator("heading_deg")
+    @classmethod
+    def _wrap(cls, v):
+        return 0.0 if v == 360 else v  # a rounded 359.999 is still north
 
 
 class Event(Strict):

@@ -155,7 +155,8 @@ def test_telemetry_is_stored_and_retries_are_not_duplicated(client, tokens, cloc
 @pytest.mark.parametrize("pose_change, words", [
     ({"x": 5.5}, "outside the arena"),
     ({"y": -5.01}, "outside the arena"),
-    ({"heading_deg": 360}, "heading_deg"),
+    ({"heading_deg": 360.5}, "heading_deg"),
+    ({"heading_deg": -0.1}, "heading_deg"),
     ({"state": "dancing"}, "state"),
     ({"x": "NaN"}, "x"),
     ({"seq": -1}, "seq"),
