@@ -108,9 +108,12 @@ def draw(recs: Records, s: Settings, out: Path) -> list[tuple[Path, str]]:
     ax.set_yticklabels(names)
     ax.set_xlabel("evolved for")
     ax.set_ylabel("measured on")
+    lo, hi = im.get_clim()
     for i in range(len(names)):
         for j in range(len(names)):
-            ax.text(j, i, fmt_percent(flex[i, j]), ha="center", va="center", color="white", fontsize=11)
+            light = np.isfinite(flex[i, j]) and 100 * flex[i, j] > (lo + hi) / 2  # viridis is light there
+            ax.text(j, i, fmt_percent(flex[i, j]), ha="center", va="center", fontsize=11,
+                    color="black" if light else "white")
     fig.colorbar(im, ax=ax, label="E2/E1 (%)")
     ax.set_title("Flexibility: efficiency relative to the own strategy")
     save_figure(fig, out / "flexibility.png")

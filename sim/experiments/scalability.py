@@ -30,6 +30,7 @@ TITLE = "Scalability"
 ERROR = "iant"
 STANDARD = "powerlaw"
 LARGE = "large"
+INFORMATION_FREE = ("probability_switch_to_search", "probability_return_to_nest", "uninformed_search_variation")
 CURVES = (("own", "evolved for each size"), ("reference", "evolved for {ref} robots"),
           ("off", "information off, evolved for each size"))
 
@@ -185,6 +186,7 @@ def draw(recs: Records, s: Settings, out: Path) -> list[tuple[Path, str]]:
         ax.set_xscale("log")
         ax.set_xticks(sizes)
         ax.set_xticklabels([str(n) for n in sizes])
+        ax.minorticks_off()
         ax.set_xlabel("swarm size (robots, log scale)")
         ax.set_ylabel("resources per robot per hour")
         ax.set_title("(b) Large arena, with error (± one sd)")
@@ -195,7 +197,9 @@ def draw(recs: Records, s: Settings, out: Path) -> list[tuple[Path, str]]:
 
         fig, axes = plt.subplots(2, 4, figsize=(16, 7))
         for ax, p in zip(axes.flat, PARAMETERS):
-            for k, info in enumerate(("on", "off")):
+            # with information off only p_s, p_r and ω act: the other genes drift and mean nothing
+            kinds = ("on", "off") if p.name in INFORMATION_FREE else ("on",)
+            for k, info in enumerate(kinds):
                 m, sd = [], []
                 for n in sizes:
                     sm = summary([r[p.name] for r in recs.strategies
@@ -205,13 +209,16 @@ def draw(recs: Records, s: Settings, out: Path) -> list[tuple[Path, str]]:
                 ax.errorbar(sizes, m, yerr=sd, marker="o", ms=3, capsize=2, color=figures.COLOURS[k],
                             label=f"information {info}")
             ax.set_xscale("log")
+            ax.set_xticks(sizes)
+            ax.set_xticklabels([str(n) for n in sizes], fontsize=7)
+            ax.minorticks_off()
             ax.set_title(f"{p.symbol}: {p.name}", fontsize=9)
             ax.set_xlabel("swarm size")
             ax.grid(alpha=0.3)
         axes.flat[0].legend(fontsize=8)
         axes.flat[-1].set_visible(False)
-        fig.suptitle("(b) Evolved parameters against swarm size (mean ± sd over repeats); with information "
-                     "off only p_s, p_r and ω act")
+        fig.suptitle("(b) Evolved parameters against swarm size (mean ± sd over repeats); information off "
+                     "is drawn for p_s, p_r and ω, the only ones that act without it")
         fig.tight_layout()
         save_figure(fig, out / "large_parameters.png")
         made.append((out / "large_parameters.png", "(b) Each parameter against swarm size"))
