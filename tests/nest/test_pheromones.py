@@ -77,8 +77,12 @@ def test_choice_frequencies_follow_strength(client, tokens, clock):
     assert sorted(strengths.values()) == pytest.approx(sorted(math.exp(-LAMBDA * a) for a in ages), rel=1e-5)
     n = 1500
     counts = dict.fromkeys(strengths, 0)
-    for _ in range(n):
-        counts[choose(client, tokens)["id"]] += 1
+    # Concurrent requests share the writer's commits (sequential ones would each wait for an
+    # fsync); the k-th choice's draw depends only on k, so the counts do not depend on the order.
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(16) as pool:
+        for chosen in pool.map(lambda _: choose(client, tokens), range(n)):
+            counts[chosen["id"]] += 1
     total = sum(strengths.values())
     chi2 = 0.0
     for wid, s in strengths.items():
