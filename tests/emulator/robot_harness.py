@@ -170,6 +170,24 @@ class RobotSim:
     def set_offset(self, x_mg: float, y_mg: float) -> None:
         self.command(f"offset {x_mg} {y_mg}")
 
+    def reset(self) -> None:
+        """Presses the reset button (the harness counts it as external, not in `resets`)."""
+        self.command("reset")
+
+    def unplug_magnetometer(self, unplugged: bool = True) -> None:
+        """The chip stops answering; plugged back in it starts from its power-on registers."""
+        self.command("mag off" if unplugged else "mag on")
+
+    def eeprom(self, address: int, value: int | None = None) -> int:
+        """Reads (or writes, then reads) one byte of the MCU's EEPROM."""
+        suffix = "" if value is None else f" {value}"
+        return self.command(f"eeprom {address}{suffix}")["value"]
+
+    def log_tail(self, lines: int = 8) -> str:
+        if not self.log_path or not self.log_path.exists():
+            return ""
+        return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
+
     def motor_events(self, since: int = 0) -> list[tuple[int, float, int, int]]:
         """Every change of the motor duties: (sequence, sim time, left, right)."""
         return [tuple(e) for e in self.command(f"events {since}")["events"]]

@@ -37,7 +37,12 @@ def boot(start_robot, elf, motion: bool = False, **options) -> tuple[RobotSim, L
     robot = start_robot(elf, hold=True, **options)
     link = Link(robot)
     robot.go()
-    banner = link.wait_event("BOOT", timeout=30, keepalive=False)
+    try:
+        banner = link.wait_event("BOOT", timeout=30, keepalive=False)
+    except AssertionError:
+        state = robot.state()
+        pytest.fail(f"no !BOOT banner; the MCU is {state['cpu']} at t={state['t']:.3f} s; "
+                    f"simavr says:\n{robot.log_tail()}")
     if motion:
         assert link.call(f"HB {MOTION_HEARTBEAT_MS}").ok
     return robot, link, banner
@@ -125,7 +130,7 @@ def test_align_reaches_targets_all_around_the_circle(start_robot, firmware_elf):
         assert angle_error(settled["heading"], target) <= 2.0, (target, settled["heading"])
 
 
-def test_calibration_removes_a_hard_iron_offset(start_robot, firmware_elf):
+def test_calibration_removes_a_hard_iron_offset_and_persists(start_robot, firmware_elf):
     offset = (150.0, -100.0)                        # milligauss, on the robot
     robot, link, _ = boot(start_robot, firmware_elf, offset=offset, motion=True)
     worst = 0.0
@@ -148,6 +153,44 @@ def test_calibration_removes_a_hard_iron_offset(start_robot, firmware_elf):
     seq, event = link.motion("ALIGN 135", timeout=60)
     assert event.name == "DONE"
     assert angle_error(robot.state()["heading"], 135) <= 2.0
+
+    robot.reset()                                   # the record survives in EEPROM
+    banner = link.wait_event("BOOT", timeout=30, keepalive=False)
+    assert banner.fields["cal"] == "ok" and banner.fields["reset"] == "external", banner.raw
+    robot.set_heading(250.0)
+    robot.wait(0.1)
+    assert angle_error(float(link.call("HEADING").words[1]), 250.0) <= 2.0
+
+    robot.eeprom(5, robot.eeprom(5) ^ 0x40)         # corrupt the offset: the CRC must catch it
+    robot.reset()
+    banner = link.wait_event("BOOT", timeout=30, keepalive=False)
+    assert banner.fields["cal"] == "bad", banner.raw
+    assert link.call("INFO").fields["cal"] == "bad"
+    assert robot.state()["resets"] == 0             # only the two external resets happened
+
+
+def test_turn_rotates_by_the_relative_angle_clockwise_positive(start_robot, firmware_elf):
+    robot, link, _ = boot(start_robot, firmware_elf, heading=10.0, motion=True)
+    expected = 10.0
+    for angle in (90, -45, 270):
+        before = robot.state()["turned"]
+        seq, event = link.motion(f"TURN {angle}", timeout=60)
+        assert event.name == "DONE", event.raw
+        state = robot.wait(0.3)
+        expected = (expected + angle) % 360
+        assert state["turned"] - before == pytest.approx(angle, abs=2.5)   # the long way too
+        assert angle_error(state["heading"], expected) <= 2.0
+
+
+def test_raw_motors_run_for_their_duration(start_robot, firmware_elf):
+    robot, link, _ = boot(start_robot, firmware_elf, motion=True)
+    since = robot.state()["motor_changes"]
+    seq, event = link.motion("MOTORS 200 -120 500", timeout=30)
+    assert event.name == "DONE", event.raw
+    events = robot.motor_events(since)
+    on = next(e for e in events if (e[2], e[3]) == (200, -120))
+    off = first_stop_after(events, on[1])
+    assert off - on[1] == pytest.approx(0.5, abs=0.02)
 
 
 def test_drive_100_cm_ends_within_3_cm_of_100_cm(start_robot, firmware_elf):
@@ -205,6 +248,9 @@ def test_stop_during_a_drive_halts_within_50_ms(start_robot, firmware_elf):
     assert link.reply_to(seq).ok
     running = keep_alive_for(robot, link, 1.0)
     assert running["left"] > 0 and running["right"] > 0
+    busy = link.call("ALIGN 90")                    # one motion at a time; the drive goes on
+    assert busy.error_code == 8, busy.raw
+    assert robot.state()["left"] > 0
     stop = link.call("STOP")
     assert stop.ok
     event = link.wait_event("STOPPED", seq, timeout=10, keepalive=False)
@@ -212,6 +258,33 @@ def test_stop_during_a_drive_halts_within_50_ms(start_robot, firmware_elf):
     stop_line = robot.rx_line_times()[-1]           # nothing was sent after the STOP
     assert first_stop_after(robot.motor_events(), stop_line) - stop_line <= 0.050
     assert link.call("STATUS").fields["state"] == "IDLE"
+
+
+def test_a_lost_compass_stops_the_motion(start_robot, firmware_elf):
+    robot, link, _ = boot(start_robot, firmware_elf, motion=True)
+    seq = link.send("ALIGN 180")
+    assert link.reply_to(seq).ok
+    keep_alive_for(robot, link, 0.3)
+    robot.unplug_magnetometer()
+    event = link.wait_event(("DONE", "STOPPED"), seq, timeout=30)
+    assert event.name == "STOPPED" and event.fields["reason"] == "sensor", event.raw
+    assert link.call("HEADING").error_code == 10
+    state = robot.wait(0.3)
+    assert state["left"] == state["right"] == 0
+
+
+@pytest.mark.xfail(strict=True, reason="firmware: a magnetometer that comes back after a failure "
+                   "is not set up again, so its data registers stay frozen (FINDINGS.md)")
+def test_a_compass_that_comes_back_is_set_up_again(start_robot, firmware_elf):
+    robot, link, _ = boot(start_robot, firmware_elf, motion=True)
+    robot.unplug_magnetometer()
+    assert link.call("HEADING").error_code == 10
+    robot.unplug_magnetometer(False)                # power-on registers: not measuring
+    for heading in (90.0, 200.0):
+        robot.set_heading(heading)
+        robot.wait(0.2)
+        reply = link.call("HEADING")
+        assert reply.ok and angle_error(float(reply.words[1]), heading) <= 1.0, reply.raw
 
 
 # ------------------------------------------------------------------ bad input

@@ -20,6 +20,9 @@
  *   offset <x> <y>          hard-iron offset in milligauss, in the sensor's X/Y frame
  *   events <n>              motor changes with sequence number >= n: [seq, t, left, right]
  *   rxlines <n>             simulated times at which the n-th and later host lines ended
+ *   reset                   press the reset button (an external reset, not counted in resets)
+ *   mag off | mag on        unplug the magnetometer / plug it back in (power-on registers)
+ *   eeprom <addr> [<value>] read, or write then read, one EEPROM byte
  *   go                      release the MCU from reset (with --hold: the host opens the port
  *                           first and then sees the boot banner, as an Uno resets on open)
  *   quit
@@ -48,6 +51,7 @@
 #include <sim_irq.h>
 #include <sim_time.h>
 #include <sim_cycle_timers.h>
+#include <avr_eeprom.h>
 #include <avr_ioport.h>
 #include <avr_twi.h>
 #include <avr_uart.h>
@@ -98,6 +102,7 @@ static struct {
 	double x, y, theta;         /* cm, cm, radians clockwise from north (+y) */
 	double v_left, v_right;     /* wheel ground speeds, cm/s */
 	double odometer;            /* path length of the centre, cm */
+	double turned;              /* rotation so far, radians, clockwise positive */
 	int duty_left, duty_right;  /* signed PWM, -255..255, as the pins drive them */
 	int wall;                   /* a wall is present */
 	double wall_px, wall_py;    /* a point on the wall */
@@ -200,6 +205,7 @@ static avr_cycle_count_t model_step(struct avr_t *a, avr_cycle_count_t when, voi
 	if (robot.theta < 0)
 		robot.theta += 2 * PI;
 	robot.odometer += fabs(v) * dt;
+	robot.turned += w * dt;
 	if (robot.wall && wall_distance() <= 0)
 		robot.collided = 1;
 	return when + avr_usec_to_cycles(a, MODEL_STEP_US);
@@ -282,6 +288,7 @@ static struct {
 	uint8_t reg[16];
 	uint8_t ptr;
 	int selected, index;
+	int unplugged;             /* the chip does not answer */
 	int have_data_since_read;
 	uint64_t next_sample;
 	int single_pending;
@@ -418,7 +425,7 @@ static void twi_hook(struct avr_irq_t *irq, uint32_t value, void *param)
 	if (m.u.twi.msg & TWI_COND_STOP)
 		mag.selected = 0;
 	if (m.u.twi.msg & TWI_COND_START) {
-		mag.selected = opt.mag && (m.u.twi.addr >> 1) == mag.addr;
+		mag.selected = opt.mag && !mag.unplugged && (m.u.twi.addr >> 1) == mag.addr;
 		mag.index = 0;
 		if (mag.selected)
 			avr_raise_irq(twi_to_avr, avr_twi_irq_msg(TWI_COND_ACK, m.u.twi.addr, 1));
@@ -567,6 +574,18 @@ static void after_reset(void)
 
 static void start_timers(void);
 
+/* The reset button, or DTR when a host opens the Uno's port: not counted as a firmware reset. */
+static long external_resets;
+
+static void external_reset(void)
+{
+	avr_reset(avr);
+	avr->data[0x54] = 1 << 1;        /* MCUSR: EXTRF */
+	at_reset_vector = 1;
+	external_resets++;
+	motors_update();
+}
+
 /* avr_reset() (a watchdog reset) cancels every cycle timer: the robot's must restart. */
 static void harness_io_reset(avr_io_t *io)
 {
@@ -618,13 +637,13 @@ static void reply_state(void)
 		: avr->state == cpu_Sleeping ? "sleeping" : "running";
 	double range = ranger_cm();
 	reply("{\"ok\":true,\"t\":%.6f,\"x\":%.4f,\"y\":%.4f,\"heading\":%.4f,\"odometer\":%.4f,"
-	      "\"left\":%d,\"right\":%d,\"v_left\":%.4f,\"v_right\":%.4f,\"motor_changes\":%ld,"
-	      "\"motor_on_changes\":%ld,\"resets\":%ld,\"last_reset_t\":%.6f,\"range_cm\":%.3f,"
+	      "\"turned\":%.4f,\"left\":%d,\"right\":%d,\"v_left\":%.4f,\"v_right\":%.4f,\"motor_changes\":%ld,"
+	      "\"motor_on_changes\":%ld,\"resets\":%ld,\"external_resets\":%ld,\"last_reset_t\":%.6f,\"range_cm\":%.3f,"
 	      "\"wall\":%s,\"collided\":%s,\"rx_bytes\":%ld,\"rx_dropped\":%ld,\"rx_lines\":%ld,"
 	      "\"rx_pending\":%zu,\"tx_bytes\":%ld,\"cpu\":\"%s\",\"pty\":\"%s\"}",
 	      sim_time(), robot.x, robot.y, wrap_deg(robot.theta * 180 / PI), robot.odometer,
-	      robot.duty_left, robot.duty_right, robot.v_left, robot.v_right, motor_seq,
-	      motor_on_changes, resets, last_reset_t, range, robot.wall ? "true" : "false",
+	      robot.turned * 180 / PI, robot.duty_left, robot.duty_right, robot.v_left, robot.v_right, motor_seq,
+	      motor_on_changes, resets, external_resets, last_reset_t, range, robot.wall ? "true" : "false",
 	      robot.collided ? "true" : "false", rx_bytes, rx_dropped, rx_lines,
 	      rxq_head - rxq_tail, tx_bytes, cpu, pty_name);
 }
@@ -680,6 +699,7 @@ static void ctl_command(char *line)
 	} else if (!strcmp(cmd, "pose") && n == 4) {
 		robot.x = a; robot.y = b; robot.theta = wrap_deg(c) * PI / 180;
 		robot.odometer = 0;
+		robot.turned = 0;
 		reply("{\"ok\":true}");
 	} else if (!strcmp(cmd, "offset") && n == 3) {
 		opt.offset_x = a; opt.offset_y = b;
@@ -688,6 +708,25 @@ static void ctl_command(char *line)
 		reply_events(n >= 2 ? (long)a : 0);
 	} else if (!strcmp(cmd, "rxlines")) {
 		reply_rxlines(n >= 2 ? (long)a : 0);
+	} else if (!strcmp(cmd, "reset")) {
+		external_reset();
+		reply("{\"ok\":true}");
+	} else if (!strcmp(cmd, "mag") && sscanf(line, "%*s %31s", word) == 1
+	           && (!strcmp(word, "on") || !strcmp(word, "off"))) {
+		mag.unplugged = !strcmp(word, "off");
+		if (!mag.unplugged)
+			mag_reset_regs();            /* a chip powered up again starts from its defaults */
+		reply("{\"ok\":true}");
+	} else if (!strcmp(cmd, "eeprom") && n >= 2 && a >= 0 && a < 1024) {
+		avr_eeprom_desc_t d = {.ee = NULL, .offset = (uint16_t)a, .size = 1};
+		if (n == 3) {
+			uint8_t v = (uint8_t)b;
+			d.ee = &v;
+			avr_ioctl(avr, AVR_IOCTL_EEPROM_SET, &d);
+		}
+		d.ee = NULL;
+		avr_ioctl(avr, AVR_IOCTL_EEPROM_GET, &d);
+		reply("{\"ok\":true,\"value\":%d}", d.ee ? *d.ee : -1);
 	} else if (!strcmp(cmd, "go")) {
 		opt.hold = 0;
 		reply("{\"ok\":true}");
