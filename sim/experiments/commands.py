@@ -128,7 +128,7 @@ def run_experiment(study: str, out: Path, preset: str | None = None, overrides: 
     """Plans, runs (skipping finished units), gathers the records and writes the report.
     Returns report.md, or None when stopped early by stop_after (used to test resuming)."""
     from . import records, report
-    from .units import run_units
+    from .units import RunSummary, run_units
 
     out = Path(out)
     overrides = dict(overrides or {})
@@ -162,14 +162,13 @@ def run_experiment(study: str, out: Path, preset: str | None = None, overrides: 
     report.write_experiment(out, data)
     started_at = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S")
     started = time.perf_counter()
-    summary = None
+    summary = RunSummary()
     try:
-        summary = run_units(out, plan, s, executor, stop_after=stop_after, log=log)
+        run_units(out, plan, s, executor, stop_after=stop_after, log=log, summary=summary)
     finally:
         data["sessions"].append({
             "started": started_at, "seconds": round(time.perf_counter() - started, 2),
-            "units_run": len(summary.ran) if summary else None,
-            "units_skipped": len(summary.skipped) if summary else None,
+            "units_run": len(summary.ran), "units_skipped": len(summary.skipped),
             "executor": executor_label, "command": " ".join(sys.argv[1:]) or None})
         report.write_experiment(out, data)
     if len(summary.ran) + len(summary.skipped) < len(plan):

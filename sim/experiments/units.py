@@ -140,11 +140,12 @@ class RunSummary:
 
 
 def run_units(root: Path, plan: list[Unit], s: Settings, executor, stop_after: int | None = None,
-              log: Callable[[str], None] = print) -> RunSummary:
-    """Runs every unit not yet done, in plan order. stop_after: return after that many units of
+              log: Callable[[str], None] = print, summary: RunSummary | None = None) -> RunSummary:
+    """Runs every unit not yet done, in plan order, filling `summary` as it goes (so an
+    interrupted session still tells what it did). stop_after: return after that many units of
     this call (used to test resuming)."""
     check_plan(plan)
-    summary = RunSummary()
+    summary = summary if summary is not None else RunSummary()
     total = len(plan)
     for i, unit in enumerate(plan, 1):
         if is_done(root, unit):

@@ -287,6 +287,18 @@ def test_killed_command_resumes_to_the_same_records(done, tmp_path):
     assert read_records(root) == read_records(done["flexibility"])
 
 
+def test_a_unit_gives_the_same_records_alone_and_on_dask(done, tmp_path):
+    """One distribution only, on a local Dask cluster: its units are those of the full run."""
+    root = tmp_path / "dask"
+    tiny = TINY[:TINY.index("--workers")]
+    harvester("experiment", "error-tolerance", "--out", root, *tiny, "--distributions", "random",
+              "--dask-local", "1")
+    full = [line for line in read_records(done["error-tolerance"])["evaluations"].decode().splitlines()
+            if '"evolved_distribution": "random"' in line]
+    assert read_records(root)["evaluations"].decode().splitlines() == full
+    assert "Dask" in json.loads((root / "experiment.json").read_text())["sessions"][0]["executor"]
+
+
 def test_plot_redraws_every_figure_from_the_records(done, tmp_path):
     root = done["scalability"]
     names = EXPECTED["scalability"][1]
