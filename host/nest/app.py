@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import sqlite3
 import threading
 import time
 from contextlib import asynccontextmanager
@@ -25,7 +26,7 @@ from starlette.concurrency import run_in_threadpool
 from sim import __version__
 
 from . import db, principals, store
-from .errors import NestError
+from .errors import NestError, unavailable
 from .fastpath import TelemetryFastPath
 from .limits import DEFAULT_MAX_BODY, BodySizeLimit
 from .models import (Claim, ClaimAnswer, ClaimRefusal, Empty, Error, Health, NewPheromone,
@@ -131,6 +132,11 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
     async def nest_error(request, exc: NestError):
         headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
         return JSONResponse(exc.body(), status_code=exc.status, headers=headers)
+
+    @app.exception_handler(sqlite3.Error)
+    async def database_error(request, exc: sqlite3.Error):
+        refusal = unavailable(exc)
+        return JSONResponse(refusal.body(), status_code=refusal.status)
 
     def nest(request: Request) -> Nest:
         return request.app.state.nest

@@ -12,3 +12,9 @@ class NestError(Exception):
 
     def body(self) -> dict:
         return {"detail": self.detail, **self.extra}
+
+
+def unavailable(exc: Exception) -> NestError:
+    """A database failure (disk full, I/O error, locked too long) as a 503: nothing of the request
+    was committed, so the robot should send it again later."""
+    return NestError(503, f"the nest's database is unavailable ({exc}): nothing was stored, retry later")

@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import json
 import re
+import sqlite3
 
 from pydantic import ValidationError
 
 from . import store
-from .errors import NestError
+from .errors import NestError, unavailable
 from .models import Telemetry
 
 PATH = re.compile(r"^/api/v1/runs/([A-Za-z0-9_.-]{1,64})/robots/([A-Za-z0-9_.-]{1,64})/telemetry$")
@@ -55,6 +56,9 @@ class TelemetryFastPath:
                     status = 200
                 except NestError as exc:
                     answer, status = exc.body(), exc.status
+                except sqlite3.Error as exc:
+                    refusal = unavailable(exc)
+                    answer, status = refusal.body(), refusal.status
                 return await send_json(send, status, answer)
         # Anything unusual: the framework's route, with the body it has not seen yet.
         delivered = False

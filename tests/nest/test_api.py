@@ -327,3 +327,24 @@ def test_the_committed_openapi_file_is_current(tmp_path):
     from host.nest.app import create_app
     committed = json.loads((Path(__file__).resolve().parents[2] / "host/nest/openapi.json").read_text())
     assert committed == json.loads(json.dumps(create_app(tmp_path / "s.db").openapi()))
+
+
+@pytest.mark.parametrize("path, body", [
+    ("/api/v1/runs/t1/robots/r1/telemetry", {"poses": [POSE]}),  # the fast path
+    ("/api/v1/runs/t1/robots/r1/claims", {"tag": "1", "request_id": "a", "x": 0, "y": 0}),
+])
+def test_a_database_failure_is_a_503_that_stored_nothing(client, tokens, monkeypatch, path, body):
+    import sqlite3
+
+    from host.nest import store
+    start_run(client, tokens)
+
+    def broken(*args, **kwargs):
+        raise sqlite3.OperationalError("disk I/O error")
+    monkeypatch.setattr(store, "add_telemetry", broken)
+    monkeypatch.setattr(store, "claim_tag", broken)
+    r = client.post(path, json=body, headers=A(tokens.robots["r1"]))
+    assert r.status_code == 503 and "retry later" in r.json()["detail"]
+    monkeypatch.undo()
+    state = client.get("/api/v1/runs/t1/state", headers=A(tokens.viewer)).json()
+    assert state["robots"] == [] and state["tags"] == []
