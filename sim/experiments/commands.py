@@ -128,7 +128,7 @@ def run_experiment(study: str, out: Path, preset: str | None = None, overrides: 
     """Plans, runs (skipping finished units), gathers the records and writes the report.
     Returns report.md, or None when stopped early by stop_after (used to test resuming)."""
     from . import records, report
-    from .units import RunSummary, run_units
+    from .units import RunSummary, check_plan, run_units
 
     out = Path(out)
     overrides = dict(overrides or {})
@@ -158,6 +158,7 @@ def run_experiment(study: str, out: Path, preset: str | None = None, overrides: 
         data = report.new_experiment(study, preset, {k: list(v) if isinstance(v, tuple) else v
                                                      for k, v in overrides.items()}, s)
     plan = module.plan(s)  # refuses bad conditions before anything is written
+    check_plan(plan)
     out.mkdir(parents=True, exist_ok=True)
     report.write_experiment(out, data)
     started_at = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S")

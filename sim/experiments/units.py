@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -85,6 +86,10 @@ def is_done(root: Path, unit: Unit) -> bool:
 
 def check_plan(plan: list[Unit]) -> None:
     keys = [u.key for u in plan]
+    for k in keys:
+        if not re.fullmatch(r"[A-Za-z0-9_.+-]+(/[A-Za-z0-9_.+-]+)*", k) or ".." in k:
+            raise UserError(f"unit {k!r}: a distribution's name may hold only letters, digits and . _ + - "
+                            "(it names the unit's folder)")
     if len(set(keys)) != len(keys):
         dup = sorted({k for k in keys if keys.count(k) > 1})
         raise UserError(f"two conditions share a unit folder ({', '.join(dup)}): are two "

@@ -330,6 +330,17 @@ def test_bad_input_gets_a_clear_error(tmp_path, args, message):
     assert not (tmp_path / "x" / "units").exists()
 
 
+def test_distribution_files_name_their_units(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "a/../b"\ngrid = [60, 60]\npiles = [[4, 5]]\n')
+    twin = tmp_path / "twin.toml"
+    twin.write_text('name = "random"\ngrid = [60, 60]\npiles = [[1, 30]]\n')
+    for dists, message in ((f"random,{bad}", "may hold only letters"), (f"random,{twin}", "share a unit folder")):
+        p = harvester("experiment", "flexibility", "--out", tmp_path / "x", "--distributions", dists, check=False)
+        assert p.returncode == 2 and message in p.stderr, p.stderr
+        assert not (tmp_path / "x").exists()
+
+
 def test_refuses_to_mix_experiments_or_settings(done, tmp_path):
     root = done["error-tolerance"]
     before = read_records(root)
