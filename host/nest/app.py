@@ -114,11 +114,9 @@ bearer = HTTPBearer(auto_error=False, description="a robot's, operator's or view
 
 def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = DEFAULT_MAX_BODY,
                clock: Callable[[], float] = time.time) -> "NestApp":
-    holder: dict[str, Nest] = {}
-
     @asynccontextmanager
     async def lifespan(app):
-        holder["nest"] = app.state.nest = Nest(Path(db_path), clock)
+        app.state.nest = Nest(Path(db_path), clock)
         try:
             yield
         finally:
