@@ -162,13 +162,14 @@ def run_experiment(study: str, out: Path, preset: str | None = None, overrides: 
     out.mkdir(parents=True, exist_ok=True)
     report.write_experiment(out, data)
     started_at = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S")
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     summary = RunSummary()
     try:
         run_units(out, plan, s, executor, stop_after=stop_after, log=log, summary=summary)
     finally:
         data["sessions"].append({
             "started": started_at, "seconds": round(time.perf_counter() - started, 2),
+            "cpu_seconds": round(time.process_time() - cpu, 2),  # all threads of this process
             "units_run": len(summary.ran), "units_skipped": len(summary.skipped),
             "executor": executor_label, "command": " ".join(sys.argv[1:]) or None})
         report.write_experiment(out, data)

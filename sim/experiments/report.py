@@ -104,9 +104,13 @@ def write_report(root: Path, data: dict, plan: list, recs: records.Records) -> P
     lines.append(f"- wall time of the command: {_hours(total_wall)} in {len(sessions)} session(s), on "
                  f"{platform.node() or 'this machine'} ({os.cpu_count()} cores; shared with other work, "
                  f"so times are an upper bound)")
-    lines += ["", markdown(["session started (UTC)", "wall time", "units run", "units already done", "executor"],
-                           [[x["started"], _hours(x["seconds"]), x["units_run"], x["units_skipped"],
-                             x["executor"]] for x in sessions]), ""]
+    lines += ["", markdown(["session started (UTC)", "wall time", "CPU time of the process", "units run",
+                            "units already done", "executor"],
+                           [[x["started"], _hours(x["seconds"]),
+                             _hours(x["cpu_seconds"]) if x.get("cpu_seconds") is not None else "n/a",
+                             x["units_run"], x["units_skipped"], x["executor"]] for x in sessions]), ""]
+    lines.append("CPU time counts this process's threads only (with Dask the work runs in the workers).")
+    lines.append("")
     lines += ["## Settings", "", markdown(["setting", "value"],
                                           [[f"`{k}`", show(v)] for k, v in used.items()]), ""]
     lines.append(f"harvester {data.get('harvester_version', __version__)}; every unit's seed is spawned from "
