@@ -22,7 +22,8 @@
 #define RANGE_TRIGGER_US 10
 #define RANGE_US_PER_CM 58
 #define RANGE_MAX_CM 300 /* nothing within this range (no echo, timeout) reads as 300 */
-#define RANGE_TIMEOUT_US 20000UL /* waits for the echo to start and end, > 300 cm × 58 µs */
+#define RANGE_TIMEOUT_MS 40 /* no echo end this long after the trigger: nothing in range (an
+                              HC-SR04 holds its echo high about 38 ms when nothing returns) */
 
 /* Magnetometers on I2C (A4 SDA, A5 SCL). */
 #define I2C_CLOCK_HZ 100000UL
@@ -47,7 +48,7 @@
 #define ALIGN_STILL_DEG_S 3.0f /* ... and no longer turning */
 #define ALIGN_TIMEOUT_MS 20000UL
 #define COMPASS_PERIOD_MS 10
-#define RANGE_PERIOD_MS 60 /* the ranger's recommended cycle */
+#define RANGE_PERIOD_MS 60 /* the ranger's recommended cycle; it measures all the time */
 #define OBSTACLE_CM 30 /* a reading nearer than this stops a drive */
 
 /* Limits of the commands (see firmware/README.md). */

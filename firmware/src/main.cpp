@@ -17,6 +17,61 @@ void read_reset_flags() {
   wdt_disable(); /* a watchdog reset leaves the watchdog running: keep it off until set-up ends */
 }
 
+/* The ranger measures in the background: the main loop triggers it every RANGE_PERIOD_MS and
+ * a pin-change interrupt on the echo pin times the pulse, so nothing waits for an echo. */
+enum RangerState : uint8_t { RANGER_IDLE, RANGER_WAIT_RISE, RANGER_HIGH, RANGER_DONE };
+static volatile RangerState ranger_state = RANGER_IDLE;
+static volatile uint32_t ranger_rise_us, ranger_width_us;
+static uint32_t ranger_trigger_ms;
+static uint16_t ranger_latest_cm = RANGE_MAX_CM, ranger_count;
+
+static void ranger_begin() {
+  pinMode(PIN_RANGE_TRIGGER, OUTPUT);
+  digitalWrite(PIN_RANGE_TRIGGER, LOW);
+  pinMode(PIN_RANGE_ECHO, INPUT);
+  *digitalPinToPCMSK(PIN_RANGE_ECHO) |= _BV(digitalPinToPCMSKbit(PIN_RANGE_ECHO));
+  *digitalPinToPCICR(PIN_RANGE_ECHO) |= _BV(digitalPinToPCICRbit(PIN_RANGE_ECHO));
+}
+
+static void ranger_finish(uint16_t cm) {
+  ranger_latest_cm = cm;
+  ++ranger_count;
+  ranger_state = RANGER_IDLE;
+}
+
+static void ranger_poll(uint32_t now_ms) {
+  RangerState s = ranger_state;
+  if (s == RANGER_DONE) {
+    noInterrupts();
+    uint32_t us = ranger_width_us;
+    interrupts();
+    uint32_t cm = us / RANGE_US_PER_CM;
+    ranger_finish(cm > RANGE_MAX_CM ? RANGE_MAX_CM : (uint16_t)cm);
+  } else if (s != RANGER_IDLE && now_ms - ranger_trigger_ms > RANGE_TIMEOUT_MS) {
+    ranger_finish(RANGE_MAX_CM); /* no echo: nothing within range */
+  }
+  if (ranger_state == RANGER_IDLE && now_ms - ranger_trigger_ms >= RANGE_PERIOD_MS) {
+    ranger_trigger_ms = now_ms;
+    ranger_state = RANGER_WAIT_RISE;
+    digitalWrite(PIN_RANGE_TRIGGER, HIGH);
+    delayMicroseconds(RANGE_TRIGGER_US);
+    digitalWrite(PIN_RANGE_TRIGGER, LOW);
+  }
+}
+
+/* A2 (the echo) is on port C: PCINT1. */
+ISR(PCINT1_vect) {
+  bool high = digitalRead(PIN_RANGE_ECHO) == HIGH;
+  uint32_t t = micros();
+  if (high && ranger_state == RANGER_WAIT_RISE) {
+    ranger_rise_us = t;
+    ranger_state = RANGER_HIGH;
+  } else if (!high && ranger_state == RANGER_HIGH) {
+    ranger_width_us = t - ranger_rise_us;
+    ranger_state = RANGER_DONE;
+  }
+}
+
 static const char *reset_causeP() {
   if (reset_flags & _BV(WDRF)) return PSTR("watchdog");
   if (reset_flags & _BV(BORF)) return PSTR("brownout");
@@ -34,15 +89,9 @@ class UnoHardware : public Hardware {
     drive(PIN_MOTOR_RIGHT_PWM, PIN_MOTOR_RIGHT_DIR, right);
   }
 
-  uint16_t read_range_cm() override {
-    digitalWrite(PIN_RANGE_TRIGGER, LOW);
-    delayMicroseconds(2);
-    digitalWrite(PIN_RANGE_TRIGGER, HIGH);
-    delayMicroseconds(RANGE_TRIGGER_US);
-    digitalWrite(PIN_RANGE_TRIGGER, LOW);
-    unsigned long us = pulseIn(PIN_RANGE_ECHO, HIGH, RANGE_TIMEOUT_US);
-    unsigned long cm = us / RANGE_US_PER_CM;
-    return (us == 0 || cm > RANGE_MAX_CM) ? RANGE_MAX_CM : (uint16_t)cm;
+  uint16_t range_cm(uint16_t *count) override {
+    *count = ranger_count;
+    return ranger_latest_cm;
   }
 
   void eeprom_read(uint16_t addr, uint8_t *buf, uint8_t n) override {
@@ -98,9 +147,7 @@ void setup() {
   pinMode(PIN_MOTOR_LEFT_DIR, OUTPUT);
   pinMode(PIN_MOTOR_RIGHT_DIR, OUTPUT);
   hardware.set_motors(0, 0);
-  pinMode(PIN_RANGE_TRIGGER, OUTPUT);
-  digitalWrite(PIN_RANGE_TRIGGER, LOW);
-  pinMode(PIN_RANGE_ECHO, INPUT);
+  ranger_begin();
 
   Serial.begin(SERIAL_BAUD);
   Wire.begin();
@@ -120,5 +167,6 @@ void loop() {
   wdt_reset();
   /* Bytes first, so a STOP is handled before the motion is stepped again. */
   for (int n = Serial.available(); n > 0; --n) robot.feed((uint8_t)Serial.read());
+  ranger_poll(millis());
   robot.poll();
 }

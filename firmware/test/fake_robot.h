@@ -79,7 +79,8 @@ class FakeRobot : public Hardware {
   int motor_writes = 0;
   int moving_writes = 0;       /* writes of a non-zero PWM */
   uint8_t eeprom[1024];
-  uint16_t range_reads = 0;
+  uint16_t range_count = 0;     /* background readings, one every RANGE_PERIOD_MS */
+  uint16_t last_range = RANGE_MAX_CM;
 
   FakeRobot() { memset(eeprom, 0xFF, sizeof eeprom); }
 
@@ -90,8 +91,11 @@ class FakeRobot : public Hardware {
     ++motor_writes;
     if (l || r) ++moving_writes;
   }
-  uint16_t read_range_cm() override {
-    ++range_reads;
+  uint16_t range_cm(uint16_t *count) override {
+    *count = range_count;
+    return last_range;
+  }
+  uint16_t measure() const {
     double d = wall_cm - travelled_cm;
     if (d < 0) d = 0;
     return d > RANGE_MAX_CM ? RANGE_MAX_CM : (uint16_t)d;
@@ -129,6 +133,10 @@ class FakeRobot : public Hardware {
       heading = fmod(fmod(heading, 360) + 360, 360);
       travelled_cm += (v_left + v_right) / 2 * dt;
       ++now;
+      if (now % RANGE_PERIOD_MS == 0) {
+        last_range = measure();
+        ++range_count;
+      }
     }
   }
 

@@ -103,7 +103,6 @@ void Motion::start_drive(uint16_t seq, uint32_t now, float cm, bool hold_heading
     have_heading_ = true;
     last_heading_ = target_;
   }
-  last_range_ms_ = now;
   motors(DRIVE_PWM, DRIVE_PWM);
 }
 
@@ -189,10 +188,12 @@ void Motion::step_drive(uint32_t now) {
     finish(now, END_DONE);
     return;
   }
-  if (!range_started_ || now - last_range_ms_ >= RANGE_PERIOD_MS) {
+  /* Each new reading of the ranger, and the latest one when the drive starts. */
+  uint16_t count;
+  uint16_t r = io_.range_cm(&count);
+  if (!range_started_ || count != range_count_) {
     range_started_ = true;
-    last_range_ms_ = now;
-    uint16_t r = io_.read_range_cm();
+    range_count_ = count;
     if (r < OBSTACLE_CM) {
       end_.range_cm = r;
       finish(now, END_OBSTACLE);

@@ -15,7 +15,7 @@ class MotionIO {
   virtual void set_motors(int16_t left, int16_t right) = 0; /* signed PWM, + = forward */
   virtual bool read_heading(float *deg) = 0;                /* calibrated; false if no compass */
   virtual bool read_mag(MagReading *raw) = 0;
-  virtual uint16_t read_range_cm() = 0;
+  virtual uint16_t range_cm(uint16_t *count) = 0;            /* latest reading; count of readings */
 };
 
 enum MotionKind : uint8_t { MOTION_IDLE, MOTION_ALIGN, MOTION_TURN, MOTION_DRIVE, MOTION_MOTORS, MOTION_CAL };
@@ -65,7 +65,8 @@ class Motion {
   bool end_pending_;
   int16_t left_, right_;
   uint16_t seq_;
-  uint32_t start_ms_, duration_ms_, last_compass_ms_, last_range_ms_, settle_ms_;
+  uint32_t start_ms_, duration_ms_, last_compass_ms_, settle_ms_;
+  uint16_t range_count_; /* readings seen: a drive checks each new one */
   float target_;  /* align: absolute heading; turn: rotation wanted; drive: heading held */
   float turned_, last_heading_, rate_;
   bool have_heading_, settling_, hold_, range_started_;

@@ -199,7 +199,8 @@ void Robot::dispatch(const Frame &f) {
     return;
   }
   if (cmd == CMD_STOP) motion_.stop(now, END_STOP);
-  uint16_t range = cmd == CMD_RANGE ? hw_.read_range_cm() : 0;
+  uint16_t readings;
+  uint16_t range = hw_.range_cm(&readings);
 
   reply_ok(f.seq);
   switch (cmd) {

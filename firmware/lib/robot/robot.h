@@ -17,7 +17,10 @@ class Hardware : public I2cBus {
  public:
   virtual uint32_t millis() = 0;
   virtual void set_motors(int16_t left, int16_t right) = 0;
-  virtual uint16_t read_range_cm() = 0; /* RANGE_MAX_CM when nothing is within range */
+  /* The latest range reading, cm (RANGE_MAX_CM when nothing is within range), and in *count
+   * how many readings there have been: the ranger measures in the background, every
+   * RANGE_PERIOD_MS, so asking never waits. */
+  virtual uint16_t range_cm(uint16_t *count) = 0;
   virtual void eeprom_read(uint16_t addr, uint8_t *buf, uint8_t n) = 0;
   virtual void eeprom_write(uint16_t addr, const uint8_t *buf, uint8_t n) = 0;
 };
@@ -60,7 +63,7 @@ class Robot : private MotionIO {
   void set_motors(int16_t left, int16_t right) override { hw_.set_motors(left, right); }
   bool read_heading(float *deg) override;
   bool read_mag(MagReading *raw) override { return mag_.read(raw); }
-  uint16_t read_range_cm() override { return hw_.read_range_cm(); }
+  uint16_t range_cm(uint16_t *count) override { return hw_.range_cm(count); }
 };
 
 #endif

@@ -137,7 +137,7 @@ TEST(Drive, StopsAtAnObstacleAndSaysHowFarItGot) {
   EXPECT_EQ("obstacle", field(end, "reason"));
   int range = std::stoi(field(end, "range"));
   EXPECT_LT(range, OBSTACLE_CM);
-  /* the ranger is read every 60 ms: at 16.3 cm/s it stops within 1 cm past the 30 cm line */
+  /* a reading every 60 ms: at 16.3 cm/s it stops within 1 cm past the 30 cm line */
   EXPECT_GE(range, OBSTACLE_CM - 2);
   EXPECT_NEAR(80 - OBSTACLE_CM, std::stod(field(end, "cm")), 2.0);
   EXPECT_EQ(0, b.hw.left);
@@ -148,9 +148,9 @@ TEST(Drive, DoesNotStartIntoAWall) {
   Bench b;
   b.hw.wall_cm = 20;
   b.boot();
+  b.run(100); /* the ranger has seen the wall */
   uint16_t seq = b.send("DRIVE 50");
-  b.run(5);
-  std::string end = b.run_until("!STOPPED " + std::to_string(seq), 10);
+  std::string end = b.run_until("!STOPPED " + std::to_string(seq), 1);
   EXPECT_EQ("obstacle", field(end, "reason"));
   EXPECT_LT(b.hw.travelled_cm, 0.1);
 }

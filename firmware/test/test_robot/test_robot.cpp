@@ -154,6 +154,9 @@ TEST(Sensors, RangeAndStatus) {
   b.boot();
   b.out.take();
   uint16_t s = b.send("RANGE");
+  EXPECT_EQ(framed("<" + std::to_string(s) + " OK 300"), b.out.take()[0]) << "no reading yet";
+  b.run(RANGE_PERIOD_MS);
+  s = b.send("RANGE");
   EXPECT_EQ(framed("<" + std::to_string(s) + " OK 123"), b.out.take()[0]);
   b.send("HB 700");
   b.out.take();
@@ -163,7 +166,7 @@ TEST(Sensors, RangeAndStatus) {
   b.send("STATUS");
   auto st = b.out.take()[0];
   EXPECT_EQ("IDLE", field(st, "state"));
-  EXPECT_EQ("1234", field(st, "uptime"));
+  EXPECT_EQ(std::to_string(b.hw.now), field(st, "uptime"));
   EXPECT_EQ(std::to_string(ERR_UNKNOWN_COMMAND), field(st, "err"));
   EXPECT_EQ("700", field(st, "hb"));
   EXPECT_EQ("0", field(st, "left"));
