@@ -163,3 +163,16 @@ def test_export_writes_every_record_and_the_simulator_draws_it(tmp_path):
     from PIL import Image
     with Image.open(out / "run.png") as im:
         assert im.size[0] > 300 and len(im.convert("L").getcolors()) > 10  # a real picture
+
+
+def test_a_new_migration_upgrades_an_existing_file_and_keeps_its_data(tmp_path, monkeypatch):
+    path = tmp_path / "nest.db"
+    tokens = make_db(path, n_robots=1)
+    v = db.SCHEMA_VERSION
+    monkeypatch.setattr(db, "MIGRATIONS", db.MIGRATIONS + ("ALTER TABLE poses ADD COLUMN battery_v REAL;",))
+    monkeypatch.setattr(db, "SCHEMA_VERSION", v + 1)
+    conn = db.connect(path)
+    assert db.schema_version(conn) == v + 1
+    assert "battery_v" in [r[1] for r in conn.execute("PRAGMA table_info(poses)")]
+    from host.nest import principals
+    assert principals.lookup(conn, tokens.robots["r1"]).name == "r1"
