@@ -73,6 +73,7 @@ class FakeRobot : public Hardware {
   double field = 400;
   int16_t iron_x = 0, iron_y = 0;
   bool mag_fails = false;
+  bool mag_overflow = false;  /* HMC5883L: every axis reads -4096 */
   /* log */
   uint32_t now = 0;
   int16_t left = 0, right = 0;
@@ -111,6 +112,7 @@ class FakeRobot : public Hardware {
     if (!present(addr) || mag_fails) return false;
     uint8_t regs[16] = {0};
     int16_t x = mag_x(), y = mag_y(), z = -50;
+    if (mag_overflow) x = y = z = -4096;
     if (chip == MAG_HMC5883L) {
       regs[3] = x >> 8; regs[4] = x & 0xFF; regs[5] = z >> 8; regs[6] = z & 0xFF;
       regs[7] = y >> 8; regs[8] = y & 0xFF;

@@ -47,7 +47,8 @@ bool Magnetometer::read(MagReading *out) {
       out->x = be16(d);
       out->z = be16(d + 2); /* the HMC5883L orders its outputs X, Z, Y */
       out->y = be16(d + 4);
-      return true;
+      /* -4096 is the chip's overflow mark: no heading can be taken from such a reading */
+      return out->x != -4096 && out->y != -4096 && out->z != -4096;
     case MAG_QMC5883L:
       if (!bus_.read_regs(MAG_QMC5883L_ADDR, QMC_DATA, d, 6)) return false;
       out->x = le16(d);

@@ -26,7 +26,7 @@ class Magnetometer {
   MagChip detect(); /* probes the HMC5883L first, then the QMC5883L, and sets the one found up */
   MagChip chip() const { return chip_; }
   const char *nameP() const; /* flash string: "HMC5883L", "QMC5883L" or "none" */
-  bool read(MagReading *out);
+  bool read(MagReading *out); /* false when the chip does not answer or reports an overflow */
 
  private:
   I2cBus &bus_;

@@ -117,6 +117,12 @@ TEST(Magnetometer, DetectsAndDecodesBothChips) {
     HardIron none = {0, 0};
     EXPECT_NEAR(123.0f, heading_from_xy(m.x, m.y, none, false), 0.2f);
   }
+  FakeRobot hmc;
+  Magnetometer overflowing(hmc);
+  ASSERT_EQ(MAG_HMC5883L, overflowing.detect());
+  hmc.mag_overflow = true;
+  MagReading o;
+  EXPECT_FALSE(overflowing.read(&o)) << "an overflowed reading is not a heading";
   FakeRobot fake;
   fake.chip = MAG_NONE;
   Magnetometer mag(fake);
