@@ -10,14 +10,14 @@ CFLAGS = $(COMMON) -std=gnu11 -fno-fat-lto-objects
 # Debian's avr-gcc 5.4 <float.h> defines DECIMAL_DIG only for C; WString.cpp needs it.
 CXXFLAGS = $(COMMON) -std=gnu++11 -fpermissive -fno-exceptions -fno-threadsafe-statics \
            -DDECIMAL_DIG=__DECIMAL_DIG__
-SRC_C = $(filter-out %/wiring_pulse.c,$(wildcard $(CORE)/cores/arduino/*.c)) \
-        $(CORE)/cores/arduino/wiring_pulse.c $(CORE)/libraries/Wire/src/utility/twi.c
+SRC_C = $(wildcard $(CORE)/cores/arduino/*.c) $(CORE)/libraries/Wire/src/utility/twi.c
 SRC_S = $(CORE)/cores/arduino/wiring_pulse.S
 SRC_CXX = $(wildcard $(CORE)/cores/arduino/*.cpp) $(CORE)/libraries/Wire/src/Wire.cpp
 OBJ = $(patsubst $(CORE)/%,$(BUILD)/core/%.o,$(SRC_C) $(SRC_S) $(SRC_CXX))
 
 $(BUILD)/probe.elf: $(BUILD)/probe.o $(BUILD)/core.a
-	avr-gcc -Os -flto -fuse-linker-plugin -Wl,--gc-sections -mmcu=atmega328p -o $@ $^ -lm
+	avr-gcc -Os -flto -fuse-linker-plugin -Wl,--gc-sections -mmcu=atmega328p -o $@.$$$$.tmp $^ -lm \
+		&& mv -f $@.$$$$.tmp $@
 
 $(BUILD)/probe.o: probe.cpp
 	@mkdir -p $(dir $@)
