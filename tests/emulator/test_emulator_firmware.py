@@ -242,6 +242,28 @@ def test_heartbeat_stops_the_motors_when_the_host_goes_quiet(start_robot, firmwa
         assert robot.wait(0.5)["v_left"] == 0
 
 
+def test_frames_with_bad_checksums_do_not_feed_the_heartbeat(start_robot, firmware_elf):
+    robot, link, _ = boot(start_robot, firmware_elf)
+    lines_before = robot.state()["rx_lines"]
+    seq = link.send("MOTORS 150 150 10000")
+    assert link.reply_to(seq).ok
+    good = frame(b">1 PING")
+    bad = good[:-3] + b"%02X\n" % (int(good[-3:-1], 16) ^ 0x5A)
+    stopped = None
+    for _ in range(200):                            # a host that only sends corrupt frames
+        robot.serial.write(bad)
+        line = link.pump(0.01)
+        if line is not None and line.kind == "<":
+            assert link.replies.pop().error_code == 1
+        stopped = next((e for e in link.events if e.name == "STOPPED"), None)
+        if stopped:
+            break
+    assert stopped is not None and stopped.fields["reason"] == "heartbeat", stopped
+    motors_frame = robot.rx_line_times(lines_before)[0]
+    off = first_stop_after(robot.motor_events(), motors_frame)
+    assert 0.3 <= off - motors_frame <= 0.35
+
+
 def test_stop_during_a_drive_halts_within_50_ms(start_robot, firmware_elf):
     robot, link, _ = boot(start_robot, firmware_elf, motion=True)
     seq = link.send("DRIVE 300")
