@@ -154,7 +154,7 @@ class Controller:
         now = self._t()
         if self.nest is not None and (force or now - self._last_flush >= self.settings.flush_every_s):
             self._last_flush = now
-            self.nest.flush()
+            self.nest.flush(force=force)
 
     # ------------------------------------------------------------------ motion, with the pose
 
@@ -299,6 +299,7 @@ class Controller:
             self._face(heading)
             _, blocked = self._drive(SEARCH_STEP_CM)
             steps += 1
+            self._telemetry_pose()  # the dashboard draws the walk step by step
             if blocked:
                 self._avoid()
                 self._enter("search")

@@ -129,7 +129,8 @@ class Outbox:
 
 class NestClient:
     def __init__(self, url: str, token: str, outbox: Path, robot: str | None = None, timeout: float = 2.0,
-                 transport: httpx.BaseTransport | None = None):
+                 transport: httpx.BaseTransport | None = None, backoff_s: float = 2.0, max_backoff_s: float = 30.0,
+                 clock=time.monotonic):
         self.url = url.rstrip("/")
         self.outbox = Outbox(outbox)
         self._http = httpx.Client(base_url=self.url, timeout=timeout, transport=transport,
@@ -138,6 +139,11 @@ class NestClient:
         self.run: str | None = None
         self.reachable = False
         self.claims: list[ClaimResult] = []  # outcomes known so far, in delivery order
+        # After a failed delivery, wait before the next try (doubling up to max_backoff_s): an
+        # unreachable host costs a timeout per try, and the robot should not stand still for it.
+        self._backoff, self._min_backoff, self._max_backoff = 0.0, backoff_s, max_backoff_s
+        self._next_try = -float("inf")
+        self._clock = clock
 
     def close(self) -> None:
         self._http.close()
@@ -223,16 +229,20 @@ class NestClient:
             raise NestUnavailable("no run is active at the nest")
         return self.run
 
-    def flush(self) -> int:
+    def flush(self, force: bool = False) -> int:
         """Delivers queued records in order until the outbox is empty or the server is unreachable;
-        returns how many records went out. Never raises NestUnavailable."""
+        returns how many records went out. Never raises NestUnavailable. Soon after a failure it
+        does not try again unless forced."""
         sent = 0
+        if not force and self._clock() < self._next_try:
+            return 0
         try:
             if self.robot is None:
                 self.connect()
             while True:
                 head = self.outbox.head(TELEMETRY_BATCH)
                 if not head:
+                    self._backoff, self._next_try = 0.0, -float("inf")
                     return sent
                 first_id, kind, run, body = head[0]
                 run = self._run_for(run)
@@ -256,7 +266,10 @@ class NestClient:
                 self._settle([first_id], r, kind)
                 sent += 1
         except NestUnavailable as exc:
-            log.info("nest unreachable, %d record(s) wait in the outbox: %s", len(self.outbox), exc)
+            self._backoff = min(self._max_backoff, max(self._min_backoff, 2 * self._backoff))
+            self._next_try = self._clock() + self._backoff
+            log.info("nest unreachable, %d record(s) wait in the outbox (next try in %.0f s): %s",
+                     len(self.outbox), self._backoff, exc)
             return sent
 
     def _settle(self, ids: list[int], r: httpx.Response, what: str) -> None:

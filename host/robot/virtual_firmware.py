@@ -335,6 +335,7 @@ class PtyPort:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._boot_on_open = boot_on_open
+        self._offline_until = None  # during a reboot: when the firmware comes up
 
     def start(self) -> "PtyPort":
         self._plug(boot=self._boot_on_open)
@@ -400,6 +401,15 @@ class PtyPort:
         with self._lock:
             self._send(self.firmware.boot(reason))
 
+    def reboot(self, delay_s: float, noise: bytes = b"") -> None:
+        """A reset as opening an Uno's port causes: for delay_s the bootloader runs (what the
+        host sends is lost, noise may come out), then the firmware boots and sends its banner."""
+        with self._lock:
+            self.firmware.motion = None
+            self.firmware.body.left = self.firmware.body.right = 0
+            self._send([noise])
+            self._offline_until = time.monotonic() + delay_s
+
     def inject(self, data: bytes) -> None:
         """Raw bytes on the wire towards the host (noise)."""
         with self._lock:
@@ -430,6 +440,13 @@ class PtyPort:
                 time.sleep(0.005)
             with self._lock:
                 if self._master is None:
+                    continue
+                if self._offline_until is not None:
+                    if time.monotonic() < self._offline_until:
+                        continue  # the bootloader: bytes from the host are lost
+                    self._offline_until = None
+                    self._buf = bytearray()
+                    self._send(self.firmware.boot("external"))
                     continue
                 self._buf.extend(data)
                 while b"\n" in self._buf:

@@ -159,3 +159,18 @@ def test_no_port_and_no_firmware_are_clear_errors():
     with pytest.raises(LinkTimeout, match="no harvester firmware answered within 0.5 s"):
         link.open()
     assert link.stats["noise_lines"] >= 1  # the echoes, dropped as unframed lines
+
+
+def test_opening_a_port_that_resets_the_board_waits_for_the_banner(robot):
+    """An Uno resets when its port opens: probes sent during the bootloader are lost, noise
+    comes out, then the banner; the link must come up on the fresh boot, not give up."""
+    firmware, port = robot
+    port.reboot(0.8, noise=b"\x00\xf0\x7f\xff bootloader")
+    link = _link(port, banner_timeout=3.0)
+    t0 = time.monotonic()
+    info = link.open()
+    assert time.monotonic() - t0 >= 0.7 and info.protocol == 1
+    assert link.stats["boots"] == 1
+    assert firmware.log == ["INFO"]  # the probes before the boot never reached the firmware
+    assert link.request("PING").ok
+    link.close()

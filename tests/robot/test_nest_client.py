@@ -67,7 +67,7 @@ def test_a_tag_claimed_meanwhile_is_settled_by_the_server(nest_server, tmp_path)
     assert r1.claim("T050", 0.5, 0.5) is None
     nest_server.start()
     assert r2.claim("T050", 0.5, 0.5).granted  # r2 reached the nest first
-    r1.flush()
+    r1.flush(force=True)
     outcome = r1.outbox.settled("claim")
     assert len(outcome) == 1 and outcome[0]["status"] == 409 and outcome[0]["answer"]["robot"] == "r2"
     assert r1.claims[-1].granted is False and len(r1.outbox) == 0  # settled, nothing lost or stuck
@@ -95,9 +95,10 @@ def test_a_lost_answer_is_repeated_without_a_second_effect(nest_server, tmp_path
     client = _client(nest_server, tmp_path, transport=LosesAnswers(lose=2))
     client.connect()
     assert client.claim("T100", 0.3, 0.3) is None  # the server stored it; the answer was lost
-    client.lay_pheromone(0.3, 0.3, 2)  # blocked behind the claim: in order
+    client.lay_pheromone(0.3, 0.3, 2)  # queued behind the claim: order is kept
     assert len(client.outbox) == 2
-    assert client.flush() == 2
+    assert client.flush(force=True) == 0  # the claim again, and again its answer is lost
+    assert client.flush(force=True) == 2
     assert client.claims[-1].granted  # the repeat got the first answer back
     state = nest_server.state()
     assert [t["tag"] for t in state["tags"]] == ["T100"] and len(state["pheromones"]) == 1
@@ -111,7 +112,7 @@ def test_no_active_run_keeps_records_until_one_starts(nest_server, tmp_path):
     client.pose(0.0, 0.0, 0.0, 0.0, "idle")
     assert client.flush() == 0 and len(client.outbox) == 1
     nest_server.start_run("t2")
-    assert client.flush() == 1 and client.run == "t2"
+    assert client.flush(force=True) == 1 and client.run == "t2"
     client.close()
 
 
@@ -123,3 +124,37 @@ def test_a_bad_token_is_a_clear_error(nest_server, tmp_path):
     with pytest.raises(NestRefused, match="not a robot's"):
         viewer.connect()
     client.close(), viewer.close()
+
+
+class CountsRequests(httpx.HTTPTransport):
+    def __init__(self):
+        super().__init__()
+        self.requests = 0
+
+    def handle_request(self, request):
+        self.requests += 1
+        return super().handle_request(request)
+
+
+def test_after_a_failure_it_waits_before_trying_again(nest_server, tmp_path):
+    nest_server.start_run()
+    now = [0.0]
+    counter = CountsRequests()
+    client = _client(nest_server, tmp_path, transport=counter, clock=lambda: now[0], backoff_s=2.0)
+    client.connect()
+    nest_server.stop()
+    client.pose(0.0, 0.0, 0.0, 0.0, "search")
+    tries = counter.requests
+    assert client.flush() == 0 and counter.requests == tries + 1  # one failed try
+    for _ in range(5):
+        assert client.flush() == 0  # within the back-off: no request at all
+    assert counter.requests == tries + 1
+    now[0] = 2.5
+    client.flush()
+    assert counter.requests == tries + 2  # tried again, failed again: now 4 s to wait
+    now[0] = 5.0
+    client.flush()
+    assert counter.requests == tries + 2
+    nest_server.start()
+    assert client.flush(force=True) == 1 and len(client.outbox) == 0
+    client.close()
