@@ -178,6 +178,10 @@ class RobotSim:
         """The chip stops answering; plugged back in it starts from its power-on registers."""
         self.command("mag off" if unplugged else "mag on")
 
+    def wedge_i2c_bus(self, stuck: bool = True) -> None:
+        """No I2C transfer step completes while stuck (a slave holding the bus)."""
+        self.command("twi stuck" if stuck else "twi ok")
+
     def eeprom(self, address: int, value: int | None = None) -> int:
         """Reads (or writes, then reads) one byte of the MCU's EEPROM."""
         suffix = "" if value is None else f" {value}"

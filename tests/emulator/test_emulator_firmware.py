@@ -295,6 +295,25 @@ def test_a_lost_compass_stops_the_motion(start_robot, firmware_elf):
     assert state["left"] == state["right"] == 0
 
 
+def test_a_stuck_i2c_bus_stops_the_motion_and_does_not_hang_the_loop(start_robot, firmware_elf):
+    robot, link, _ = boot(start_robot, firmware_elf, motion=True)
+    seq = link.send("ALIGN 180")
+    assert link.reply_to(seq).ok
+    keep_alive_for(robot, link, 0.3)
+    t0 = robot.state()["t"]
+    robot.wedge_i2c_bus()
+    event = link.wait_event(("DONE", "STOPPED"), seq, timeout=30)
+    assert event.name == "STOPPED" and event.fields["reason"] == "sensor", event.raw
+    assert first_stop_after(robot.motor_events(), t0) - t0 <= 0.25   # before the watchdog
+    assert link.call("HEADING").error_code == 10
+    assert link.call("PING").ok and robot.state()["resets"] == 0
+    robot.wedge_i2c_bus(False)
+    robot.wait(0.5)                                 # the spin coasts out
+    robot.set_heading(300.0)
+    robot.wait(0.2)
+    assert angle_error(float(link.call("HEADING").words[1]), 300.0) <= 1.0
+
+
 @pytest.mark.xfail(strict=True, reason="firmware: a magnetometer that comes back after a failure "
                    "is not set up again, so its data registers stay frozen (FINDINGS.md)")
 def test_a_compass_that_comes_back_is_set_up_again(start_robot, firmware_elf):

@@ -22,6 +22,7 @@
  *   rxlines <n>             simulated times at which the n-th and later host lines ended
  *   reset                   press the reset button (an external reset, not counted in resets)
  *   mag off | mag on        unplug the magnetometer / plug it back in (power-on registers)
+ *   twi stuck | twi ok      wedge the I2C bus (no transfer step ever completes) / free it
  *   eeprom <addr> [<value>] read, or write then read, one EEPROM byte
  *   go                      release the MCU from reset (with --hold: the host opens the port
  *                           first and then sees the boot banner, as an Uno resets on open)
@@ -62,6 +63,7 @@ enum {
 	R_DDRC = 0x27, R_PORTC = 0x28,
 	R_DDRD = 0x2A, R_PORTD = 0x2B,
 	R_TCCR2A = 0xB0, R_TCCR2B = 0xB1, R_OCR2A = 0xB3, R_OCR2B = 0xB4,
+	R_TWCR = 0xBC,
 	R_UCSR0B = 0xC1, R_UCSR0C = 0xC2, R_UBRR0L = 0xC4, R_UBRR0H = 0xC5, R_UCSR0A = 0xC0,
 };
 
@@ -417,6 +419,33 @@ static uint8_t mag_read(void)
 	return v;
 }
 
+/* A stuck bus (SDA held low by a wedged slave): the TWI never finishes a step, so TWINT never
+ * rises again.  The TWI module advances through cycle timers it registers on each TWCR write;
+ * while stuck, they are cancelled right after that write. */
+static int twi_stuck;
+static void *twi_module;
+
+static void twi_cancel_steps(void)
+{
+	for (int again = 1; again;) {
+		again = 0;
+		for (avr_cycle_timer_slot_p t = avr->cycle_timers.timer; t; t = t->next) {
+			if (t->param == twi_module) {
+				avr_cycle_timer_cancel(avr, t->timer, t->param);
+				again = 1;
+				break;
+			}
+		}
+	}
+}
+
+static void twcr_hook(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+	(void)irq; (void)value; (void)param;
+	if (twi_stuck)
+		twi_cancel_steps();
+}
+
 static void twi_hook(struct avr_irq_t *irq, uint32_t value, void *param)
 {
 	(void)irq; (void)param;
@@ -717,6 +746,12 @@ static void ctl_command(char *line)
 		if (!mag.unplugged)
 			mag_reset_regs();            /* a chip powered up again starts from its defaults */
 		reply("{\"ok\":true}");
+	} else if (!strcmp(cmd, "twi") && sscanf(line, "%*s %31s", word) == 1
+	           && (!strcmp(word, "stuck") || !strcmp(word, "ok"))) {
+		twi_stuck = !strcmp(word, "stuck");
+		if (twi_stuck)
+			twi_cancel_steps();
+		reply("{\"ok\":true}");
 	} else if (!strcmp(cmd, "eeprom") && n >= 2 && a >= 0 && a < 1024) {
 		avr_eeprom_desc_t d = {.ee = NULL, .offset = (uint16_t)a, .size = 1};
 		if (n == 3) {
@@ -908,6 +943,10 @@ int main(int argc, char **argv)
 	twi_to_avr = avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_INPUT);
 	avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT),
 	                        twi_hook, NULL);
+	for (avr_io_t *io = avr->io_port; io; io = io->next)
+		if (io->kind && !strcmp(io->kind, "twi"))
+			twi_module = io;
+	avr_irq_register_notify(avr_iomem_getirq(avr, R_TWCR, NULL, AVR_IOMEM_IRQ_ALL), twcr_hook, NULL);
 
 	start_timers();
 	avr_register_io(avr, &harness_io);
