@@ -81,7 +81,7 @@ def test_banner_names_the_magnetometer_and_heading_follows_the_robot(start_robot
     assert f["cal"] == "none"                       # a blank EEPROM holds no calibration
     assert f["reset"] == "power"
     assert len(f["hash"]) == 8 and int(f["hash"], 16) >= 0
-    assert robot.state()["left"] == robot.state()["right"] == 0
+    assert robot.state()["motor_on_changes"] == 0     # motors off from reset to banner
 
     info = link.call("INFO")
     assert info.ok and info.fields["mag"] == CHIP_NAMES[chip] and info.fields["hash"] == f["hash"]
