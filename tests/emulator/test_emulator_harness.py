@@ -9,6 +9,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import pytest
 
@@ -192,3 +193,64 @@ def test_harness_exits_when_its_controller_dies(harness_bin, probe_elf, tmp_path
         time.sleep(0.05)
     os.kill(sim_pid, signal.SIGKILL)
     pytest.fail("the harness outlived its controller")
+
+
+INNER_CONFTEST = '''
+import importlib.util, sys
+sys.path.insert(0, {emu!r})
+spec = importlib.util.spec_from_file_location("emulator_fixtures", {conftest!r})
+fixtures = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(fixtures)
+harness_bin, probe_elf, start_robot = fixtures.harness_bin, fixtures.probe_elf, fixtures.start_robot
+'''
+
+INNER_TESTS = '''
+import pytest
+
+def _started(robot):
+    # the simulators of the tests before this one must be gone already (fixture teardown)
+    import os
+    earlier = open({pids!r}).read().split() if os.path.exists({pids!r}) else []
+    leaks = [p for p in earlier if os.path.exists(f"/proc/{{p}}") and
+             open(f"/proc/{{p}}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"]
+    with open({pids!r}, "a") as f:
+        f.write(f"{{robot.proc.pid}}\\n")
+    with open({pids!r} + ".leaks", "a") as f:
+        f.write("".join(f"{{p}}\\n" for p in leaks))
+
+def test_fails(start_robot, probe_elf):
+    _started(start_robot(probe_elf))
+    assert False, "a failing end-to-end test"
+
+def test_raises(start_robot, probe_elf):
+    _started(start_robot(probe_elf))
+    raise RuntimeError("an error inside a test")
+
+@pytest.mark.timeout(3)
+def test_times_out(start_robot, probe_elf):
+    robot = start_robot(probe_elf)
+    _started(robot)
+    robot.wait(10_000)
+'''
+
+
+def test_failing_tests_leave_no_simulator_running(tmp_path):
+    """The issue: the harness and tests stop their processes cleanly even when a test fails."""
+    pids = tmp_path / "pids.txt"
+    (tmp_path / "conftest.py").write_text(INNER_CONFTEST.format(
+        emu=str(Path(__file__).parent), conftest=str(Path(__file__).parent / "conftest.py")))
+    (tmp_path / "test_inner.py").write_text(INNER_TESTS.format(pids=str(pids)))
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                           "-o", "addopts=", str(tmp_path / "test_inner.py")],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert "3 failed" in proc.stdout, proc.stdout[-2000:]
+    started = [int(p) for p in pids.read_text().split()]
+    assert len(started) == 3
+    assert Path(f"{pids}.leaks").read_text() == "", "a failed test's simulator ran on"
+    deadline = time.monotonic() + 10
+    while any(_alive(p) for p in started) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    survivors = [p for p in started if _alive(p)]
+    for p in survivors:
+        os.kill(p, signal.SIGKILL)
+    assert not survivors, "simulators outlived their failed tests"
