@@ -100,12 +100,34 @@ def cmd_serve(args) -> int:
         raise UserError(f"the nest server needs the host extra (pip install -e .[host]): {exc}") from None
     open_db(args.db).close()  # fail here, plainly, on a bad file
     app = create_app(args.db, open_view=args.open_view, max_body=args.max_body)
+    settle_memory()
     print(f"nest: serving {args.db} on http://{args.host}:{args.port} "
           f"(dashboard /dashboard, API docs /docs){' with open view' if args.open_view else ''}",
           flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level="warning", access_log=False,
                 proxy_headers=False, loop=args.loop, http=args.http, timeout_graceful_shutdown=5)
     return 0
+
+
+def settle_memory() -> None:
+    """Warms the compiled decision rules, then moves everything alive so far (the frameworks,
+    numba, numpy: hundreds of thousands of objects) out of the garbage collector's sight.
+
+    Without this a full collection under load walked all of them and paused the server for
+    up to a quarter of a second (measured with 768 robots), which was the whole p99 latency.
+    """
+    import gc
+
+    import numpy as np
+
+    from sim.decisions import pheromone_lifetime, pheromone_strength, weighted_choice
+    pheromone_strength(0.1, 1.0)
+    pheromone_lifetime(0.1)
+    weighted_choice(np.ones(2), 2, 0.5)
+    gc.collect()
+    gc.freeze()
+    # Fewer, cheaper collections: requests make short-lived objects, few of them cyclic.
+    gc.set_threshold(50_000, 50, 100)
 
 
 def cmd_add(args) -> int:
