@@ -348,3 +348,17 @@ def test_a_database_failure_is_a_503_that_stored_nothing(client, tokens, monkeyp
     monkeypatch.undo()
     state = client.get("/api/v1/runs/t1/state", headers=A(tokens.viewer)).json()
     assert state["robots"] == [] and state["tags"] == []
+
+
+def test_hostile_strings_in_paths_are_only_data(client, tokens):
+    start_run(client, tokens)
+    hostile = "t1' OR '1'='1"
+    from urllib.parse import quote
+    for path in (f"/api/v1/runs/{quote(hostile)}", f"/api/v1/runs/{quote(hostile)}/state",
+                 f"/api/v1/runs/{quote('x; DROP TABLE poses; --')}/pheromones"):
+        assert client.get(path, headers=A(tokens.operator)).status_code == 404, path
+    r = client.post(f"/api/v1/runs/{quote(hostile)}/robots/r1/telemetry", json={"poses": [POSE]},
+                    headers=A(tokens.robots["r1"]))
+    assert r.status_code == 404
+    assert client.post("/api/v1/runs/t1/robots/r1/telemetry", json={"poses": [POSE]},
+                       headers=A(tokens.robots["r1"])).json()["poses_stored"] == 1
