@@ -128,6 +128,7 @@ class Controller:
         self._last_flush = -math.inf
         self._t0 = clock()
         self._next = None  # the next trip's (target, informed), once decided at the nest
+        self._down_size = (640, 480)
         self._fence = settings.fence_cm * (1.0 - settings.fence_margin)
 
     # ------------------------------------------------------------------ bookkeeping
@@ -205,6 +206,7 @@ class Controller:
         except CameraError:
             self.link.stop()
             raise
+        self._down_size = frame.shape[1], frame.shape[0]
         return self.tags.detect(frame)
 
     def _look_ahead(self):
@@ -219,8 +221,9 @@ class Controller:
         """Where a tag seen by the down camera lies: image up is the robot's forward."""
         g = self.geometry
         cx, cy = tag.center
-        forward = g.down_offset_cm + (240.0 - cy) / g.down_px_per_cm
-        right = (cx - 320.0) / g.down_px_per_cm
+        w, h_px = self._down_size
+        forward = g.down_offset_cm + (h_px / 2.0 - cy) / g.down_px_per_cm
+        right = (cx - w / 2.0) / g.down_px_per_cm
         h = math.radians(self.pose.heading)
         return (self.pose.x + forward * math.sin(h) + right * math.cos(h),
                 self.pose.y + forward * math.cos(h) - right * math.sin(h))
@@ -332,7 +335,7 @@ class Controller:
             self._turn(SURVEY_STEP_DEG)
             for tag in self._look_down():
                 key = str(tag.tag_id if tag.tag_id is not None else tag.payload)
-                if key != found_key:
+                if key != found_key and key not in self.known_tags:  # a tag already read is gone
                     seen.add(key)
         return len(seen)
 

@@ -99,7 +99,11 @@ class Link:
 
     def open(self) -> FirmwareInfo:
         self._open_port()
-        self.info = self._handshake()
+        try:
+            self.info = self._handshake()
+        except PORT_ERRORS as exc:
+            self.close()
+            raise LinkError(f"{self.port}: the port failed during the handshake ({exc})") from None
         return self.info
 
     def close(self) -> None:

@@ -48,6 +48,8 @@ class World:
                 if not any((i + di, j + dj) in occupied for i, j in cells for di in (-1, 0, 1) for dj in (-1, 0, 1)):
                     break
             for i, j in cells:
+                if (i, j) in occupied:  # no room found for a whole pile: place what fits
+                    continue
                 occupied.add((i, j))
                 tags[next_id] = (i * CELL_CM, j * CELL_CM, float(rng.uniform(0, 360)))
                 next_id += 1

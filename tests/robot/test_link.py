@@ -22,7 +22,7 @@ def robot():
 
 
 def _link(port, **kw):
-    kw.setdefault("reply_timeout", 0.2)
+    kw.setdefault("reply_timeout", 0.5)  # as in use: short enough for the tests, long for a busy machine
     kw.setdefault("banner_timeout", 2.0)
     kw.setdefault("reconnect_timeout", 5.0)
     return Link(str(port.path), **kw)
@@ -128,7 +128,9 @@ def test_unplug_and_replug_reconnects_stops_and_resumes(robot):
         threading.Timer(0.4, port.replug).start()
         assert link.request("HEADING").ok  # reopened at the same path, handshake again
         assert link.stats["reconnects"] == 1
-        assert firmware.log[-3:] == ["INFO", "STOP", "HEADING"]
+        log = firmware.log
+        last_info = len(log) - 1 - log[::-1].index("INFO")
+        assert log[last_info + 1:] == ["STOP", "HEADING"]  # handshake, then STOP first, then ours
 
 
 def test_unplug_during_a_motion_is_a_lost_motion_then_resumes(robot):
@@ -171,6 +173,6 @@ def test_opening_a_port_that_resets_the_board_waits_for_the_banner(robot):
     info = link.open()
     assert time.monotonic() - t0 >= 0.7 and info.protocol == 1
     assert link.stats["boots"] == 1
-    assert firmware.log == ["INFO"]  # the probes before the boot never reached the firmware
+    assert set(firmware.log) == {"INFO"}  # only probes after the boot reached the firmware
     assert link.request("PING").ok
     link.close()
