@@ -92,7 +92,7 @@ function drawRobot(r) {
   r.headingEl.setAttribute("x2", r.x + len * Math.sin(a)); r.headingEl.setAttribute("y2", r.y + len * Math.cos(a));
   r.trackEl.setAttribute("points", r.track.map((q) => q.join(",")).join(" "));
   const cells = [r.name, r.state, r.x.toFixed(2), r.y.toFixed(2), Math.round(r.heading_deg) + "°",
-                 "t " + r.tick.toFixed(0), r.claims, r.pheromones];
+                 r.tick.toFixed(0), r.claims, r.pheromones];
   r.row.innerHTML = "";
   for (const c of cells) { const td = document.createElement("td"); td.textContent = c; r.row.appendChild(td); }
   r.row.children[0].style.color = r.colour;
