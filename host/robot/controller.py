@@ -312,7 +312,9 @@ class Controller:
                     return find
 
     def _found(self, tag) -> Find | None:
-        key = str(tag.tag_id if tag.tag_id is not None else tag.payload)
+        if tag.tag_id is None:
+            return None  # a code of another scheme on the floor is not a resource
+        key = str(tag.tag_id)
         if key in self.known_tags:
             return None
         self.known_tags.add(key)
@@ -334,9 +336,9 @@ class Controller:
         for _ in range(SURVEY_STEPS):
             self._turn(SURVEY_STEP_DEG)
             for tag in self._look_down():
-                key = str(tag.tag_id if tag.tag_id is not None else tag.payload)
-                if key != found_key and key not in self.known_tags:  # a tag already read is gone
-                    seen.add(key)
+                key = str(tag.tag_id)
+                if tag.tag_id is not None and key != found_key and key not in self.known_tags:
+                    seen.add(key)  # (a tag already read is gone, as a collected resource is)
         return len(seen)
 
     def _avoid(self) -> None:

@@ -16,7 +16,12 @@ def test_robot_virtual_forages_with_the_local_nest(tmp_path, capsys):
     assert "dashboard#token=" in out and "CPFA from the firmware's flashed strategy" in out
     assert "trip 1:" in out and "trip 2:" in out and "done: 2 trips" in out
     assert "0 records still queued" in out
-    assert (tmp_path / "nest.db").is_file()
+    # What the dashboard shows came through: the robot's track in the nest's database.
+    import sqlite3
+
+    with sqlite3.connect(tmp_path / "nest.db") as db:
+        poses = db.execute("SELECT COUNT(*), COUNT(DISTINCT state) FROM poses").fetchone()
+    assert poses[0] > 10 and poses[1] >= 4  # at_nest, travel, search, return, …
 
 
 def test_robot_virtual_with_a_strategy_file(tmp_path, capsys):
