@@ -176,3 +176,28 @@ def test_a_new_migration_upgrades_an_existing_file_and_keeps_its_data(tmp_path, 
     assert "battery_v" in [r[1] for r in conn.execute("PRAGMA table_info(poses)")]
     from host.nest import principals
     assert principals.lookup(conn, tokens.robots["r1"]).name == "r1"
+
+
+def test_the_documented_operator_flow_works_end_to_end(tmp_path, server_factory):
+    """README's quick start: tokens from the commands, a served run, the export."""
+    path = tmp_path / "nest.db"
+
+    def token_of(*args):
+        return harvester(*args, "--db", path).stdout.split("token ", 1)[1].split()[0]
+    operator = token_of("nest", "add-operator", "alice")
+    robot = token_of("nest", "add-robot", "r1")
+    viewer = token_of("nest", "add-viewer", "wall")
+    server = server_factory(path)
+    r = httpx.post(server.url + "/api/v1/runs", json={"name": "trial-1", "distribution": "power_law",
+                                                     "rate_pheromone_decay": 0.05}, headers=A(operator))
+    assert r.status_code == 201
+    run = httpx.get(server.url + "/api/v1/runs/current", headers=A(robot)).json()["name"]
+    r = httpx.post(f"{server.url}/api/v1/runs/{run}/robots/r1/telemetry", headers=A(robot),
+                   json={"poses": [{"seq": 0, "x": 0.5, "y": 0.5, "heading_deg": 10.0, "state": "travel"}]})
+    assert r.json()["poses_stored"] == 1
+    assert httpx.get(f"{server.url}/api/v1/runs/{run}/state", headers=A(viewer)).json()["robots"][0]["name"] == "r1"
+    harvester("nest", "stop-run", "trial-1", "--db", path)  # while the server runs
+    assert httpx.get(f"{server.url}/api/v1/runs/{run}", headers=A(robot)).json()["status"] == "stopped"
+    out = tmp_path / "trial-1"
+    harvester("nest", "export", "trial-1", "--db", path, "-o", out)
+    assert json.loads((out / "run.json").read_text())["counts"]["poses"] == 1
