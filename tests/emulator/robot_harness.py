@@ -98,7 +98,8 @@ class RobotSim:
     def __init__(self, harness: Path, elf: Path, *, mag: str = "hmc",
                  offset: tuple[float, float] = (0.0, 0.0), heading: float = 0.0,
                  wall: float | None = None, speed: float = 0.0, hold: bool = False,
-                 extra: tuple[str, ...] = (), log: Path | None = None):
+                 open_serial: bool = True, extra: tuple[str, ...] = (),
+                 log: Path | None = None):
         args = [str(harness), "--mag", mag, "--offset", f"{offset[0]},{offset[1]}",
                 "--heading", str(heading), "--speed", str(speed), *extra]
         if hold:
@@ -118,8 +119,9 @@ class RobotSim:
         try:
             hello = self._reply(timeout=20)
             self.pty = hello["pty"]
-            import serial  # pyserial, from the project's host extra
-            self.serial = serial.Serial(self.pty, BAUD, timeout=0.02)
+            if open_serial:   # False: another client (the host app) opens the port itself
+                import serial  # pyserial, from the project's host extra
+                self.serial = serial.Serial(self.pty, BAUD, timeout=0.02)
         except BaseException:
             self.close()
             raise
