@@ -109,3 +109,34 @@ def test_bad_detector_name_and_bad_image_are_clear_errors():
         make_detector("barcode-o-matic")
     with pytest.raises(ValueError, match="not an image"):
         make_detector("zxing").detect(np.zeros((0, 0), np.uint8))
+
+
+# One condition at a time, the others held at a typical view (a 110 px code, 30°, light blur,
+# some noise and a gradient): the ranges where each detector was measured to read every frame,
+# so a regression shows which condition it concerns. Outside them it starts to fail (zxing-cpp:
+# codes under ~45 px, blur over ~2.5 px at 5 px per module).
+_TYPICAL = dict(side=110.0, angle=30.0, blur=0.5, noise=3.0, gain=1.0, gradient=0.2, tilt=0.05)
+_WORKING = {
+    "zxing": {"side": (50, 250), "angle": (0, 330), "blur": (0, 2.4), "noise": (0, 40), "gain": (0.15, 1.6),
+              "gradient": (0, 0.85), "tilt": (0, 0.5)},
+    "apriltag": {"side": (30, 250), "angle": (0, 330), "blur": (0, 4.0), "noise": (0, 40), "gain": (0.25, 1.6),
+                 "gradient": (0, 0.85), "tilt": (0, 0.5)},
+}
+
+
+@pytest.mark.parametrize("detector_name, axis", [(d, a) for d in _WORKING for a in _WORKING[d]])
+def test_each_condition_across_its_working_range(detector_name, axis):
+    family = "apriltag" if detector_name == "apriltag" else "qr"
+    detector = make_detector(detector_name)
+    rng = np.random.default_rng(1)
+    lo, hi = _WORKING[detector_name][axis]
+    read = 0
+    for value in np.linspace(lo, hi, 12):
+        c = dict(_TYPICAL, **{axis: float(value)})
+        tag = PlacedTag(int(rng.integers(0, 256)), (320 + rng.uniform(-40, 40), 240 + rng.uniform(-40, 40)),
+                        c["side"], c["angle"], family, c["tilt"])
+        frame = floor_frame([tag], rng, lighting=Lighting(gain=c["gain"], gradient=c["gradient"],
+                                                          gradient_angle_deg=45, blur_sigma=c["blur"],
+                                                          noise_sd=c["noise"]))
+        read += any(t.tag_id == tag.tag_id for t in detector.detect(frame))
+    assert read >= 11, f"{detector_name} read {read} of 12 frames across {axis} {lo}..{hi}"
