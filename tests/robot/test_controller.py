@@ -159,3 +159,23 @@ def test_an_unplugged_cable_mid_run_is_reconnected_and_the_run_goes_on(virtual):
     assert link.stats["reconnects"] >= 1
     assert "STOP" in robot.firmware.log  # the link stopped the motors on reconnecting
     assert record.trips == 3 and record.fixes
+
+
+def test_without_a_find_it_follows_a_waypoint_from_the_server(virtual, nest_server, tmp_path):
+    nest_server.start_run()
+    other = NestClient(nest_server.url, nest_server.robots["r2"], tmp_path / "r2.sqlite", timeout=10.0)
+    other.connect()
+    other.lay_pheromone(1.0, 0.5, 4)  # r2 found a pile at (100, 50) cm
+    robot, link = virtual(world=World({}), seed=7)
+    client = NestClient(nest_server.url, nest_server.robots["r1"], tmp_path / "r1.sqlite", timeout=10.0)
+    quitter = dict(FORAGER, probability_return_to_nest=1.0)  # gives up at once: comes back without a find
+    ctl = _controller(robot, link, params=quitter, nest=client, seed=8)
+    record = ctl.run(max_trips=1)
+    assert not record.finds and record.decisions == ["pheromone"]
+    target, informed = ctl._next
+    assert informed == "pheromone" and target == pytest.approx((100.0, 50.0))
+    robot.body.trail.clear()
+    ctl.run(max_trips=2)
+    closest = min(math.hypot(x - 100.0, y - 50.0) for x, y in robot.body.trail)
+    assert closest < 1.0 + 0.06 * math.hypot(100.0, 50.0)
+    other.close(), client.close()
