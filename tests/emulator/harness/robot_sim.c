@@ -979,6 +979,10 @@ int main(int argc, char **argv)
 			double ahead = (sim_time() - sim0) / opt.speed - (wall_clock() - wall0);
 			if (ahead > 0.001)
 				timeout = (int)(ahead * 1000);
+			if (ahead < -0.05) {     /* fell behind (a busy machine): never race to catch up */
+				sim0 = sim_time();
+				wall0 = wall_clock();
+			}
 		}
 		if (poll(pfd, 2, timeout) > 0) {
 			if (pfd[0].revents & (POLLIN | POLLHUP | POLLERR))
