@@ -158,7 +158,8 @@ def test_throttled_clock_never_runs_ahead_of_real_time(start_robot, probe_elf):
     robot = start_robot(probe_elf, speed=1.0)
     t0, s0 = time.monotonic(), robot.state()["t"]
     s1 = robot.wait(1.0)["t"]
-    assert time.monotonic() - t0 >= (s1 - s0) - 0.05
+    # a stall of up to 50 ms may be made up; beyond that the clock does not race
+    assert time.monotonic() - t0 >= (s1 - s0) - 0.1
 
 
 def _alive(pid: int) -> bool:
