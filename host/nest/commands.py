@@ -34,6 +34,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="let anyone read the dashboard and views without a viewer token")
     p.add_argument("--max-body", type=int, default=1 << 20, metavar="BYTES",
                    help="largest request body accepted (default 1 MiB); larger gets 413")
+    p.add_argument("--tls-cert", type=Path, metavar="PEM",
+                   help="serve HTTPS with this certificate (chain) file, so tokens never cross "
+                        "the robots' network in clear text; needs --tls-key")
+    p.add_argument("--tls-key", type=Path, metavar="PEM", help="the certificate's private key")
     p.add_argument("--loop", choices=("auto", "asyncio", "uvloop"), default="auto",
                    help="event loop (default auto: uvloop when installed)")
     p.add_argument("--http", choices=("auto", "h11", "httptools"), default="auto",
@@ -93,6 +97,11 @@ def cmd_serve(args) -> int:
         raise UserError(f"--port {args.port} is not a TCP port")
     if args.max_body < 1024:
         raise UserError("--max-body must be at least 1024 bytes")
+    if (args.tls_cert is None) != (args.tls_key is None):
+        raise UserError("--tls-cert and --tls-key go together")
+    for path in (args.tls_cert, args.tls_key):
+        if path is not None and not path.is_file():
+            raise UserError(f"{path}: no such file")
     try:
         import uvicorn
         from .app import create_app
@@ -101,11 +110,14 @@ def cmd_serve(args) -> int:
     open_db(args.db).close()  # fail here, plainly, on a bad file
     app = create_app(args.db, open_view=args.open_view, max_body=args.max_body)
     settle_memory()
-    print(f"nest: serving {args.db} on http://{args.host}:{args.port} "
+    scheme = "https" if args.tls_cert else "http"
+    print(f"nest: serving {args.db} on {scheme}://{args.host}:{args.port} "
           f"(dashboard /dashboard, API docs /docs){' with open view' if args.open_view else ''}",
           flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level="warning", access_log=False,
-                proxy_headers=False, loop=args.loop, http=args.http, timeout_graceful_shutdown=5)
+                proxy_headers=False, loop=args.loop, http=args.http, timeout_graceful_shutdown=5,
+                ssl_certfile=args.tls_cert and str(args.tls_cert),
+                ssl_keyfile=args.tls_key and str(args.tls_key))
     return 0
 
 

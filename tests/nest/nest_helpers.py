@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import signal
 import socket
+import ssl
 import subprocess
 import sys
 import time
@@ -76,7 +77,9 @@ class Server:
         self.db_path = db_path
         self.extra = extra
         self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
+        tls = "--tls-cert" in extra  # then trust exactly that certificate
+        self.verify = ssl.create_default_context(cafile=extra[extra.index("--tls-cert") + 1]) if tls else True
+        self.url = f"{'https' if tls else 'http'}://127.0.0.1:{self.port}"
         self.proc = None
         self.log = db_path.with_suffix(f".{self.port}.log")
 
@@ -90,7 +93,7 @@ class Server:
             if self.proc.poll() is not None:
                 raise RuntimeError(f"nest server exited with {self.proc.returncode}: {self.log.read_text()}")
             try:
-                if httpx.get(self.url + "/api/v1/health", timeout=1.0).status_code == 200:
+                if httpx.get(self.url + "/api/v1/health", timeout=1.0, verify=self.verify).status_code == 200:
                     return self
             except httpx.HTTPError:
                 pass

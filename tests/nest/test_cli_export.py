@@ -201,3 +201,20 @@ def test_the_documented_operator_flow_works_end_to_end(tmp_path, server_factory)
     out = tmp_path / "trial-1"
     harvester("nest", "export", "trial-1", "--db", path, "-o", out)
     assert json.loads((out / "run.json").read_text())["counts"]["poses"] == 1
+
+
+@pytest.mark.skipif(__import__("shutil").which("openssl") is None, reason="needs the openssl command")
+def test_serve_over_tls_keeps_tokens_off_the_wire(tmp_path, server_factory):
+    cert, key = tmp_path / "cert.pem", tmp_path / "key.pem"
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", key, "-out", cert,
+                    "-days", "1", "-subj", "/CN=127.0.0.1", "-addext", "subjectAltName=IP:127.0.0.1"],
+                   check=True, capture_output=True, timeout=60)
+    tokens = make_db(tmp_path / "nest.db", n_robots=1)
+    server = server_factory(tokens.path, "--tls-cert", str(cert), "--tls-key", str(key))
+    assert server.url.startswith("https://")
+    r = httpx.get(server.url + "/api/v1/whoami", headers=A(tokens.robots["r1"]), verify=server.verify)
+    assert r.json() == {"name": "r1", "role": "robot"}
+    with pytest.raises(httpx.HTTPError):  # plain HTTP is not answered
+        httpx.get(server.url.replace("https", "http") + "/api/v1/health", timeout=5)
+    r = harvester("nest", "serve", "--db", tokens.path, "--tls-cert", cert, check=False)
+    assert r.returncode == 2 and "go together" in r.stderr
