@@ -33,8 +33,11 @@ class DeviceCamera:
             self._cap.set(cv2.CAP_PROP_FRAME_WIDTH, width)
         if height:
             self._cap.set(cv2.CAP_PROP_FRAME_HEIGHT, height)
+        # The robot looks after a motion: a queued frame would show where it was, not where it is.
+        self._cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)
 
     def read(self) -> np.ndarray:
+        self._cap.grab()  # drop the frame that may have waited in the driver during the motion
         ok, frame = self._cap.read()
         if not ok or frame is None:
             raise CameraError(f"{self.name}: the device stopped giving frames")

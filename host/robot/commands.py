@@ -335,6 +335,12 @@ def _register_robot(sub) -> None:
     p.add_argument("--trips", type=int, help="stop after this many trips (default: run until Ctrl-C)")
     p.add_argument("--minutes", type=float, help="stop after this many minutes of the robot's clock")
     p.add_argument("--seed", type=int, default=None, help="random seed of the CPFA's draws (and the virtual world)")
+    g = p.add_argument_group("robot geometry (cm, from the centre of rotation)")
+    g.add_argument("--robot-radius-cm", type=float, default=10.0, help="to the ranger and front camera (default 10)")
+    g.add_argument("--down-offset-cm", type=float, default=12.0,
+                   help="to the centre of the down camera's view, straight ahead (default 12)")
+    g.add_argument("--down-px-per-cm", type=float, default=50.0,
+                   help="the down camera's scale on the floor (default 50 px/cm)")
     v = p.add_argument_group("virtual robot")
     v.add_argument("--speed", type=float, default=1.0, help="simulated seconds per second (default 1: real time)")
     v.add_argument("--world", choices=("piles", "scattered"), default="piles",
@@ -361,7 +367,7 @@ def cmd_robot(args) -> int:
     import numpy as np
 
     from .beacon import BeaconCalibration, BeaconDetector, virtual_calibration
-    from .controller import Controller, params_from_firmware
+    from .controller import Controller, RobotGeometry, params_from_firmware
     from .link import Link
     from .nest_client import NestClient
     from .tags import make_detector
@@ -371,6 +377,9 @@ def cmd_robot(args) -> int:
         raise UserError("--trips must be at least 1")
     if args.speed <= 0:
         raise UserError("--speed must be positive")
+    if min(args.robot_radius_cm, args.down_offset_cm, args.down_px_per_cm) <= 0:
+        raise UserError("the robot's geometry must be positive numbers")
+    geometry = RobotGeometry(args.robot_radius_cm, args.down_offset_cm, args.down_px_per_cm)
     strategy, strategy_hash = _strategy_params(args.strategy)
     seed = args.seed if args.seed is not None else int(np.random.SeedSequence().entropy % 2**32)
     rng = np.random.default_rng(seed)
@@ -384,7 +393,8 @@ def cmd_robot(args) -> int:
 
             flashed = load_strategy(Path(__file__).resolve().parents[2] / "firmware" / "default_strategy.json")
             world = World.piles(rng) if args.world == "piles" else World.scattered(rng, 150)
-            robot = VirtualRobot(world, rng, as_dict(flashed.vector), flashed.hash, time_scale=args.speed).start()
+            robot = VirtualRobot(world, rng, as_dict(flashed.vector), flashed.hash, geometry=geometry,
+                                 time_scale=args.speed).start()
             cleanup.append(robot.close)
             port, clock = robot.path, robot.clock
             down, front = robot.down, robot.front
@@ -425,7 +435,8 @@ def cmd_robot(args) -> int:
             url, token = args.nest, args.token
             outbox = args.outbox or Path("runs/robot/outbox.sqlite")
 
-        link = Link(port)
+        # A robot in the field may be unplugged for a while: keep trying to reconnect for a minute.
+        link = Link(port, reconnect_timeout=60.0)
         info = link.open()
         cleanup.append(lambda: link.__exit__(None, None, None))
         if strategy is None:
@@ -440,7 +451,7 @@ def cmd_robot(args) -> int:
         client = NestClient(url, token, outbox)
         cleanup.append(client.close)
         controller = Controller(link, down, front, make_detector(args.detector), BeaconDetector(calibration),
-                                params, rng, nest=client, clock=clock)
+                                params, rng, nest=client, geometry=geometry, clock=clock)
         max_seconds = None if args.minutes is None else args.minutes * 60.0
         record = controller.record
         while args.trips is None or record.trips < args.trips:
