@@ -76,7 +76,8 @@ def simulate_traced(vector, world: WorldConfig, seed: int):
     return grid0, grid, trace[:rows], stats
 
 
-def _draw(ax, world, grid0, trace, t_end, vector):
+def draw_hour(ax, world, grid0, trace, t_end, vector):
+    """Draws on ax the world at tick t_end (None: the end) from a trace in kernel's format."""
     d = world.distribution
     ax.set_facecolor("#f4efe6")
     ax.set_xlim(-0.5, d.width - 0.5)
@@ -121,7 +122,7 @@ def render_hour(vector, world: WorldConfig, seed: int, png: Path, gif: Path | No
                 frames: int = 60) -> int:
     grid0, grid, trace, stats = simulate_traced(vector, world, seed)
     fig, ax = plt.subplots(figsize=(7, 7))
-    _draw(ax, world, grid0, trace, None, vector)
+    draw_hour(ax, world, grid0, trace, None, vector)
     ax.set_title(f"{world.distribution.name}, {world.robots} robots, error {world.error.name}: "
                  f"{stats[kernel.ST_COLLECTED]} of {int(grid0.sum())} collected in "
                  f"{world.ticks / 7200:.2g} h")
@@ -135,7 +136,7 @@ def render_hour(vector, world: WorldConfig, seed: int, png: Path, gif: Path | No
 
         def frame(i):
             ax.clear()
-            _draw(ax, world, grid0, trace, times[i], vector)
+            draw_hour(ax, world, grid0, trace, times[i], vector)
             ax.set_title(f"t = {times[i] / 2 / 60:.1f} min")
 
         anim = FuncAnimation(fig, frame, frames=frames)
