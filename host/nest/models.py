@@ -43,7 +43,7 @@ class Arena(Strict):
 class NewRun(Strict):
     name: Name
     distribution: str = Field("unspecified", pattern=r"^[a-z0-9_]{1,32}$",
-                              description="clustered, power_law, random, large, or your own name")
+                              description="clustered, powerlaw, random, large, or your own name")
     parameters: dict[str, float] | None = Field(
         None, description="the 7 CPFA parameters the robots run, or null for their own")
     rate_pheromone_decay: float | None = Field(None, ge=0, le=1e3, allow_inf_nan=False,

@@ -74,7 +74,7 @@ def test_only_the_operator_adds_robots_and_starts_or_stops_runs(client, tokens):
 
 def test_a_run_starts_stops_and_keeps_its_clock(client, tokens, clock):
     params = {n: 0.5 for n in NAMES}
-    run = start_run(client, tokens, "trial-1", distribution="power_law", parameters=params,
+    run = start_run(client, tokens, "trial-1", distribution="powerlaw", parameters=params,
                     rate_pheromone_decay=None, arena={"width_m": 6, "height_m": 4}, seed=9)
     assert run["status"] == "running" and run["tick"] == 0
     assert run["rate_pheromone_decay"] == 0.5  # the strategy's λ_pd

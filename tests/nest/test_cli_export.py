@@ -125,7 +125,7 @@ def test_export_writes_every_record_and_the_simulator_draws_it(tmp_path):
     tokens = make_db(tmp_path / "nest.db", n_robots=2)
     clock = FakeClock()
     with TestClient(create_app(tokens.path, clock=clock)) as c:
-        start_run(c, tokens, "field", distribution="power_law", rate_pheromone_decay=0.02)
+        start_run(c, tokens, "field", distribution="powerlaw", rate_pheromone_decay=0.02)
         for step in range(10):
             clock.advance_ticks(1)
             for i, robot in enumerate(("r1", "r2")):
@@ -188,7 +188,7 @@ def test_the_documented_operator_flow_works_end_to_end(tmp_path, server_factory)
     robot = token_of("nest", "add-robot", "r1")
     viewer = token_of("nest", "add-viewer", "wall")
     server = server_factory(path)
-    r = httpx.post(server.url + "/api/v1/runs", json={"name": "trial-1", "distribution": "power_law",
+    r = httpx.post(server.url + "/api/v1/runs", json={"name": "trial-1", "distribution": "powerlaw",
                                                      "rate_pheromone_decay": 0.05}, headers=A(operator))
     assert r.status_code == 201
     run = httpx.get(server.url + "/api/v1/runs/current", headers=A(robot)).json()["name"]
