@@ -29,7 +29,7 @@ from sim.engine import LocalExecutor, WorldConfig  # noqa: E402
 from sim.strategy import load_strategy  # noqa: E402
 from sim.worlds import BUILTIN  # noqa: E402
 
-REFERENCE = load_strategy(ROOT / "bench" / "reference_strategy.json").vector
+REFERENCE = load_strategy(ROOT / "firmware" / "default_strategy.json").vector
 
 
 def median_time(fn, repeats: int) -> float:
@@ -72,7 +72,7 @@ from sim import engine
 from sim.engine import WorldConfig
 from sim.strategy import load_strategy
 from sim.worlds import BUILTIN
-v = load_strategy({root!r} + "/bench/reference_strategy.json").vector
+v = load_strategy({root!r} + "/firmware/default_strategy.json").vector
 w = WorldConfig(BUILTIN["large"], robots=768)
 b = engine.make_batch(v[None, :], [engine.seeds(1, 1, 0)], [engine.seeds(1, 2, 0)])
 engine.run_chunk(w, b)
