@@ -30,6 +30,9 @@
 #define I2C_TIMEOUT_US 3000UL
 #define MAG_HMC5883L_ADDR 0x1E
 #define MAG_QMC5883L_ADDR 0x0D
+#define MAG_RETRY_MS 50 /* a compass lost after a failure is set up again this often */
+#define MAG_SETTLE_MAX_MS 100 /* after a set-up, no sample within this (a few output periods;
+                                 the HMC5883L's first comes 2/75 s after it) is a failure */
 #define MAG_MIRROR 0 /* 1 if the compass is mounted so that its heading runs anticlockwise */
 #define CAL_MIN_SPAN 100 /* counts each axis must span for a calibration to be accepted */
 #define CAL_EEPROM_ADDR 0

@@ -1,7 +1,8 @@
 /* fake_robot.h: the desktop stand-in for the iAnt, shared by the native tests. A simulated
  * clock, a differential-drive plant (wheel PWMs -> turn rate and speed, with a first-order
  * motor lag and a deadband), a compass chip played register by register on a fake I2C bus
- * (HMC5883L or QMC5883L, with an optional hard-iron offset), a wall for the ranger, an EEPROM
+ * (HMC5883L or QMC5883L, with an optional hard-iron offset; its set-up, measuring mode,
+ * data-ready bit and power-on state), a wall for the ranger, an EEPROM
  * and a sink that splits the firmware's output into lines. */
 #ifndef HARVESTER_FAKE_ROBOT_H
 #define HARVESTER_FAKE_ROBOT_H
@@ -68,12 +69,17 @@ class FakeRobot : public Hardware {
   double track_cm = 14;
   double bias = 0;           /* the left wheel is (1 + bias) times as strong: pulls right */
   double v_left = 0, v_right = 0;
-  /* compass */
+  /* compass: measuring (as set up), its data follow the field, a new sample every output
+   * period sets the data-ready bit, and reading the data clears it. Powered up (at first and
+   * by mag_power_on()) it does not measure: the HMC5883L makes one power-on measurement and
+   * idles, the QMC5883L stands by with zeros. */
   MagChip chip = MAG_HMC5883L;
   double field = 400;
   int16_t iron_x = 0, iron_y = 0;
-  bool mag_fails = false;
+  bool mag_fails = false;     /* unplugged: every transfer is NACKed */
   bool mag_overflow = false;  /* HMC5883L: every axis reads -4096 */
+  bool mag_stalled = false;   /* takes its set-up but never measures */
+  int mag_setups = 0;         /* writes that put the chip into its measuring mode */
   /* log */
   uint32_t now = 0;
   int16_t left = 0, right = 0;
@@ -84,6 +90,9 @@ class FakeRobot : public Hardware {
   uint16_t last_range = RANGE_MAX_CM;
 
   FakeRobot() { memset(eeprom, 0xFF, sizeof eeprom); }
+
+  /* The chip loses power and gets it back: power-on registers, not measuring. */
+  void mag_power_on() { powered_on_ = true; }
 
   uint32_t millis() override { return now; }
   void set_motors(int16_t l, int16_t r) override {
@@ -107,21 +116,48 @@ class FakeRobot : public Hardware {
   int16_t mag_x() const { return (int16_t)lround(field * cos(heading * M_PI / 180) + iron_x); }
   int16_t mag_y() const { return (int16_t)lround(field * sin(heading * M_PI / 180) + iron_y); }
 
-  bool write_reg(uint8_t addr, uint8_t, uint8_t) override { return present(addr); }
+  bool measuring() {
+    power_up();
+    if (mag_stalled) return false;
+    return chip == MAG_HMC5883L ? (cfg_[2] & 3) == 0 : (cfg_[9] & 3) == 1;
+  }
+
+  bool write_reg(uint8_t addr, uint8_t reg, uint8_t value) override {
+    if (!present(addr) || mag_fails) return false;
+    power_up();
+    bool was = measuring();
+    bool writable = chip == MAG_HMC5883L ? reg <= 2 : reg >= 9 && reg <= 0x0B;
+    if (writable) cfg_[reg] = value;
+    if (!was && measuring()) ++mag_setups;
+    return true;
+  }
   bool read_regs(uint8_t addr, uint8_t reg, uint8_t *buf, uint8_t n) override {
     if (!present(addr) || mag_fails) return false;
-    uint8_t regs[16] = {0};
-    int16_t x = mag_x(), y = mag_y(), z = -50;
-    if (mag_overflow) x = y = z = -4096;
+    power_up();
+    if (measuring()) hold_sample(); /* the data follow the field */
+    uint8_t regs[16];
+    memcpy(regs, cfg_, sizeof regs);
+    int16_t x = held_[0], y = held_[1], z = held_[2];
     if (chip == MAG_HMC5883L) {
       regs[3] = x >> 8; regs[4] = x & 0xFF; regs[5] = z >> 8; regs[6] = z & 0xFF;
       regs[7] = y >> 8; regs[8] = y & 0xFF;
+      regs[9] = ready_ ? 1 : 0;
       regs[10] = 'H'; regs[11] = '4'; regs[12] = '3';
     } else {
       regs[0] = x & 0xFF; regs[1] = x >> 8; regs[2] = y & 0xFF; regs[3] = y >> 8;
-      regs[4] = z & 0xFF; regs[5] = z >> 8; regs[0x0D] = 0xFF;
+      regs[4] = z & 0xFF; regs[5] = z >> 8; regs[6] = ready_ ? 1 : 0; regs[0x0D] = 0xFF;
     }
-    for (uint8_t i = 0; i < n; ++i) buf[i] = regs[(reg + i) & 15];
+    uint8_t r = reg;
+    for (uint8_t i = 0; i < n; ++i) {
+      buf[i] = regs[r & 15];
+      if (chip == MAG_HMC5883L) {
+        if (r == 8) ready_ = false; /* all six read */
+        r = r == 8 ? 3 : r + 1;     /* the HMC5883L's pointer rolls from 8 back to 3 */
+      } else {
+        if (r <= 5) ready_ = false;
+        r = r + 1;
+      }
+    }
     return true;
   }
 
@@ -135,6 +171,7 @@ class FakeRobot : public Hardware {
       heading = fmod(fmod(heading, 360) + 360, 360);
       travelled_cm += (v_left + v_right) / 2 * dt;
       ++now;
+      if (now % (chip == MAG_HMC5883L ? 13 : 5) == 0 && measuring()) ready_ = true; /* 75, 200 Hz */
       if (now % RANGE_PERIOD_MS == 0) {
         last_range = measure();
         ++range_count;
@@ -143,6 +180,30 @@ class FakeRobot : public Hardware {
   }
 
  private:
+  bool powered_on_ = true;   /* power-on state not yet applied (the chip type may change) */
+  uint8_t cfg_[16] = {0};    /* the writable registers */
+  int16_t held_[3] = {0, 0, 0};
+  bool ready_ = false;
+
+  void hold_sample() {
+    held_[0] = mag_x();
+    held_[1] = mag_y();
+    held_[2] = -50;
+    if (mag_overflow) held_[0] = held_[1] = held_[2] = -4096;
+  }
+  void power_up() {
+    if (!powered_on_) return;
+    powered_on_ = false;
+    memset(cfg_, 0, sizeof cfg_);
+    if (chip == MAG_HMC5883L) {
+      cfg_[0] = 0x10; cfg_[1] = 0x20; cfg_[2] = 0x03; /* idle after its power-on measurement */
+      hold_sample();
+      ready_ = true;
+    } else {
+      held_[0] = held_[1] = held_[2] = 0;              /* standby: never measured */
+      ready_ = false;
+    }
+  }
   bool present(uint8_t addr) const {
     return (chip == MAG_HMC5883L && addr == MAG_HMC5883L_ADDR) ||
            (chip == MAG_QMC5883L && addr == MAG_QMC5883L_ADDR);

@@ -314,8 +314,6 @@ def test_a_stuck_i2c_bus_stops_the_motion_and_does_not_hang_the_loop(start_robot
     assert angle_error(float(link.call("HEADING").words[1]), 300.0) <= 1.0
 
 
-@pytest.mark.xfail(strict=True, reason="firmware: a magnetometer that comes back after a failure "
-                   "is not set up again, so its data registers stay frozen (FINDINGS.md)")
 def test_a_compass_that_comes_back_is_set_up_again(start_robot, firmware_elf):
     robot, link, _ = boot(start_robot, firmware_elf, motion=True)
     robot.unplug_magnetometer()

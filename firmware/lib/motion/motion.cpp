@@ -98,10 +98,13 @@ void Motion::start_turn(uint16_t seq, uint32_t now, float delta_deg) {
 void Motion::start_drive(uint16_t seq, uint32_t now, float cm, bool hold_heading) {
   begin(MOTION_DRIVE, seq, now);
   duration_ms_ = (uint32_t)lroundf(cm * (1000.0f / ROBOT_SPEED_CM_PER_S));
-  hold_ = hold_heading && io_.read_heading(&target_);
-  if (hold_) {
+  /* The heading to hold is the one at the start; a compass still settling after a set-up
+   * gives it at its first reading. */
+  hold_ = hold_heading;
+  float h;
+  if (hold_ && io_.read_heading(&h) == MAG_OK) {
     have_heading_ = true;
-    last_heading_ = target_;
+    target_ = last_heading_ = h;
   }
   motors(DRIVE_PWM, DRIVE_PWM);
 }
@@ -120,7 +123,9 @@ void Motion::start_cal(uint16_t seq, uint32_t now, uint32_t ms) {
   motors(TURN_PWM, -TURN_PWM); /* clockwise */
 }
 
-bool Motion::sensor_failed() { return ++sensor_failures_ >= SENSOR_FAILURES_MAX; }
+bool Motion::sensor_failed(MagResult r) {
+  return r == MAG_FAILED && ++sensor_failures_ >= SENSOR_FAILURES_MAX;
+}
 
 void Motion::update(uint32_t now) {
   switch (kind_) {
@@ -141,14 +146,18 @@ void Motion::step_rotate(uint32_t now) {
     return;
   }
   if (now - last_compass_ms_ < COMPASS_PERIOD_MS) return;
-  uint32_t dt_ms = now - last_compass_ms_;
   last_compass_ms_ = now;
   float h;
-  if (!io_.read_heading(&h)) {
-    if (sensor_failed()) finish(now, END_SENSOR);
+  MagResult r = io_.read_heading(&h);
+  if (r != MAG_OK) {
+    /* no turning blind: the motors wait for the compass (or the motion ends) */
+    if (sensor_failed(r)) finish(now, END_SENSOR);
+    else motors(0, 0);
     return;
   }
   sensor_failures_ = 0;
+  uint32_t dt_ms = now - heading_ms_; /* since the last heading, however many reads failed */
+  heading_ms_ = now;
   if (have_heading_) {
     float step = wrap180(h - last_heading_);
     if (kind_ == MOTION_TURN) turned_ += step;
@@ -203,14 +212,19 @@ void Motion::step_drive(uint32_t now) {
   if (!hold_ || now - last_compass_ms_ < COMPASS_PERIOD_MS) return;
   last_compass_ms_ = now;
   float h;
-  if (!io_.read_heading(&h)) {
-    if (sensor_failed()) {
+  MagResult res = io_.read_heading(&h);
+  if (res != MAG_OK) {
+    if (sensor_failed(res)) {
       hold_ = false; /* keep driving straight on the motors alone */
       motors(DRIVE_PWM, DRIVE_PWM);
     }
     return;
   }
   sensor_failures_ = 0;
+  if (!have_heading_) {
+    have_heading_ = true;
+    target_ = h;
+  }
   last_heading_ = h;
   /* Drifted clockwise (err > 0): slow the left wheel; anticlockwise: the right one. */
   float err = wrap180(h - target_);
@@ -226,10 +240,11 @@ void Motion::step_cal(uint32_t now) {
   if (now - last_compass_ms_ >= COMPASS_PERIOD_MS) {
     last_compass_ms_ = now;
     MagReading m;
-    if (io_.read_mag(&m)) {
+    MagResult r = io_.read_mag(&m);
+    if (r == MAG_OK) {
       sensor_failures_ = 0;
       extremes_.add(m.x, m.y);
-    } else if (sensor_failed()) {
+    } else if (sensor_failed(r)) {
       finish(now, END_SENSOR);
       return;
     }

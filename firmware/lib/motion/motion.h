@@ -13,8 +13,8 @@
 class MotionIO {
  public:
   virtual void set_motors(int16_t left, int16_t right) = 0; /* signed PWM, + = forward */
-  virtual bool read_heading(float *deg) = 0;                /* calibrated; false if no compass */
-  virtual bool read_mag(MagReading *raw) = 0;
+  virtual MagResult read_heading(float *deg) = 0;           /* calibrated */
+  virtual MagResult read_mag(MagReading *raw) = 0;
   virtual uint16_t range_cm(uint16_t *count) = 0;            /* latest reading; count of readings */
 };
 
@@ -66,6 +66,7 @@ class Motion {
   int16_t left_, right_;
   uint16_t seq_;
   uint32_t start_ms_, duration_ms_, last_compass_ms_, settle_ms_;
+  uint32_t heading_ms_;  /* when last_heading_ was read */
   uint16_t range_count_; /* readings seen: a drive checks each new one */
   float target_;  /* align: absolute heading; turn: rotation wanted; drive: heading held */
   float turned_, last_heading_, rate_;
@@ -80,7 +81,9 @@ class Motion {
   void step_rotate(uint32_t now);
   void step_drive(uint32_t now);
   void step_cal(uint32_t now);
-  bool sensor_failed(); /* counts a failed read; true when it is time to give up */
+  /* counts a failed read (a compass settling after a set-up is not one); true when it is time
+   * to give up */
+  bool sensor_failed(MagResult r);
 };
 
 #endif

@@ -37,7 +37,7 @@ Robot::Robot(Hardware &hw, ByteSink &out)
 
 void Robot::begin(const char *reset_causeP) {
   hw_.set_motors(0, 0);
-  mag_.detect();
+  mag_.detect(hw_.millis());
   uint8_t rec[CAL_RECORD_SIZE];
   hw_.eeprom_read(CAL_EEPROM_ADDR, rec, CAL_RECORD_SIZE);
   CalRecord cal;
@@ -68,11 +68,11 @@ void Robot::write_identity() {
   out_.hex8(CPFA_PARAMS_HASH_U32);
 }
 
-bool Robot::read_heading(float *deg) {
+MagResult Robot::read_heading(float *deg) {
   MagReading m;
-  if (!mag_.read(&m)) return false;
-  *deg = heading_from_xy(m.x, m.y, cal_, MAG_MIRROR != 0);
-  return true;
+  MagResult r = mag_.read(&m, hw_.millis());
+  if (r == MAG_OK) *deg = heading_from_xy(m.x, m.y, cal_, MAG_MIRROR != 0);
+  return r;
 }
 
 void Robot::feed(uint8_t byte) {
@@ -83,6 +83,7 @@ void Robot::feed(uint8_t byte) {
 
 void Robot::poll() {
   uint32_t now = hw_.millis();
+  mag_.maintain(now);
   if (motion_.busy() && now - last_frame_ms_ > heartbeat_ms_) motion_.stop(now, END_HEARTBEAT);
   motion_.update(now);
   MotionEnd e;
@@ -193,7 +194,8 @@ void Robot::dispatch(const Frame &f) {
   if (!err && needs_compass && mag_.chip() == MAG_NONE) err = ERR_NO_COMPASS;
   if (!err && cmd >= CMD_ALIGN && motion_.busy()) err = ERR_BUSY;
   MagReading m;
-  if (!err && (cmd == CMD_HEADING || cmd == CMD_MAG) && !mag_.read(&m)) err = ERR_SENSOR_FAILED;
+  if (!err && (cmd == CMD_HEADING || cmd == CMD_MAG) && mag_.read(&m, now) != MAG_OK)
+    err = ERR_SENSOR_FAILED;
   if (err) {
     reply_error(true, f.seq, err);
     return;

@@ -61,8 +61,8 @@ class Robot : private MotionIO {
 
   /* MotionIO */
   void set_motors(int16_t left, int16_t right) override { hw_.set_motors(left, right); }
-  bool read_heading(float *deg) override;
-  bool read_mag(MagReading *raw) override { return mag_.read(raw); }
+  MagResult read_heading(float *deg) override;
+  MagResult read_mag(MagReading *raw) override { return mag_.read(raw, hw_.millis()); }
   uint16_t range_cm(uint16_t *count) override { return hw_.range_cm(count); }
 };
 

@@ -108,9 +108,11 @@ TEST(Magnetometer, DetectsAndDecodesBothChips) {
     fake.chip = chip;
     fake.heading = 123;
     Magnetometer mag(fake);
-    EXPECT_EQ(chip, mag.detect());
+    EXPECT_EQ(chip, mag.detect(0));
+    EXPECT_EQ(1, fake.mag_setups);
     MagReading m;
-    ASSERT_TRUE(mag.read(&m));
+    fake.advance(COMPASS_PERIOD_MS); /* a sample since the set-up */
+    ASSERT_EQ(MAG_OK, mag.read(&m, fake.now));
     EXPECT_EQ(fake.mag_x(), m.x);
     EXPECT_EQ(fake.mag_y(), m.y);
     EXPECT_EQ(-50, m.z);
@@ -119,14 +121,99 @@ TEST(Magnetometer, DetectsAndDecodesBothChips) {
   }
   FakeRobot hmc;
   Magnetometer overflowing(hmc);
-  ASSERT_EQ(MAG_HMC5883L, overflowing.detect());
+  ASSERT_EQ(MAG_HMC5883L, overflowing.detect(0));
   hmc.mag_overflow = true;
   MagReading o;
-  EXPECT_FALSE(overflowing.read(&o)) << "an overflowed reading is not a heading";
+  EXPECT_EQ(MAG_FAILED, overflowing.read(&o, 0)) << "an overflowed reading is not a heading";
   FakeRobot fake;
   fake.chip = MAG_NONE;
   Magnetometer mag(fake);
-  EXPECT_EQ(MAG_NONE, mag.detect());
+  EXPECT_EQ(MAG_NONE, mag.detect(0));
   MagReading m;
-  EXPECT_FALSE(mag.read(&m));
+  EXPECT_EQ(MAG_FAILED, mag.read(&m, 0));
+}
+
+/* Reads until a reading comes (or ms pass), stepping the fake 1 ms at a time. */
+static MagResult read_within(FakeRobot &fake, Magnetometer &mag, MagReading *m, uint32_t ms) {
+  MagResult r = mag.read(m, fake.now);
+  for (uint32_t i = 0; i < ms && r != MAG_OK; ++i) {
+    fake.advance(1);
+    mag.maintain(fake.now);
+    r = mag.read(m, fake.now);
+  }
+  return r;
+}
+
+static float heading_of(const MagReading &m) {
+  HardIron none = {0, 0};
+  return heading_from_xy(m.x, m.y, none, false);
+}
+
+TEST(Magnetometer, AChipThatLostPowerIsSetUpAgainBeforeItsDataCount) {
+  for (MagChip chip : {MAG_HMC5883L, MAG_QMC5883L}) {
+    FakeRobot fake;
+    fake.chip = chip;
+    fake.heading = 40;
+    Magnetometer mag(fake);
+    ASSERT_EQ(chip, mag.detect(0));
+    MagReading m;
+    ASSERT_EQ(MAG_OK, read_within(fake, mag, &m, 50));
+    fake.mag_fails = true; /* a loose lead */
+    EXPECT_EQ(MAG_FAILED, mag.read(&m, fake.now));
+    fake.advance(30);
+    fake.mag_fails = false;
+    fake.mag_power_on(); /* back, in its power-on mode, which does not measure */
+    fake.heading = 200;  /* and the robot has turned meanwhile */
+    ASSERT_EQ(MAG_OK, read_within(fake, mag, &m, 50)) << chip;
+    EXPECT_EQ(2, fake.mag_setups) << chip;
+    EXPECT_NEAR(200.0f, heading_of(m), 0.2f) << chip;
+    fake.heading = 300; /* and it measures on */
+    fake.advance(20);
+    ASSERT_EQ(MAG_OK, mag.read(&m, fake.now));
+    EXPECT_NEAR(300.0f, heading_of(m), 0.2f) << chip;
+  }
+}
+
+TEST(Magnetometer, AChipResetBetweenTwoReadsIsNoticedAndSetUpAgain) {
+  /* No transfer failed, but the chip is back in its power-on mode: its data would not change. */
+  for (MagChip chip : {MAG_HMC5883L, MAG_QMC5883L}) {
+    FakeRobot fake;
+    fake.chip = chip;
+    fake.heading = 10;
+    Magnetometer mag(fake);
+    ASSERT_EQ(chip, mag.detect(0));
+    MagReading m;
+    ASSERT_EQ(MAG_OK, read_within(fake, mag, &m, 50));
+    fake.mag_power_on();
+    fake.heading = 100;
+    EXPECT_EQ(MAG_FAILED, mag.read(&m, fake.now)) << "the frozen power-on data are not a reading";
+    ASSERT_EQ(MAG_OK, read_within(fake, mag, &m, 50)) << chip;
+    EXPECT_EQ(2, fake.mag_setups);
+    EXPECT_NEAR(100.0f, heading_of(m), 0.2f) << chip;
+  }
+}
+
+TEST(Magnetometer, ASetUpChipThatNeverMeasuresIsAFailureNotAReading) {
+  for (MagChip chip : {MAG_HMC5883L, MAG_QMC5883L}) {
+    FakeRobot fake;
+    fake.chip = chip;
+    Magnetometer mag(fake);
+    ASSERT_EQ(chip, mag.detect(0));
+    MagReading m;
+    ASSERT_EQ(MAG_OK, read_within(fake, mag, &m, 50));
+    fake.mag_fails = true;
+    EXPECT_EQ(MAG_FAILED, mag.read(&m, fake.now));
+    fake.mag_fails = false;
+    fake.mag_power_on();
+    fake.mag_stalled = true; /* answers, takes its set-up, never measures */
+    bool failed = false;
+    for (uint32_t t = 0; t < 3 * MAG_SETTLE_MAX_MS; t += COMPASS_PERIOD_MS) {
+      fake.advance(COMPASS_PERIOD_MS);
+      mag.maintain(fake.now);
+      MagResult r = mag.read(&m, fake.now);
+      ASSERT_NE(MAG_OK, r) << chip << " at " << t << " ms";
+      failed = failed || r == MAG_FAILED;
+    }
+    EXPECT_TRUE(failed) << chip;
+  }
 }

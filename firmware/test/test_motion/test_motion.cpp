@@ -79,6 +79,65 @@ TEST(Turn, FollowsTheAccumulatedRotation) {
   }
 }
 
+TEST(Turn, AfterTheCompassCameBackTurnsByTheAngle) {
+  /* a compass unplugged and plugged back in while idle: the turn must not spin on frozen data */
+  Bench b;
+  b.hw.heading = 10;
+  b.boot();
+  b.send("HB 10000");
+  b.hw.mag_fails = true;
+  b.send("HEADING");
+  b.run(100);
+  b.hw.mag_fails = false;
+  b.hw.mag_power_on();
+  b.run(100);
+  double unwrapped = 0, last = b.hw.heading;
+  uint16_t seq = b.send("TURN 270");
+  std::string done;
+  for (int i = 0; i < 10000 && done.empty(); ++i) {
+    b.run(1);
+    unwrapped += wrap180((float)(b.hw.heading - last));
+    last = b.hw.heading;
+    for (auto &l : b.out.lines)
+      if (l.rfind("!DONE " + std::to_string(seq), 0) == 0) done = l;
+  }
+  ASSERT_FALSE(done.empty());
+  EXPECT_NEAR(270, unwrapped, 2.0);
+}
+
+TEST(Align, SettlesWhenTheCompassResetsOnTheWay) {
+  for (MagChip chip : {MAG_HMC5883L, MAG_QMC5883L}) {
+    Bench b;
+    b.hw.chip = chip;
+    b.boot();
+    b.send("HB 10000");
+    uint16_t seq = b.send("ALIGN 180");
+    b.run(300);
+    ASSERT_NE(0, b.hw.left) << "turning";
+    b.hw.mag_power_on(); /* a brown-out of the compass alone: no transfer fails */
+    std::string done = b.run_until("!DONE " + std::to_string(seq), 20000);
+    ASSERT_FALSE(done.empty()) << chip;
+    EXPECT_LE(error_to(b.hw.heading, 180), 2.0) << chip;
+    EXPECT_EQ(2, b.hw.mag_setups) << chip;
+  }
+}
+
+TEST(Align, ACompassThatComesBackButNeverMeasuresEndsItWithSensor) {
+  Bench b;
+  b.boot();
+  b.send("HB 10000");
+  uint16_t seq = b.send("ALIGN 180");
+  b.run(300);
+  b.hw.mag_power_on();
+  b.hw.mag_stalled = true;
+  uint32_t t0 = b.hw.now;
+  std::string end = b.run_until("!STOPPED " + std::to_string(seq), 2000);
+  EXPECT_EQ("sensor", field(end, "reason")) << end;
+  EXPECT_LE(b.hw.now - t0, 4 * MAG_SETTLE_MAX_MS);
+  EXPECT_EQ(0, b.hw.left);
+  EXPECT_EQ(0, b.hw.right);
+}
+
 TEST(Drive, LastsDistanceOverSpeedAndReportsIt) {
   Bench b;
   b.hw.heading = 30;

@@ -148,6 +148,39 @@ TEST(Sensors, ACompassThatStopsAnsweringEndsTheAlign) {
   EXPECT_EQ(0, b.hw.left);
 }
 
+static double heading_reply(const std::string &line) {
+  std::string b = body_of(line);
+  return std::stod(b.substr(b.rfind(' ') + 1));
+}
+
+TEST(Sensors, ACompassThatComesBackIsSetUpAgain) {
+  for (MagChip chip : {MAG_HMC5883L, MAG_QMC5883L}) {
+    Bench b;
+    b.hw.chip = chip;
+    b.hw.heading = 30;
+    b.boot();
+    b.run(20);
+    b.out.take();
+    b.send("HEADING");
+    EXPECT_NEAR(30.0, heading_reply(b.out.take()[0]), 1.0) << chip;
+    b.hw.mag_fails = true; /* unplugged */
+    uint16_t h = b.send("HEADING");
+    EXPECT_EQ(framed("<" + std::to_string(h) + " ERR 10 SENSOR_FAILED"), b.out.take()[0]);
+    b.run(200);
+    b.hw.mag_fails = false; /* plugged back in: power-on registers, not measuring */
+    b.hw.mag_power_on();
+    for (double heading : {90.0, 200.0}) {
+      b.hw.heading = heading;
+      b.run(200);
+      b.send("HEADING");
+      auto r = b.out.take()[0];
+      ASSERT_EQ(std::string::npos, r.find("ERR")) << chip << ": " << r;
+      EXPECT_NEAR(heading, heading_reply(r), 1.0) << chip << ": " << r;
+    }
+    EXPECT_EQ(2, b.hw.mag_setups) << "set up at boot and once more when it came back";
+  }
+}
+
 TEST(Sensors, RangeAndStatus) {
   Bench b;
   b.hw.wall_cm = 123.4;
