@@ -122,11 +122,21 @@ class UnoHardware : public Hardware {
   }
 
  private:
+  /* The H-bridge is never reversed under load: a wheel that stops keeps its direction pin,
+   * and one that reverses gets PWM 0 before its direction pin flips. */
   static void drive(uint8_t pwm_pin, uint8_t dir_pin, int16_t speed) {
     bool forward = speed >= 0;
     uint16_t duty = forward ? speed : -speed;
     if (duty > MOTOR_PWM_MAX) duty = MOTOR_PWM_MAX;
-    digitalWrite(dir_pin, forward == (MOTOR_DIR_FORWARD_LEVEL != 0) ? HIGH : LOW);
+    if (duty == 0) {
+      analogWrite(pwm_pin, 0);
+      return;
+    }
+    uint8_t level = forward == (MOTOR_DIR_FORWARD_LEVEL != 0) ? HIGH : LOW;
+    if (digitalRead(dir_pin) != level) { /* an output pin reads back the level it drives */
+      analogWrite(pwm_pin, 0);
+      digitalWrite(dir_pin, level);
+    }
     analogWrite(pwm_pin, duty);
   }
 };

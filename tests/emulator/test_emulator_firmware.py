@@ -69,6 +69,13 @@ def first_stop_after(events, t0: float) -> float:
     raise AssertionError(f"motors never stopped after t={t0}: {events[-5:]}")
 
 
+def reversals_under_power(events) -> list:
+    """Consecutive motor changes in which a wheel goes from forward to backward (or back)
+    without passing through PWM 0: the H-bridge reversed under load."""
+    return [(a, b) for a, b in zip(events, events[1:])
+            if a[2] * b[2] < 0 or a[3] * b[3] < 0]
+
+
 # ------------------------------------------------------------------ boot, sensors
 
 @pytest.mark.parametrize("chip", ["hmc", "qmc"])
@@ -120,8 +127,10 @@ def test_align_reaches_targets_all_around_the_circle(start_robot, firmware_elf):
     targets = [float(t) for t in range(0, 360, 30)] + [359.5, 0.5, 181.0]
     random.Random(4).shuffle(targets)
     for target in targets:
+        since = robot.state()["motor_changes"]
         seq, event = link.motion(f"ALIGN {target:g}", timeout=90)
         assert event.name == "DONE", event.raw
+        assert not reversals_under_power(robot.motor_events(since)), target
         state = robot.state()
         assert angle_error(state["heading"], target) <= 2.0, (target, state["heading"])
         assert angle_error(float(event.fields["heading"]), state["heading"]) <= 2.0
@@ -191,6 +200,9 @@ def test_raw_motors_run_for_their_duration(start_robot, firmware_elf):
     on = next(e for e in events if (e[2], e[3]) == (200, -120))
     off = first_stop_after(events, on[1])
     assert off - on[1] == pytest.approx(0.5, abs=0.02)
+    # stopping the reversing wheel leaves its direction pin alone: it never reads forward
+    assert not reversals_under_power(events), events
+    assert all(right <= 0 for _, t, _, right in events if t >= on[1]), events
 
 
 def test_drive_100_cm_ends_within_3_cm_of_100_cm(start_robot, firmware_elf):
