@@ -162,6 +162,25 @@ def test_throttled_clock_never_runs_ahead_of_real_time(start_robot, probe_elf):
     assert time.monotonic() - t0 >= (s1 - s0) - 0.1
 
 
+def test_throttled_clock_does_not_make_up_a_stall(start_robot, probe_elf):
+    # A stalled simulation (here: stopped 1 s) resumes at the set rate: it makes up at most a
+    # few tens of ms, so a host keeping a heartbeat by the wall clock is never outrun. Half
+    # speed, so that racing to catch up (flat out is faster than real time) would show.
+    # (A busy machine only lengthens the wall time measured, never shortens it.)
+    speed = 0.5
+    robot = start_robot(probe_elf, speed=speed)
+    sync(robot)
+    t0, s0 = time.monotonic(), robot.state()["t"]
+    os.kill(robot.proc.pid, signal.SIGSTOP)
+    try:
+        time.sleep(1.0)
+    finally:
+        os.kill(robot.proc.pid, signal.SIGCONT)
+    stalled = time.monotonic() - t0
+    s1 = robot.wait(0.5)["t"]
+    assert time.monotonic() - t0 >= stalled + (s1 - s0) / speed - 0.1
+
+
 def _alive(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as f:

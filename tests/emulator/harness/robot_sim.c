@@ -70,6 +70,12 @@ enum {
 #define PI 3.14159265358979323846
 #define MODEL_STEP_US 1000            /* the robot model integrates every simulated ms */
 #define STICTION_CM_S 0.3             /* an unpowered wheel slower than this stops */
+/* --speed R: over any stretch of wall time W the simulated clock advances at most
+ * R x (W + THROTTLE_SLACK_S + THROTTLE_QUANTUM_S). A simulation that fell behind (a busy
+ * machine, a stall) makes up at most THROTTLE_SLACK_S of it and then runs on at R from where
+ * it is, so it never bursts ahead of a host that keeps a heartbeat by the wall clock. */
+#define THROTTLE_SLACK_S 0.02
+#define THROTTLE_QUANTUM_S 0.002           /* how far ahead it runs before it sleeps */
 
 /* ---------------------------------------------------------------- options and model state */
 
@@ -958,11 +964,20 @@ int main(int argc, char **argv)
 	      pty_name, fw.mmcu[0] ? fw.mmcu : opt.mcu, avr->frequency,
 	      opt.mag == 1 ? "hmc" : opt.mag == 2 ? "qmc" : "none");
 
+	/* The throttle's reference: simulated time sim0 was due at wall time wall0. */
 	double wall0 = wall_clock(), sim0 = sim_time();
 	struct pollfd pfd[2] = {{.fd = 0, .events = POLLIN}, {.fd = pty_master, .events = POLLIN}};
 	while (!quitting) {
 		int cpu_alive = !opt.hold && avr->state != cpu_Crashed && avr->state != cpu_Done;
-		for (int i = 0; cpu_alive && i < 20000; i++) {
+		double sim_limit = HUGE_VAL;
+		if (opt.speed > 0 && cpu_alive) {
+			double wall = wall_clock();
+			double behind = (wall - wall0) - (sim_time() - sim0) / opt.speed;
+			if (behind > THROTTLE_SLACK_S)   /* never race to catch up more than the slack */
+				wall0 += behind - THROTTLE_SLACK_S;
+			sim_limit = sim0 + (wall - wall0 + THROTTLE_QUANTUM_S) * opt.speed;
+		}
+		for (int i = 0; cpu_alive && i < 20000 && sim_time() < sim_limit; i++) {
 			int state = avr_run(avr);
 			if (avr->pc == 0) {
 				if (!at_reset_vector)
@@ -979,10 +994,6 @@ int main(int argc, char **argv)
 			double ahead = (sim_time() - sim0) / opt.speed - (wall_clock() - wall0);
 			if (ahead > 0.001)
 				timeout = (int)(ahead * 1000);
-			if (ahead < -0.05) {     /* fell behind (a busy machine): never race to catch up */
-				sim0 = sim_time();
-				wall0 = wall_clock();
-			}
 		}
 		if (poll(pfd, 2, timeout) > 0) {
 			if (pfd[0].revents & (POLLIN | POLLHUP | POLLERR))
