@@ -28,6 +28,12 @@ HEADER = """\
 """
 
 
+def strategy_hash() -> str:
+    """The committed strategy's hash, which the firmware's banner reports."""
+    text = (Path(__file__).resolve().parents[1] / "include" / "cpfa_params.h").read_text()
+    return text.split('#define CPFA_PARAMS_HASH "', 1)[1].split('"', 1)[0]
+
+
 def crc8(data: bytes) -> int:
     crc = 0
     for b in data:
@@ -152,8 +158,8 @@ def main() -> None:
     frm(frame("<- ERR 1 BAD_CHECKSUM"), "reply - err 1 BAD_CHECKSUM")
     frm(frame("<32 ERR 5 UNKNOWN_COMMAND"), "reply 32 err 5 UNKNOWN_COMMAND")
     frm(frame("<7 ERR 8 BUSY"), "reply 7 err 8 BUSY")
-    frm(frame("!BOOT fw=0.1.0 proto=1 mag=HMC5883L cal=none hash=de0e8d7a reset=power"),
-        "event BOOT fw=0.1.0 proto=1 mag=HMC5883L cal=none hash=de0e8d7a reset=power")
+    boot = f"BOOT fw=0.1.0 proto=1 mag=HMC5883L cal=none hash={strategy_hash()} reset=power"
+    frm(frame("!" + boot), "event " + boot)
     frm(frame("!DONE 9 ALIGN heading=90.4 ms=1830"), "event DONE 9 ALIGN heading=90.4 ms=1830")
     frm(frame("!DONE 7 DRIVE cm=100.0 heading=12.0 ms=6135"),
         "event DONE 7 DRIVE cm=100.0 heading=12.0 ms=6135")
