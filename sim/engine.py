@@ -171,6 +171,24 @@ KEY_BEHAVIOUR = 2
 KEY_EVALUATE = 3
 
 
+def trace_hour(vector, world: WorldConfig, seed: int, trace_rows: int, grid=None):
+    """One hour run here with its trace (up to trace_rows rows), for pictures and tests:
+    (delivered, stats, trace rows, initial grid, final grid). The layout comes from
+    `seed` unless a grid is given."""
+    from .worlds import make_layout
+
+    d = world.distribution
+    grid0 = make_layout(d, seeds(seed, KEY_LAYOUT, 0)) if grid is None else grid
+    final = grid0.copy()
+    stats = np.zeros(kernel.N_STATS, dtype=np.int64)
+    trace = np.zeros((trace_rows, kernel.TRACE_COLUMNS), dtype=np.int64)
+    nx, ny = d.nest
+    delivered, rows = kernel.simulate(np.asarray(vector, dtype=np.float64), final, nx, ny, world.robots,
+                                      world.ticks, world.error.as_array(), world.switches.as_array(),
+                                      rng.seed_words(seeds(seed, KEY_BEHAVIOUR, 0)), stats, trace)
+    return delivered, stats, trace[:rows], grid0, final
+
+
 def evaluate_strategy(vector: np.ndarray, config: WorldConfig, runs: int, seed: int,
                       executor: Executor | None = None, progress=None) -> tuple[np.ndarray, np.ndarray]:
     """`runs` hours of one strategy, each on a fresh layout: (counts, stats)."""

@@ -12,12 +12,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from . import kernel, rng  # noqa: E402
+from . import kernel  # noqa: E402
 from .decisions import PHEROMONE_FLOOR, pheromone_strength  # noqa: E402
-from .engine import KEY_BEHAVIOUR, KEY_LAYOUT, WorldConfig, seeds  # noqa: E402
+from .engine import WorldConfig, trace_hour  # noqa: E402
 from .errors import UserError  # noqa: E402
 from .storage import write_bytes_atomic  # noqa: E402
-from .worlds import make_layout  # noqa: E402
 
 
 TRACE_ROWS_MAX = 4_000_000  # 160 MB of trace at most
@@ -61,19 +60,11 @@ def plot_fitness(run: Path, out: Path) -> None:
 
 def simulate_traced(vector, world: WorldConfig, seed: int):
     """One hour with its trace: (initial grid, final grid, trace rows, stats)."""
-    d = world.distribution
-    grid0 = make_layout(d, seeds(seed, KEY_LAYOUT, 0))
-    grid = grid0.copy()
-    stats = np.zeros(kernel.N_STATS, dtype=np.int64)
     # every event of every robot fits, up to TRACE_ROWS_MAX (later events of a huge swarm are
     # not drawn rather than exhausting memory)
     capacity = min(world.robots * world.ticks * 2 + 16, TRACE_ROWS_MAX)
-    trace = np.zeros((capacity, kernel.TRACE_COLUMNS), dtype=np.int64)
-    nx, ny = d.nest
-    _, rows = kernel.simulate(np.asarray(vector, dtype=np.float64), grid, nx, ny, world.robots,
-                              world.ticks, world.error.as_array(), world.switches.as_array(),
-                              rng.seed_words(seeds(seed, KEY_BEHAVIOUR, 0)), stats, trace)
-    return grid0, grid, trace[:rows], stats
+    _, stats, trace, grid0, grid = trace_hour(vector, world, seed, capacity)
+    return grid0, grid, trace, stats
 
 
 def draw_hour(ax, world, grid0, trace, t_end, vector):

@@ -12,18 +12,11 @@ from pathlib import Path
 
 import pytest
 
+from host.robot.protocol import crc8
+
 ROOT = Path(__file__).resolve().parents[2]
 PIO = ROOT / "tools" / "platformio" / "pio"
 BANNER = re.compile(r"!BOOT ([^*\n]*)\*([0-9A-F]{2})")
-
-
-def crc8(data: bytes) -> int:
-    crc = 0
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x07) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc
 
 
 @pytest.mark.slow
