@@ -119,7 +119,7 @@ def _describe_executor(executor, args) -> str:
         return f"Dask cluster at {args.dask_scheduler} ({workers} threads)"
     if args.dask_local:
         return f"local Dask cluster of {args.dask_local} workers"
-    return f"{workers} local threads"
+    return f"{workers} local thread{'s' if workers != 1 else ''}"
 
 
 def run_experiment(study: str, out: Path, preset: str | None = None, overrides: dict | None = None,
