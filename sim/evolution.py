@@ -117,4 +117,7 @@ def run(cfg: ga.GAConfig, world: WorldConfig, out: Path, executor: Executor | No
     finally:
         if progress is not None:
             progress.close()
+    # again here: a run killed between its last checkpoint and this file resumes straight to
+    # the end without passing through the loop
+    write_generations(out, state)
     return write_results(out, cfg, world, state)

@@ -189,3 +189,16 @@ def test_dask_local_cluster_equals_local(tmp_path):
     with LocalExecutor(2) as ex:
         evolution.run(cfg, WORLD, tmp_path / "local", ex, show_progress=False)
     assert read_run(tmp_path / "dask") == read_run(tmp_path / "local")
+
+
+def test_resume_after_a_kill_between_checkpoint_and_generations_csv(tmp_path):
+    """The last checkpoint is on disk but generations.csv still lacks its generation."""
+    with LocalExecutor(2) as ex:
+        evolution.run(SMALL, WORLD, tmp_path / "whole", ex, show_progress=False)
+        evolution.run(SMALL, WORLD, tmp_path / "cut", ex, show_progress=False)
+        cut = tmp_path / "cut"
+        lines = (cut / "generations.csv").read_text().splitlines()
+        (cut / "generations.csv").write_text("\n".join(lines[:-1]) + "\n")  # as if killed there
+        (cut / "strategy.json").unlink()
+        evolution.run(None, None, cut, ex, resume=True, show_progress=False)
+    assert read_run(tmp_path / "whole") == read_run(tmp_path / "cut")
