@@ -7,7 +7,6 @@ the same detectors, the same controller.
 from __future__ import annotations
 
 import math
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -172,9 +171,8 @@ class LocalNest:
 
     def __init__(self, db_path: Path, robot: str = "virtual-1", run: str | None = None, port: int = 0,
                  rate_pheromone_decay: float = 0.01):
-        import socket
-
         from host.nest import db, principals
+        from host.nest.inprocess import InProcessServer
 
         self.db_path = Path(db_path)
         conn = db.connect(self.db_path)
@@ -191,15 +189,11 @@ class LocalNest:
         self.viewer_token = principals.add(conn, f"{name}-viewer", "viewer")
         conn.execute("COMMIT")
         conn.close()
-        if not port:
-            with socket.socket() as s:
-                s.bind(("127.0.0.1", 0))
-                port = s.getsockname()[1]
-        self.port = port
-        self.url = f"http://127.0.0.1:{port}"
+        self._http = InProcessServer(self.db_path, port)
+        self.port = self._http.port
+        self.url = self._http.url
         self.run_name = run or f"virtual-{int(time.time())}"
         self._rate = rate_pheromone_decay
-        self._server = self._thread = None
 
     @property
     def dashboard(self) -> str:
@@ -207,19 +201,11 @@ class LocalNest:
 
     def start(self) -> "LocalNest":
         import httpx
-        import uvicorn
 
-        from host.nest.app import create_app
-
-        self._server = uvicorn.Server(uvicorn.Config(create_app(self.db_path), host="127.0.0.1", port=self.port,
-                                                     log_level="warning", lifespan="on"))
-        self._thread = threading.Thread(target=self._server.run, name="nest-server", daemon=True)
-        self._thread.start()
-        deadline = time.monotonic() + 30
-        while not self._server.started:
-            if time.monotonic() > deadline or not self._thread.is_alive():
-                raise RuntimeError("the local nest server did not start")
-            time.sleep(0.02)
+        try:
+            self._http.start()
+        except RuntimeError:
+            raise RuntimeError("the local nest server did not start") from None
         auth = {"Authorization": f"Bearer {self.operator_token}"}
         current = httpx.get(self.url + "/api/v1/runs/current", headers=auth, timeout=10)
         if current.status_code == 200:
@@ -232,7 +218,4 @@ class LocalNest:
         return self
 
     def stop(self) -> None:
-        if self._server is not None:
-            self._server.should_exit = True
-            self._thread.join(timeout=20)
-            self._server = None
+        self._http.stop()

@@ -18,9 +18,8 @@ class NestServer:
     stop() and start() again on the same port make an outage the client sees as one."""
 
     def __init__(self, db_path: Path):
-        import socket
-
         from host.nest import db, principals
+        from host.nest.inprocess import InProcessServer
 
         self.db_path = db_path
         conn = db.connect(db_path)
@@ -30,37 +29,16 @@ class NestServer:
         self.robots = {name: principals.add(conn, name, "robot") for name in ("r1", "r2")}
         conn.execute("COMMIT")
         conn.close()
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            self.port = s.getsockname()[1]
-        self.url = f"http://127.0.0.1:{self.port}"
-        self._server = self._thread = None
+        self._http = InProcessServer(db_path)
+        self.port = self._http.port
+        self.url = self._http.url
 
     def start(self) -> "NestServer":
-        import threading
-        import time
-
-        import uvicorn
-
-        from host.nest.app import create_app
-
-        config = uvicorn.Config(create_app(self.db_path), host="127.0.0.1", port=self.port,
-                                log_level="warning", lifespan="on")
-        self._server = uvicorn.Server(config)
-        self._thread = threading.Thread(target=self._server.run, daemon=True)
-        self._thread.start()
-        deadline = time.monotonic() + 20
-        while not self._server.started:
-            if time.monotonic() > deadline or not self._thread.is_alive():
-                raise RuntimeError("the nest server did not start")
-            time.sleep(0.02)
+        self._http.start(timeout=20)
         return self
 
     def stop(self) -> None:
-        if self._server is not None:
-            self._server.should_exit = True
-            self._thread.join(timeout=20)
-            self._server = None
+        self._http.stop()
 
     def api(self, method: str, path: str, token: str, body=None):
         import httpx
