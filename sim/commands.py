@@ -5,11 +5,7 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import sys
-from dataclasses import asdict, fields
 from pathlib import Path
-
-import numpy as np
 
 from .errors import UserError
 from .params import PARAMETERS
@@ -189,13 +185,11 @@ def cmd_evaluate(args) -> int:
             bar(args.runs, "evaluate") as progress:
         counts, stats = evaluate_strategy(s.vector, world, args.runs, args.seed, executor, progress.update)
     if args.csv:
-        from .kernel import N_STATS
-        from . import kernel
-        names = [n[3:].lower() for n in dir(kernel) if n.startswith("ST_")]
-        order = sorted(names, key=lambda n: getattr(kernel, "ST_" + n.upper()))
+        from .kernel import STAT_NAMES
+
         buf = io.StringIO()
         w = csv.writer(buf)
-        w.writerow(["run", *order])
+        w.writerow(["run", *STAT_NAMES])
         for i, row in enumerate(stats):
             w.writerow([i, *row.tolist()])
         write_text_atomic(args.csv, buf.getvalue())

@@ -8,7 +8,6 @@ depend on the number of workers nor on how the jobs are chunked.
 
 from __future__ import annotations
 
-import math
 import os
 from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field

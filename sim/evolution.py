@@ -9,10 +9,9 @@
 
 from __future__ import annotations
 
-import json
 import time
 from concurrent.futures import Executor
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from . import engine
-from .engine import KEY_BEHAVIOUR, KEY_GA, KEY_LAYOUT, WorldConfig, seeds
+from .engine import KEY_BEHAVIOUR, KEY_GA, KEY_LAYOUT, seeds
 from .errors import UserError
 from .params import BY_NAME, LOWER, NAMES, sample_population
 from .storage import write_json_atomic

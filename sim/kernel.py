@@ -31,7 +31,6 @@ EV_BEGIN_SEARCH = 1
 EV_ARRIVE_CELL = 2
 EV_SURVEY_DONE = 3
 EV_AT_NEST = 4
-EV_IDLE = 5  # never scheduled again (p_r = 0 robots still search; this is only for ticks ≥ T)
 
 # Indices of the behaviour switches (flags array).
 FLAG_SITE_FIDELITY = 0
@@ -51,6 +50,9 @@ ST_SEARCH_STEPS = 7
 ST_GIVE_UPS = 8
 ST_RESOURCE_VISITS = 9  # search steps that ended on a resource cell (detected or not)
 N_STATS = 10
+# their names, in column order, for records and CSV files
+STAT_NAMES = ("collected", "finds", "trips", "pheromones_laid", "site_fidelity_trips",
+              "pheromone_trips", "uninformed_trips", "search_steps", "give_ups", "resource_visits")
 
 # Kinds of trace rows (t, robot, x, y, kind): where a robot was when something happened.
 TR_DEPART = 0
@@ -296,7 +298,6 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                         # perimeter, later a uniform heading; switch to search with p_s a tick
                         stats[ST_UNINFORMED_TRIPS] += 1
                         if ev == EV_FIRST_TRIP:
-                            perimeter = 2 * (width - 1) + 2 * (height - 1)
                             ex, ey = _perimeter_point(rng.uniform(state), width, height)
                             heading[r] = math.atan2(ey - nest_y, ex - nest_x) % TWO_PI
                         else:

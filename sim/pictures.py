@@ -78,7 +78,6 @@ def draw_hour(ax, world, grid0, trace, t_end, vector):
     finds = trace[(trace[:, 4] == kernel.TR_FIND) & (trace[:, 0] <= (t_end if t_end is not None else 1 << 62))]
     taken = np.zeros_like(grid0, dtype=bool)
     taken[finds[:, 2], finds[:, 3]] = True
-    remaining = np.argwhere((grid0 != 0) & ~taken)
     # the grid as an image: green = resource left, grey = collected (grid is indexed [x, y])
     image = np.zeros((d.height, d.width, 4))
     image[(grid0 != 0).T & ~taken.T] = matplotlib.colors.to_rgba("#2e7d32")

@@ -25,7 +25,7 @@ import numpy as np
 from .. import evolution
 from ..engine import WorldConfig, evaluate_strategy, seeds
 from ..errors import UserError
-from ..kernel import N_STATS
+from ..kernel import STAT_NAMES  # the kernel's per-run statistics, in column order
 from ..progress import bar
 from ..storage import write_json_atomic, write_text_atomic
 from ..strategy import load_strategy
@@ -34,12 +34,6 @@ from .settings import Settings
 DONE = "done.json"
 RECORDS = "records.jsonl"
 
-# The kernel's per-run statistics, in column order (ST_COLLECTED = 0, ...).
-from .. import kernel as _kernel  # noqa: E402
-
-STAT_NAMES = tuple(sorted((n[3:].lower() for n in dir(_kernel) if n.startswith("ST_")),
-                          key=lambda n: getattr(_kernel, "ST_" + n.upper())))
-assert len(STAT_NAMES) == N_STATS
 
 
 def unit_seed(root: int, key: str) -> int:

@@ -1,7 +1,6 @@
 """The simulated CPFA's behaviour, and the error model's statistics, on fixed seeds."""
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -227,3 +226,9 @@ def test_perfect_world_detects_everything():
     world = WorldConfig(error=NONE)
     _, st, _, _ = run_hour(seed=15, world=world)
     assert st[kernel.ST_FINDS] == st[kernel.ST_RESOURCE_VISITS]
+
+
+def test_stat_names_follow_the_counter_indices():
+    for i, name in enumerate(kernel.STAT_NAMES):
+        assert getattr(kernel, "ST_" + name.upper()) == i
+    assert len(kernel.STAT_NAMES) == kernel.N_STATS
