@@ -300,6 +300,7 @@ static struct {
 	int have_data_since_read;
 	uint64_t next_sample;
 	int single_pending;
+	int locked;                /* HMC: a read of the data registers is under way */
 } mag;
 
 /* Field in the sensor frame (X forward, Y to the left, Z up), milligauss. */
@@ -354,6 +355,7 @@ static void mag_measure(void)
 static void mag_reset_regs(void)
 {
 	memset(mag.reg, 0, sizeof mag.reg);
+	mag.locked = 0;
 	if (opt.mag == 1) {
 		mag.reg[0] = 0x10; mag.reg[1] = 0x20; mag.reg[2] = 0x01;         /* 15 Hz, 1090, single */
 		mag.reg[10] = 'H'; mag.reg[11] = '4'; mag.reg[12] = '3';
@@ -370,11 +372,13 @@ static avr_cycle_count_t mag_tick(struct avr_t *a, avr_cycle_count_t when, void 
 	(void)param;
 	if (opt.mag == 1) {
 		int md = mag.reg[2] & 3;
-		if (md == 0 && a->cycle >= mag.next_sample) {
+		/* The HMC5883L holds a new sample back while its data registers are being read, so
+		 * a read never mixes the bytes of two samples (datasheet: output register lock). */
+		if (md == 0 && a->cycle >= mag.next_sample && !mag.locked) {
 			mag_measure();
 			mag.next_sample = a->cycle + (uint64_t)(a->frequency / hmc_rate_hz[(mag.reg[0] >> 2) & 7]);
 		}
-		if (md == 1 && mag.single_pending) {
+		if (md == 1 && mag.single_pending && !mag.locked) {
 			mag_measure();
 			mag.single_pending = 0;
 			mag.reg[2] = (mag.reg[2] & ~3) | 3;                              /* back to idle */
@@ -413,8 +417,12 @@ static uint8_t mag_read(void)
 {
 	uint8_t r = mag.ptr, v = r < sizeof mag.reg ? mag.reg[r] : 0;
 	if (opt.mag == 1) {
-		if (r == 8)
+		if (r >= 3 && r <= 7)
+			mag.locked = 1;
+		if (r == 8) {
 			mag.reg[9] &= ~1;                                            /* all six read */
+			mag.locked = 0;
+		}
 		mag.ptr = r == 8 ? 3 : r >= 12 ? 0 : r + 1;
 	} else {
 		if (r <= 5)
@@ -469,9 +477,10 @@ static void twi_hook(struct avr_irq_t *irq, uint32_t value, void *param)
 		return;
 	if (m.u.twi.msg & TWI_COND_WRITE) {
 		avr_raise_irq(twi_to_avr, avr_twi_irq_msg(TWI_COND_ACK, m.u.twi.addr, 1));
-		if (mag.index++ == 0)
+		if (mag.index++ == 0) {
 			mag.ptr = m.u.twi.data & 0x0f;
-		else
+			mag.locked = 0;                  /* a new read starts: an abandoned one frees the lock */
+		} else
 			mag_write(mag.ptr++ & 0x0f, m.u.twi.data);
 	}
 	if (m.u.twi.msg & TWI_COND_READ)
