@@ -22,7 +22,7 @@ Seq = Annotated[int, Field(ge=0, le=2**62)]
 
 STATES = ("at_nest", "travel", "search", "survey", "return", "avoid", "idle")
 EVENT_KINDS = ("find", "deliver", "pheromone_laid", "pheromone_followed", "site_fidelity",
-               "uninformed", "obstacle", "note", "error")
+               "uninformed", "obstacle", "note", "error", "strategy")
 MAX_RECORDS = 1000
 MAX_EVENT_DATA = 4096
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from sim.errors import UserError
@@ -366,21 +367,21 @@ def cmd_robot(args) -> int:
 
     import numpy as np
 
-    from .beacon import BeaconCalibration, BeaconDetector, virtual_calibration
-    from .controller import Controller, RobotGeometry, params_from_firmware
-    from .link import Link
-    from .nest_client import NestClient
-    from .tags import make_detector
+    from .app import AppOptions, RobotApp
+    from .beacon import BeaconCalibration, virtual_calibration
+    from .controller import RobotGeometry
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if args.trips is not None and args.trips < 1:
         raise UserError("--trips must be at least 1")
-    if args.speed <= 0:
-        raise UserError("--speed must be positive")
-    if min(args.robot_radius_cm, args.down_offset_cm, args.down_px_per_cm) <= 0:
+    if not (args.speed > 0 and math.isfinite(args.speed)):
+        raise UserError("--speed must be a positive number")
+    if args.minutes is not None and not (args.minutes > 0 and math.isfinite(args.minutes)):
+        raise UserError("--minutes must be a positive number")
+    if not all(v > 0 and math.isfinite(v) for v in (args.robot_radius_cm, args.down_offset_cm, args.down_px_per_cm)):
         raise UserError("the robot's geometry must be positive numbers")
     geometry = RobotGeometry(args.robot_radius_cm, args.down_offset_cm, args.down_px_per_cm)
-    strategy, strategy_hash = _strategy_params(args.strategy)
+    strategy, _ = _strategy_params(args.strategy)
     seed = args.seed if args.seed is not None else int(np.random.SeedSequence().entropy % 2**32)
     rng = np.random.default_rng(seed)
     cleanup = []
@@ -405,23 +406,21 @@ def cmd_robot(args) -> int:
                     raise UserError("--nest needs --token (the robot's token)")
                 url, token = args.nest, args.token
             else:
-                nest = LocalNest(args.db).start()
+                nest = LocalNest(args.db, strategy=strategy or as_dict(flashed.vector)).start()
                 cleanup.append(nest.stop)
                 url, token = nest.url, nest.robot_token
                 print(f"nest server at {nest.url}, run {nest.run_name!r}; watch it forage on the dashboard:\n"
                       f"  {nest.dashboard}")
             outbox = args.outbox or Path("runs/virtual") / f"outbox-{url.split('//')[-1].replace(':', '-')}.sqlite"
         else:
-            import time
-
             from .camera import open_source
 
             if not (args.down_camera and args.front_camera):
                 raise UserError("a real robot needs --down-camera and --front-camera (device numbers, "
-                                "folders of images or video files)")
+                                "stream URLs, folders of images or video files)")
             if not (args.nest and args.token):
                 raise UserError("a real robot needs --nest URL and --token (harvester nest add-robot NAME)")
-            port, clock = args.port, time.monotonic
+            port = args.port
             down = open_source(args.down_camera)
             cleanup.append(down.close)
             front = open_source(args.front_camera)
@@ -435,39 +434,17 @@ def cmd_robot(args) -> int:
             url, token = args.nest, args.token
             outbox = args.outbox or Path("runs/robot/outbox.sqlite")
 
-        # A robot in the field may be unplugged for a while: keep trying to reconnect for a minute.
-        link = Link(port, reconnect_timeout=60.0)
-        info = link.open()
-        cleanup.append(lambda: link.__exit__(None, None, None))
-        if strategy is None:
-            params = params_from_firmware(link.params())
-            source = f"the firmware's flashed strategy (hash {info.params_hash})"
-        else:
-            params = strategy
-            source = f"{args.strategy} (hash {strategy_hash})"
-            if strategy_hash != info.params_hash:
-                source += f"; the firmware carries {info.params_hash}"
-        print(f"robot on {port}: firmware {info.firmware}, compass {info.magnetometer}; CPFA from {source}; seed {seed}")
-        client = NestClient(url, token, outbox)
-        cleanup.append(client.close)
-        controller = Controller(link, down, front, make_detector(args.detector), BeaconDetector(calibration),
-                                params, rng, nest=client, geometry=geometry, clock=clock)
-        max_seconds = None if args.minutes is None else args.minutes * 60.0
-        record = controller.record
-        while args.trips is None or record.trips < args.trips:
-            finds_before, fixes_before = len(record.finds), len(record.fixes)
-            controller.run(max_trips=record.trips + 1, max_seconds=max_seconds)
-            if max_seconds is not None and controller._t() >= max_seconds:
-                break
-            found = record.finds[finds_before:]
-            what = ", ".join(f"{f.tag} (c={f.count})" for f in found) or "nothing"
-            fix = record.fixes[fixes_before:]
-            where = (f"fix by {fix[-1][2]}, corrected {_moved(fix[-1]):.1f} cm" if fix
-                     else "no fix (beacon not found)")
-            print(f"trip {record.trips}: found {what}; {where}; next: {record.decisions[-1]}; "
-                  f"outbox {len(client.outbox)}")
+        options = AppOptions(port=str(port), down=down, front=front, calibration=calibration, nest_url=url,
+                             token=token, outbox=outbox, seed=int(rng.integers(2**63)), detector=args.detector,
+                             strategy=strategy, strategy_name=str(args.strategy) if args.strategy else None,
+                             geometry=geometry)
+        if args.virtual:  # the CPFA counts on the simulated body's clock; the link on the wall clock
+            options.controller_clock = clock
+        app = RobotApp(options).open()
+        cleanup.append(app.close)
+        record = app.forage(trips=args.trips, minutes=args.minutes)
         print(f"done: {record.trips} trips, {len(record.finds)} finds, {len(record.fixes)} fixes, "
-              f"{record.localisation_failures} localisation failures, {len(client.outbox)} records still queued")
+              f"{record.localisation_failures} localisation failures, {len(app.client.outbox)} records still queued")
         if args.virtual and args.keep_serving and not args.nest:
             import time
 
@@ -481,10 +458,3 @@ def cmd_robot(args) -> int:
                 close()
             except Exception as exc:  # a failing close must not hide the run's own error
                 logging.getLogger(__name__).warning("while closing: %s", exc)
-
-
-def _moved(fix) -> float:
-    import math
-
-    before, after, _ = fix
-    return math.hypot(before.x - after.x, before.y - after.y)

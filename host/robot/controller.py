@@ -136,6 +136,11 @@ class Controller:
     def _t(self) -> float:
         return self.clock() - self._t0
 
+    @property
+    def elapsed(self) -> float:
+        """Seconds of the robot's clock since the controller started."""
+        return self._t()
+
     def _enter(self, state: str) -> None:
         self.state = state
         self.record.states.append(state)

@@ -18,7 +18,6 @@ What it takes care of (firmware/README.md, protocol version 1):
 from __future__ import annotations
 
 import logging
-import time
 from collections import Counter, deque
 from dataclasses import dataclass
 
@@ -32,6 +31,7 @@ except ImportError:  # pragma: no cover - not POSIX
     class _TermiosError(Exception):
         pass
 
+from .clock import WALL_CLOCK, Clock
 from .protocol import (MOTION_COMMANDS, PROTOCOL_VERSION, SEQ_MODULUS, Event, FrameError, Reply,
                        encode_command, error_meaning, error_name, parse_line)
 
@@ -78,8 +78,9 @@ class FirmwareInfo:
 class Link:
     def __init__(self, port: str, baudrate: int = BAUDRATE, reply_timeout: float = 0.5, retries: int = 3,
                  banner_timeout: float = 3.0, heartbeat_interval: float = 0.1, reconnect_timeout: float = 10.0,
-                 probe_interval: float = 0.4):
+                 probe_interval: float = 0.4, clock: Clock = WALL_CLOCK):
         self.port = port
+        self.clock = clock  # every timeout and the heartbeat are counted on it
         self.baudrate = baudrate
         self.reply_timeout = reply_timeout
         self.retries = retries
@@ -137,11 +138,11 @@ class Link:
 
     def _handshake(self) -> FirmwareInfo:
         """Waits for the banner of a board that resets on open, probing with INFO meanwhile."""
-        deadline = time.monotonic() + self.banner_timeout
+        deadline = self.clock.monotonic() + self.banner_timeout
         next_probe = 0.0
         probe_seq = None
-        while time.monotonic() < deadline:
-            now = time.monotonic()
+        while self.clock.monotonic() < deadline:
+            now = self.clock.monotonic()
             if now >= next_probe:
                 probe_seq = self._next_seq()
                 self._write(encode_command(probe_seq, "INFO"))
@@ -175,9 +176,9 @@ class Link:
         """Reopens the port until it answers (an unplugged cable, a reset board), then STOP."""
         self.stats["reconnects"] += 1
         self._generation += 1
-        deadline = time.monotonic() + self.reconnect_timeout
+        deadline = self.clock.monotonic() + self.reconnect_timeout
         last = None
-        while time.monotonic() < deadline:
+        while self.clock.monotonic() < deadline:
             try:
                 self._open_port()
                 self.info = self._handshake()
@@ -189,7 +190,7 @@ class Link:
             except (LinkError, *PORT_ERRORS) as exc:
                 last = exc
                 self.close()
-                time.sleep(0.2)
+                self.clock.sleep(0.2)
         raise LinkError(f"{self.port}: lost the robot and could not reconnect within "
                         f"{self.reconnect_timeout:g} s ({last})")
 
@@ -226,7 +227,7 @@ class Link:
             if len(self._buf) > MAX_LINE:
                 self.stats["noise_lines"] += 1
                 self._buf.clear()
-            if time.monotonic() >= deadline:
+            if self.clock.monotonic() >= deadline:
                 return None
             if self._serial is None:
                 raise serial.SerialException("port is closed")
@@ -268,7 +269,7 @@ class Link:
     def _request_once_connected(self, command: str, *args, timeout: float | None = None) -> Reply:
         seq = self._next_seq()
         self._write(encode_command(seq, command, *args))
-        deadline = time.monotonic() + (self.reply_timeout if timeout is None else timeout)
+        deadline = self.clock.monotonic() + (self.reply_timeout if timeout is None else timeout)
         while True:
             item = self._read_item(deadline)
             if item is None:
@@ -317,9 +318,9 @@ class Link:
         return self._wait_motion(command, seqs, generation, timeout)
 
     def _wait_motion(self, command: str, seqs: set[int], generation: int, timeout: float) -> Event:
-        deadline = time.monotonic() + timeout
-        next_ping = time.monotonic() + self.heartbeat_interval
-        while time.monotonic() < deadline:
+        deadline = self.clock.monotonic() + timeout
+        next_ping = self.clock.monotonic() + self.heartbeat_interval
+        while self.clock.monotonic() < deadline:
             try:
                 ended = self._take_motion_end(seqs)
                 if ended is not None:
@@ -327,10 +328,10 @@ class Link:
                 item = self._read_item(min(deadline, next_ping))
                 if isinstance(item, Event):
                     self._note_event(item)
-                if time.monotonic() >= next_ping:
+                if self.clock.monotonic() >= next_ping:
                     # Feeds the heartbeat; its OK reply is read by the request itself.
                     self._request_once_connected("PING")
-                    next_ping = time.monotonic() + self.heartbeat_interval
+                    next_ping = self.clock.monotonic() + self.heartbeat_interval
             except LinkTimeout:
                 self.stats["retries"] += 1
             except PORT_ERRORS as exc:

@@ -137,6 +137,7 @@ class NestClient:
                                   headers={"Authorization": f"Bearer {token}"})
         self.robot = robot
         self.run: str | None = None
+        self.run_info: dict | None = None  # the current run's record (its strategy, conditions)
         self.reachable = False
         self.claims: list[ClaimResult] = []  # outcomes known so far, in delivery order
         # After a failed delivery, wait before the next try (doubling up to max_backoff_s): an
@@ -177,7 +178,8 @@ class NestClient:
 
     def refresh_run(self) -> str | None:
         r = self._call("GET", "/runs/current")
-        self.run = r.json()["name"] if r.status_code == 200 else None
+        self.run_info = r.json() if r.status_code == 200 else None
+        self.run = self.run_info["name"] if self.run_info else None
         return self.run
 
     # ------------------------------------------------------------------ what the robot sends

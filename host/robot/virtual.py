@@ -170,7 +170,7 @@ class LocalNest:
     robot and a viewer token and a run started."""
 
     def __init__(self, db_path: Path, robot: str = "virtual-1", run: str | None = None, port: int = 0,
-                 rate_pheromone_decay: float = 0.01):
+                 rate_pheromone_decay: float = 0.01, strategy: dict | None = None):
         from host.nest import db, principals
         from host.nest.inprocess import InProcessServer
 
@@ -192,8 +192,9 @@ class LocalNest:
         self._http = InProcessServer(self.db_path, port)
         self.port = self._http.port
         self.url = self._http.url
-        self.run_name = run or f"virtual-{int(time.time())}"
+        self.run_name = run or f"virtual-{time.strftime('%Y%m%d-%H%M%S')}-{name}"
         self._rate = rate_pheromone_decay
+        self._strategy = strategy
 
     @property
     def dashboard(self) -> str:
@@ -207,15 +208,28 @@ class LocalNest:
         except RuntimeError:
             raise RuntimeError("the local nest server did not start") from None
         auth = {"Authorization": f"Bearer {self.operator_token}"}
+        # A session never joins an earlier run: one left running by a session that died is stopped.
         current = httpx.get(self.url + "/api/v1/runs/current", headers=auth, timeout=10)
         if current.status_code == 200:
-            self.run_name = current.json()["name"]
+            stale = current.json()["name"]
+            httpx.post(f"{self.url}/api/v1/runs/{stale}/stop", headers=auth, timeout=10).raise_for_status()
+            print(f"note: stopped run {stale!r}, left running by an earlier session")
+        body = {"name": self.run_name, "notes": "harvester robot --virtual"}
+        if self._strategy is not None:
+            body["parameters"] = self._strategy
         else:
-            r = httpx.post(self.url + "/api/v1/runs", headers=auth, timeout=10,
-                           json={"name": self.run_name, "rate_pheromone_decay": self._rate,
-                                 "notes": "harvester robot --virtual"})
-            r.raise_for_status()
+            body["rate_pheromone_decay"] = self._rate
+        r = httpx.post(self.url + "/api/v1/runs", headers=auth, timeout=10, json=body)
+        r.raise_for_status()
+        self._auth = auth
         return self
 
     def stop(self) -> None:
+        """Ends the session's run, then the server."""
+        import httpx
+
+        try:
+            httpx.post(f"{self.url}/api/v1/runs/{self.run_name}/stop", headers=self._auth, timeout=10)
+        except (httpx.HTTPError, AttributeError):
+            pass  # the server is down already: the run stays as it was, and the next session stops it
         self._http.stop()

@@ -1,0 +1,179 @@
+"""One simulated clock for a whole virtual field: the world, every robot's app and its firmware.
+
+The parts of a virtual trial run in threads (each robot's app is the real app, with its blocking
+serial reads and sleeps), but only one of them runs at a time: the one holding the baton. A part
+gives the baton up whenever it waits — for a serial byte, a timeout, a sleep — and the clock
+then hands it to the waiting part due first (ties by the order the parts joined). When every part
+waits, the clock moves on to the earliest wake-up, stepping the world (the firmwares' motions,
+the bodies) in quanta of at most `quantum` seconds, and stops early where a step gives a part
+what it waits for (a reply, an event).
+
+So simulated time passes only while every part waits, and a part's own work (vision, HTTP to
+the nest, logging) takes no simulated time: the same seed gives the same trial at any `speed`
+and under any load. `speed` (simulated seconds per wall second) only throttles; None runs as
+fast as the machine goes.
+
+The clock offers what the robot app asks of a clock: monotonic() and sleep(seconds), plus
+wait_until(t, ready) for the serial port (wake at t, or as soon as ready() holds).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+
+class Killed(BaseException):
+    """Raised inside a part the trial has killed (an app process that dies): a BaseException, so
+    the app's own error handling cannot swallow it."""
+
+
+@dataclass(eq=False)
+class Part:
+    name: str
+    index: int
+    thread: threading.Thread | None = None
+    wake: float = 0.0
+    ready: Callable[[], bool] | None = None
+    waiting: bool = True  # a new part waits for its first turn
+    alive: bool = True
+    killed: bool = False
+    error: BaseException | None = None
+
+    def due(self, now: float) -> bool:
+        return self.waiting and (self.wake <= now or (self.ready is not None and self.ready()))
+
+
+class SimClock:
+    def __init__(self, quantum: float = 0.01, speed: float | None = None, start: float = 0.0):
+        if quantum <= 0:
+            raise ValueError("quantum must be positive")
+        self.quantum = quantum
+        self.speed = speed
+        self.now = start
+        self._cond = threading.Condition()
+        self._parts: list[Part] = []
+        self._holder: Part | None = None
+        self._local = threading.local()
+        self._world: list[Callable[[float, float], None]] = []
+        self._wall0: float | None = None
+        self._sim0 = start
+        self.switches = 0  # baton hand-overs, for the benchmark
+
+    # ------------------------------------------------------------------ what the app uses
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def time(self) -> float:
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.wait_until(self.now + max(0.0, float(seconds)))
+
+    def wait_until(self, t: float, ready: Callable[[], bool] | None = None) -> None:
+        """Gives up the baton until simulated time t, or until ready() holds after a world step."""
+        part = getattr(self._local, "part", None)
+        if part is None:
+            raise RuntimeError("only a part of the field (started with SimClock.spawn) can wait on its clock")
+        if part.killed:
+            raise Killed(part.name)
+        with self._cond:
+            part.wake, part.ready, part.waiting = max(t, self.now), ready, True
+            self._hand_over()
+            while self._holder is not part:
+                self._cond.wait()
+            part.waiting, part.ready = False, None
+        if part.killed:
+            raise Killed(part.name)
+
+    # ------------------------------------------------------------------ parts and the world
+
+    def add_world(self, step: Callable[[float, float], None]) -> None:
+        """step(t0, t1) advances something of the world from t0 to t1 (called in order)."""
+        self._world.append(step)
+
+    def spawn(self, name: str, fn: Callable[[], None], at: float | None = None) -> Part:
+        """Starts fn in a new part; it first runs at simulated time `at` (default: now)."""
+        with self._cond:
+            part = Part(name, len(self._parts), wake=self.now if at is None else at)
+            self._parts.append(part)
+        part.thread = threading.Thread(target=self._body, args=(part, fn), name=f"field-{name}", daemon=True)
+        part.thread.start()
+        return part
+
+    def kill(self, part: Part) -> None:
+        """The part dies at its next turn: it runs now and its wait raises Killed."""
+        with self._cond:
+            part.killed = True
+            part.wake, part.ready = self.now, None
+
+    def run(self) -> None:
+        """Runs the parts until all have ended (call from the thread that owns the trial)."""
+        with self._cond:
+            if self._holder is None:
+                self._wall0 = time.monotonic()
+                self._sim0 = self.now
+                self._hand_over()
+            while any(p.alive for p in self._parts):
+                self._cond.wait()
+
+    @property
+    def parts(self) -> list[Part]:
+        return list(self._parts)
+
+    def _body(self, part: Part, fn) -> None:
+        self._local.part = part
+        with self._cond:
+            while self._holder is not part:
+                self._cond.wait()
+            part.waiting = False
+        try:
+            if not part.killed:
+                fn()
+        except Killed:
+            pass
+        except BaseException as exc:  # kept for the trial to report; the field goes on
+            part.error = exc
+        finally:
+            with self._cond:
+                part.alive = False
+                part.waiting = False
+                self._hand_over()
+
+    def _hand_over(self) -> None:
+        """With the lock held, by the part giving up the baton: picks the next part, moving the
+        world on when all of them wait."""
+        self.switches += 1
+        while True:
+            live = [p for p in self._parts if p.alive]
+            if not live:
+                self._holder = None
+                self._cond.notify_all()
+                return
+            due = [p for p in live if p.due(self.now)]
+            if due:
+                nxt = min(due, key=lambda p: (min(p.wake, self.now), p.index))
+                self._holder = nxt
+                self._cond.notify_all()
+                return
+            waiting = [p for p in live if p.waiting]
+            if not waiting:  # a part runs without the baton: cannot happen; never spin
+                raise RuntimeError("the field's clock lost its baton")
+            target = min(p.wake for p in waiting)
+            self._advance(target, waiting)
+
+    def _advance(self, target: float, waiting: list[Part]) -> None:
+        while self.now < target:
+            t1 = min(target, self.now + self.quantum)
+            for step in self._world:
+                step(self.now, t1)
+            self.now = t1
+            if self.speed is not None and self._wall0 is not None:
+                ahead = self._wall0 + (self.now - self._sim0) / self.speed - time.monotonic()
+                if ahead > 0:
+                    time.sleep(ahead)
+            if any(p.ready is not None and p.ready() for p in waiting):
+                return

@@ -1,0 +1,403 @@
+"""A trial's record and report, from the nest's database and the field plan — the same for a
+virtual trial and for a real run exported from the nest.
+
+What a real run gives: the claims (tag, robot, time), every pose the robots reported (their own
+estimates), the pheromones, the events, and the plan. What only a virtual trial adds is the
+ground truth: where each robot really was (the fence check) and how far a robot's reported
+find lay from the tag's planned place. `harvester trial report` says so in the report.
+
+The simulator's prediction is `evaluate` of the same strategy, distribution and robot count
+with the `iant` error over the same minutes, on fresh layouts (100 hours; an hour of the
+simulator takes about a millisecond), and on the plan's own layout when the plan has no named
+distribution.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sqlite3
+from pathlib import Path
+
+import numpy as np
+
+from sim.errors import UserError
+from sim.storage import write_json_atomic, write_text_atomic
+
+from .plan import FENCE_CM, Plan
+
+CURVE_POINTS = 12
+TICK_S = 0.5
+
+
+# ----------------------------------------------------------------------------- the nest's records
+
+def read_run(db_path: Path, run_name: str) -> dict:
+    """Everything the report needs of one run, read in one snapshot."""
+    from host.nest import db, store
+
+    db_path = Path(db_path)
+    if not db_path.is_file():
+        raise UserError(f"{db_path}: no such nest database")
+    try:
+        conn = db.connect(db_path, create=False)
+    except (sqlite3.Error, UserError) as exc:
+        raise UserError(f"{db_path}: cannot open the nest database ({exc})") from None
+    try:
+        conn.execute("BEGIN")
+        try:
+            run = store.get_run(conn, run_name)
+        except store.NestError as exc:
+            raise UserError(exc.detail) from None
+        rid = run.id
+        claims = [dict(r) for r in conn.execute(
+            "SELECT tag, robot, tick, x, y FROM claims WHERE run_id = ? ORDER BY tick, id", (rid,))]
+        poses = [tuple(r) for r in conn.execute(
+            "SELECT robot, tick, x, y FROM poses WHERE run_id = ? ORDER BY robot, seq", (rid,))]
+        pheromones = [dict(r) for r in conn.execute(
+            "SELECT robot, x, y, count, laid_tick FROM pheromones WHERE run_id = ? ORDER BY id", (rid,))]
+        events = [(r[0], r[1], json.loads(r[2] or "{}")) for r in conn.execute(
+            "SELECT robot, kind, data FROM events WHERE run_id = ? ORDER BY id", (rid,))]
+        robots = sorted({r[0] for r in poses} | {c["robot"] for c in claims} | {e[0] for e in events})
+        info = run.to_json(run.stopped_at if run.stopped_at is not None else run.started_at)
+        conn.execute("COMMIT")
+    except sqlite3.DatabaseError as exc:
+        raise UserError(f"{db_path}: the nest database cannot be read ({exc})") from None
+    finally:
+        conn.close()
+    return {"run": info, "stopped": run.stopped_at is not None, "ticks": run.tick(run.stopped_at or run.started_at),
+            "claims": claims, "poses": poses, "pheromones": pheromones, "events": events, "robots": robots}
+
+
+def per_robot(records: dict) -> dict[str, dict]:
+    rows = {name: {"claims": 0, "trips": 0, "finds": 0, "pheromones_laid": 0, "localisation_failures": 0,
+                   "distance_m": 0.0, "strategy": None, "strategy_warnings": 0}
+            for name in records["robots"]}
+    for c in records["claims"]:
+        rows[c["robot"]]["claims"] += 1
+    for robot, kind, data in records["events"]:
+        r = rows[robot]
+        if kind in ("uninformed", "site_fidelity", "pheromone_followed"):
+            r["trips"] += 1  # one decision at the nest per trip home
+        elif kind == "find":
+            r["finds"] += 1
+        elif kind == "pheromone_laid":
+            r["pheromones_laid"] += 1
+        elif kind == "error" and data.get("what") == "beacon lost at the nest":
+            r["localisation_failures"] += 1
+        elif kind == "strategy":
+            r["strategy"] = data.get("hash")
+            r["strategy_warnings"] += len(data.get("warnings") or [])
+    last: dict[str, tuple[float, float]] = {}
+    for robot, _, x, y in records["poses"]:
+        if robot in last:
+            rows[robot]["distance_m"] += math.hypot(x - last[robot][0], y - last[robot][1])
+        last[robot] = (x, y)
+    for r in rows.values():
+        r["distance_m"] = round(r["distance_m"], 2)
+    return rows
+
+
+# ----------------------------------------------------------------------------- the simulator's prediction
+
+def predict(strategy_vector, distribution: str | None, plan: Plan, robots: int, minutes: float, seed: int,
+            runs: int) -> dict:
+    """The simulator's collection over the same minutes: mean, sd, and the curve over time."""
+    from sim import engine, kernel
+    from sim.errormodel import IANT
+    from sim.worlds import BUILTIN
+
+    ticks = max(1, int(round(minutes * 60.0 / TICK_S)))
+    points = np.unique(np.linspace(ticks / CURVE_POINTS, ticks, CURVE_POINTS).round().astype(int))
+    vector = np.asarray(strategy_vector, dtype=np.float64)
+    if distribution in BUILTIN and BUILTIN[distribution].width == 125:
+        dist, layouts = BUILTIN[distribution], "fresh layouts of the distribution"
+        curve = []
+        for t in points:
+            counts, _ = engine.evaluate_strategy(vector, engine.WorldConfig(dist, robots, IANT, ticks=int(t)),
+                                                 runs, seed)
+            curve.append(counts)
+    else:
+        grid = plan_grid(plan)
+        layouts = "the plan's own layout"
+        curve = []
+        for t in points:
+            counts = []
+            for k in range(runs):
+                world = engine.WorldConfig(_grid_distribution(grid), robots, IANT, ticks=int(t))
+                delivered, *_ = engine.trace_hour(vector, world, seed + k, 1, grid=grid)
+                counts.append(delivered)
+            curve.append(np.asarray(counts, dtype=np.float64))
+    final = np.asarray(curve[-1], dtype=np.float64)
+    return {"mean": round(float(final.mean()), 3), "sd": round(float(final.std(ddof=1)) if runs > 1 else 0.0, 3),
+            "runs": int(runs), "error": "iant", "layouts": layouts, "minutes": minutes,
+            "curve": [{"minute": round(float(t) * TICK_S / 60.0, 3), "mean": round(float(np.mean(c)), 3),
+                       "sd": round(float(np.std(c, ddof=1)) if runs > 1 else 0.0, 3)}
+                      for t, c in zip(points, curve)],
+            "kernel_ticks": int(ticks), "ticks_per_hour": kernel.TICKS_PER_HOUR}
+
+
+def plan_grid(plan: Plan, size: int = 125) -> np.ndarray:
+    """The plan's tags on the simulator's standard grid (8 cm cells, the nest at the centre)."""
+    grid = np.zeros((size, size), dtype=np.uint8)
+    n = size // 2
+    for t in plan.tags:
+        i, j = int(round(t.x_cm / 8.0)) + n, int(round(t.y_cm / 8.0)) + n
+        if 0 <= i < size and 0 <= j < size:
+            grid[i, j] = 1
+    return grid
+
+
+def _grid_distribution(grid):
+    from sim.worlds import Distribution
+
+    return Distribution("plan", grid.shape[0], grid.shape[1], ((1, int(grid.sum())),))
+
+
+# ----------------------------------------------------------------------------- the record
+
+def trial_record(records: dict, plan: Plan, prediction: dict | None, extra: dict) -> dict:
+    run = records["run"]
+    rows = per_robot(records)
+    collected = len(records["claims"])
+    rec = {
+        "run": run["name"],
+        "robots": extra.get("robots", len(records["robots"])),
+        "minutes": extra.get("minutes", round(records["ticks"] * TICK_S / 60.0, 3)),
+        "distribution": extra.get("distribution", run["distribution"]),
+        "seed": extra.get("seed", run["seed"]),
+        "strategy": run.get("parameter_hash"),
+        "collected": collected,
+        "collected_per_robot": {name: rows[name]["claims"] for name in rows},
+        "tags_in_plan": len(plan),
+        "sim_prediction": None if prediction is None else {k: prediction[k] for k in ("mean", "sd", "runs", "error",
+                                                                                        "layouts")},
+        "ratio": (round(collected / prediction["mean"], 4) if prediction and prediction["mean"] > 0 else None),
+        "per_robot": rows,
+        "claims": [{"tag": c["tag"], "robot": c["robot"], "tick": round(c["tick"], 3)} for c in records["claims"]],
+        "pheromones_laid": len(records["pheromones"]),
+    }
+    rec.update({k: v for k, v in extra.items() if k not in rec})
+    return rec
+
+
+def ground_truth(truth: dict[str, list], records: dict, plan: Plan) -> dict:
+    """What only a virtual trial knows: the true farthest reach, and each claim's localisation error."""
+    farthest = {name: round(max((math.hypot(x, y) for _, x, y in pts), default=0.0), 1)
+                for name, pts in truth.items()}
+    where = plan.by_tag()
+    errors = [math.hypot(c["x"] * 100.0 - where[c["tag"]].x_cm, c["y"] * 100.0 - where[c["tag"]].y_cm)
+              for c in records["claims"] if c["tag"] in where]
+    return {"farthest_cm": farthest, "fence_cm": FENCE_CM, "inside_fence": all(v <= FENCE_CM for v in farthest.values()),
+            "claim_position_error_cm": {"median": round(float(np.median(errors)), 1) if errors else None,
+                                        "max": round(float(np.max(errors)), 1) if errors else None,
+                                        "n": len(errors)},
+            "unknown_tags_claimed": sorted({c["tag"] for c in records["claims"]} - set(where))}
+
+
+# ----------------------------------------------------------------------------- pictures
+
+ROBOT_COLOURS = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
+                 "tab:olive", "tab:cyan", "tab:gray"]
+
+
+def draw_trial(records: dict, plan: Plan, path: Path, truth: dict | None = None) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Circle
+
+    from sim.decisions import pheromone_strength
+
+    fig, ax = plt.subplots(figsize=(8.5, 8))
+    lim = FENCE_CM / 100.0 + 0.3
+    ax.set_xlim(-lim, lim)
+    ax.set_ylim(-lim, lim)
+    ax.set_aspect("equal")
+    ax.add_patch(Circle((0, 0), FENCE_CM / 100.0, fill=False, ls="--", color="0.5", lw=1))
+    colour = {name: ROBOT_COLOURS[i % len(ROBOT_COLOURS)] for i, name in enumerate(records["robots"])}
+    tracks: dict[str, list] = {}
+    for robot, _, x, y in records["poses"]:
+        tracks.setdefault(robot, []).append((x, y))
+    for robot, pts in tracks.items():
+        a = np.asarray(pts)
+        ax.plot(a[:, 0], a[:, 1], lw=0.6, alpha=0.55, color=colour[robot])
+    if truth:
+        for robot, pts in truth.items():
+            if pts and robot in colour:
+                a = np.asarray([(x / 100.0, y / 100.0) for _, x, y in pts])
+                ax.plot(a[:, 0], a[:, 1], lw=0.5, ls=":", alpha=0.6, color=colour[robot])
+    read = {c["tag"]: c["robot"] for c in records["claims"]}
+    left = [t for t in plan.tags if t.tag not in read]
+    if left:
+        ax.scatter([t.x_cm / 100 for t in left], [t.y_cm / 100 for t in left], s=7, marker="s", color="0.6",
+                   zorder=3)
+    where = plan.by_tag()
+    for tag, robot in read.items():
+        if tag in where:
+            ax.scatter(where[tag].x_cm / 100, where[tag].y_cm / 100, s=16, marker="s", color=colour[robot],
+                       edgecolors="k", linewidths=0.4, zorder=4)
+    ticks = records["ticks"]
+    rate = records["run"]["rate_pheromone_decay"]
+    for p in records["pheromones"]:
+        s = float(pheromone_strength(rate, ticks - p["laid_tick"]))
+        ax.scatter(p["x"], p["y"], s=60, marker="*", color="magenta", alpha=max(0.15, min(1.0, s)), zorder=5,
+                   edgecolors="none")
+    ax.add_patch(Circle((0, 0), 0.089, color="gold", ec="k", zorder=6))
+    # a 1 m scale bar in the lower left corner
+    x0, y0 = -lim + 0.2, -lim + 0.15
+    ax.plot([x0, x0 + 1.0], [y0, y0], color="k", lw=3, solid_capstyle="butt")
+    ax.text(x0 + 0.5, y0 + 0.08, "1 m", ha="center", fontsize=8)
+    handles = [Line2D([], [], color=colour[r], lw=1.5, label=f"{r}: track as reported") for r in records["robots"]]
+    if truth:
+        handles.append(Line2D([], [], color="0.3", lw=1, ls=":", label="true track (virtual)"))
+    handles += [
+        Line2D([], [], marker="s", ls="", color="0.6", markersize=4, label=f"tag left ({len(left)})"),
+        Line2D([], [], marker="s", ls="", color="w", markeredgecolor="k", markersize=5,
+               label=f"tag read ({len(read)}), robot's colour"),
+        Line2D([], [], marker="*", ls="", color="magenta", markersize=8,
+               label=f"pheromone ({len(records['pheromones'])}), faded by strength"),
+        Line2D([], [], marker="o", ls="", color="gold", markeredgecolor="k", markersize=7, label="beacon"),
+        Line2D([], [], ls="--", color="0.5", label="fence, 5 m"),
+    ]
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
+    run = records["run"]
+    ax.set_title(f"{run['name']}: {len(records['robots'])} robots, {len(read)} of {len(plan)} tags read "
+                 f"in {ticks * TICK_S / 60:.1f} min")
+    ax.set_xlabel("x (m, east of the beacon)")
+    ax.set_ylabel("y (m, north)")
+    fig.tight_layout()
+    _save(fig, path)
+    return path
+
+
+def draw_collection(records: dict, prediction: dict | None, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    minutes = [c["tick"] * TICK_S / 60.0 for c in records["claims"]]
+    end = records["ticks"] * TICK_S / 60.0
+    ax.step([0.0] + minutes + [end], [0] + list(range(1, len(minutes) + 1)) + [len(minutes)], where="post",
+            color="tab:blue", lw=1.8, label="this trial (tags claimed at the nest)")
+    if prediction:
+        m = [0.0] + [p["minute"] for p in prediction["curve"]]
+        mean = np.array([0.0] + [p["mean"] for p in prediction["curve"]])
+        sd = np.array([0.0] + [p["sd"] for p in prediction["curve"]])
+        ax.plot(m, mean, color="tab:orange", lw=1.5,
+                label=f"simulator, mean of {prediction['runs']} runs ({prediction['layouts']})")
+        ax.fill_between(m, np.clip(mean - sd, 0, None), mean + sd, color="tab:orange", alpha=0.2,
+                        label="simulator, ±1 sd (clipped at 0)")
+    ax.set_xlabel("time (simulated minutes)" if prediction else "time (minutes of the run clock)")
+    ax.set_ylabel("resources collected (tags)")
+    ax.set_xlim(0, max(end, 1e-6))
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    _save(fig, path)
+    return path
+
+
+def _save(fig, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    tmp = path.with_name(path.name + ".tmp")
+    fig.savefig(tmp, dpi=130, format=path.suffix.lstrip("."), bbox_inches="tight")
+    plt.close(fig)
+    tmp.replace(path)
+
+
+# ----------------------------------------------------------------------------- report.md
+
+def report_markdown(rec: dict, virtual: bool) -> str:
+    pred = rec.get("sim_prediction")
+    lines = [f"# Field trial {rec['run']}", ""]
+    kind = "a virtual field trial (harvester trial --virtual)" if virtual else "a run from the nest's database"
+    lines += [f"This is {kind}: {rec['robots']} robots, {rec['minutes']:g} minutes, distribution "
+              f"{rec['distribution']}, seed {rec['seed']}, strategy {rec['strategy']}.", ""]
+    lines += ["| measure | value |", "|---|---|",
+              f"| tags collected (claimed at the nest) | {rec['collected']} of {rec['tags_in_plan']} |"]
+    if pred:
+        lines += [f"| simulator's prediction | {pred['mean']:.1f} ± {pred['sd']:.1f} (sd, {pred['runs']} runs, "
+                  f"{pred['error']} error, {pred['layouts']}) |",
+                  f"| ratio collected / predicted | {rec['ratio'] if rec['ratio'] is not None else '–'} |"]
+    lines += [f"| pheromones laid | {rec['pheromones_laid']} |", ""]
+    lines += ["![the trial](trial.png)", "", "![resources collected over time](collection.png)", ""]
+    lines += ["## Per robot", "",
+              "| robot | tags claimed | finds | trips | pheromones laid | localisation failures | "
+              "distance (m, as reported) | strategy run |",
+              "|---|---|---|---|---|---|---|---|"]
+    for name, r in rec["per_robot"].items():
+        warn = f" ({r['strategy_warnings']} warning(s))" if r["strategy_warnings"] else ""
+        lines.append(f"| {name} | {r['claims']} | {r['finds']} | {r['trips']} | {r['pheromones_laid']} | "
+                     f"{r['localisation_failures']} | {r['distance_m']:.1f} | {r['strategy'] or '–'}{warn} |")
+    lines.append("")
+    truth = rec.get("ground_truth")
+    if truth:
+        err = truth["claim_position_error_cm"]
+        lines += ["## Ground truth (virtual trial only)", "",
+                  f"- Farthest true distance from the beacon: "
+                  + ", ".join(f"{k} {v:.0f} cm" for k, v in truth["farthest_cm"].items())
+                  + f" (fence {truth['fence_cm']:.0f} cm: {'kept' if truth['inside_fence'] else 'CROSSED'}).",
+                  f"- A claim's reported position against the tag's planned one: median {err['median']} cm, "
+                  f"max {err['max']} cm over {err['n']} claims.", ""]
+        if rec.get("faults"):
+            lines += ["Faults applied: " + "; ".join(f"{f['kind']} {f['phase']} at {f['t']:.0f} s"
+                                                      + (f" ({f['robot']})" if f["robot"] else "")
+                                                      for f in rec["faults"]), ""]
+        if rec.get("errors"):
+            lines += ["Robot apps that ended with an error: " + "; ".join(rec["errors"]), ""]
+    else:
+        lines += ["## What this report leaves out", "",
+                  "A real run has no ground truth: the tracks are the robots' own estimates (dead reckoning "
+                  "corrected at the beacon), not where they were; nothing here checks that they kept the fence, "
+                  "nor how far a reported find lay from its tag; tags left are those of the plan nobody claimed "
+                  "(a tag that was never laid, or fell off, counts as left).", ""]
+    lines += ["Files: `trial.json` (this record), `export/` (the nest's export: claims with time and robot, "
+              "poses, events, pheromones, the log in time order), `nest.db` where the trial ran its own nest.", ""]
+    return "\n".join(lines)
+
+
+def write_report(out: Path, records: dict, plan: Plan, prediction: dict | None, extra: dict,
+                 truth: dict | None = None, db_path: Path | None = None) -> dict:
+    from host.nest import db
+    from host.nest.export import export_run
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rec = trial_record(records, plan, prediction, extra)
+    if prediction is not None:
+        rec["sim_prediction"]["curve"] = prediction["curve"]
+    if truth is not None:
+        rec["ground_truth"] = ground_truth(truth, records, plan)
+    if db_path is not None:
+        conn = db.connect(db_path, create=False)
+        try:
+            export_run(conn, records["run"]["name"], out / "export")
+        finally:
+            conn.close()
+    draw_trial(records, plan, out / "trial.png", truth)
+    draw_collection(records, prediction, out / "collection.png")
+    write_json_atomic(out / "trial.json", rec)
+    write_text_atomic(out / "report.md", report_markdown(rec, truth is not None))
+    return rec
+
+
+def write_trial_outputs(trial) -> dict:
+    """The end of a virtual trial: its record, the nest's export, the report."""
+    records = read_run(trial.db_path, trial.run_name)
+    o = trial.o
+    distribution = o.plan.distribution
+    prediction = predict(trial.strategy.vector, distribution, o.plan, o.robots, o.minutes, o.seed, o.prediction_runs)
+    extra = {"robots": o.robots, "minutes": o.minutes, "distribution": distribution, "seed": o.seed,
+             "firmware": "standin", "speed": "max" if o.speed is None else o.speed,
+             "wall_seconds": None if trial.wall_seconds is None else round(trial.wall_seconds, 2),
+             "strategy_conditions": trial.strategy.conditions, "faults": trial.fault_log,
+             "restarts": dict(zip(trial.names, trial.restarts)), "errors": trial.errors,
+             "dashboard": trial.dashboard if trial.server is not None else None}
+    return write_report(o.out, records, o.plan, prediction, extra, truth=trial.truth, db_path=trial.db_path)

@@ -1,0 +1,372 @@
+"""A virtual field trial: N robots, each the unmodified robot app driving its own firmware over its
+own serial port, on one floor of tags (a field plan), against one real nest server — the paper's
+physical experiment (spec §7) rehearsed without hardware.
+
+Everything runs on one simulated clock (host.field.clock): the world, every robot's app and its
+firmware, and the nest's run clock (the in-process server's clock is the trial's, so pheromones
+decay and ticks count in simulated time). The result depends on the seed only, never on
+`speed` or the machine's load.
+
+The record (trial.json), the nest's export and the report (report.md, host.field.report) go to
+the trial's folder, beside the nest's database file (nest.db), so `harvester nest export` and
+`harvester trial report` work on a virtual trial exactly as on a real one.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sim.errors import UserError
+from sim.params import as_dict
+from sim.storage import write_json_atomic
+from sim.strategy import Strategy, load_strategy
+
+from .clock import Killed, SimClock
+from .plan import Plan
+from .world import Field, FieldRobot
+
+log = logging.getLogger(__name__)
+
+DEFAULT_STRATEGY = Path(__file__).resolve().parents[2] / "firmware" / "default_strategy.json"
+START_RING_CM = 50.0  # robots start on a ring this far from the beacon, facing out
+TRUTH_EVERY_S = 1.0  # how often the ground truth (true poses) is sampled
+PREDICTION_RUNS = 100
+FAULT_KINDS = ("kill-app", "kill-nest", "unplug", "hide-beacon")
+MAX_ROBOTS = 64
+
+
+@dataclass(frozen=True)
+class Fault:
+    """Something a real trial meets, at `at` simulated seconds, lasting `duration` seconds (the
+    restart delay of a killed app or nest, an unplugged cable, a hidden beacon)."""
+    kind: str
+    at: float
+    duration: float
+    robot: int | None = None  # 0-based, for kill-app and unplug
+
+    @classmethod
+    def parse(cls, text: str, robots: int) -> "Fault":
+        """KIND@SECONDS+DURATION[:ROBOT], e.g. kill-app@120+30:2 (robot 2 is the second robot)."""
+        try:
+            kind, rest = text.split("@", 1)
+            robot = None
+            if ":" in rest:
+                rest, r = rest.split(":", 1)
+                robot = int(r) - 1
+            at, duration = (float(v) for v in rest.split("+", 1))
+        except ValueError:
+            raise UserError(f"--fault {text!r}: write KIND@SECONDS+DURATION[:ROBOT], e.g. kill-app@120+30:2") from None
+        fault = cls(kind, at, duration, robot)
+        fault.check(robots)
+        return fault
+
+    def check(self, robots: int) -> None:
+        if self.kind not in FAULT_KINDS:
+            raise UserError(f"fault {self.kind!r}: choose from {', '.join(FAULT_KINDS)}")
+        if not (math.isfinite(self.at) and math.isfinite(self.duration) and self.at >= 0 and self.duration > 0):
+            raise UserError(f"fault {self.kind}: the time and duration must be finite, the duration positive")
+        needs_robot = self.kind in ("kill-app", "unplug")
+        if needs_robot and (self.robot is None or not 0 <= self.robot < robots):
+            raise UserError(f"fault {self.kind}: name a robot 1…{robots} (…:ROBOT)")
+        if not needs_robot and self.robot is not None:
+            raise UserError(f"fault {self.kind}: concerns no single robot")
+
+
+@dataclass
+class TrialOptions:
+    robots: int
+    plan: Plan
+    seed: int
+    minutes: float
+    out: Path
+    speed: float | None = None  # simulated seconds per wall second; None: as fast as the machine goes
+    strategy_path: Path | None = None
+    faults: list[Fault] = field(default_factory=list)
+    progress: bool = True
+    prediction_runs: int = PREDICTION_RUNS
+    port: int = 0  # the nest server's loopback port (0: any free one)
+    on_start: object = None  # callable(trial) once the nest serves (tests, the dashboard)
+
+    def check(self) -> None:
+        if not 1 <= self.robots <= MAX_ROBOTS:
+            raise UserError(f"--robots must be 1…{MAX_ROBOTS}, got {self.robots}")
+        if not (math.isfinite(self.minutes) and 0 < self.minutes <= 24 * 60):
+            raise UserError("--minutes must be more than 0 and at most a day (1440)")
+        if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):
+            raise UserError("--speed must be a positive number or max")
+        if not 0 <= self.seed < 2**63:
+            raise UserError("--seed must be a non-negative integer")
+        for f in self.faults:
+            f.check(self.robots)
+
+
+class Trial:
+    def __init__(self, options: TrialOptions):
+        options.check()
+        self.o = options
+        self.out = Path(options.out)
+        self.strategy: Strategy = load_strategy(options.strategy_path or DEFAULT_STRATEGY)
+        self.names = [f"r{i + 1}" for i in range(options.robots)]
+        self.clock = SimClock(speed=options.speed)
+        self.seeds = np.random.SeedSequence(options.seed).spawn(options.robots + 1)
+        self.field = Field(options.plan.world_tags(options.seed))
+        self.robots: list[FieldRobot] = []
+        self.parts: dict[int, object] = {}
+        self.apps: dict[int, object] = {}
+        self.restarts = [0] * options.robots
+        self.errors: list[str] = []
+        self.truth: dict[str, list[tuple[float, float, float]]] = {n: [] for n in self.names}
+        self.fault_log: list[dict] = []
+        self.server = None
+        self.tokens: dict[str, str] = {}
+        self.epoch = float(int(time.time()))  # whole seconds: run-clock ticks come out the same at any epoch
+        self.run_name = f"trial-{options.seed}"
+        self.wall_seconds = None
+
+    # ------------------------------------------------------------------ the nest
+
+    def _prepare_nest(self) -> None:
+        from host.nest import db, principals, store
+
+        self.db_path = self.out / "nest.db"
+        if self.db_path.exists():
+            raise UserError(f"{self.out}: holds a trial already (nest.db); choose another --out")
+        conn = db.connect(self.db_path)
+        try:
+            conn.execute("BEGIN IMMEDIATE")
+            self.tokens["operator"] = principals.add(conn, "operator", "operator")
+            self.tokens["viewer"] = principals.add(conn, "viewer", "viewer")
+            for name in self.names:
+                self.tokens[name] = principals.add(conn, name, "robot")
+            conditions = self.strategy.conditions
+            store.start_run(conn, self.epoch, name=self.run_name, started_by="trial",
+                            distribution=_run_distribution(self.o.plan.distribution),
+                            parameters=as_dict(self.strategy.vector), seed=self.o.seed,
+                            notes=f"harvester trial --virtual: {self.o.robots} robots, {self.o.minutes:g} min; "
+                                  f"strategy {self.strategy.hash} evolved for "
+                                  f"{conditions.get('distribution', '?')}, {conditions.get('robots', '?')} robots")
+            conn.execute("COMMIT")
+        finally:
+            conn.close()
+
+    def nest_clock(self) -> float:
+        return self.epoch + self.clock.now
+
+    def _start_server(self) -> None:
+        from host.nest.inprocess import InProcessServer
+
+        port = self.server.port if self.server is not None else self.o.port
+        self.server = InProcessServer(self.db_path, port, clock=self.nest_clock).start()
+
+    @property
+    def url(self) -> str:
+        return self.server.url
+
+    @property
+    def dashboard(self) -> str:
+        return f"{self.url}/dashboard#token={self.tokens['viewer']}"
+
+    # ------------------------------------------------------------------ the robots
+
+    def _make_robots(self) -> None:
+        from sim.params import parameter_hash
+
+        params = as_dict(self.strategy.vector)
+        for i, name in enumerate(self.names):
+            a = 360.0 * i / self.o.robots
+            start = (START_RING_CM * math.sin(math.radians(a)), START_RING_CM * math.cos(math.radians(a)), a)
+            rng = np.random.default_rng(self.seeds[i].spawn(1)[0])
+            robot = FieldRobot(name, self.field, self.clock, rng, params, parameter_hash(self.strategy.vector), start)
+            self.robots.append(robot)
+
+    def _app_part(self, i: int, start_pose):
+        from host.robot.app import AppOptions, RobotApp
+        from host.robot.beacon import virtual_calibration
+
+        name = self.names[i]
+        robot = self.robots[i]
+        seed = int(self.seeds[i].generate_state(2, np.uint64)[self.restarts[i] % 2]) + self.restarts[i]
+        options = AppOptions(port=robot.port.url, down=robot.down, front=robot.front,
+                             calibration=virtual_calibration(), nest_url=self.url, token=self.tokens[name],
+                             outbox=self.out / "robots" / name / "outbox.sqlite", seed=seed,
+                             clock=self.clock, start_pose=start_pose)
+        lines: list[str] = []
+
+        def part():
+            app = RobotApp(options, out=lines.append)
+            self.apps[i] = app
+            try:
+                app.open()
+                app.forage(minutes=max(0.0, self.o.minutes - self.clock.now / 60.0) + 10.0)
+            except Killed:
+                # The process died: the OS closes its port and files; nothing is sent or stopped.
+                if app.link is not None:
+                    app.link.close()
+                if app.client is not None:
+                    app.client.close()
+                raise
+            except Exception as exc:  # a robot's failure is the trial's finding, not its end
+                self.errors.append(f"{name}: {exc}")
+                log.error("%s: the app ended: %s", name, exc)
+                app.close()
+            else:
+                app.close()
+            finally:
+                self._write_lines(name, lines)
+
+        return part
+
+    def _write_lines(self, name: str, lines: list[str]) -> None:
+        path = self.out / "robots" / name / "app.log"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("a") as f:
+            for line in lines:
+                f.write(line + "\n")
+
+    def _start_app(self, i: int, start_pose=None) -> None:
+        from host.robot.localisation import Pose
+
+        if start_pose is None:
+            b = self.robots[i].body
+            start_pose = Pose(b.x, b.y, b.heading)  # the operator sets it down where it stands
+        self.parts[i] = self.clock.spawn(f"{self.names[i]}#{self.restarts[i]}", self._app_part(i, start_pose))
+
+    # ------------------------------------------------------------------ the trial's own part
+
+    def _conductor(self) -> None:
+        """Samples the ground truth, applies the faults, ends the trial, on the simulated clock."""
+        end = self.o.minutes * 60.0
+        actions = []
+        for f in self.o.faults:
+            actions.append((f.at, 0, f, "begin"))
+            actions.append((f.at + f.duration, 1, f, "end"))
+        actions.sort(key=lambda a: (a[0], a[1]))
+        bar = _progress(end, self.o.progress)
+        next_truth = 0.0
+        try:
+            while self.clock.now < end:
+                due = min([end, next_truth] + [a[0] for a in actions if a[0] < end])
+                self.clock.sleep(max(0.0, due - self.clock.now))
+                now = self.clock.now
+                if now >= next_truth:
+                    for name, robot in zip(self.names, self.robots):
+                        b = robot.body
+                        self.truth[name].append((round(now, 3), round(b.x, 2), round(b.y, 2)))
+                    next_truth += TRUTH_EVERY_S
+                while actions and actions[0][0] <= now and actions[0][0] < end:
+                    _, _, fault, phase = actions.pop(0)
+                    self._apply(fault, phase)
+                if bar is not None:
+                    bar.n = min(end, now)
+                    bar.refresh()
+        finally:
+            if bar is not None:
+                bar.close()
+        self._finish()
+
+    def _apply(self, f: Fault, phase: str) -> None:
+        self.fault_log.append({"kind": f.kind, "phase": phase, "t": round(self.clock.now, 3),
+                               "robot": None if f.robot is None else self.names[f.robot]})
+        if f.kind == "kill-app":
+            if phase == "begin":
+                self.clock.kill(self.parts[f.robot])
+            else:
+                self.restarts[f.robot] += 1
+                self._start_app(f.robot, self._last_reported_pose(self.names[f.robot]))
+        elif f.kind == "kill-nest":
+            if phase == "begin":
+                self.server.stop()
+            else:
+                self._start_server()
+        elif f.kind == "unplug":
+            port = self.robots[f.robot].port
+            port.unplug() if phase == "begin" else port.replug()
+        elif f.kind == "hide-beacon":
+            self.field.beacon_lit = phase == "end"
+
+    def _last_reported_pose(self, name: str):
+        """Where the operator restarts a robot's app: the last pose the nest has of it (what a
+        real operator can read off the dashboard)."""
+        from host.nest import db
+        from host.robot.localisation import Pose
+
+        conn = db.connect(self.db_path, create=False)
+        try:
+            row = conn.execute("SELECT x, y, heading_deg FROM poses WHERE robot = ? ORDER BY id DESC LIMIT 1",
+                               (name,)).fetchone()
+        finally:
+            conn.close()
+        return Pose(0.0, 0.0, 0.0) if row is None else Pose(row[0] * 100.0, row[1] * 100.0, row[2])
+
+    def _finish(self) -> None:
+        """The end: the nest stops the run (claims after it are refused), then the apps stop."""
+        from host.nest import db, store
+
+        if self.server is None or self.server._server is None:
+            self._start_server()  # a nest still down at the end comes back to stop its run
+        conn = db.connect(self.db_path, create=False)
+        try:
+            conn.execute("BEGIN IMMEDIATE")
+            store.stop_run(conn, self.nest_clock(), self.run_name)
+            conn.execute("COMMIT")
+        finally:
+            conn.close()
+        for part in self.parts.values():
+            if part.alive:
+                self.clock.kill(part)
+
+    # ------------------------------------------------------------------ running it
+
+    def run(self) -> dict:
+        from .report import write_trial_outputs
+
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+            probe = self.out / ".write-test"
+            probe.write_text("")
+            probe.unlink()
+        except OSError as exc:
+            raise UserError(f"--out {self.out}: cannot write there ({exc.strerror or exc})") from None
+        self._prepare_nest()
+        self._start_server()
+        wall0 = time.monotonic()
+        try:
+            if self.o.on_start is not None:
+                self.o.on_start(self)
+            self._make_robots()
+            for i in range(self.o.robots):
+                self._start_app(i)
+            self.clock.spawn("conductor", self._conductor)
+            self.clock.run()
+            self.wall_seconds = time.monotonic() - wall0
+        finally:
+            for robot in self.robots:
+                robot.close()
+            if self.server is not None:
+                self.server.stop()
+        return write_trial_outputs(self)
+
+
+def _run_distribution(name: str) -> str:
+    """The nest's distribution field takes [a-z0-9_]{1,32}."""
+    import re
+
+    text = re.sub(r"[^a-z0-9_]", "_", str(name).lower())[:32]
+    return text or "custom"
+
+
+def _progress(total: float, enabled: bool):
+    from sim.progress import quiet
+
+    if not enabled or quiet():
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="sim s", desc="trial", dynamic_ncols=True,
+                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]")

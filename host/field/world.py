@@ -1,0 +1,75 @@
+"""The shared floor of a virtual field trial: the plan's tags, the lit beacon at (0, 0), and every
+robot's body. Each robot's ranger sees the beacon and the other robots; its cameras render the
+floor and the beacon from its true pose (host.robot.virtual's views), so the app's own vision
+reads the tags.
+
+Tags stay on the floor when read, as the paper's QR codes do: that a tag was read is the nest's
+to say (its read-once rule), for virtual and real robots alike.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from host.robot.camera import SyntheticSource
+from host.robot.controller import FIRMWARE_PARAM_KEYS, RobotGeometry
+from host.robot.virtual import RANGER_CONE_DEG, DownView, FrontView, World
+from host.robot.virtual_firmware import Body, VirtualFirmware
+
+from .clock import SimClock
+from .serialport import FieldPort
+
+BODY_RADIUS_CM = 12.0  # an iAnt's chassis, as the other robots' rangers see it
+RANGER_MAX_CM = 300.0
+
+
+class Field(World):
+    """Tags by id at (x, y, angle) in cm around the beacon, and the robots' bodies."""
+
+    def __init__(self, tags: dict[int, tuple[float, float, float]]):
+        super().__init__(dict(tags))
+        self.bodies: list[Body] = []
+
+    def ranger(self, body: Body, radius_cm: float) -> float:
+        """The beacon's surface or the nearest other robot in the ranger's cone, else 300."""
+        best = super().ranger(body, radius_cm)
+        h = math.radians(body.heading)
+        fx, fy = body.x + radius_cm * math.sin(h), body.y + radius_cm * math.cos(h)
+        for other in self.bodies:
+            if other is body:
+                continue
+            dx, dy = other.x - fx, other.y - fy
+            d = math.hypot(dx, dy)
+            if d - BODY_RADIUS_CM > RANGER_MAX_CM:
+                continue
+            bearing = (math.degrees(math.atan2(dx, dy)) - body.heading + 180.0) % 360.0 - 180.0
+            # the chassis is seen when any of it lies in the cone
+            half_width = math.degrees(math.asin(min(1.0, BODY_RADIUS_CM / max(d, 1e-9))))
+            if abs(bearing) <= RANGER_CONE_DEG + half_width:
+                best = min(best, max(2.0, d - BODY_RADIUS_CM))
+        return best
+
+
+class FieldRobot:
+    """One robot in the field: its body, the stand-in firmware behind its serial port, its cameras."""
+
+    def __init__(self, name: str, field: Field, clock: SimClock, rng: np.random.Generator,
+                 params: dict[str, float], params_hash: str, start: tuple[float, float, float],
+                 geometry: RobotGeometry = RobotGeometry(), scale_error: float = 0.03, heading_bias: float = 2.0):
+        x, y, heading = start
+        self.name = name
+        self.field = field
+        self.geometry = geometry
+        self.body = Body(x=x, y=y, heading=heading, scale_error=scale_error, heading_bias=heading_bias)
+        self.body.range_fn = lambda body: field.ranger(body, geometry.robot_radius_cm)
+        field.bodies.append(self.body)
+        firmware_params = {key: params[name] for key, name in FIRMWARE_PARAM_KEYS.items()}
+        self.firmware = VirtualFirmware(self.body, firmware_params, params_hash)
+        self.port = FieldPort(name, self.firmware, clock)
+        self.down = SyntheticSource(DownView(field, self.body, geometry, rng).render, f"{name} down camera")
+        self.front = SyntheticSource(FrontView(field, self.body, geometry, rng).render, f"{name} front camera")
+
+    def close(self) -> None:
+        self.port.close()
