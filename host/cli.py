@@ -16,6 +16,7 @@ from sim.errors import UserError
 PARTS = {
     "host.nest.commands": ("nest",),
     "host.robot.commands": ("robot", "link", "tags", "beacon"),
+    "host.field.commands": ("field", "trial"),
 }
 
 

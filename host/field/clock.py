@@ -41,19 +41,21 @@ class Part:
     alive: bool = True
     killed: bool = False
     error: BaseException | None = None
+    turn: threading.Condition | None = None  # notified when the baton comes to this part
 
     def due(self, now: float) -> bool:
         return self.waiting and (self.wake <= now or (self.ready is not None and self.ready()))
 
 
 class SimClock:
-    def __init__(self, quantum: float = 0.01, speed: float | None = None, start: float = 0.0):
+    def __init__(self, quantum: float = 0.02, speed: float | None = None, start: float = 0.0):
         if quantum <= 0:
             raise ValueError("quantum must be positive")
         self.quantum = quantum
         self.speed = speed
         self.now = start
-        self._cond = threading.Condition()
+        self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)  # the owner's: notified when every part has ended
         self._parts: list[Part] = []
         self._holder: Part | None = None
         self._local = threading.local()
@@ -84,7 +86,7 @@ class SimClock:
             part.wake, part.ready, part.waiting = max(t, self.now), ready, True
             self._hand_over()
             while self._holder is not part:
-                self._cond.wait()
+                part.turn.wait()
             part.waiting, part.ready = False, None
         if part.killed:
             raise Killed(part.name)
@@ -98,7 +100,8 @@ class SimClock:
     def spawn(self, name: str, fn: Callable[[], None], at: float | None = None) -> Part:
         """Starts fn in a new part; it first runs at simulated time `at` (default: now)."""
         with self._cond:
-            part = Part(name, len(self._parts), wake=self.now if at is None else at)
+            part = Part(name, len(self._parts), wake=self.now if at is None else at,
+                        turn=threading.Condition(self._lock))
             self._parts.append(part)
         part.thread = threading.Thread(target=self._body, args=(part, fn), name=f"field-{name}", daemon=True)
         part.thread.start()
@@ -128,7 +131,7 @@ class SimClock:
         self._local.part = part
         with self._cond:
             while self._holder is not part:
-                self._cond.wait()
+                part.turn.wait()
             part.waiting = False
         try:
             if not part.killed:
@@ -151,13 +154,13 @@ class SimClock:
             live = [p for p in self._parts if p.alive]
             if not live:
                 self._holder = None
-                self._cond.notify_all()
+                self._cond.notify_all()  # the owner, in run()
                 return
             due = [p for p in live if p.due(self.now)]
             if due:
                 nxt = min(due, key=lambda p: (min(p.wake, self.now), p.index))
                 self._holder = nxt
-                self._cond.notify_all()
+                nxt.turn.notify()  # only the next part wakes
                 return
             waiting = [p for p in live if p.waiting]
             if not waiting:  # a part runs without the baton: cannot happen; never spin

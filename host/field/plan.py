@@ -54,6 +54,7 @@ class Plan:
     tags: list[PlanTag]
     distribution: str = "custom"
     seed: int | None = None
+    piles: list[list[int]] | None = None  # indices into tags, known when the plan was made here
 
     def __len__(self) -> int:
         return len(self.tags)
@@ -93,14 +94,23 @@ def make_plan(distribution: str, seed: int, radius_cm: float = PLAN_RADIUS_CM, c
     sizes = dist.pile_sizes()
     off_x, off_y = pile_offsets(int(sizes.max()))
     state = simrng.seed_words(np.random.SeedSequence(int(seed)))
-    if place_resources(grid, nx, ny, sizes, off_x, off_y, state) < 0:
-        raise UserError(f"{dist.name}: could not place every pile within {radius_cm:g} cm of the beacon "
-                        "without touching; make the piles fewer or smaller")
-    cells = np.argwhere(grid == 1)  # row-major: ids run west to east, then south to north
-    order = np.lexsort((cells[:, 0], cells[:, 1]))
-    tags = [PlanTag(qr_payload(k), float((cells[i, 0] - nx) * CELL_CM), float((cells[i, 1] - ny) * CELL_CM))
-            for k, i in enumerate(order)]
-    return Plan(tags, dist.name, int(seed))
+    # One pile at a time (the generator's state runs on from call to call, so the layout is the one
+    # a single call gives) to know which cells make each pile.
+    tags, piles = [], []
+    for size in sizes:
+        before = grid == 1
+        if place_resources(grid, nx, ny, np.array([size], dtype=sizes.dtype), off_x, off_y, state) < 0:
+            raise UserError(f"{dist.name}: could not place every pile within {radius_cm:g} cm of the beacon "
+                            "without touching; make the piles fewer or smaller")
+        cells = np.argwhere((grid == 1) & ~before)
+        # In a pile, ids run row by row, south to north, west to east.
+        cells = sorted(map(tuple, cells), key=lambda c: (c[1], c[0]))
+        piles.append(list(range(len(tags), len(tags) + len(cells))))
+        for i, j in cells:
+            tags.append(PlanTag(qr_payload(len(tags)), float((i - nx) * CELL_CM), float((j - ny) * CELL_CM)))
+    plan = Plan(tags, dist.name, int(seed))
+    plan.piles = piles
+    return plan
 
 
 def load_plan(path: Path) -> Plan:
@@ -162,14 +172,37 @@ def write_plan(plan: Plan, out: Path, pdfs: bool = True) -> list[Path]:
     return written
 
 
+def plan_piles(plan: Plan) -> list[list[PlanTag]]:
+    """The plan's tags grouped into piles, largest first: as placed when the plan was made here,
+    else as tags on touching 8 cm cells (a single tag may lie against a pile, as in the simulator)."""
+    from scipy import ndimage
+
+    if plan.piles is not None:
+        return sorted(([plan.tags[i] for i in pile] for pile in plan.piles), key=lambda g: -len(g))
+    if not plan.tags:
+        return []
+    ij = np.array([(round(t.x_cm / CELL_CM), round(t.y_cm / CELL_CM)) for t in plan.tags])
+    lo = ij.min(axis=0)
+    grid = np.zeros(tuple(ij.max(axis=0) - lo + 1), dtype=np.int32)
+    grid[ij[:, 0] - lo[0], ij[:, 1] - lo[1]] = 1
+    labels, _ = ndimage.label(grid, structure=np.ones((3, 3)))
+    groups: dict[int, list[PlanTag]] = {}
+    for t, (i, j) in zip(plan.tags, ij - lo):
+        groups.setdefault(int(labels[i, j]), []).append(t)
+    return sorted(groups.values(), key=lambda g: -len(g))
+
+
 def draw_plan(plan: Plan, path: Path) -> Path:
-    """A printable map on A3: the 1 m grid, the fence, the beacon and every tag's id."""
+    """A printable map: an overview on a 1 m grid (every single tag's id, every pile's id range),
+    then a page per pile with each tag's id on its 8 cm cell. PDF: all pages; PNG: the overview."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_pdf import PdfPages
     from matplotlib.patches import Circle
 
+    piles = plan_piles(plan)
     fig, ax = plt.subplots(figsize=(11.69, 16.54))  # A3 portrait, inches
     m = FENCE_CM / 100.0 + 0.25
     ax.set_xlim(-m, m)
@@ -185,19 +218,53 @@ def draw_plan(plan: Plan, path: Path) -> Path:
     x = np.array([t.x_cm for t in plan.tags]) / 100.0
     y = np.array([t.y_cm for t in plan.tags]) / 100.0
     ax.scatter(x, y, s=6, marker="s", color="k", zorder=4, label=f"tag ({len(plan)})")
-    for t in plan.tags:
-        ax.annotate(t.tag, (t.x_cm / 100.0, t.y_cm / 100.0), xytext=(2, 2), textcoords="offset points",
-                    fontsize=3.2, zorder=5)
+    for k, pile in enumerate(piles):
+        px = np.mean([t.x_cm for t in pile]) / 100.0
+        py = max(t.y_cm for t in pile) / 100.0
+        text = pile[0].tag if len(pile) == 1 else f"pile {k + 1}: {pile[0].tag}–{pile[-1].tag} ({len(pile)})"
+        ax.annotate(text, (px, py), xytext=(0, 4), textcoords="offset points", ha="center",
+                    fontsize=5 if len(pile) == 1 else 7, zorder=5)
     ax.set_xlabel("x (m, east of the beacon)")
     ax.set_ylabel("y (m, north of the beacon)")
-    title = f"field plan: {plan.distribution}, {len(plan)} tags"
+    title = f"field plan: {plan.distribution}, {len(plan)} tags in {len(piles)} piles"
     if plan.seed is not None:
         title += f", seed {plan.seed}"
-    ax.set_title(title + "\n1 m grid; the beacon at (0, 0); each tag's id beside it; y points north")
+    ax.set_title(title + "\n1 m grid; the beacon at (0, 0); y points north; each pile on a page of its own")
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     tmp = path.with_name(path.name + ".tmp")
-    fig.savefig(tmp, format="pdf")
-    plt.close(fig)
+    if path.suffix.lower() == ".pdf":
+        with PdfPages(tmp) as pdf:
+            pdf.savefig(fig)
+            plt.close(fig)
+            for k, pile in enumerate(p for p in piles if len(p) > 1):
+                page = _pile_page(plan, pile, k + 1)
+                pdf.savefig(page)
+                plt.close(page)
+    else:
+        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=60)
+        plt.close(fig)
     tmp.replace(path)
     return path
+
+
+def _pile_page(plan: Plan, pile: list[PlanTag], number: int):
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8.27, 11.69))  # A4
+    xs = [t.x_cm for t in pile]
+    ys = [t.y_cm for t in pile]
+    for t in pile:
+        ax.add_patch(plt.Rectangle((t.x_cm - CELL_CM / 2, t.y_cm - CELL_CM / 2), CELL_CM, CELL_CM,
+                                   fill=False, lw=0.4, color="0.6"))
+        ax.text(t.x_cm, t.y_cm, t.tag, ha="center", va="center", fontsize=6 if len(pile) > 30 else 8)
+    pad = CELL_CM
+    ax.set_xlim(min(xs) - pad, max(xs) + pad)
+    ax.set_ylim(min(ys) - pad, max(ys) + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (cm, east of the beacon)")
+    ax.set_ylabel("y (cm, north of the beacon)")
+    ax.set_title(f"pile {number}: {len(pile)} tags, {pile[0].tag}–{pile[-1].tag}; one tag at the centre of "
+                 f"each 8 cm cell\nits south-west tag at ({min(xs):g}, {min(ys):g}) cm from the beacon")
+    fig.tight_layout()
+    return fig

@@ -23,6 +23,7 @@ from .serialport import FieldPort
 
 BODY_RADIUS_CM = 12.0  # an iAnt's chassis, as the other robots' rangers see it
 RANGER_MAX_CM = 300.0
+_CONE_RAD = math.radians(RANGER_CONE_DEG)
 
 
 class Field(World):
@@ -36,18 +37,20 @@ class Field(World):
         """The beacon's surface or the nearest other robot in the ranger's cone, else 300."""
         best = super().ranger(body, radius_cm)
         h = math.radians(body.heading)
-        fx, fy = body.x + radius_cm * math.sin(h), body.y + radius_cm * math.cos(h)
+        sin_h, cos_h = math.sin(h), math.cos(h)
+        fx, fy = body.x + radius_cm * sin_h, body.y + radius_cm * cos_h
+        reach = RANGER_MAX_CM + BODY_RADIUS_CM
         for other in self.bodies:
             if other is body:
                 continue
             dx, dy = other.x - fx, other.y - fy
-            d = math.hypot(dx, dy)
-            if d - BODY_RADIUS_CM > RANGER_MAX_CM:
+            ahead = dx * sin_h + dy * cos_h  # along the heading
+            if ahead <= 0.0 or ahead > reach:
                 continue
-            bearing = (math.degrees(math.atan2(dx, dy)) - body.heading + 180.0) % 360.0 - 180.0
+            d = math.hypot(dx, dy)
             # the chassis is seen when any of it lies in the cone
-            half_width = math.degrees(math.asin(min(1.0, BODY_RADIUS_CM / max(d, 1e-9))))
-            if abs(bearing) <= RANGER_CONE_DEG + half_width:
+            half_width = math.asin(min(1.0, BODY_RADIUS_CM / max(d, 1e-9)))
+            if math.atan2(abs(dx * cos_h - dy * sin_h), ahead) <= _CONE_RAD + half_width:
                 best = min(best, max(2.0, d - BODY_RADIUS_CM))
         return best
 

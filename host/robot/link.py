@@ -38,6 +38,7 @@ from .protocol import (MOTION_COMMANDS, PROTOCOL_VERSION, SEQ_MODULUS, Event, Fr
 log = logging.getLogger(__name__)
 BAUDRATE = 115200
 MAX_LINE = 512  # longer runs of bytes without a newline are noise
+MAX_READ_BLOCK_S = 0.5  # a read never blocks longer, so a closed or vanished port is noticed
 PORT_ERRORS = (serial.SerialException, OSError, _TermiosError)
 
 
@@ -227,10 +228,16 @@ class Link:
             if len(self._buf) > MAX_LINE:
                 self.stats["noise_lines"] += 1
                 self._buf.clear()
-            if self.clock.monotonic() >= deadline:
+            remaining = deadline - self.clock.monotonic()
+            if remaining <= 0:
                 return None
             if self._serial is None:
                 raise serial.SerialException("port is closed")
+            # Block until the next byte or the deadline (not in 20 ms slices): one wake-up per
+            # line on a robot, and on a virtual field's clock one hand-over instead of many.
+            wait = max(0.001, round(min(remaining, MAX_READ_BLOCK_S), 3))
+            if self._serial.timeout != wait:
+                self._serial.timeout = wait
             chunk = self._serial.read(max(1, self._serial.in_waiting))
             if chunk:
                 self._buf.extend(chunk)

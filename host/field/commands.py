@@ -1,0 +1,164 @@
+"""`harvester field plan` and `harvester trial`: lay out a trial's floor, run it virtually, report it."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from sim.errors import UserError
+
+
+def register(sub) -> None:
+    p = sub.add_parser("field", help="the floor of a field trial: plan where the tags go")
+    fsub = p.add_subparsers(dest="field_command", metavar="COMMAND", required=True)
+    q = fsub.add_parser("plan", help="place the tags of a distribution within the fence: plan.csv, a printable "
+                                     "map (plan.pdf) and the tag sheet (tags.pdf)")
+    q.add_argument("--distribution", default="clustered",
+                   help="clustered, powerlaw, random, or a distribution file (TOML/JSON) (default clustered)")
+    q.add_argument("--seed", type=int, default=1, help="layout seed (default 1)")
+    q.add_argument("-o", "--out", type=Path, required=True, help="folder for plan.csv, plan.pdf and tags.pdf")
+    q.add_argument("--radius-cm", type=float, default=470.0,
+                   help="tags lie within this of the beacon (default 470: the 5 m fence less the robots' margin)")
+    q.set_defaults(func=cmd_field_plan)
+
+    p = sub.add_parser("trial", help="a field trial: N robots against one nest (--virtual: without hardware), "
+                                     "or the report of a real one (trial report)",
+                       description="harvester trial --virtual runs N robot apps, each with its own stand-in "
+                                   "firmware on its own serial port, on one floor of tags against one real nest "
+                                   "server, all on one simulated clock; it writes trial.json, the nest's export "
+                                   "and report.md to --out. harvester trial report writes the same report for a "
+                                   "real run from the nest's database.")
+    p.add_argument("--virtual", action="store_true", help="run a virtual trial (required: a real trial is run "
+                                                         "with the nest server and each robot's app)")
+    p.add_argument("--robots", type=int, default=6, help="robots in the swarm (default 6)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--plan", type=Path, help="plan.csv from harvester field plan")
+    where.add_argument("--distribution", help="clustered, powerlaw, random or a file: a plan is made with --seed")
+    p.add_argument("--seed", type=int, default=1, help="the trial's seed (the layout, every robot's draws) (default 1)")
+    p.add_argument("--minutes", type=float, default=60.0, help="simulated minutes (default 60, as the paper's trials)")
+    p.add_argument("--speed", default="max", help="simulated seconds per wall second, or max (default max); "
+                                                  "the result is the same at any speed")
+    p.add_argument("--out", type=Path, help="the trial's folder (default runs/trial-SEED)")
+    p.add_argument("--strategy", type=Path, help="strategy.json the robots' firmware carries and the run runs "
+                                                 "(default firmware/default_strategy.json)")
+    p.add_argument("--firmware", choices=("standin", "emulated"), default="standin",
+                   help="standin: the Python stand-in of the firmware (default)")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND@S+D[:ROBOT]",
+                   help="kill-app, kill-nest, unplug or hide-beacon at S simulated seconds for D seconds, "
+                        "e.g. kill-app@120+30:2 (repeatable)")
+    p.add_argument("--port", type=int, default=0, help="the nest server's loopback port (default: a free one)")
+    p.add_argument("--prediction-runs", type=int, default=100, help="simulated hours behind the prediction (default 100)")
+    p.set_defaults(func=cmd_trial)
+    tsub = p.add_subparsers(dest="trial_command", metavar="report")
+    r = tsub.add_parser("report", help="the report of a run from the nest's database (a real trial)")
+    r.add_argument("--run", required=True, help="the run's name")
+    r.add_argument("--db", type=Path, required=True, help="the nest's database file")
+    r.add_argument("--plan", type=Path, required=True, help="the plan.csv the tags were laid from")
+    r.add_argument("-o", "--out", type=Path, required=True, help="the report's folder")
+    r.add_argument("--strategy", type=Path, help="strategy.json for the simulator's prediction "
+                                                 "(default: the run's own parameters)")
+    r.add_argument("--distribution", help="the plan's distribution, for the prediction on fresh layouts "
+                                          "(default: the run's; otherwise the plan's own layout)")
+    r.add_argument("--prediction-runs", type=int, default=100)
+    r.set_defaults(func=cmd_trial_report)
+
+
+def _plan_for(args):
+    from .plan import load_plan, make_plan
+
+    if args.plan is not None:
+        plan = load_plan(args.plan)
+        return plan
+    return make_plan(args.distribution or "clustered", args.seed)
+
+
+def cmd_field_plan(args) -> int:
+    from .plan import make_plan, write_plan
+
+    if not math.isfinite(args.radius_cm):
+        raise UserError("--radius-cm must be a number")
+    plan = make_plan(args.distribution, args.seed, radius_cm=args.radius_cm)
+    files = write_plan(plan, args.out)
+    print(f"{len(plan)} tags of {plan.distribution} (seed {args.seed}) within {args.radius_cm:g} cm of the beacon:")
+    for f in files:
+        print(f"  {f}")
+    return 0
+
+
+def _speed(text: str) -> float | None:
+    if str(text).lower() == "max":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise UserError(f"--speed {text!r}: a positive number, or max") from None
+    if not (math.isfinite(v) and v > 0):
+        raise UserError(f"--speed {text!r}: a positive number, or max")
+    return v
+
+
+def cmd_trial(args) -> int:
+    from .trial import Fault, Trial, TrialOptions
+
+    if getattr(args, "trial_command", None):
+        return args.func(args)
+    if not args.virtual:
+        raise UserError("give --virtual for a virtual trial; a real trial runs with `harvester nest serve` and each "
+                        "robot's `harvester robot` (README: a real trial step by step), then `harvester trial report`")
+    if args.firmware == "emulated":
+        raise UserError("--firmware emulated is not available yet: the emulator's robot model does not take the "
+                        "field's shared floor and clock (use the stand-in, --firmware standin)")
+    if not 1 <= args.prediction_runs <= 10_000:
+        raise UserError("--prediction-runs must be 1…10000")
+    if args.robots < 1:
+        raise UserError(f"--robots must be at least 1, got {args.robots}")
+    plan = _plan_for(args)
+    out = args.out or Path("runs") / f"trial-{args.seed}"
+    options = TrialOptions(robots=args.robots, plan=plan, seed=args.seed, minutes=args.minutes, out=out,
+                           speed=_speed(args.speed), strategy_path=args.strategy,
+                           faults=[Fault.parse(f, args.robots) for f in args.fault], port=args.port,
+                           prediction_runs=args.prediction_runs,
+                           on_start=lambda t: print(f"nest server at {t.url}, run {t.run_name!r}; the dashboard:\n"
+                                                    f"  {t.dashboard}", flush=True))
+    trial = Trial(options)
+    rec = trial.run()
+    pred = rec["sim_prediction"]
+    print(f"{rec['collected']} tags collected by {rec['robots']} robots in {rec['minutes']:g} min "
+          f"(per robot: {', '.join(f'{k} {v}' for k, v in rec['collected_per_robot'].items())}); "
+          f"the simulator predicts {pred['mean']:.1f} ± {pred['sd']:.1f}: ratio {rec['ratio']}")
+    print(f"{trial.wall_seconds:.1f} s of wall time; report: {out / 'report.md'}")
+    if rec["errors"]:
+        print("robot apps that ended with an error: " + "; ".join(rec["errors"]))
+    return 0
+
+
+def cmd_trial_report(args) -> int:
+    from sim.params import as_vector
+    from sim.strategy import load_strategy
+
+    from .plan import load_plan
+    from .report import predict, read_run, write_report
+
+    if not 1 <= args.prediction_runs <= 10_000:
+        raise UserError("--prediction-runs must be 1…10000")
+    plan = load_plan(args.plan)
+    records = read_run(args.db, args.run)
+    run = records["run"]
+    if args.strategy:
+        vector = load_strategy(args.strategy).vector
+    elif run.get("parameters"):
+        vector = as_vector(run["parameters"])
+    else:
+        raise UserError(f"run {args.run!r} carries no strategy: give --strategy for the simulator's prediction")
+    distribution = args.distribution or run["distribution"]
+    plan.distribution = distribution
+    minutes = round(records["ticks"] * 0.5 / 60.0, 3)
+    robots = max(1, len(records["robots"]))
+    prediction = predict(vector, distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs) \
+        if minutes > 0 else None
+    rec = write_report(args.out, records, plan, prediction,
+                       {"robots": robots, "minutes": minutes, "distribution": distribution, "seed": run["seed"],
+                        "firmware": "real"})
+    print(f"{rec['collected']} tags collected by {robots} robots in {minutes:g} min; report: {args.out / 'report.md'}")
+    return 0
