@@ -298,30 +298,30 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
             poses = store.poses_since(conn, r, cursor["pose"])
             claims = store.claims_since(conn, r, cursor["claim"])
             live = [store.waypoint_json(w, r, tick, s) for w, s in store.live_pheromones(conn, r, tick)]
-            return r.to_json(now), tick, poses, claims, live
+            return r.to_json(now), tick, poses, claims, live, store.pheromones_laid(conn, r)
 
         async def events():
             cursor = {"pose": after_pose, "claim": after_claim}
-            last_pheromones, last_status, quiet = None, None, 0
+            last_pheromones, last_status, last_laid, quiet = None, None, None, 0
             yield "retry: 2000\n\n"
             while True:
-                run_json, tick, poses, claims, live = await the_nest.read(
+                run_json, tick, poses, claims, live, laid = await the_nest.read(
                     lambda conn, now: changes(conn, now, cursor))
                 if poses:
                     cursor["pose"] = poses[-1]["id"]
                 if claims:
                     cursor["claim"] = claims[-1]["id"]
                 ids = [w["id"] for w in live]
-                if poses or claims or ids != last_pheromones or run_json["status"] != last_status \
+                if poses or claims or ids != last_pheromones or laid != last_laid or run_json["status"] != last_status \
                         or (live and quiet >= 4):
                     latest = {}
                     for p in poses:  # the dashboard wants where each robot is, and its path
                         latest.setdefault(p["robot"], []).append(p)
                     update = {"tick": round(tick, 4), "run": run_json, "claims": claims,
-                              "pheromones": live,
+                              "pheromones": live, "laid": laid,
                               "poses": [p for group in latest.values() for p in group[-50:]]}
                     yield f"event: update\ndata: {json.dumps(update)}\n\n"
-                    last_pheromones, last_status, quiet = ids, run_json["status"], 0
+                    last_pheromones, last_status, last_laid, quiet = ids, run_json["status"], laid, 0
                 else:
                     quiet += 1
                     if quiet % 20 == 0:

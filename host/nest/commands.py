@@ -62,8 +62,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = with_db(nsub.add_parser("start-run", help="start a run (the API's POST /api/v1/runs)"))
     p.add_argument("name")
-    p.add_argument("--distribution", default="unspecified")
-    p.add_argument("--strategy", type=Path, help="strategy.json whose parameters the robots run")
+    p.add_argument("--distribution", help="the tags' distribution (default: the one the --strategy was evolved "
+                                          "for, else unspecified)")
+    p.add_argument("--strategy", type=Path, help="strategy.json whose parameters the robots run; the run takes "
+                                                 "its conditions (distribution, robots, error) from it")
     p.add_argument("--rate-pheromone-decay", type=float,
                    help="λ_pd per tick, when the robots run their own parameters")
     p.add_argument("--arena", type=float, nargs=2, default=(10.0, 10.0), metavar=("WIDTH_M", "HEIGHT_M"))
@@ -205,20 +207,28 @@ def in_transaction(conn, fn):
 
 
 def cmd_start_run(args) -> int:
+    import re
+
     from . import principals, store
     principals.check_name(args.name, "run name")
-    parameters = None
+    parameters, distribution, notes = None, args.distribution, ""
     if args.strategy:
-        from sim.strategy import load_strategy
         from sim.params import as_dict
-        parameters = as_dict(load_strategy(args.strategy).vector)
-    conn = open_db(args.db)
-    run = in_transaction(conn, lambda: store.start_run(
-        conn, time.time(), name=args.name, started_by="cli", distribution=args.distribution,
+        from sim.strategy import load_strategy
+        strategy = load_strategy(args.strategy)
+        parameters = as_dict(strategy.vector)
+        c = strategy.conditions
+        evolved = str(c.get("distribution", ""))
+        if distribution is None and re.fullmatch(r"[a-z0-9_]{1,32}", evolved):
+            distribution = evolved  # the conditions the strategy was evolved for
+        notes = (f"strategy {strategy.hash} from {args.strategy.name}, evolved for {evolved or '?'}, "
+                 f"{c.get('robots', '?')} robots, error {c.get('error', '?')}, information {c.get('information', '?')}")
+    run = in_transaction(conn := open_db(args.db), lambda: store.start_run(
+        conn, time.time(), name=args.name, started_by="cli", distribution=distribution or "unspecified",
         parameters=parameters, rate_pheromone_decay=args.rate_pheromone_decay,
         arena={"width_m": args.arena[0], "height_m": args.arena[1]},
-        tick_seconds=args.tick_seconds, seed=args.seed))
-    print(f"run {run.name} started (λ_pd = {run.rate_pheromone_decay:g} per tick)")
+        tick_seconds=args.tick_seconds, seed=args.seed, notes=notes[:2000]))
+    print(f"run {run.name} started (distribution {run.distribution}, λ_pd = {run.rate_pheromone_decay:g} per tick)")
     return 0
 
 

@@ -292,6 +292,12 @@ def poses_since(conn, run: Run, after_id: int, limit: int = 50_000) -> list[dict
                                   (after_id, run.id, limit))]
 
 
+def pheromones_laid(conn, run: Run) -> dict[str, int]:
+    """Waypoints laid so far in the run, per robot (decayed ones included)."""
+    return dict(conn.execute("SELECT robot, COUNT(*) FROM pheromones WHERE run_id = ? GROUP BY robot",
+                             (run.id,)).fetchall())
+
+
 def run_state(conn, now: float, run_name: str, track: int = 200) -> dict:
     """The dashboard's snapshot: every robot's last pose and recent track, tags, pheromones."""
     run = get_run(conn, run_name)
@@ -300,8 +306,7 @@ def run_state(conn, now: float, run_name: str, track: int = 200) -> dict:
     claims_by_robot: dict[str, int] = {}
     for c in claims:
         claims_by_robot[c["robot"]] = claims_by_robot.get(c["robot"], 0) + 1
-    laid = dict(conn.execute("SELECT robot, COUNT(*) FROM pheromones WHERE run_id = ? GROUP BY robot",
-                             (run.id,)).fetchall())
+    laid = pheromones_laid(conn, run)
     robots = []
     names = [r[0] for r in conn.execute("SELECT name FROM principals WHERE role = 'robot' ORDER BY name")]
     for name in names:

@@ -86,8 +86,14 @@ def choose_strategy(run: dict | None, firmware: dict, firmware_hash: str, given:
             warnings.append(f"the firmware carries other CPFA parameters (banner hash {firmware_hash}) than run "
                             f"{name!r} ({run.get('parameter_hash')}): this robot runs the run's; flash the run's "
                             "header (harvester header STRATEGY.json) to make them agree")
-        return StrategyChoice(dict(run_params), f"run {name!r}", tuple(warnings))
-    chosen, source = (given, str(given_name)) if given is not None else (firmware, "the firmware")
+        if given is not None:
+            source = f"{given_name}, the strategy of run {name!r}"
+        elif same_parameters(firmware, run_params):
+            source = f"the firmware's flashed strategy, the strategy of run {name!r}"
+        else:
+            source = f"run {name!r}"
+        return StrategyChoice(dict(run_params), source, tuple(warnings))
+    chosen, source = (given, str(given_name)) if given is not None else (firmware, "the firmware's flashed strategy")
     if given is not None and not same_parameters(given, firmware):
         warnings.append(f"running {given_name}, not the firmware's parameters (banner hash {firmware_hash})")
     if run is not None and run.get("rate_pheromone_decay") is not None and not math.isclose(

@@ -169,6 +169,11 @@ function applyUpdate(u) {
   const touched = new Set();
   for (const p of u.poses) { const r = robotEntry(p.robot); movePose(r, p); touched.add(r); view.cursor.pose = Math.max(view.cursor.pose, p.id); }
   for (const c of u.claims) { addTag(c); view.cursor.claim = Math.max(view.cursor.claim, c.id); const r = view.robots.get(c.robot); if (r) touched.add(r); }
+  // Waypoints laid so far, per robot (decayed ones included, as in the snapshot).
+  for (const [name, n] of Object.entries(u.laid || {})) {
+    const r = view.robots.get(name);
+    if (r && r.pheromones !== n) { r.pheromones = n; touched.add(r); }
+  }
   for (const r of touched) if (r.x !== undefined) drawRobot(r);
   drawPheromones(u.pheromones);
   drawChart();
