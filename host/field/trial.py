@@ -345,6 +345,9 @@ class Trial:
             self.clock.spawn("conductor", self._conductor)
             self.clock.run()
             self.wall_seconds = time.monotonic() - wall0
+            for part in self.clock.parts:  # a part of the trial itself that failed is the trial's error
+                if part.error is not None and not part.name.split("#")[0] in self.names:
+                    raise RuntimeError(f"the trial's {part.name} failed: {part.error!r}") from part.error
         finally:
             for robot in self.robots:
                 robot.close()
