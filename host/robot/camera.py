@@ -47,6 +47,55 @@ class DeviceCamera:
         self._cap.release()
 
 
+STREAM_SCHEMES = ("rtsp://", "rtsps://", "http://", "https://")
+
+
+class StreamCamera:
+    """A network stream, as a phone's IP-camera app serves one (RTSP, or MJPEG over HTTP), opened
+    with OpenCV's FFmpeg backend. A stream that drops is opened again once before giving up."""
+
+    def __init__(self, url: str, open_timeout_ms: int = 5000, read_timeout_ms: int = 5000):
+        self.url = url
+        self.name = f"stream {_redacted(url)}"
+        self._params = [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, open_timeout_ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC, read_timeout_ms]
+        self._cap = self._open()
+
+    def _open(self):
+        cap = cv2.VideoCapture(self.url, cv2.CAP_FFMPEG, self._params)
+        if not cap.isOpened():
+            cap.release()
+            raise CameraError(f"{self.name}: cannot open the stream (is the camera app serving, and the URL right?)")
+        cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)
+        return cap
+
+    def read(self) -> np.ndarray:
+        for attempt in range(2):
+            ok, frame = self._cap.read()
+            if ok and frame is not None:
+                return frame
+            self._cap.release()
+            if attempt == 0:
+                try:
+                    self._cap = self._open()
+                except CameraError:
+                    break
+        raise CameraError(f"{self.name}: the stream stopped giving frames")
+
+    def close(self) -> None:
+        self._cap.release()
+
+
+def _redacted(url: str) -> str:
+    """The URL without a password, for messages."""
+    from urllib.parse import urlsplit, urlunsplit
+
+    parts = urlsplit(url)
+    if parts.password:
+        netloc = f"{parts.username}:***@{parts.hostname}" + (f":{parts.port}" if parts.port else "")
+        return urlunsplit(parts._replace(netloc=netloc))
+    return url
+
+
 class VideoFileSource:
     """Frames of a video file, in order; loop=True starts again at the end."""
 
@@ -120,8 +169,11 @@ class SyntheticSource:
 
 
 def open_source(spec: str, loop: bool = False):
-    """'0' or 'device:0' → a device; a folder → its images; a file → a video."""
+    """'0' or 'device:0' → a device; rtsp://… or http(s)://… → a network stream; a folder → its
+    images; a file → a video."""
     text = str(spec)
+    if text.lower().startswith(STREAM_SCHEMES):
+        return StreamCamera(text)
     if text.startswith("device:"):
         text = text[len("device:"):]
         if not text.isdigit():
@@ -133,4 +185,4 @@ def open_source(spec: str, loop: bool = False):
         return ImageFolderSource(path, loop)
     if path.is_file():
         return VideoFileSource(path, loop)
-    raise CameraError(f"camera {spec!r}: not a device number, a folder of images or a video file")
+    raise CameraError(f"camera {spec!r}: not a device number, a folder of images, a video file or a stream URL (rtsp://, http://)")
