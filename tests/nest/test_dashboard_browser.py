@@ -5,32 +5,14 @@ is drawn, and the page refuses to show anything without a viewer token."""
 from __future__ import annotations
 
 import shutil
-import tempfile
 
 import httpx
 import pytest
 
 from nest_helpers import Tokens, make_db
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-LAUNCH_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-               "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-
 pytestmark = pytest.mark.skipif(shutil.which("chromium") is None,
                                 reason="Debian's chromium is not installed (tools/setup.sh test installs it as root)")
-
-
-@pytest.fixture
-def browser_page(tmp_path):
-    sync_api = pytest.importorskip("playwright.sync_api")
-    with tempfile.TemporaryDirectory(prefix="nest-chromium-") as profile:
-        with sync_api.sync_playwright() as p:
-            context = p.chromium.launch_persistent_context(
-                profile, executable_path=CHROMIUM, headless=True, args=LAUNCH_ARGS)
-            try:
-                yield context.pages[0] if context.pages else context.new_page()
-            finally:
-                context.close()
 
 
 def post(server, path, token, body):

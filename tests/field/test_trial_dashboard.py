@@ -1,0 +1,64 @@
+"""The dashboard stays right live during a 6-robot virtual trial, in a real headless Chromium:
+each robot's pheromone count follows what the nest holds, without a reload."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import httpx
+import pytest
+
+from host.field.plan import make_plan
+from host.field.trial import Trial, TrialOptions
+
+pytestmark = pytest.mark.slow
+
+
+def test_per_robot_pheromone_counts_follow_the_nest_during_a_trial(tmp_path, browser_page):
+    started, page_live = threading.Event(), threading.Event()
+    box = {}
+
+    def on_start(trial):
+        box["trial"] = trial
+        started.set()
+        page_live.wait(60)  # the robots start once the page shows the run live
+
+    options = TrialOptions(robots=6, plan=make_plan("clustered", 8), seed=8, minutes=8.0, out=tmp_path,
+                           speed=20.0, progress=False, prediction_runs=5, on_start=on_start)
+    def run():
+        try:
+            box["record"] = Trial(options).run()
+        except BaseException as exc:
+            box["error"] = exc
+            raise
+    runner = threading.Thread(target=run, daemon=True)
+    runner.start()
+    assert started.wait(120)
+    trial = box["trial"]
+    page = browser_page
+    page.goto(trial.dashboard)
+    page.wait_for_function("document.getElementById('connection').textContent === 'live'", timeout=30_000)
+    page_live.set()
+
+    state_url = f"{trial.url}/api/v1/runs/{trial.run_name}/state"
+    auth = {"Authorization": f"Bearer {trial.tokens['viewer']}"}
+    matched = None
+    deadline = time.monotonic() + 90.0
+    while time.monotonic() < deadline and runner.is_alive():
+        try:
+            state = httpx.get(state_url, headers=auth, timeout=5).json()
+        except httpx.HTTPError:
+            break
+        server = {r["name"]: r["pheromones"] for r in state["robots"]}
+        shown = page.evaluate("""() => Object.fromEntries([...document.querySelectorAll('#robot-table tr[data-robot]')]
+                                   .map(tr => [tr.dataset.robot, Number(tr.lastElementChild.textContent)]))""")
+        if sum(server.values()) >= 1 and shown == server:  # laid after the page loaded
+            matched = server
+            break
+        time.sleep(0.3)
+    runner.join(600)
+    assert "error" not in box, box.get("error")
+    assert matched is not None, "the dashboard's pheromone counts never caught up with the nest's"
+    assert len(matched) == 6
+    assert box["record"]["pheromones_laid"] >= sum(matched.values())
