@@ -48,7 +48,8 @@ class Part:
 
 
 class SimClock:
-    def __init__(self, quantum: float = 0.02, speed: float | None = None, start: float = 0.0):
+    # 50 ms quanta: about an SRF05 ranging cycle, a sixth of the firmware's 300 ms heartbeat.
+    def __init__(self, quantum: float = 0.05, speed: float | None = None, start: float = 0.0):
         if quantum <= 0:
             raise ValueError("quantum must be positive")
         self.quantum = quantum
