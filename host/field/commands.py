@@ -43,7 +43,8 @@ def register(sub) -> None:
     p.add_argument("--strategy", type=Path, help="strategy.json the robots' firmware carries and the run runs "
                                                  "(default firmware/default_strategy.json)")
     p.add_argument("--firmware", choices=("standin", "emulated"), default="standin",
-                   help="standin: the Python stand-in of the firmware (default)")
+                   help="standin: the Python stand-in of the firmware (default); emulated: the real Uno image "
+                        "in simavr, one harness per robot (slower)")
     p.add_argument("--fault", action="append", default=[], metavar="KIND@S+D[:ROBOT]",
                    help="kill-app, kill-nest, unplug or hide-beacon at S simulated seconds for D seconds, "
                         "e.g. kill-app@120+30:2 (repeatable)")
@@ -106,9 +107,6 @@ def cmd_trial(args) -> int:
     if not args.virtual:
         raise UserError("give --virtual for a virtual trial; a real trial runs with `harvester nest serve` and each "
                         "robot's `harvester robot` (README: a real trial step by step), then `harvester trial report`")
-    if args.firmware == "emulated":
-        raise UserError("--firmware emulated is not available yet: the emulator's robot model does not take the "
-                        "field's shared floor and clock (use the stand-in, --firmware standin)")
     if not 1 <= args.prediction_runs <= 10_000:
         raise UserError("--prediction-runs must be 1…10000")
     if args.robots < 1:
@@ -118,7 +116,7 @@ def cmd_trial(args) -> int:
     options = TrialOptions(robots=args.robots, plan=plan, seed=args.seed, minutes=args.minutes, out=out,
                            speed=_speed(args.speed), strategy_path=args.strategy,
                            faults=[Fault.parse(f, args.robots) for f in args.fault], port=args.port,
-                           prediction_runs=args.prediction_runs,
+                           prediction_runs=args.prediction_runs, firmware=args.firmware,
                            on_start=lambda t: print(f"nest server at {t.url}, run {t.run_name!r}; the dashboard:\n"
                                                     f"  {t.dashboard}", flush=True))
     trial = Trial(options)

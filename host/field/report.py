@@ -395,7 +395,7 @@ def write_trial_outputs(trial) -> dict:
     distribution = o.plan.distribution
     prediction = predict(trial.strategy.vector, distribution, o.plan, o.robots, o.minutes, o.seed, o.prediction_runs)
     extra = {"robots": o.robots, "minutes": o.minutes, "distribution": distribution, "seed": o.seed,
-             "firmware": "standin", "speed": "max" if o.speed is None else o.speed,
+             "firmware": o.firmware, "speed": "max" if o.speed is None else o.speed,
              "wall_seconds": None if trial.wall_seconds is None else round(trial.wall_seconds, 2),
              "strategy_conditions": trial.strategy.conditions, "faults": trial.fault_log,
              "restarts": dict(zip(trial.names, trial.restarts)), "errors": trial.errors,

@@ -92,6 +92,7 @@ class TrialOptions:
     prediction_runs: int = PREDICTION_RUNS
     port: int = 0  # the nest server's loopback port (0: any free one)
     on_start: object = None  # callable(trial) once the nest serves (tests, the dashboard)
+    firmware: str = "standin"  # or "emulated": the real Uno image in simavr, one harness per robot
 
     def check(self) -> None:
         if not 1 <= self.robots <= MAX_ROBOTS:
@@ -102,8 +103,12 @@ class TrialOptions:
             raise UserError("--speed must be a positive number or max")
         if not 0 <= self.seed < 2**63:
             raise UserError("--seed must be a non-negative integer")
+        if self.firmware not in ("standin", "emulated"):
+            raise UserError(f"--firmware {self.firmware!r}: standin or emulated")
         for f in self.faults:
             f.check(self.robots)
+            if self.firmware == "emulated" and f.kind == "unplug":
+                raise UserError("fault unplug: needs the stand-in firmware (the emulator's pty cannot be pulled)")
 
 
 class Trial:
@@ -128,6 +133,7 @@ class Trial:
         self.epoch = float(int(time.time()))  # whole seconds: run-clock ticks come out the same at any epoch
         self.run_name = f"trial-{options.seed}"
         self.wall_seconds = None
+        self.emulated = None
 
     # ------------------------------------------------------------------ the nest
 
@@ -182,8 +188,14 @@ class Trial:
             a = 360.0 * i / self.o.robots
             start = (START_RING_CM * math.sin(math.radians(a)), START_RING_CM * math.cos(math.radians(a)), a)
             rng = np.random.default_rng(self.seeds[i].spawn(1)[0])
-            robot = FieldRobot(name, self.field, self.clock, rng, params, parameter_hash(self.strategy.vector), start)
+            robot = FieldRobot(name, self.field, self.clock, rng, params, parameter_hash(self.strategy.vector), start,
+                               standin=self.o.firmware == "standin")
             self.robots.append(robot)
+        if self.o.firmware == "emulated":
+            from .emulated import EmulatedField, build
+
+            harness, elf = build()
+            self.emulated = EmulatedField(self.field, self.clock, self.robots, harness, elf, self.out / "robots")
 
     def _app_part(self, i: int, start_pose):
         from host.robot.app import AppOptions, RobotApp
@@ -192,7 +204,8 @@ class Trial:
         name = self.names[i]
         robot = self.robots[i]
         seed = int(self.seeds[i].generate_state(2, np.uint64)[self.restarts[i] % 2]) + self.restarts[i]
-        options = AppOptions(port=robot.port.url, down=robot.down, front=robot.front,
+        port = robot.port.url if robot.port is not None else self.emulated.ports[i].url
+        options = AppOptions(port=port, down=robot.down, front=robot.front,
                              calibration=virtual_calibration(), nest_url=self.url, token=self.tokens[name],
                              outbox=self.out / "robots" / name / "outbox.sqlite", seed=seed,
                              clock=self.clock, start_pose=start_pose)
@@ -351,6 +364,8 @@ class Trial:
         finally:
             for robot in self.robots:
                 robot.close()
+            if self.emulated is not None:
+                self.emulated.close()
             if self.server is not None:
                 self.server.stop()
         return write_trial_outputs(self)

@@ -60,7 +60,8 @@ class FieldRobot:
 
     def __init__(self, name: str, field: Field, clock: SimClock, rng: np.random.Generator,
                  params: dict[str, float], params_hash: str, start: tuple[float, float, float],
-                 geometry: RobotGeometry = RobotGeometry(), scale_error: float = 0.03, heading_bias: float = 2.0):
+                 geometry: RobotGeometry = RobotGeometry(), scale_error: float = 0.03, heading_bias: float = 2.0,
+                 standin: bool = True):
         x, y, heading = start
         self.name = name
         self.field = field
@@ -68,11 +69,14 @@ class FieldRobot:
         self.body = Body(x=x, y=y, heading=heading, scale_error=scale_error, heading_bias=heading_bias)
         self.body.range_fn = lambda body: field.ranger(body, geometry.robot_radius_cm)
         field.bodies.append(self.body)
-        firmware_params = {key: params[name] for key, name in FIRMWARE_PARAM_KEYS.items()}
-        self.firmware = VirtualFirmware(self.body, firmware_params, params_hash)
-        self.port = FieldPort(name, self.firmware, clock)
+        self.firmware = self.port = None  # with the emulated firmware, host.field.emulated moves the body
+        if standin:
+            firmware_params = {key: params[name] for key, name in FIRMWARE_PARAM_KEYS.items()}
+            self.firmware = VirtualFirmware(self.body, firmware_params, params_hash)
+            self.port = FieldPort(name, self.firmware, clock)
         self.down = SyntheticSource(DownView(field, self.body, geometry, rng).render, f"{name} down camera")
         self.front = SyntheticSource(FrontView(field, self.body, geometry, rng).render, f"{name} front camera")
 
     def close(self) -> None:
-        self.port.close()
+        if self.port is not None:
+            self.port.close()

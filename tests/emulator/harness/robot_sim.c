@@ -98,6 +98,7 @@ static struct {
 	double heading;            /* initial heading, degrees */
 	const char *link;          /* optional symlink to the pty */
 	int hold;                  /* MCU held in reset until "go" */
+	int stepped;               /* the MCU runs only while a "wait" is pending (a host's clock) */
 } opt = {
 	.mcu = "atmega328p", .freq = 16000000, .mag = 1, .field_mg = 250, .field_z_mg = 420,
 	.vmax = 16.3, .deadband = 30, .tau = 0.08, .track = 14.0, .bias = 0.02,
@@ -863,6 +864,7 @@ static void usage(void)
 	        "  --deadband PWM         PWM below which a wheel does not move (default 30)\n"
 	        "  --tau S                wheel speed time constant, seconds (default 0.08)\n"
 	        "  --hold                 keep the MCU in reset until the control command 'go'\n"
+	        "  --stepped              run the MCU only while a 'wait' is pending: time is the host's\n"
 	        "  --link PATH            also make PATH a symlink to the serial pty\n");
 	exit(2);
 }
@@ -873,7 +875,8 @@ int main(int argc, char **argv)
 		{"mag", 1, 0, 'm'}, {"offset", 1, 0, 'o'}, {"field", 1, 0, 'f'},
 		{"heading", 1, 0, 'h'}, {"wall", 1, 0, 'w'}, {"speed", 1, 0, 's'},
 		{"forward-level", 1, 0, 'F'}, {"bias", 1, 0, 'b'}, {"deadband", 1, 0, 'd'},
-		{"tau", 1, 0, 't'}, {"link", 1, 0, 'l'}, {"hold", 0, 0, 'H'}, {0, 0, 0, 0},
+		{"tau", 1, 0, 't'}, {"link", 1, 0, 'l'}, {"hold", 0, 0, 'H'}, {"stepped", 0, 0, 'S'},
+		{0, 0, 0, 0},
 	};
 	int c;
 	while ((c = getopt_long(argc, argv, "", longopts, NULL)) != -1) {
@@ -895,6 +898,7 @@ int main(int argc, char **argv)
 		case 't': opt.tau = atof(optarg); if (opt.tau <= 0) usage(); break;
 		case 'l': opt.link = optarg; break;
 		case 'H': opt.hold = 1; break;
+		case 'S': opt.stepped = 1; break;
 		default: usage();
 		}
 	}
@@ -986,6 +990,8 @@ int main(int argc, char **argv)
 				wall0 += behind - THROTTLE_SLACK_S;
 			sim_limit = sim0 + (wall - wall0 + THROTTLE_QUANTUM_S) * opt.speed;
 		}
+		if (opt.stepped)          /* the host's clock: run exactly to the pending wait's end */
+			sim_limit = wait_until >= 0 ? wait_until : sim_time();
 		for (int i = 0; cpu_alive && i < 20000 && sim_time() < sim_limit; i++) {
 			int state = avr_run(avr);
 			if (avr->pc == 0) {
@@ -998,7 +1004,7 @@ int main(int argc, char **argv)
 			if (state == cpu_Done || state == cpu_Crashed)
 				cpu_alive = 0;
 		}
-		int timeout = cpu_alive ? 0 : 20;
+		int timeout = cpu_alive && !(opt.stepped && wait_until < 0) ? 0 : 20;
 		if (opt.speed > 0 && cpu_alive) {
 			double ahead = (sim_time() - sim0) / opt.speed - (wall_clock() - wall0);
 			if (ahead > 0.001)
