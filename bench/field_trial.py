@@ -2,7 +2,7 @@
 simulator's prediction.
 
     .venv/bin/python bench/field_trial.py [--robots 6] [--minutes 60] [--distributions clustered,powerlaw,random]
-                                          [--seeds 1] [--out runs/bench-field]
+                                          [--seeds 1] [--out runs/bench-field] [--firmware standin|emulated]
 
 For each distribution and seed: one `harvester trial --virtual` (stand-in firmware, --speed
 max) in this process; prints the wall time, the simulated-to-wall ratio, the process CPU time,
@@ -34,6 +34,7 @@ def main() -> int:
     ap.add_argument("--distributions", default="clustered,powerlaw,random")
     ap.add_argument("--seeds", default="1")
     ap.add_argument("--out", type=Path, default=Path("runs/bench-field"))
+    ap.add_argument("--firmware", choices=("standin", "emulated"), default="standin")
     args = ap.parse_args()
     logging.basicConfig(level=logging.CRITICAL)
     rows = []
@@ -47,11 +48,11 @@ def main() -> int:
             load0 = os.getloadavg()[0]
             cpu0 = time.process_time()
             trial = Trial(TrialOptions(robots=args.robots, plan=make_plan(dist, seed), seed=seed, minutes=args.minutes,
-                                       out=out, progress=sys.stderr.isatty()))
+                                       out=out, progress=sys.stderr.isatty(), firmware=args.firmware))
             rec = trial.run()
             cpu = time.process_time() - cpu0
             rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-            row = {"distribution": dist, "seed": seed, "robots": args.robots, "minutes": args.minutes,
+            row = {"firmware": args.firmware, "distribution": dist, "seed": seed, "robots": args.robots, "minutes": args.minutes,
                    "wall_s": trial.wall_seconds, "x_real_time": args.minutes * 60.0 / trial.wall_seconds,
                    "cpu_s": cpu, "peak_rss_mb": rss_mb, "rss_per_robot_mb": rss_mb / args.robots,
                    "collected": rec["collected"], "predicted": rec["sim_prediction"]["mean"],
@@ -60,11 +61,11 @@ def main() -> int:
             rows.append(row)
             print(" ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True)
     print()
-    print("| distribution | seed | robots | minutes | wall (s) | × real time | CPU (s) | peak RSS (MB) | collected | "
+    print("| firmware | distribution | seed | robots | minutes | wall (s) | × real time | CPU (s) | peak RSS (MB) | collected | "
           "predicted (± sd) | ratio | load average |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['distribution']} | {r['seed']} | {r['robots']} | {r['minutes']:g} | {r['wall_s']:.0f} | "
+        print(f"| {r['firmware']} | {r['distribution']} | {r['seed']} | {r['robots']} | {r['minutes']:g} | {r['wall_s']:.0f} | "
               f"{r['x_real_time']:.0f} | {r['cpu_s']:.0f} | {r['peak_rss_mb']:.0f} | {r['collected']} | "
               f"{r['predicted']:.1f} ± {r['sd']:.1f} | {r['ratio']:.2f} | {r['load']} |")
     if len(rows) > 1:

@@ -43,3 +43,13 @@ def test_two_robots_forage_on_the_real_firmware(tmp_path):
         assert moved > 0.2  # the emulated wheels carried it away from its start
     # the robots' true poses came from their harnesses, and kept inside the fence
     assert rec["ground_truth"]["inside_fence"]
+    # The harness runs only when the field's clock steps it: the same seed, the same trial, at
+    # another speed too.
+    again = Trial(TrialOptions(robots=2, plan=make_plan("clustered", 2), seed=2, minutes=0.5, out=tmp_path / "again",
+                               firmware="emulated", progress=False, prediction_runs=5, speed=3.0))
+    rec2 = again.run()
+    with (tmp_path / "again" / "export" / "poses.csv").open() as f:
+        poses2 = list(csv.DictReader(f))
+    key = lambda p: (p["robot"], p["seq"], p["tick"], p["x_m"], p["y_m"], p["state"])
+    assert [key(p) for p in poses] == [key(p) for p in poses2]
+    assert rec2["claims"] == rec["claims"]
