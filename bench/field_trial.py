@@ -57,17 +57,19 @@ def main() -> int:
                    "cpu_s": cpu, "peak_rss_mb": rss_mb, "rss_per_robot_mb": rss_mb / args.robots,
                    "collected": rec["collected"], "predicted": rec["sim_prediction"]["mean"],
                    "sd": rec["sim_prediction"]["sd"], "ratio": rec["ratio"],
+                   "on_plan": rec["sim_prediction_on_plan"]["mean"], "ratio_on_plan": rec["ratio_on_plan"],
                    "load": f"{load0:.1f}→{os.getloadavg()[0]:.1f}"}
             rows.append(row)
             print(" ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True)
     print()
     print("| firmware | distribution | seed | robots | minutes | wall (s) | × real time | CPU (s) | peak RSS (MB) | collected | "
-          "predicted (± sd) | ratio | load average |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "predicted (± sd) | ratio | predicted on the plan | ratio on the plan | load average |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['firmware']} | {r['distribution']} | {r['seed']} | {r['robots']} | {r['minutes']:g} | {r['wall_s']:.0f} | "
               f"{r['x_real_time']:.0f} | {r['cpu_s']:.0f} | {r['peak_rss_mb']:.0f} | {r['collected']} | "
-              f"{r['predicted']:.1f} ± {r['sd']:.1f} | {r['ratio']:.2f} | {r['load']} |")
+              f"{r['predicted']:.1f} ± {r['sd']:.1f} | {r['ratio']:.2f} | {r['on_plan']:.1f} | {r['ratio_on_plan']:.2f} | "
+              f"{r['load']} |")
     if len(rows) > 1:
         print(f"\nmedian wall {statistics.median(r['wall_s'] for r in rows):.0f} s, "
               f"median ratio {statistics.median(r['ratio'] for r in rows):.2f}")

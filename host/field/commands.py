@@ -155,8 +155,10 @@ def cmd_trial_report(args) -> int:
     robots = max(1, len(records["robots"]))
     prediction = predict(vector, distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs) \
         if minutes > 0 else None
+    on_plan = predict(vector, distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs,
+                      on_plan=True) if minutes > 0 else None
     rec = write_report(args.out, records, plan, prediction,
                        {"robots": robots, "minutes": minutes, "distribution": distribution, "seed": run["seed"],
-                        "firmware": "real"})
+                        "firmware": "real"}, on_plan=on_plan)
     print(f"{rec['collected']} tags collected by {robots} robots in {minutes:g} min; report: {args.out / 'report.md'}")
     return 0

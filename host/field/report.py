@@ -101,8 +101,10 @@ def per_robot(records: dict) -> dict[str, dict]:
 # ----------------------------------------------------------------------------- the simulator's prediction
 
 def predict(strategy_vector, distribution: str | None, plan: Plan, robots: int, minutes: float, seed: int,
-            runs: int) -> dict:
-    """The simulator's collection over the same minutes: mean, sd, and the curve over time."""
+            runs: int, on_plan: bool = False) -> dict:
+    """The simulator's collection over the same minutes: mean, sd, and the curve over time; on fresh
+    layouts of the distribution, or (on_plan, or a plan without a named distribution) on the
+    plan's own layout."""
     from sim import engine, kernel
     from sim.errormodel import IANT
     from sim.worlds import BUILTIN
@@ -110,7 +112,7 @@ def predict(strategy_vector, distribution: str | None, plan: Plan, robots: int, 
     ticks = max(1, int(round(minutes * 60.0 / TICK_S)))
     points = np.unique(np.linspace(ticks / CURVE_POINTS, ticks, CURVE_POINTS).round().astype(int))
     vector = np.asarray(strategy_vector, dtype=np.float64)
-    if distribution in BUILTIN and BUILTIN[distribution].width == 125:
+    if not on_plan and distribution in BUILTIN and BUILTIN[distribution].width == 125:
         dist, layouts = BUILTIN[distribution], "fresh layouts of the distribution"
         curve = []
         for t in points:
@@ -156,7 +158,8 @@ def _grid_distribution(grid):
 
 # ----------------------------------------------------------------------------- the record
 
-def trial_record(records: dict, plan: Plan, prediction: dict | None, extra: dict) -> dict:
+def trial_record(records: dict, plan: Plan, prediction: dict | None, extra: dict,
+                 on_plan: dict | None = None) -> dict:
     run = records["run"]
     rows = per_robot(records)
     collected = len(records["claims"])
@@ -173,6 +176,10 @@ def trial_record(records: dict, plan: Plan, prediction: dict | None, extra: dict
         "sim_prediction": None if prediction is None else {k: prediction[k] for k in ("mean", "sd", "runs", "error",
                                                                                         "layouts")},
         "ratio": (round(collected / prediction["mean"], 4) if prediction and prediction["mean"] > 0 else None),
+        # The same, on this plan's own layout: the floor's part of the ratio taken out.
+        "sim_prediction_on_plan": None if on_plan is None else {k: on_plan[k] for k in ("mean", "sd", "runs",
+                                                                                         "error", "layouts")},
+        "ratio_on_plan": (round(collected / on_plan["mean"], 4) if on_plan and on_plan["mean"] > 0 else None),
         "per_robot": rows,
         "claims": [{"tag": c["tag"], "robot": c["robot"], "tick": round(c["tick"], 3)} for c in records["claims"]],
         "pheromones_laid": len(records["pheromones"]),
@@ -326,6 +333,10 @@ def report_markdown(rec: dict, virtual: bool) -> str:
         lines += [f"| simulator's prediction | {pred['mean']:.1f} ± {pred['sd']:.1f} (sd, {pred['runs']} runs, "
                   f"{pred['error']} error, {pred['layouts']}) |",
                   f"| ratio collected / predicted | {rec['ratio'] if rec['ratio'] is not None else '–'} |"]
+        op = rec.get("sim_prediction_on_plan")
+        if op and op["layouts"] != pred["layouts"]:
+            lines += [f"| simulator on this plan's own layout | {op['mean']:.1f} ± {op['sd']:.1f} (sd, {op['runs']} runs) |",
+                      f"| ratio collected / predicted on the plan | {rec['ratio_on_plan']} |"]
     lines += [f"| pheromones laid | {rec['pheromones_laid']} |", ""]
     lines += ["![the trial](trial.png)", "", "![resources collected over time](collection.png)", ""]
     lines += ["## Per robot", "",
@@ -364,13 +375,13 @@ def report_markdown(rec: dict, virtual: bool) -> str:
 
 
 def write_report(out: Path, records: dict, plan: Plan, prediction: dict | None, extra: dict,
-                 truth: dict | None = None, db_path: Path | None = None) -> dict:
+                 truth: dict | None = None, db_path: Path | None = None, on_plan: dict | None = None) -> dict:
     from host.nest import db
     from host.nest.export import export_run
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    rec = trial_record(records, plan, prediction, extra)
+    rec = trial_record(records, plan, prediction, extra, on_plan)
     if prediction is not None:
         rec["sim_prediction"]["curve"] = prediction["curve"]
     if truth is not None:
@@ -394,10 +405,13 @@ def write_trial_outputs(trial) -> dict:
     o = trial.o
     distribution = o.plan.distribution
     prediction = predict(trial.strategy.vector, distribution, o.plan, o.robots, o.minutes, o.seed, o.prediction_runs)
+    on_plan = predict(trial.strategy.vector, distribution, o.plan, o.robots, o.minutes, o.seed, o.prediction_runs,
+                      on_plan=True)
     extra = {"robots": o.robots, "minutes": o.minutes, "distribution": distribution, "seed": o.seed,
              "firmware": o.firmware, "speed": "max" if o.speed is None else o.speed,
              "wall_seconds": None if trial.wall_seconds is None else round(trial.wall_seconds, 2),
              "strategy_conditions": trial.strategy.conditions, "faults": trial.fault_log,
              "restarts": dict(zip(trial.names, trial.restarts)), "errors": trial.errors,
              "dashboard": trial.dashboard if trial.server is not None else None}
-    return write_report(o.out, records, o.plan, prediction, extra, truth=trial.truth, db_path=trial.db_path)
+    return write_report(o.out, records, o.plan, prediction, extra, truth=trial.truth, db_path=trial.db_path,
+                        on_plan=on_plan)
