@@ -19,21 +19,15 @@ import json
 import os
 import select
 import subprocess
-import threading
 from pathlib import Path
-
-import serial
 
 from sim.errors import UserError
 
 from .clock import SimClock
+from .serialport import register, unregister
 
 ROOT = Path(__file__).resolve().parents[2]
 BUILD = ROOT / "build" / "emulator"
-_PTYS: dict[str, "EmulatedPort"] = {}
-_LOCK = threading.Lock()
-if "host.field" not in serial.protocol_handler_packages:
-    serial.protocol_handler_packages.append("host.field")
 
 
 def build() -> tuple[Path, Path]:
@@ -110,20 +104,10 @@ class EmulatedPort:
     def __init__(self, name: str, pty: str, clock: SimClock):
         self.name, self.pty, self.clock = name, pty, clock
         self.url = f"fieldpty://{name}"
-        with _LOCK:
-            _PTYS[name] = self
+        register(name, self)
 
     def close(self) -> None:
-        with _LOCK:
-            _PTYS.pop(self.name, None)
-
-
-def lookup(name: str) -> EmulatedPort:
-    with _LOCK:
-        port = _PTYS.get(name)
-    if port is None:
-        raise serial.SerialException(f"fieldpty://{name}: no such port")
-    return port
+        unregister(self.name, self)
 
 
 class EmulatedField:

@@ -10,18 +10,15 @@ import struct
 import termios
 import tty
 
-from serial.serialutil import PortNotOpenError, SerialBase, SerialException
+from serial.serialutil import SerialException
 
-from .emulated import lookup, pty_ready
+from .emulated import EmulatedPort, pty_ready
+from .serialport import FieldSerialBase
 
 
-class Serial(SerialBase):
+class Serial(FieldSerialBase):
     def open(self):
-        if self.is_open:
-            raise SerialException("Port is already open.")
-        if self._port is None:
-            raise SerialException("Port must be configured before it can be used.")
-        self._field_port = lookup(str(self._port).split("://", 1)[-1])
+        self._field_port = self._lookup(EmulatedPort)
         try:
             self._fd = os.open(self._field_port.pty, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         except OSError as exc:
@@ -34,18 +31,13 @@ class Serial(SerialBase):
             os.close(self._fd)
         self.is_open = False
 
-    def _reconfigure_port(self):
-        pass
-
     @property
     def in_waiting(self):
-        if not self.is_open:
-            raise PortNotOpenError()
+        self._check_open()
         return struct.unpack("I", fcntl.ioctl(self._fd, termios.FIONREAD, b"\0\0\0\0"))[0]
 
     def read(self, size=1):
-        if not self.is_open:
-            raise PortNotOpenError()
+        self._check_open()
         if not pty_ready(self._fd) and self._timeout:
             clock = self._field_port.clock
             clock.wait_until(clock.now + self._timeout, ready=lambda: pty_ready(self._fd))
@@ -55,8 +47,7 @@ class Serial(SerialBase):
             return b""
 
     def write(self, data):
-        if not self.is_open:
-            raise PortNotOpenError()
+        self._check_open()
         data = bytes(data)
         view = memoryview(data)
         while view:
@@ -66,12 +57,3 @@ class Serial(SerialBase):
                 continue
             view = view[n:]
         return len(data)
-
-    def flush(self):
-        pass
-
-    def reset_input_buffer(self):
-        pass
-
-    def reset_output_buffer(self):
-        pass

@@ -352,7 +352,7 @@ def report_markdown(rec: dict, virtual: bool) -> str:
     if truth:
         err = truth["claim_position_error_cm"]
         lines += ["## Ground truth (virtual trial only)", "",
-                  f"- Farthest true distance from the beacon: "
+                  "- Farthest true distance from the beacon: "
                   + ", ".join(f"{k} {v:.0f} cm" for k, v in truth["farthest_cm"].items())
                   + f" (fence {truth['fence_cm']:.0f} cm: {'kept' if truth['inside_fence'] else 'CROSSED'}).",
                   f"- A claim's reported position against the tag's planned one: median {err['median']} cm, "

@@ -14,6 +14,7 @@ from __future__ import annotations
 import threading
 
 import serial
+import serial.serialutil
 
 from host.robot.virtual_firmware import VirtualFirmware
 
@@ -25,12 +26,51 @@ if "host.field" not in serial.protocol_handler_packages:
     serial.protocol_handler_packages.append("host.field")  # field://NAME → host.field.protocol_field
 
 
-def lookup(name: str) -> "FieldPort":
+def register(name: str, port) -> None:
+    """Makes a port of the field reachable by its name (field://NAME, fieldpty://NAME)."""
+    with _PORTS_LOCK:
+        _PORTS[name] = port
+
+
+def unregister(name: str, port) -> None:
+    with _PORTS_LOCK:
+        if _PORTS.get(name) is port:
+            del _PORTS[name]
+
+
+def lookup(name: str, kind: type | None = None):
     with _PORTS_LOCK:
         port = _PORTS.get(name)
-    if port is None:
-        raise serial.SerialException(f"field://{name}: no such port")
+    if port is None or (kind is not None and not isinstance(port, kind)):
+        raise serial.SerialException(f"{name}: no such port in the field")
     return port
+
+
+class FieldSerialBase(serial.serialutil.SerialBase):
+    """What the field's pyserial handlers share: the name looked up on open, no line settings."""
+
+    def _lookup(self, kind: type):
+        if self.is_open:
+            raise serial.SerialException("Port is already open.")
+        if self._port is None:
+            raise serial.SerialException("Port must be configured before it can be used.")
+        return lookup(str(self._port).split("://", 1)[-1], kind)
+
+    def _check_open(self) -> None:
+        if not self.is_open:
+            raise serial.serialutil.PortNotOpenError()
+
+    def _reconfigure_port(self):
+        pass  # a virtual cable has no baud rate, parity or stop bits
+
+    def flush(self):
+        self._check_open()
+
+    def reset_input_buffer(self):
+        pass
+
+    def reset_output_buffer(self):
+        pass
 
 
 class FieldPort:
@@ -45,14 +85,11 @@ class FieldPort:
         self._tx = bytearray()  # from the host, until a newline
         self._session = 0  # bumped by every open and unplug: older handles are dead
         self._open_session: int | None = None
-        with _PORTS_LOCK:
-            _PORTS[name] = self
+        register(name, self)
         clock.add_world(self.step)
 
     def close(self) -> None:
-        with _PORTS_LOCK:
-            if _PORTS.get(self.name) is self:
-                del _PORTS[self.name]
+        unregister(self.name, self)
 
     # ------------------------------------------------------------------ the host's end
 

@@ -24,7 +24,6 @@ import numpy as np
 
 from sim.errors import UserError
 from sim.params import as_dict
-from sim.storage import write_json_atomic
 from sim.strategy import Strategy, load_strategy
 
 from .clock import Killed, SimClock
@@ -203,7 +202,8 @@ class Trial:
 
         name = self.names[i]
         robot = self.robots[i]
-        seed = int(self.seeds[i].generate_state(2, np.uint64)[self.restarts[i] % 2]) + self.restarts[i]
+        # each start of robot i's app draws from its own stream, spawned from the trial's seed
+        seed = int(np.random.SeedSequence(self.o.seed, spawn_key=(1, i, self.restarts[i])).generate_state(1, np.uint64)[0])
         port = robot.port.url if robot.port is not None else self.emulated.ports[i].url
         options = AppOptions(port=port, down=robot.down, front=robot.front,
                              calibration=virtual_calibration(), nest_url=self.url, token=self.tokens[name],

@@ -8,7 +8,6 @@ import csv
 import json
 import math
 import sqlite3
-import threading
 
 import httpx
 import pytest
