@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from . import __version__
 from .errors import UserError
 
 # Modules that add subcommands: each has register(subparsers) and sets args.func.
-COMMAND_MODULES = ("sim.commands", "sim.experiments.commands", "host.cli")
+COMMAND_MODULES = ("sim.commands", "sim.compare", "sim.sweep", "sim.experiments.commands", "host.cli")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,6 +37,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        try:
+            code = _main(argv)
+        except SystemExit as exc:  # argparse's --help and usage errors: flush them here too
+            sys.stdout.flush()
+            raise exc
+        sys.stdout.flush()  # inside the try: a reader gone before the last flush ends quietly too
+        return code
+    except BrokenPipeError:
+        _quiet_broken_pipe()
+        return 141  # as a shell reports a process ended by SIGPIPE
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
@@ -49,6 +64,16 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"harvester {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _quiet_broken_pipe() -> None:
+    """Output piped to `head` ends quietly: the reader has gone, so later writes (and Python's
+    flush at exit) go to /dev/null instead of raising another BrokenPipeError."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout is not a real file (tests capturing it)
+        pass
 
 
 if __name__ == "__main__":

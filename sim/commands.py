@@ -61,7 +61,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("evaluate", help="measure a strategy on fresh layouts",
                        description="Runs a strategy for --runs hours on fresh layouts and prints "
-                                   "the mean and standard deviation of resources collected.")
+                                   "the mean and standard deviation of resources collected. The world "
+                                   "defaults to the conditions the strategy was evolved for.")
     p.add_argument("strategy", type=Path, help="strategy.json")
     _world_options(p)
     p.add_argument("--runs", type=int, default=100, help="hours, each on a new layout (default 100)")
@@ -77,7 +78,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("plot", help="plot a run's fitness curve, or redraw an experiment's figures")
     p.add_argument("run", type=Path, help="a run folder (with generations.csv) or an experiment's report folder")
-    p.add_argument("-o", "--output", type=Path, help="PNG to write (a run), or the folder for an experiment's figures (default: the report folder)")
+    p.add_argument("-o", "--output", type=Path, help="PNG to write (a run; default RUN/fitness.png), or the folder for an experiment's figures (default: the report folder)")
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("render", help="draw one simulated hour of a strategy",
@@ -180,7 +181,7 @@ def cmd_evaluate(args) -> int:
     if args.runs < 1:
         raise UserError("--runs must be at least 1")
     s = load_strategy(args.strategy)
-    world = world_from_args(args)
+    world = world_from_args(args, _strategy_defaults(s))  # the strategy's own conditions, as render
     with open_executor(args.workers, args.dask_scheduler, args.dask_local) as executor, \
             bar(args.runs, "evaluate") as progress:
         counts, stats = evaluate_strategy(s.vector, world, args.runs, args.seed, executor, progress.update)
@@ -189,9 +190,13 @@ def cmd_evaluate(args) -> int:
 
         buf = io.StringIO()
         w = csv.writer(buf)
-        w.writerow(["run", *STAT_NAMES])
+        # tidy and self-describing: every row carries the strategy, the world and the seeds
+        w.writerow(["run", *STAT_NAMES, "strategy_hash", "distribution", "robots", "error",
+                    "information", "ticks", "seed"])
+        conditions = [s.hash, world.distribution.name, world.robots, world.error.name,
+                      world.switches.information, world.ticks, args.seed]
         for i, row in enumerate(stats):
-            w.writerow([i, *row.tolist()])
+            w.writerow([i, *row.tolist(), *conditions])
         write_text_atomic(args.csv, buf.getvalue())
     sd = counts.std(ddof=1) if len(counts) > 1 else 0.0
     print(f"{world.distribution.name}, {world.robots} robots, error {world.error.name}, "
@@ -220,10 +225,9 @@ def cmd_plot(args) -> int:
         for path in replot(Path(args.run), args.output):
             print(f"wrote {path}")
         return 0
-    if args.output is None:
-        raise UserError("plot: give -o FILE.png for a run folder's fitness curve")
-    plot_fitness(args.run, args.output)
-    print(f"wrote {args.output}")
+    output = Path(args.run) / "fitness.png" if args.output is None else args.output
+    plot_fitness(args.run, output)
+    print(f"wrote {output}")
     return 0
 
 

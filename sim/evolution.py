@@ -62,8 +62,18 @@ def prepare_dir(out: Path, resume: bool, force: bool) -> None:
         (out / name).unlink(missing_ok=True)
 
 
-def write_generations(out: Path, state: ga.GAState) -> None:
-    lines = ["generation,best,mean"] + [f"{g},{b:.6g},{m:.6g}" for g, b, m in state.history]
+def write_generations(out: Path, state: ga.GAState, cfg: ga.GAConfig | None = None,
+                      world: WorldConfig | None = None) -> None:
+    """generation, best, mean; with cfg and world also the best's hash, the conditions and the
+    root seed on every row (a checkpoint older than the hashes leaves those cells empty)."""
+    if cfg is None or world is None:
+        lines = ["generation,best,mean"] + [f"{g},{b:.6g},{m:.6g}" for g, b, m in state.history]
+    else:
+        c = conditions(world)
+        tail = f"{c['distribution']},{c['robots']},{c['error']},{c['information']},{world.ticks},{cfg.seed}"
+        hashes = [""] * (len(state.history) - len(state.best_hashes)) + list(state.best_hashes)
+        lines = ["generation,best,mean,best_hash,distribution,robots,error,information,ticks,seed"] + [
+            f"{g},{b:.6g},{m:.6g},{h},{tail}" for (g, b, m), h in zip(state.history, hashes)]
     write_text_atomic(out / "generations.csv", "\n".join(lines) + "\n")
 
 
@@ -108,7 +118,7 @@ def run(cfg: ga.GAConfig, world: WorldConfig, out: Path, executor: Executor | No
             fitness = counts.reshape(cfg.population, cfg.evaluations).sum(axis=1).astype(np.float64)
             state = ga.tell(cfg, state, fitness, time.perf_counter() - started)
             ga.save_checkpoint(out / "checkpoint.json", cfg, world_to_json(world), state)
-            write_generations(out, state)
+            write_generations(out, state, cfg, world)
             if progress is not None:
                 _, b, m = state.history[-1]
                 progress.set_postfix(best=f"{b:.0f}", mean=f"{m:.1f}")
@@ -118,5 +128,5 @@ def run(cfg: ga.GAConfig, world: WorldConfig, out: Path, executor: Executor | No
             progress.close()
     # again here: a run killed between its last checkpoint and this file resumes straight to
     # the end without passing through the loop
-    write_generations(out, state)
+    write_generations(out, state, cfg, world)
     return write_results(out, cfg, world, state)

@@ -19,7 +19,7 @@ import numpy as np
 from . import engine
 from .engine import KEY_BEHAVIOUR, KEY_GA, KEY_LAYOUT, seeds
 from .errors import UserError
-from .params import BY_NAME, LOWER, NAMES, sample_population
+from .params import BY_NAME, LOWER, NAMES, parameter_hash, sample_population
 from .storage import write_json_atomic
 
 CHECKPOINT_FORMAT = 1
@@ -60,13 +60,14 @@ class GAState:
     last_fitness: np.ndarray | None = None
     history: list = field(default_factory=list)  # [generation, best, mean] per evaluated generation
     seconds: list = field(default_factory=list)  # wall time per generation (not part of the result)
+    best_hashes: list = field(default_factory=list)  # parameter hash of each generation's best
 
     def to_json(self) -> dict:
         return {"format": CHECKPOINT_FORMAT, "generation": self.generation,
                 "population": self.population.tolist(), "rng_state": self.rng_state,
                 "last_population": None if self.last_population is None else self.last_population.tolist(),
                 "last_fitness": None if self.last_fitness is None else self.last_fitness.tolist(),
-                "history": self.history, "seconds": self.seconds}
+                "history": self.history, "seconds": self.seconds, "best_hashes": self.best_hashes}
 
     @classmethod
     def from_json(cls, data: dict) -> "GAState":
@@ -77,7 +78,8 @@ class GAState:
         return cls(int(data["generation"]), np.array(data["population"], dtype=np.float64),
                    data["rng_state"], None if lp is None else np.array(lp, dtype=np.float64),
                    None if lf is None else np.array(lf, dtype=np.float64),
-                   [list(h) for h in data["history"]], list(data.get("seconds", [])))
+                   [list(h) for h in data["history"]], list(data.get("seconds", [])),
+                   list(data.get("best_hashes", [])))
 
 
 def upper_bounds(cfg: GAConfig) -> np.ndarray:
@@ -155,6 +157,7 @@ def tell(cfg: GAConfig, state: GAState, fitness: np.ndarray, seconds: float = 0.
     state.history.append([state.generation, float(ranked.max()),
                           float(finite.mean()) if finite.size else float("nan")])
     state.seconds.append(round(seconds, 4))
+    state.best_hashes.append(parameter_hash(state.population[int(np.argmax(ranked))]))
     state.last_population = state.population
     state.last_fitness = np.asarray(fitness, dtype=np.float64)
     if state.generation + 1 < cfg.generations:
