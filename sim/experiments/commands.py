@@ -127,7 +127,7 @@ def run_experiment(study: str, out: Path, preset: str | None = None, overrides: 
                    stop_after: int | None = None, log=print) -> Path | None:
     """Plans, runs (skipping finished units), gathers the records and writes the report.
     Returns report.md, or None when stopped early by stop_after (used to test resuming)."""
-    from . import records, report
+    from . import inputs, records, report
     from .units import RunSummary, check_plan, run_units
 
     out = Path(out)
@@ -143,13 +143,14 @@ def run_experiment(study: str, out: Path, preset: str | None = None, overrides: 
             raise UserError(f"--preset {preset} differs from the experiment's {data['preset']!r}: "
                             "a resumed experiment keeps its own settings")
         saved = data["settings"]
+        overrides = inputs.translate(overrides, data)  # an original file's path stands for its copy
         for key, value in sorted(overrides.items()):
             have = saved.get(key)
             have = tuple(have) if isinstance(have, list) else have
             if have != value:
                 raise UserError(f"--{key.replace('_', '-')} {value} differs from the experiment's {have!r}: "
                                 "a resumed experiment keeps its own settings")
-        s = report.settings_of(data)
+        s = report.settings_of(data, out)
     else:
         if out.exists() and any(out.iterdir()):
             raise UserError(f"{out} is not empty: use --resume to continue its experiment, or another --out")
@@ -160,6 +161,9 @@ def run_experiment(study: str, out: Path, preset: str | None = None, overrides: 
     plan = module.plan(s)  # refuses bad conditions before anything is written
     check_plan(plan)
     out.mkdir(parents=True, exist_ok=True)
+    if not resume:  # the experiment's own copies of its custom files, from now on
+        s = inputs.adopt(out, s, data)
+        plan = module.plan(s)
     report.write_experiment(out, data)
     started_at = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S")
     started, cpu = time.perf_counter(), time.process_time()

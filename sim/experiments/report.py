@@ -49,8 +49,14 @@ def new_experiment(study: str, preset: str, overrides: dict, s: Settings) -> dic
             "settings": s.to_json(), "harvester_version": __version__, "sessions": []}
 
 
-def settings_of(data: dict) -> Settings:
-    return Settings.from_json(data["settings"])
+def settings_of(data: dict, root: Path | None = None) -> Settings:
+    """The experiment's settings; with its folder, its copied input files named under it."""
+    s = Settings.from_json(data["settings"])
+    if root is None:
+        return s
+    from .inputs import resolve
+
+    return resolve(s, root)
 
 
 def replot(report_dir: Path, out_dir: Path | None = None) -> list[Path]:
@@ -62,7 +68,7 @@ def replot(report_dir: Path, out_dir: Path | None = None) -> list[Path]:
     if out.exists() and not out.is_dir():
         raise UserError(f"{out} exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
-    return [path for path, _ in STUDIES[data["study"]].draw(recs, settings_of(data), out)]
+    return [path for path, _ in STUDIES[data["study"]].draw(recs, settings_of(data, report_dir), out)]
 
 
 def _hours(seconds: float) -> str:
@@ -76,7 +82,7 @@ def _hours(seconds: float) -> str:
 def write_report(root: Path, data: dict, plan: list, recs: records.Records) -> Path:
     root = Path(root)
     study = STUDIES[data["study"]]
-    s = settings_of(data)
+    s = settings_of(data, root)
     figures = study.draw(recs, s, root)
     evolutions = [u for u in plan if isinstance(u, Evolution)]
     evaluations = [u for u in plan if isinstance(u, Evaluation)]
