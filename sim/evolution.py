@@ -90,9 +90,11 @@ def write_results(out: Path, cfg: ga.GAConfig, world: WorldConfig, state: ga.GAS
 
 def run(cfg: ga.GAConfig, world: WorldConfig, out: Path, executor: Executor | None,
         resume: bool = False, force: bool = False, stop_after: int | None = None,
-        show_progress: bool = True) -> Strategy | None:
+        show_progress: bool = True, callbacks=()) -> Strategy | None:
     """Runs (or continues) an evolution in `out`. stop_after: return after that many
-    generations of this call (used to test resuming). Returns the strategy when finished."""
+    generations of this call (used to test resuming). callbacks: each is called as
+    callback(state) after every generation is checkpointed (logging, plots, notebooks); they
+    observe and do not change the run. Returns the strategy when finished."""
     out = Path(out)
     prepare_dir(out, resume, force)
     if resume:
@@ -119,6 +121,8 @@ def run(cfg: ga.GAConfig, world: WorldConfig, out: Path, executor: Executor | No
             state = ga.tell(cfg, state, fitness, time.perf_counter() - started)
             ga.save_checkpoint(out / "checkpoint.json", cfg, world_to_json(world), state)
             write_generations(out, state, cfg, world)
+            for callback in callbacks:
+                callback(state)
             if progress is not None:
                 _, b, m = state.history[-1]
                 progress.set_postfix(best=f"{b:.0f}", mean=f"{m:.1f}")
