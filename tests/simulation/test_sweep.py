@@ -202,3 +202,30 @@ def test_one_swept_setting_draws_a_line(tmp_path):
     data = json.loads((tmp_path / "s" / "plan.json").read_text())
     assert data["fixed"]["distribution"] == "clustered" and data["base"] == "argos-example"
     assert np.allclose([p["uninformed_search_variation"] for p in data["points"]], np.linspace(0.1, 1.5, 4))
+
+
+def test_a_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path):
+    """SIGKILL of the real command while it works, then `--resume` (and the same on Dask)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    args = ["sweep", "--set", "probability_return_to_nest=0:0.1:8", "--set", "robots=3,6", "--runs", "60",
+            "--seed", "6"]
+    harvester(*args, "--workers", "2", "--out", tmp_path / "whole")
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "sim.cli", *args, "--workers", "1", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "CI": "true"})
+    try:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and len(list(out.glob("points/*.json"))) < 2:
+            time.sleep(0.01)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=60)
+    assert proc.returncode == -signal.SIGKILL, "the sweep finished before it could be killed"
+    assert not (out / "runs.csv").exists()
+    harvester("sweep", "--out", out, "--resume", "--dask-local", "2")
+    assert (out / "runs.csv").read_bytes() == (tmp_path / "whole" / "runs.csv").read_bytes()
