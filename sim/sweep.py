@@ -386,7 +386,21 @@ def plot(plan: Plan, header: list[str], rows: list[list], path: Path) -> Path | 
     values = {a: sorted({r[col[a]] for r in rows}, key=lambda v: (isinstance(v, str), v)) for a in axes[:2]}
     fig, ax = plt.subplots(figsize=(6.6, 4.4))
     title = f"{plan.base_label}: resources collected per hour, {plan.runs} runs a point, seed {plan.seed}"
-    if len(axes) == 1 or len(values[axes[0]]) > 40 or len(values[axes[1]]) > 40:
+    many = any(len(values[a]) > 40 for a in axes[:2])
+    second_numeric = len(axes) > 1 and all(isinstance(v, (int, float)) for v in values[axes[1]])
+    if many and second_numeric and all(isinstance(v, (int, float)) for v in values[axes[0]]):
+        # a random sample: every point's mean, coloured by the second setting
+        a, b = axes[:2]
+        pts = {}
+        for r in rows:
+            pts.setdefault(r[col["point"]], (r[col[a]], r[col[b]], []))[2].append(r[collected])
+        xs, cs, ms = zip(*[(x, c, float(np.mean(m))) for x, c, m in pts.values()])
+        sc = ax.scatter(xs, ms, c=cs, cmap="viridis", s=18)
+        fig.colorbar(sc, ax=ax, label=b)
+        ax.set_xlabel(a)
+        ax.set_ylabel("mean collected of the point's runs")
+        rest = f" (colour: {b}" + (f"; {', '.join(axes[2:])} vary too)" if len(axes) > 2 else ")")
+    elif len(axes) == 1 or many:
         a = axes[0]
         xs = values[a]
         groups = {v: [r[collected] for r in rows if r[col[a]] == v] for v in xs}

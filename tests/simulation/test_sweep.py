@@ -229,3 +229,11 @@ def test_a_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path):
     assert not (out / "runs.csv").exists()
     harvester("sweep", "--out", out, "--resume", "--dask-local", "2")
     assert (out / "runs.csv").read_bytes() == (tmp_path / "whole" / "runs.csv").read_bytes()
+
+
+def test_a_large_random_sample_draws_every_point(tmp_path):
+    plan = small_plan(runs=1, sample=45, sets=("rate_site_fidelity=0:20", "robots=1:4"), distributions=None)
+    sweep.run(plan, tmp_path / "s")
+    frame = pd.read_csv(tmp_path / "s" / "runs.csv")
+    assert len(frame) == 45 and frame.rate_site_fidelity.nunique() == 45
+    assert (tmp_path / "s" / "sweep.png").stat().st_size > 10_000
