@@ -23,7 +23,11 @@ import numpy as np
 from sim.errors import UserError
 
 QR_PREFIX = "T"
-_QR_PAYLOAD = re.compile(r"^T(\d{3,})$")
+# ASCII digits only (\d would take any Unicode digit, so "T١٢٣" would read as 123), and a
+# bounded count, so a printed payload of thousands of digits is foreign, not a huge int.
+MAX_ID_DIGITS = 9
+MAX_TAG_ID = 10**MAX_ID_DIGITS - 1
+_QR_PAYLOAD = re.compile(rf"T([0-9]{{3,{MAX_ID_DIGITS}}})")
 APRILTAG_IDS = 587  # markers in OpenCV's DICT_APRILTAG_36h11
 FAMILIES = ("qr", "apriltag")
 DETECTORS = ("zxing", "opencv", "apriltag")
@@ -51,14 +55,19 @@ class Tag:
 
 
 def qr_payload(tag_id: int) -> str:
-    if tag_id < 0:
-        raise ValueError(f"tag ids are non-negative, got {tag_id}")
+    if not 0 <= tag_id <= MAX_TAG_ID:
+        raise ValueError(f"tag ids are 0..{MAX_TAG_ID}, got {tag_id}")
     return f"{QR_PREFIX}{tag_id:03d}"
 
 
 def parse_qr_payload(payload: str) -> int | None:
-    """The id of a harvester QR tag, or None when the payload follows another scheme."""
-    m = _QR_PAYLOAD.match(payload)
+    """The id of a harvester QR tag, or None when the payload follows another scheme.
+
+    Payloads are untrusted (anyone can print a QR code): anything but ``T`` and 3 to 9 ASCII
+    digits, of any length or content, not even a str, is foreign."""
+    if not isinstance(payload, str) or len(payload) > 1 + MAX_ID_DIGITS:
+        return None
+    m = _QR_PAYLOAD.fullmatch(payload)
     return int(m.group(1)) if m else None
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import math
+import re
 from pathlib import Path
 
 import cv2
@@ -17,7 +18,7 @@ from PIL import Image, ImageDraw, ImageFont
 from sim.errors import UserError
 from sim.storage import write_bytes_atomic
 
-from .tags import APRILTAG_IDS, qr_payload, tag_matrix
+from .tags import APRILTAG_IDS, MAX_TAG_ID, qr_payload, tag_matrix
 
 DPI = 300
 A4_MM = (210.0, 297.0)
@@ -31,27 +32,28 @@ def mm_to_px(mm: float) -> int:
     return int(round(mm / 25.4 * DPI))
 
 
+MAX_SHEET_TAGS = 10_000  # 40 A4 pages of 20 mm tags: more is a typo, not a print job
+
+
 def parse_ids(text: str) -> list[int]:
-    """'0-255', '3,5,9-12' → ids in the order given, without repeats."""
+    """'0-255', '3,5,9-12' → ids in the order given, without repeats (at most MAX_SHEET_TAGS)."""
     ids: list[int] = []
-    try:
-        for part in text.split(","):
-            part = part.strip()
-            if not part:
-                continue
-            if "-" in part:
-                a, b = (int(x) for x in part.split("-", 1))
-                if b < a:
-                    raise ValueError
-                ids.extend(range(a, b + 1))
-            else:
-                ids.append(int(part))
-    except ValueError:
-        raise UserError(f"tag ids {text!r}: write them as '0-255' or '1,4,7-9'") from None
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        m = re.fullmatch(r"([0-9]{1,12})(?:-([0-9]{1,12}))?", part)
+        if m is None or (m[2] is not None and int(m[2]) < int(m[1])):
+            raise UserError(f"tag ids {text!r}: write them as '0-255' or '1,4,7-9'")
+        a = int(m[1])
+        b = a if m[2] is None else int(m[2])
+        if b > MAX_TAG_ID:
+            raise UserError(f"tag ids go up to {MAX_TAG_ID} ({b} given)")
+        if len(ids) + (b - a + 1) > MAX_SHEET_TAGS:
+            raise UserError(f"tag ids {text!r}: at most {MAX_SHEET_TAGS:,} tags a sheet")
+        ids.extend(range(a, b + 1))
     if not ids:
         raise UserError("no tag ids given")
-    if min(ids) < 0:
-        raise UserError("tag ids are non-negative")
     return list(dict.fromkeys(ids))
 
 
