@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import UserError
+from .header import check_name
 
 
 @dataclass(frozen=True)
@@ -72,9 +73,15 @@ def load_error_model(path: Path) -> ErrorModel:
         data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
     except FileNotFoundError:
         raise UserError(f"{path}: no such error-model file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError, RecursionError) as exc:
         raise UserError(f"{path}: cannot read error model: {exc}") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: the top level must be a table/object")
     values = {"name": data.get("name", Path(path).stem)}
+    try:  # the name goes into strategy files and the firmware's header
+        check_name(values["name"], "field 'name'")
+    except ValueError as exc:
+        raise UserError(f"{path}: {exc}") from None
     names = [f.name for f in fields(ErrorModel) if f.name != "name"]
     unknown = set(data) - set(names) - {"name"}
     if unknown:

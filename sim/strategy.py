@@ -10,7 +10,8 @@ import numpy as np
 
 from . import __version__
 from .errors import UserError
-from .params import as_dict, as_vector, parameter_hash
+from .header import HeaderValues
+from .params import as_dict, as_vector
 
 
 @dataclass
@@ -23,7 +24,8 @@ class Strategy:
 
     @property
     def hash(self) -> str:
-        return parameter_hash(self.vector)
+        """The hash of everything its header carries (what the firmware's banner reports)."""
+        return HeaderValues.of(self.vector, self.conditions, self.fitness, self.seed).hash()
 
     def to_json(self) -> dict:
         return {"parameters": as_dict(self.vector), "hash": self.hash,
@@ -41,6 +43,8 @@ def load_strategy(path: Path) -> Strategy:
         raise UserError(f"{path}: cannot read: {exc}") from None
     except json.JSONDecodeError as exc:
         raise UserError(f"{path}: not valid JSON ({exc})") from None
+    except RecursionError:
+        raise UserError(f"{path}: JSON nested too deeply to be a strategy") from None
     if not isinstance(data, dict) or not isinstance(data.get("parameters"), dict):
         raise UserError(f"{path}: a strategy needs a 'parameters' object with the 7 CPFA parameters")
     try:
@@ -52,5 +56,10 @@ def load_strategy(path: Path) -> Strategy:
         raise UserError(f"{path}: 'conditions' must be an object")
     fitness = data.get("fitness")
     seed = data.get("seed")
-    return Strategy(vector, conditions, None if fitness is None else float(fitness),
-                    None if seed is None else int(seed), str(data.get("harvester_version", "?")))
+    try:  # every value its header would carry, so no command meets a bad one later
+        values = HeaderValues.of(vector, conditions, fitness, seed)
+    except ValueError as exc:
+        raise UserError(f"{path}: {exc}") from None
+    version = data.get("harvester_version", "?")
+    return Strategy(vector, conditions, None if fitness is None else values.fitness,
+                    None if seed is None else values.seed, version if isinstance(version, str) else "?")

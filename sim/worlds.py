@@ -17,6 +17,7 @@ from numba import njit
 
 from . import rng
 from .errors import UserError
+from .header import check_name
 
 
 @dataclass(frozen=True)
@@ -83,7 +84,7 @@ def load_distribution(path: Path) -> Distribution:
         raise UserError(f"{path}: cannot read: {exc}") from None
     try:
         data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError, RecursionError) as exc:
         raise UserError(f"{path}: not valid {path.suffix.lstrip('.').upper() or 'TOML'}: {exc}") from None
     if not isinstance(data, dict):
         raise UserError(f"{path}: the top level must be a table/object")
@@ -105,6 +106,10 @@ def distribution_from_dict(data: dict, source: str = "distribution") -> Distribu
     name = data.get("name", Path(source).stem)
     if not isinstance(name, str):
         raise UserError(f"{source}: field 'name' must be a string")
+    try:  # the name goes into strategy files and the firmware's header
+        check_name(name, "field 'name'")
+    except ValueError as exc:
+        raise UserError(f"{source}: {exc}") from None
     if "grid" in data:
         grid = data["grid"]
         if not (isinstance(grid, list) and len(grid) == 2):

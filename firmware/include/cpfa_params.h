@@ -1,5 +1,5 @@
 /* cpfa_params.h: a CPFA strategy for the iAnt firmware, written by harvester 0.1.0.
- * Parameters (canonical text hashed by CPFA_PARAMS_HASH): 0.100006432,0.0133736704,0.452773757,0.586358353,10.7873939,0.993186118,0.0101236662
+ * Canonical text hashed by CPFA_PARAMS_HASH: 0.100006432,0.0133736704,0.452773757,0.586358353,10.7873939,0.993186118,0.0101236662;distribution=clustered;robots=6;error=iant;information=on;fitness=927;seed=1
  * Regenerate with: harvester header STRATEGY.json -o firmware/include/cpfa_params.h */
 #ifndef HARVESTER_CPFA_PARAMS_H
 #define HARVESTER_CPFA_PARAMS_H
@@ -35,7 +35,7 @@
 #define CPFA_EVOLVED_FITNESS 927.0f
 #define CPFA_EVOLVED_SEED 1
 
-#define CPFA_PARAMS_HASH "f89b7b8a"
-#define CPFA_PARAMS_HASH_U32 0xf89b7b8aUL
+#define CPFA_PARAMS_HASH "9e420e84"
+#define CPFA_PARAMS_HASH_U32 0x9e420e84UL
 
 #endif /* HARVESTER_CPFA_PARAMS_H */

@@ -3,6 +3,7 @@ robot harness: the two sides of the protocol agree byte for byte, and the strate
 simulator wrote is the one the robot reports."""
 from __future__ import annotations
 
+import hashlib
 import re
 
 import pytest
@@ -48,10 +49,11 @@ def test_host_link_handshakes_and_drives_the_real_firmware(start_robot, firmware
 
 def test_the_robot_reports_the_strategy_compiled_into_it(start_robot, firmware_elf):
     header = (ROOT / "firmware" / "include" / "cpfa_params.h").read_text()
-    canonical = re.search(r"canonical text hashed by CPFA_PARAMS_HASH\): (\S+)", header)[1]
+    canonical = re.search(r"Canonical text hashed by CPFA_PARAMS_HASH: (\S+)", header)[1]
     compiled_hash = re.search(r'#define CPFA_PARAMS_HASH "([0-9a-f]{8})"', header)[1]
-    values = [float(v) for v in canonical.split(",")]
-    assert sim_params.parameter_hash(values) == compiled_hash
+    assert hashlib.sha256(canonical.encode()).hexdigest()[:8] == compiled_hash
+    values = [float(v) for v in canonical.split(";")[0].split(",")]
+    assert sim_params.canonical_text(values) == canonical.split(";")[0]
 
     robot = start_robot(firmware_elf, open_serial=False)
     with host_link.Link(robot.pty, banner_timeout=10.0, reply_timeout=2.0) as link:

@@ -8,7 +8,8 @@ import sys
 import pytest
 from PIL import Image
 
-from sim.params import PARAMETERS, parameter_hash, as_vector
+from sim.header import header_hash
+from sim.params import PARAMETERS, as_vector
 
 
 def harvester(*args, cwd=None, check=True):
@@ -33,7 +34,7 @@ def test_evolve_writes_the_run(run_dir):
     s = json.loads((run_dir / "strategy.json").read_text())
     assert set(s["parameters"]) == {p.name for p in PARAMETERS}
     assert s["conditions"]["robots"] == 4 and s["seed"] == 3
-    assert s["hash"] == parameter_hash(as_vector(s["parameters"]))
+    assert s["hash"] == header_hash(as_vector(s["parameters"]), s["conditions"], s["fitness"], s["seed"])
     assert "harvester_version" in s
 
 
