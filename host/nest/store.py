@@ -49,6 +49,9 @@ class Run:
 
     def tick(self, now: float) -> float:
         end = now if self.stopped_at is None else self.stopped_at
+        if not (isinstance(self.tick_seconds, (int, float)) and self.tick_seconds > 0
+                and math.isfinite(self.tick_seconds)):
+            return 0.0  # a row written before start-run checked its input: still listable
         return max(0.0, (end - self.started_at) / self.tick_seconds)
 
     def check_inside(self, x: float, y: float, where: str) -> None:
@@ -57,11 +60,16 @@ class Run:
             raise NestError(422, f"{where}: ({x}, {y}) is outside the arena of run {self.name} "
                                  f"(x in [{-hw}, {hw}], y in [{-hh}, {hh}] metres)")
 
+    def _parameter_hash(self) -> str | None:
+        try:
+            return parameter_hash(as_vector(self.parameters)) if self.parameters else None
+        except (ValueError, TypeError):  # a row written before the parameters were checked
+            return None
+
     def to_json(self, now: float) -> dict:
         return {"name": self.name, "distribution": self.distribution,
                 "parameters": self.parameters,
-                "parameter_hash": (parameter_hash(as_vector(self.parameters))
-                                   if self.parameters else None),
+                "parameter_hash": self._parameter_hash(),
                 "rate_pheromone_decay": self.rate_pheromone_decay, "arena": self.arena,
                 "tick_seconds": self.tick_seconds, "seed": self.seed, "notes": self.notes,
                 "status": "running" if self.running else "stopped",
@@ -251,10 +259,19 @@ def choose_pheromone(conn, now: float, run_name: str, robot: str) -> dict:
 
 def add_telemetry(conn, now: float, run_name: str, robot: str, poses: list[dict],
                   events: list[dict]) -> dict:
-    """Stores a batch; a record whose seq is already stored (a retry) is counted as duplicate."""
+    """Stores a batch; a record whose seq is already stored (a retry) is counted as duplicate.
+    A pose outside the run's arena is not stored and is named in `rejected`: one bad record
+    does not cost the batch's good ones."""
     run = running_run(conn, run_name)
+    rejected, inside = [], []
     for i, p in enumerate(poses):
-        run.check_inside(p["x"], p["y"], f"poses[{i}]")
+        try:
+            run.check_inside(p["x"], p["y"], f"poses[{i}]")
+        except NestError as exc:
+            rejected.append({"kind": "pose", "index": i, "seq": p["seq"], "detail": exc.detail})
+        else:
+            inside.append(p)
+    poses = inside
     tick = run.tick(now)
     before = conn.total_changes
     conn.executemany(
@@ -272,7 +289,7 @@ def add_telemetry(conn, now: float, run_name: str, robot: str, poses: list[dict]
     events_stored = conn.total_changes - before
     return {"poses_stored": poses_stored, "poses_duplicate": len(poses) - poses_stored,
             "events_stored": events_stored, "events_duplicate": len(events) - events_stored,
-            "tick": round(tick, 4)}
+            "tick": round(tick, 4), "rejected": rejected}
 
 
 # ---- views for the dashboard ------------------------------------------------------------------

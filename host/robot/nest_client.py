@@ -9,6 +9,20 @@ twice is settled by the server's read-once rule (409: someone had it first).
 
 Questions whose answer only matters now (which pheromone to follow) are not queued: without
 the server, the robot goes on with site fidelity and uninformed search.
+
+The outbox never wedges. Every record is checked with the server's own request models
+(host.nest.models) before it is queued, and again when it is sent (an outbox written by an
+older version may hold one the server cannot take). A record that cannot be valid, or that the
+server refuses for good (a 4xx other than 401, 403 and 429: 401/403 stop the app with a clear
+error, 429 waits like an outage), is set aside with a log line and everything behind it flows.
+A telemetry batch the server refuses whole is sent again record by record, so only the bad one
+is set aside; the server itself stores the good records of a batch and names the ones it
+refused (the `rejected` list of its answer), which are set aside too.
+
+Set-aside records go to the `settled` table of the outbox file, with the status (0: refused
+before sending) and the server's answer; inspect them with
+`sqlite3 OUTBOX "SELECT kind, status, body, answer FROM settled WHERE status >= 400 OR status = 0"`
+or `Outbox(OUTBOX).set_aside()`.
 """
 
 from __future__ import annotations
@@ -37,6 +51,25 @@ class NestUnavailable(Exception):
 
 class NestRefused(UserError):
     """The server answered no for a reason retrying will not change (token, role, bad data)."""
+
+
+def _models():
+    from host.nest.models import Claim, Event, NewPheromone, Pose
+    return {"claim": Claim, "pheromone": NewPheromone, "pose": Pose, "event": Event}
+
+
+def invalid(kind: str, body) -> str | None:
+    """Why the server could never accept this record (its own models say), or None."""
+    from pydantic import ValidationError
+
+    model = _models().get(kind)
+    if model is None:
+        return f"unknown record kind {kind!r}"
+    try:
+        model.model_validate(body)
+    except ValidationError as exc:
+        return "; ".join(f"{'.'.join(map(str, e['loc'])) or kind}: {e['msg']}" for e in exc.errors())[:500]
+    return None
 
 
 @dataclass(frozen=True)
@@ -91,11 +124,30 @@ class Outbox:
             self._db.execute("COMMIT")
             return value
 
-    def put(self, kind: str, run: str | None, body: dict) -> int:
+    def put(self, kind: str, run: str | None, body: dict) -> int | None:
+        """Queues a record the server's models accept; sets any other aside (logged) and returns None."""
+        why = invalid(kind, body)
+        if why is not None:
+            log.error("a %s was not queued, it could never be delivered (%s); set aside in %s",
+                      kind, why, self.path)
+            self.set_aside_unsent(kind, run, body, why)
+            return None
         with self._lock:
             cur = self._db.execute("INSERT INTO outbox (kind, run, body, queued_at) VALUES (?, ?, ?, ?)",
-                                   (kind, run, json.dumps(body), time.time()))
+                                   (kind, run, json.dumps(body, allow_nan=False), time.time()))
             return cur.lastrowid
+
+    def set_aside_unsent(self, kind: str, run: str | None, body, why: str, ids: list[int] = ()) -> None:
+        """Keeps a record that cannot be sent in the settled log with status 0 (and drops it
+        from the queue when it was queued)."""
+        with self._lock:
+            self._db.execute("BEGIN IMMEDIATE")
+            self._db.execute("INSERT INTO settled (kind, run, body, status, answer, settled_at) "
+                             "VALUES (?, ?, ?, 0, ?, ?)",
+                             (kind, run, json.dumps(body), json.dumps({"detail": why}), time.time()))
+            for i in ids:
+                self._db.execute("DELETE FROM outbox WHERE id = ?", (i,))
+            self._db.execute("COMMIT")
 
     def head(self, limit: int) -> list[tuple[int, str, str | None, dict]]:
         with self._lock:
@@ -119,6 +171,10 @@ class Outbox:
     def __len__(self) -> int:
         with self._lock:
             return self._db.execute("SELECT COUNT(*) FROM outbox").fetchone()[0]
+
+    def set_aside(self) -> list[dict]:
+        """Records refused for good: by the server (4xx) or before sending (status 0)."""
+        return [r for r in self.settled() if r["status"] == 0 or r["status"] >= 400]
 
     def settled(self, kind: str | None = None) -> list[dict]:
         with self._lock:
@@ -144,6 +200,7 @@ class NestClient:
         self._backoff, self._min_backoff, self._max_backoff = 0.0, backoff_s, max_backoff_s
         self._next_try = -float("inf")
         self._clock = clock
+        self._one_by_one_until = 0  # outbox id: send records singly up to it (after a refused batch)
 
     def close(self) -> None:
         self._http.close()
@@ -157,7 +214,7 @@ class NestClient:
         except httpx.TransportError as exc:
             self.reachable = False
             raise NestUnavailable(f"{self.url}: {exc.__class__.__name__}: {exc}") from None
-        if r.status_code >= 500:
+        if r.status_code >= 500 or r.status_code == 429:  # 429: too many requests, later
             self.reachable = False
             raise NestUnavailable(f"{self.url}{API}{path}: server error {r.status_code}")
         self.reachable = True
@@ -245,16 +302,28 @@ class NestClient:
                     self._backoff, self._next_try = 0.0, -float("inf")
                     return sent
                 first_id, kind, run, body = head[0]
+                why = invalid(kind, body)
+                if why is not None:  # queued by an older version, say: never sendable
+                    log.error("a queued %s can never be delivered (%s): set aside", kind, why)
+                    self.outbox.set_aside_unsent(kind, run, body, why, [first_id])
+                    continue
                 run = self._run_for(run)
                 base = f"/runs/{run}/robots/{self.robot}"
                 if kind in ("pose", "event"):
                     # Consecutive telemetry of one run goes in one batch, still in order.
                     batch = [(i, k, b) for i, k, r, b in _prefix(head, lambda k, r: k in ("pose", "event") and
                                                                   (r or run) == run)]
+                    batch = [item for item in batch if invalid(item[1], item[2]) is None] or batch[:1]
+                    if first_id <= self._one_by_one_until:
+                        batch = batch[:1]
                     payload = {"poses": [b for _, k, b in batch if k == "pose"],
                                "events": [b for _, k, b in batch if k == "event"]}
                     r = self._call("POST", base + "/telemetry", payload)
-                    self._settle([i for i, _, _ in batch], r, "telemetry")
+                    if r.status_code == 422 and len(batch) > 1:
+                        # Refused whole: again one by one, so only the bad record is set aside.
+                        self._one_by_one_until = batch[-1][0]
+                        continue
+                    self._settle_telemetry(batch, r)
                     sent += len(batch)
                     continue
                 path = base + ("/claims" if kind == "claim" else "/pheromones")
@@ -271,6 +340,25 @@ class NestClient:
             log.info("nest unreachable, %d record(s) wait in the outbox (next try in %.0f s): %s",
                      len(self.outbox), self._backoff, exc)
             return sent
+
+    def _settle_telemetry(self, batch: list[tuple[int, str, dict]], r: httpx.Response) -> None:
+        """Settles a delivered batch; the records the server names in `rejected` are set aside."""
+        rejected = []
+        if r.status_code == 200:
+            try:
+                rejected = r.json().get("rejected") or []
+            except (ValueError, AttributeError):
+                rejected = []
+        ids = {(k, b.get("seq")): i for i, k, b in batch}
+        refused = {}
+        for item in rejected if isinstance(rejected, list) else []:
+            if isinstance(item, dict) and (item.get("kind"), item.get("seq")) in ids:
+                refused[ids[(item["kind"], item["seq"])]] = item
+        for i, item in refused.items():
+            log.error("the nest refused a %s (seq %s): %s; kept in the settled log",
+                      item["kind"], item["seq"], item.get("detail"))
+            self.outbox.settle([i], 422, item)
+        self._settle([i for i, _, _ in batch if i not in refused], r, "telemetry")
 
     def _settle(self, ids: list[int], r: httpx.Response, what: str) -> None:
         try:

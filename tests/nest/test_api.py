@@ -144,7 +144,7 @@ def test_telemetry_is_stored_and_retries_are_not_duplicated(client, tokens, cloc
     h = A(tokens.robots["r1"])
     first = client.post("/api/v1/runs/t1/robots/r1/telemetry", json=batch, headers=h).json()
     assert first == {"poses_stored": 2, "poses_duplicate": 0, "events_stored": 1, "events_duplicate": 0,
-                     "tick": 4.0}
+                     "tick": 4.0, "rejected": []}
     retry = client.post("/api/v1/runs/t1/robots/r1/telemetry", json=batch, headers=h).json()
     assert (retry["poses_stored"], retry["poses_duplicate"], retry["events_duplicate"]) == (0, 2, 1)
     state = client.get("/api/v1/runs/t1/state", headers=A(tokens.viewer)).json()
@@ -153,8 +153,6 @@ def test_telemetry_is_stored_and_retries_are_not_duplicated(client, tokens, cloc
 
 
 @pytest.mark.parametrize("pose_change, words", [
-    ({"x": 5.5}, "outside the arena"),
-    ({"y": -5.01}, "outside the arena"),
     ({"heading_deg": 360.5}, "heading_deg"),
     ({"heading_deg": -0.1}, "heading_deg"),
     ({"state": "dancing"}, "state"),
@@ -167,6 +165,19 @@ def test_bad_telemetry_gets_422(client, tokens, pose_change, words):
                     headers=A(tokens.robots["r1"]))
     assert r.status_code == 422, r.text
     assert words in r.text
+
+
+@pytest.mark.parametrize("pose_change", [{"x": 5.5}, {"y": -5.01}])
+def test_a_pose_outside_the_arena_is_rejected_and_the_rest_of_its_batch_stored(client, tokens, pose_change):
+    start_run(client, tokens)
+    batch = {"poses": [{**POSE, "seq": i} for i in range(599)] + [{**POSE, "seq": 599, **pose_change}],
+             "events": [{"seq": 0, "kind": "note"}]}
+    r = client.post("/api/v1/runs/t1/robots/r1/telemetry", json=batch, headers=A(tokens.robots["r1"]))
+    assert r.status_code == 200, r.text  # was a 422 for the whole batch: 599 good poses lost
+    answer = r.json()
+    assert (answer["poses_stored"], answer["events_stored"]) == (599, 1)
+    (bad,) = answer["rejected"]
+    assert (bad["kind"], bad["index"], bad["seq"]) == ("pose", 599, 599) and "outside the arena" in bad["detail"]
 
 
 def test_telemetry_size_limits(client, tokens):
