@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Callable
 
 from fastapi import Depends, FastAPI, Query, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, RedirectResponse, StreamingResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.staticfiles import StaticFiles
@@ -102,6 +103,12 @@ class Nest:
             self._tokens.clear()
 
 
+def _printable(value):
+    if isinstance(value, int):
+        return value
+    return str(value).encode("utf-8", "backslashreplace").decode("utf-8")
+
+
 def refusals(*codes: int) -> dict:
     """The OpenAPI description of a route's refusals."""
     text = {401: "no valid token", 403: "this token may not do this", 404: "no such run",
@@ -130,6 +137,15 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
     async def nest_error(request, exc: NestError):
         headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
         return JSONResponse(exc.body(), status_code=exc.status, headers=headers)
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid_request(request, exc: RequestValidationError):
+        # FastAPI's own reply echoes the input, and an input of NaN or a lone surrogate cannot
+        # be written as JSON (that was a 500): name the field and say why, nothing more.
+        return JSONResponse({"detail": [{"type": str(e.get("type", "")),
+                                         "loc": [_printable(x) for x in e.get("loc", ())],
+                                         "msg": _printable(e.get("msg", ""))} for e in exc.errors()]},
+                            status_code=422)
 
     @app.exception_handler(sqlite3.Error)
     async def database_error(request, exc: sqlite3.Error):

@@ -212,6 +212,10 @@ def cmd_start_run(args) -> int:
         from sim.strategy import load_strategy
         from sim.params import as_dict
         parameters = as_dict(load_strategy(args.strategy).vector)
+    check_new_run({"name": args.name, "distribution": args.distribution, "parameters": parameters,
+                   "rate_pheromone_decay": args.rate_pheromone_decay,
+                   "arena": {"width_m": args.arena[0], "height_m": args.arena[1]},
+                   "tick_seconds": args.tick_seconds, "seed": args.seed})
     conn = open_db(args.db)
     run = in_transaction(conn, lambda: store.start_run(
         conn, time.time(), name=args.name, started_by="cli", distribution=args.distribution,
@@ -220,6 +224,24 @@ def cmd_start_run(args) -> int:
         tick_seconds=args.tick_seconds, seed=args.seed))
     print(f"run {run.name} started (λ_pd = {run.rate_pheromone_decay:g} per tick)")
     return 0
+
+
+def check_new_run(fields: dict) -> None:
+    """The API's own model (POST /api/v1/runs) checks what start-run is given, so the CLI takes
+    nothing the API would refuse; a refusal names the option."""
+    from pydantic import ValidationError
+
+    from .models import NewRun
+    try:
+        NewRun.model_validate(fields)
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        msg = e["msg"].removeprefix("Value error, ")
+        # A field's own check has a loc; the model-wide one (NaN, surrogates) names it in msg.
+        field = str(e["loc"][0]) if e["loc"] else msg.split(":", 1)[0].split(".", 1)[0].split("[", 1)[0]
+        option = {"name": "the run name", "parameters": "--strategy"}.get(
+            field, "--" + field.replace("_", "-"))
+        raise UserError(f"{option}: {msg}") from None
 
 
 def cmd_stop_run(args) -> int:

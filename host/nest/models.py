@@ -7,7 +7,9 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+import math
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from sim.params import NAMES
 
@@ -27,8 +29,48 @@ MAX_RECORDS = 1000
 MAX_EVENT_DATA = 4096
 
 
+MAX_DEPTH = 32  # nesting of a body's JSON (event data is the only free-form part)
+
+
+def unsafe_value(value, where: str = "", depth: int = 0) -> str | None:
+    """Where a request's raw JSON holds what no field may: a non-finite number (NaN, ±Infinity,
+    1e999 read as infinity), a lone surrogate in any text or key, too deep a nesting."""
+    if depth > MAX_DEPTH:
+        return f"{where or 'body'}: nested more than {MAX_DEPTH} deep"
+    if isinstance(value, float) and not math.isfinite(value):
+        return f"{where or 'body'}: numbers must be finite (NaN, Infinity and 1e999 are not)"
+    if isinstance(value, str):
+        try:
+            value.encode("utf-8")
+        except UnicodeEncodeError:
+            return f"{where or 'body'}: text must be valid Unicode (a lone surrogate is not)"
+    if isinstance(value, dict):
+        for k, v in value.items():
+            name = f"{where}.{k}" if where else str(k)
+            found = unsafe_value(k, name, depth + 1) if isinstance(k, str) else None
+            found = found or unsafe_value(v, name, depth + 1)
+            if found:
+                return found.encode("utf-8", "backslashreplace").decode()
+    if isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            found = unsafe_value(v, f"{where}[{i}]", depth + 1)
+            if found:
+                return found
+    return None
+
+
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _safe_values(cls, data):
+        # Checked before any field, so every model refuses these with a 422 naming the field
+        # (they used to reach the database or the error reply, which gave a 500).
+        found = unsafe_value(data)
+        if found:
+            raise ValueError(found)
+        return data
 
 
 class NewPrincipal(Strict):
@@ -151,7 +193,9 @@ class RunInfo(BaseModel):
     name: str
     distribution: str
     parameters: dict[str, float] | None
-    parameter_hash: str | None = Field(description="8 hex digits, as the firmware reports")
+    parameter_hash: str | None = Field(description="8 hex digits of the 7 parameters' canonical text "
+                                       "(sim.params.parameter_hash); the firmware's banner reports the "
+                                       "hash of its whole header, conditions included")
     rate_pheromone_decay: float
     arena: Arena
     tick_seconds: float
@@ -194,12 +238,21 @@ class PheromoneList(BaseModel):
     waypoints: list[Waypoint]
 
 
+class RejectedRecord(BaseModel):
+    kind: Literal["pose", "event"]
+    index: int = Field(description="its place in the batch's list")
+    seq: int
+    detail: str
+
+
 class TelemetryAnswer(BaseModel):
     poses_stored: int
     poses_duplicate: int = Field(description="already stored (a retry): ignored")
     events_stored: int
     events_duplicate: int
     tick: float
+    rejected: list[RejectedRecord] = Field(
+        default_factory=list, description="records not stored (a pose outside the arena); the rest are")
 
 
 class ClaimedTag(BaseModel):
