@@ -42,6 +42,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="event loop (default auto: uvloop when installed)")
     p.add_argument("--http", choices=("auto", "h11", "httptools"), default="auto",
                    help="HTTP parser (default auto: httptools when installed)")
+    p.add_argument("--request-timeout", type=float, default=5.0, metavar="S",
+                   help="a request must arrive whole within S seconds, or its connection is closed (default 5)")
+    p.add_argument("--max-connections", type=int, default=2048, metavar="N",
+                   help="open connections at most (default 2048, fewer if the open-file limit is lower); "
+                        "one more closes the oldest one still waiting for its request")
     p.set_defaults(func=cmd_serve)
 
     for role in ("robot", "operator", "viewer"):
@@ -102,20 +107,34 @@ def cmd_serve(args) -> int:
     for path in (args.tls_cert, args.tls_key):
         if path is not None and not path.is_file():
             raise UserError(f"{path}: no such file")
+    if args.tls_cert is not None:
+        import ssl
+        try:  # what uvicorn would do at start, where a bad file is a traceback
+            ssl.create_default_context(ssl.Purpose.CLIENT_AUTH).load_cert_chain(args.tls_cert, args.tls_key)
+        except (ssl.SSLError, OSError) as exc:
+            raise UserError(f"--tls-cert {args.tls_cert} / --tls-key {args.tls_key}: not a usable "
+                            f"certificate and key (PEM): {exc}") from None
+    if not (0.1 <= args.request_timeout <= 3600):  # NaN fails too
+        raise UserError("--request-timeout must be between 0.1 and 3600 seconds")
+    if args.max_connections < 16:
+        raise UserError("--max-connections must be at least 16")
     try:
         import uvicorn
         from .app import create_app
     except ImportError as exc:
         raise UserError(f"the nest server needs the host extra (pip install -e .[host]): {exc}") from None
+    from .serving import KEEP_ALIVE, connection_budget, guarded_protocol
     open_db(args.db).close()  # fail here, plainly, on a bad file
     app = create_app(args.db, open_view=args.open_view, max_body=args.max_body)
+    protocol = guarded_protocol(args.http, args.request_timeout, connection_budget(args.max_connections))
     settle_memory()
     scheme = "https" if args.tls_cert else "http"
     print(f"nest: serving {args.db} on {scheme}://{args.host}:{args.port} "
           f"(dashboard /dashboard, API docs /docs){' with open view' if args.open_view else ''}",
           flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level="warning", access_log=False,
-                proxy_headers=False, loop=args.loop, http=args.http, timeout_graceful_shutdown=5,
+                proxy_headers=False, loop=args.loop, http=protocol, timeout_keep_alive=KEEP_ALIVE,
+                timeout_graceful_shutdown=5,
                 ssl_certfile=args.tls_cert and str(args.tls_cert),
                 ssl_keyfile=args.tls_key and str(args.tls_key))
     return 0
