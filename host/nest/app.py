@@ -13,6 +13,7 @@ import json
 import sqlite3
 import threading
 import time
+import weakref
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Callable
@@ -40,6 +41,10 @@ STATIC = Path(__file__).with_name("static")
 API = "/api/v1"
 REVOCATION_CHECK_SECONDS = 1.0  # a revoked token stops working within this time
 STREAM_PERIOD = 0.5  # seconds between dashboard updates (one run tick)
+STREAMS_PER_TOKEN = 8  # open event streams per token (or per address with --open-view)
+# The dashboard loads its script and style from here and talks only to this server.
+CONTENT_SECURITY_POLICY = ("default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' data:; "
+                           "connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'")
 RunName = str
 
 
@@ -54,6 +59,7 @@ class Nest:
         self._tokens: dict[str, Principal] = {}  # token hash → principal
         self._revocation_mark = None
         self._next_revocation_check = 0.0
+        self.streams: dict[str, int] = {}  # open event streams per token holder
 
     def reader(self):
         conn = getattr(self._local, "conn", None)
@@ -112,7 +118,8 @@ def _printable(value):
 def refusals(*codes: int) -> dict:
     """The OpenAPI description of a route's refusals."""
     text = {401: "no valid token", 403: "this token may not do this", 404: "no such run",
-            409: "conflict (see the detail)", 413: "body too large", 422: "invalid input"}
+            409: "conflict (see the detail)", 413: "body too large", 422: "invalid input",
+            429: "too many event streams open with this token"}
     return {c: {"model": Error, "description": text[c]} for c in codes if c != 422}
 
 
@@ -302,21 +309,38 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
     @app.get(API + "/runs/{run}/stream", tags=["viewer"],
              response_class=StreamingResponse,
              responses={200: {"content": {"text/event-stream": {}},
-                              "description": "server-sent `update` events"}})
+                              "description": "server-sent `update` events"},
+                        **refusals(401, 403, 404, 429)})
     async def stream(run: RunName, request: Request, who=Depends(viewer),
-                     after_pose: int = Query(0, ge=0), after_claim: int = Query(0, ge=0)):
+                     after_pose: int = Query(0, ge=0, le=2**62), after_claim: int = Query(0, ge=0, le=2**62)):
         the_nest = nest(request)
         await the_nest.read(lambda conn, now: store.get_run(conn, run))  # 404 before streaming
+        holder = f"{who.role}:{who.name}" if who is not None else f"address:{request.client.host if request.client else '?'}"
+        if the_nest.streams.get(holder, 0) >= STREAMS_PER_TOKEN:
+            raise NestError(429, f"{STREAMS_PER_TOKEN} event streams are already open with this token: "
+                                 "close one first")
+        the_nest.streams[holder] = the_nest.streams.get(holder, 0) + 1
+        released = False
+
+        def release():  # once, when the stream ends or is dropped before it began
+            nonlocal released
+            if not released:
+                released = True
+                the_nest.streams[holder] -= 1
+                if not the_nest.streams[holder]:
+                    del the_nest.streams[holder]
 
         def changes(conn, now, cursor):
-            r = store.get_run(conn, run)
-            tick = r.tick(now)
-            poses = store.poses_since(conn, r, cursor["pose"])
-            claims = store.claims_since(conn, r, cursor["claim"])
-            live = [store.waypoint_json(w, r, tick, s) for w, s in store.live_pheromones(conn, r, tick)]
-            return r.to_json(now), tick, poses, claims, live
+            return store.stream_changes(conn, now, run, cursor["pose"], cursor["claim"])
 
         async def events():
+            try:
+                async for chunk in updates():
+                    yield chunk
+            finally:
+                release()
+
+        async def updates():
             cursor = {"pose": after_pose, "claim": after_claim}
             last_pheromones, last_status, quiet = None, None, 0
             yield "retry: 2000\n\n"
@@ -344,7 +368,9 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
                         yield ": keep-alive\n\n"
                 await asyncio.sleep(STREAM_PERIOD)
 
-        return StreamingResponse(events(), media_type="text/event-stream",
+        body = events()
+        weakref.finalize(body, release)
+        return StreamingResponse(body, media_type="text/event-stream",
                                  headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"})
 
     # ---- dashboard ----
@@ -356,7 +382,9 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
     @app.get("/dashboard", include_in_schema=False)
     async def dashboard():
         # The page holds no data: it asks the API with the token from its URL's #fragment.
-        return FileResponse(STATIC / "dashboard.html", headers={"Cache-Control": "no-store"})
+        return FileResponse(STATIC / "dashboard.html", headers={"Cache-Control": "no-store",
+                                                                 "Content-Security-Policy": CONTENT_SECURITY_POLICY,
+                                                                 "X-Content-Type-Options": "nosniff"})
 
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
     return NestApp(app, max_body)

@@ -106,6 +106,12 @@ MIGRATIONS: tuple[str, ...] = (
         pheromone_id INTEGER REFERENCES pheromones (id)
     );
     """,
+    # 2: the event stream reads a run's poses after a cursor (its rowid) along this index, so a
+    # poll costs what it returns, not the run's size (it was a scan plus a temp B-tree).
+    """
+    CREATE INDEX poses_by_run ON poses (run_id, id);
+    CREATE INDEX claims_by_run ON claims (run_id, id);
+    """,
 )
 
 SCHEMA_VERSION = len(MIGRATIONS)

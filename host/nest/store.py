@@ -301,12 +301,28 @@ def claims_since(conn, run: Run, after_id: int = 0) -> list[dict]:
                                   (run.id, after_id))]
 
 
-def poses_since(conn, run: Run, after_id: int, limit: int = 50_000) -> list[dict]:
+STREAM_POSES = 1000  # poses a stream reads per poll at most: its memory and time are bounded
+
+
+def poses_since(conn, run: Run, after_id: int, limit: int = STREAM_POSES) -> list[dict]:
+    """The run's newest poses after a pose id (at most `limit`), oldest first.
+
+    Read backwards along the index poses_by_run (run_id, id), so a poll costs the rows it
+    returns whatever the run's size; a stream that is further behind skips to the newest
+    `limit` (it shows where robots are; /state and the export hold every pose)."""
+    rows = conn.execute("SELECT id, robot, x, y, heading_deg, state, tick FROM poses"
+                        " INDEXED BY poses_by_run WHERE run_id = ? AND id > ? ORDER BY id DESC LIMIT ?",
+                        (run.id, after_id, limit)).fetchall()
     return [{"id": r[0], "robot": r[1], "x": r[2], "y": r[3], "heading_deg": r[4], "state": r[5],
-             "tick": r[6]}
-            for r in conn.execute("SELECT id, robot, x, y, heading_deg, state, tick FROM poses"
-                                  " WHERE id > ? AND run_id = ? ORDER BY id LIMIT ?",
-                                  (after_id, run.id, limit))]
+             "tick": r[6]} for r in reversed(rows)]
+
+
+def stream_changes(conn, now: float, run_name: str, after_pose: int, after_claim: int):
+    """One poll of a run's event stream: the run, its tick, new poses and claims, live pheromones."""
+    r = get_run(conn, run_name)
+    tick = r.tick(now)
+    live = [waypoint_json(w, r, tick, s) for w, s in live_pheromones(conn, r, tick)]
+    return (r.to_json(now), tick, poses_since(conn, r, after_pose), claims_since(conn, r, after_claim), live)
 
 
 def run_state(conn, now: float, run_name: str, track: int = 200) -> dict:

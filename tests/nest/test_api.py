@@ -15,7 +15,8 @@ POSE = {"seq": 0, "t": 1.5, "x": 0.5, "y": -0.25, "heading_deg": 90.0, "state": 
 def test_health_needs_no_token_and_reports_the_schema(client):
     r = client.get("/api/v1/health")
     assert r.status_code == 200
-    assert r.json()["status"] == "ok" and r.json()["schema_version"] == 1
+    from host.nest import db
+    assert r.json()["status"] == "ok" and r.json()["schema_version"] == db.SCHEMA_VERSION == 2
 
 
 @pytest.mark.parametrize("headers", [{}, {"Authorization": "Bearer nope"}, {"Authorization": "Basic eDp5"}])

@@ -41,8 +41,9 @@ def _open_slow(port: int, i: int) -> socket.socket:
 
 
 def _closed_by_server(s: socket.socket) -> bool:
-    ready, _, _ = select.select([s], [], [], 0)
-    if not ready:
+    poller = select.poll()  # not select(): descriptors past 1023 are expected here
+    poller.register(s, select.POLLIN | select.POLLHUP | select.POLLERR)
+    if not poller.poll(0):
         return False
     try:
         return s.recv(4096) == b""

@@ -12,6 +12,11 @@ import pytest
 
 from nest_helpers import Tokens, make_db
 
+
+def expect(locator):
+    from playwright.sync_api import expect as playwright_expect  # retries, in its own world: no eval
+    return playwright_expect(locator)
+
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 LAUNCH_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                "--disable-background-networking", "--disable-component-update", "--disable-sync"]
@@ -48,18 +53,21 @@ def test_robots_appear_move_and_collect_on_the_live_map(tmp_path, server_factory
          {"poses": [{"seq": 0, "x": 1.0, "y": 1.0, "heading_deg": 0.0, "state": "travel"}]})
 
     page = browser_page
+    # The page runs under its Content-Security-Policy (the waits below use no eval, which it forbids).
+    violations = []
+    page.on("console", lambda m: violations.append(m.text) if "Content Security Policy" in m.text else None)
     page.goto(f"{server.url}/dashboard#token={tokens.viewer}")
     dot = 'circle.robot[data-robot="r1"]'
     page.wait_for_selector(dot, state="attached", timeout=20_000)
     assert (page.get_attribute(dot, "cx"), page.get_attribute(dot, "cy")) == ("1", "1")
-    page.wait_for_function("document.getElementById('connection').textContent === 'live'", timeout=20_000)
+    expect(page.locator("#connection")).to_have_text("live", timeout=20_000)
 
     # Live updates: r1 moves, r2 appears, both without reloading the page.
     post(server, "/api/v1/runs/live/robots/r1/telemetry", r1,
          {"poses": [{"seq": 1, "x": 2.0, "y": -1.5, "heading_deg": 90.0, "state": "search"}]})
     post(server, "/api/v1/runs/live/robots/r2/telemetry", r2,
          {"poses": [{"seq": 0, "x": -3.0, "y": 0.5, "heading_deg": 180.0, "state": "travel"}]})
-    page.wait_for_function(f"document.querySelector('{dot}').getAttribute('cx') === '2'", timeout=20_000)
+    expect(page.locator(dot)).to_have_attribute("cx", "2", timeout=20_000)
     assert page.get_attribute(dot, "cy") == "-1.5"
     assert page.get_attribute('polyline.track[data-robot="r1"]', "points") == "1,1 2,-1.5"
     page.wait_for_selector('circle.robot[data-robot="r2"]', state="attached", timeout=20_000)
@@ -72,7 +80,7 @@ def test_robots_appear_move_and_collect_on_the_live_map(tmp_path, server_factory
     post(server, "/api/v1/runs/live/robots/r1/pheromones", r1, {"x": 2.0, "y": -1.5, "count": 3, "request_id": "p1"})
     page.wait_for_selector('rect.tag.collected[data-tag="Q7"]', state="attached", timeout=20_000)
     page.wait_for_selector("circle.pheromone", state="attached", timeout=20_000)
-    page.wait_for_function("document.getElementById('collected-count').textContent === '1'", timeout=20_000)
+    expect(page.locator("#collected-count")).to_have_text("1", timeout=20_000)
     assert float(page.get_attribute('rect.tag.collected[data-tag="Q7"]', "x")) == pytest.approx(2.0, abs=0.1)
     assert page.get_attribute("circle.pheromone", "cx") == "2"
 
@@ -80,6 +88,7 @@ def test_robots_appear_move_and_collect_on_the_live_map(tmp_path, server_factory
     page.reload()
     page.wait_for_selector('rect.tag.collected[data-tag="Q7"]', state="attached", timeout=20_000)
     assert page.get_attribute(dot, "cx") == "2"
+    assert not violations, violations
 
 
 def test_the_dashboard_shows_nothing_without_a_viewer_token(tmp_path, server_factory, browser_page):
@@ -90,9 +99,9 @@ def test_the_dashboard_shows_nothing_without_a_viewer_token(tmp_path, server_fac
          {"poses": [{"seq": 0, "x": 1.0, "y": 1.0, "heading_deg": 0.0, "state": "travel"}]})
     page = browser_page
     page.goto(f"{server.url}/dashboard")
-    page.wait_for_function("document.getElementById('message').textContent.includes('401')", timeout=20_000)
+    expect(page.locator("#message")).to_contain_text("401", timeout=20_000)
     assert page.query_selector("circle.robot") is None
     page.goto(f"{server.url}/dashboard#token={tokens.robots['r1']}")  # a robot is not a viewer
     page.reload()
-    page.wait_for_function("document.getElementById('message').textContent.includes('403')", timeout=20_000)
+    expect(page.locator("#message")).to_contain_text("403", timeout=20_000)
     assert page.query_selector("circle.robot") is None
