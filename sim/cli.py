@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import sqlite3
 import sys
 
 from . import __version__
-from .errors import UserError
+from .errors import UserError, as_user_error
 
 # Modules that add subcommands: each has register(subparsers) and sets args.func.
 COMMAND_MODULES = ("sim.commands", "sim.experiments.commands", "host.cli")
@@ -43,8 +44,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except UserError as exc:
-        print(f"harvester {args.command}: error: {exc}", file=sys.stderr)
+    except (UserError, OSError, sqlite3.DatabaseError, RecursionError) as exc:
+        error = as_user_error(exc)
+        print(f"harvester {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"harvester {args.command}: interrupted", file=sys.stderr)

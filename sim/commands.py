@@ -220,11 +220,17 @@ def cmd_plot(args) -> int:
         for path in replot(Path(args.run), args.output):
             print(f"wrote {path}")
         return 0
+    if Path(args.run).exists() and not Path(args.run).is_dir():
+        raise UserError(f"{args.run} is not a run folder (one written by evolve, or an experiment's report)")
     if args.output is None:
         raise UserError("plot: give -o FILE.png for a run folder's fitness curve")
     plot_fitness(args.run, args.output)
     print(f"wrote {args.output}")
     return 0
+
+
+MAX_FRAMES = 1000  # an animation of the hour, not a film: 100,000,000 frames never finished
+MAX_RENDER_ROBOTS = 1024
 
 
 def cmd_render(args) -> int:
@@ -233,8 +239,11 @@ def cmd_render(args) -> int:
 
     s = load_strategy(args.strategy)
     world = world_from_args(args, _strategy_defaults(s))
-    if args.frames < 2:
-        raise UserError("--frames must be at least 2")
+    if not 2 <= args.frames <= MAX_FRAMES:
+        raise UserError(f"--frames must be between 2 and {MAX_FRAMES} (the hour has 7,200 ticks)")
+    if world.robots > MAX_RENDER_ROBOTS:
+        raise UserError(f"render draws at most {MAX_RENDER_ROBOTS} robots' tracks (the largest swarm "
+                        f"studied is 768); {world.robots} asked")
     collected = render_hour(s.vector, world, args.seed, args.output, args.gif, args.frames)
     print(f"wrote {args.output}" + (f" and {args.gif}" if args.gif else "") + f" ({collected} collected)")
     return 0

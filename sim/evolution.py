@@ -42,6 +42,18 @@ def world_from_json(data: dict) -> WorldConfig:
     return WorldConfig(d, int(data["robots"]), error, Switches(**data["switches"]), int(data["ticks"]))
 
 
+def load_config(path: Path):
+    """The GA settings and world of config.json (written before the first generation)."""
+    import json
+    try:
+        data = json.loads(Path(path).read_text())
+        return ga.config_from_json(data["ga"]), world_from_json(data["world"])
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"{path}: cannot read ({exc})") from None
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError, RecursionError) as exc:
+        raise UserError(f"{path}: damaged ({exc}): start over with --force") from None
+
+
 def conditions(world: WorldConfig) -> dict:
     return {"distribution": world.distribution.name, "robots": world.robots,
             "error": world.error.name, "information": world.switches.information}
@@ -52,7 +64,7 @@ def prepare_dir(out: Path, resume: bool, force: bool) -> None:
     if out.exists() and not out.is_dir():
         raise UserError(f"{out} exists and is not a folder")
     if resume:
-        if not (out / "checkpoint.json").exists():
+        if not (out / "checkpoint.json").exists() and not (out / "config.json").exists():
             raise UserError(f"{out}: nothing to resume (no checkpoint.json)")
         return
     if out.exists() and any(out.iterdir()) and not force:
@@ -85,7 +97,12 @@ def run(cfg: ga.GAConfig, world: WorldConfig, out: Path, executor: Executor | No
     generations of this call (used to test resuming). Returns the strategy when finished."""
     out = Path(out)
     prepare_dir(out, resume, force)
-    if resume:
+    if resume and not (out / "checkpoint.json").exists():
+        # Killed before its first checkpoint: nothing was done, so it starts over with the
+        # settings it was started with.
+        cfg, world = load_config(out / "config.json")
+        state = ga.initial_state(cfg)
+    elif resume:
         cfg, world_json, state = ga.load_checkpoint(out / "checkpoint.json")
         world = world_from_json(world_json)
     else:

@@ -4,9 +4,10 @@
 from __future__ import annotations
 
 import argparse
+import sqlite3
 import sys
 
-from sim.errors import UserError
+from sim.errors import UserError, as_user_error
 
 from .commands import register
 
@@ -18,8 +19,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(["nest", *(sys.argv[1:] if argv is None else argv)])
     try:
         return int(args.func(args) or 0)
-    except UserError as exc:
-        print(f"nest {args.nest_command}: error: {exc}", file=sys.stderr)
+    except (UserError, OSError, sqlite3.DatabaseError, RecursionError) as exc:
+        print(f"nest {args.nest_command}: error: {as_user_error(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

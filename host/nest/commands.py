@@ -124,7 +124,12 @@ def cmd_serve(args) -> int:
     except ImportError as exc:
         raise UserError(f"the nest server needs the host extra (pip install -e .[host]): {exc}") from None
     from .serving import KEEP_ALIVE, connection_budget, guarded_protocol
-    open_db(args.db).close()  # fail here, plainly, on a bad file
+    conn = open_db(args.db)  # fail here, plainly, on a bad file
+    try:
+        from .db import check_intact
+        check_intact(conn, args.db)
+    finally:
+        conn.close()
     app = create_app(args.db, open_view=args.open_view, max_body=args.max_body)
     protocol = guarded_protocol(args.http, args.request_timeout, connection_budget(args.max_connections))
     settle_memory()

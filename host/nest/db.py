@@ -137,6 +137,19 @@ def connect(path: Path | str, *, create: bool = True) -> sqlite3.Connection:
     return conn
 
 
+def check_intact(conn: sqlite3.Connection, path: Path | str) -> None:
+    """PRAGMA quick_check (every page and index entry readable, O(size), no full comparison of
+    indexes with tables): a damaged file is refused, not served as 503s for ever."""
+    try:
+        problems = [r[0] for r in conn.execute("PRAGMA quick_check(5)")]
+    except sqlite3.DatabaseError as exc:
+        problems = [str(exc)]
+    if problems != ["ok"]:
+        raise UserError(f"{path} is damaged ({'; '.join(problems)[:200]}): serve its last good copy, or "
+                        f"save what is readable with `harvester nest export RUN --db {path}` or "
+                        f"`sqlite3 {path} .recover | sqlite3 RECOVERED.db`")
+
+
 def schema_version(conn: sqlite3.Connection) -> int:
     return conn.execute("PRAGMA user_version").fetchone()[0]
 

@@ -375,8 +375,10 @@ def cmd_robot(args) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if args.trips is not None and args.trips < 1:
         raise UserError("--trips must be at least 1")
-    if args.speed <= 0:
-        raise UserError("--speed must be positive")
+    if not 0 < args.speed < float("inf"):  # NaN fails too
+        raise UserError("--speed must be a positive finite number")
+    if args.minutes is not None and not 0 < args.minutes < float("inf"):
+        raise UserError("--minutes must be a positive finite number")
     if min(args.robot_radius_cm, args.down_offset_cm, args.down_px_per_cm) <= 0:
         raise UserError("the robot's geometry must be positive numbers")
     geometry = RobotGeometry(args.robot_radius_cm, args.down_offset_cm, args.down_px_per_cm)
