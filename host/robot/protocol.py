@@ -16,6 +16,7 @@ from pathlib import Path
 
 PROTOCOL_VERSION = 1
 MAX_COMMAND_BYTES = 48  # a framed line, before its \n
+MAX_LINE_BYTES = 1024  # a line from the firmware (its longest, PARAMS, is about 300): more is noise
 SEQ_MODULUS = 65536
 MOTION_COMMANDS = frozenset({"ALIGN", "TURN", "DRIVE", "MOTORS", "CAL"})
 ERROR_TABLE = Path(__file__).resolve().parents[2] / "firmware" / "protocol" / "error_codes.csv"
@@ -129,7 +130,7 @@ class Event:
     @property
     def seq(self) -> int | None:
         """DONE/STOPPED carry the motion command's SEQ first."""
-        if self.name in ("DONE", "STOPPED") and self.words and self.words[0].isdigit():
+        if self.name in ("DONE", "STOPPED") and self.words and self.words[0].isdigit() and len(self.words[0]) <= 5:
             return int(self.words[0])
         return None
 
@@ -145,6 +146,8 @@ def parse_line(line: bytes) -> Reply | Event | None:
     line = line.replace(b"\r", b"").rstrip(b"\n")
     if not line or line[:1] not in (b"<", b"!"):
         return None
+    if len(line) > MAX_LINE_BYTES:
+        raise FrameError(f"a line of {len(line)} bytes, longer than any frame ({MAX_LINE_BYTES}): {line[:40]!r}…")
     m = _TAIL.search(line)
     if not m:
         raise FrameError(f"no *HH checksum at the end of {line!r}")
@@ -166,13 +169,13 @@ def parse_line(line: bytes) -> Reply | Event | None:
     seq_text, status, rest = words[0], words[1], tuple(words[2:])
     if seq_text == "-":
         seq = None
-    elif seq_text.isdigit() and int(seq_text) < SEQ_MODULUS:
+    elif seq_text.isdigit() and len(seq_text) <= 5 and int(seq_text) < SEQ_MODULUS:
         seq = int(seq_text)
     else:
         raise FrameError(f"bad sequence number in {line!r}")
     if status == "OK":
         return Reply(seq, True, rest, raw)
-    if status == "ERR" and rest and rest[0].isdigit():
+    if status == "ERR" and rest and rest[0].isdigit() and len(rest[0]) <= 5:
         return Reply(seq, False, rest, raw)
     raise FrameError(f"a reply is OK or ERR CODE NAME: {line!r}")
 
