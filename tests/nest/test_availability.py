@@ -108,3 +108,23 @@ def test_serve_refuses_bad_availability_settings(tmp_path):
                               capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2 and words in proc.stderr, (options, proc.stderr)
         assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("http", ["h11", "httptools"])
+def test_both_http_parsers_cut_off_a_slow_request_and_keep_a_fast_one(tmp_path, server_factory, http):
+    tokens = make_db(tmp_path / "nest.db")
+    server = server_factory(tokens.path, "--http", http, "--request-timeout", "1")
+    slow = [_open_slow(server.port, i) for i in range(3)]
+    try:
+        with httpx.Client(base_url=server.url, timeout=10) as c:
+            for _ in range(3):  # a keep-alive client answered within the deadline stays connected
+                assert c.get("/api/v1/health").status_code == 200
+                time.sleep(0.4)
+        deadline = time.monotonic() + 10
+        while slow and time.monotonic() < deadline:
+            slow = [s for s in slow if not _closed_by_server(s)]
+            time.sleep(0.1)
+        assert not slow
+    finally:
+        for s in slow:
+            s.close()
