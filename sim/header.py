@@ -33,7 +33,7 @@ NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_.+-]{0,63}"
 _NAME = re.compile(NAME_PATTERN)
 INFORMATION = ("on", "off")
 MAX_ROBOTS = 100_000  # the simulator's own bound (engine.WorldConfig)
-MAX_SEED = 2**32 - 1  # the firmware reports the seed as an unsigned 32-bit number
+MAX_SEED = 2**64 - 1  # root seeds are 64-bit (an experiment's units); PARAMS shows the low 32 bits
 MAX_FITNESS = 1e9  # resources collected; a float32 holds it to 7 digits
 
 DEFINES: tuple[str, ...] = (
@@ -45,8 +45,8 @@ DEFINES: tuple[str, ...] = (
 
 def check_name(value, field: str) -> str:
     if not isinstance(value, str) or _NAME.fullmatch(value) is None:
-        raise ValueError(f"{field} must be 1-64 of [A-Za-z0-9_.+-] starting with a letter or digit, "
-                         f"got {_shown(value)}")
+        raise ValueError(f"{field} may hold only letters, digits and . _ + - (1-64 of them, the first a "
+                         f"letter or digit), got {_shown(value)}")
     return value
 
 
@@ -142,7 +142,7 @@ def render_header(vector, conditions: dict, fitness: float | None = None, seed: 
               ("ERROR", f'"{v.error}"'),
               ("INFORMATION", f'"{v.information}"'),
               ("FITNESS", _c_float(v.fitness)),
-              ("SEED", str(v.seed))]
+              ("SEED", str(v.seed) if v.seed <= 2**31 - 1 else f"{v.seed}ULL")]
     for key, value in fields:
         lines.append(f"#define CPFA_EVOLVED_{key} {value}")
     lines += ["",

@@ -79,7 +79,8 @@ def as_vector(values: dict[str, float]) -> np.ndarray:
     """Dict → vector in registry order; names the missing, unknown or bad parameter."""
     unknown = set(values) - set(NAMES)
     if unknown:
-        raise ValueError(f"unknown CPFA parameter(s): {', '.join(sorted(unknown))}")
+        shown = ", ".join(n if n.isascii() and n.isprintable() else repr(n) for n in sorted(map(str, unknown)))
+        raise ValueError(f"unknown CPFA parameter(s): {shown[:200]}")
     out = np.empty(len(PARAMETERS))
     for i, p in enumerate(PARAMETERS):
         if p.name not in values:

@@ -18,7 +18,7 @@ DEFINES = {"HARVESTER_CPFA_PARAMS_H": None, "CPFA_PARAMS_FORMAT": r"[0-9]{1,3}",
            **{p: FLOAT for p in PARAMETERS},
            "CPFA_EVOLVED_DISTRIBUTION": NAME, "CPFA_EVOLVED_ROBOTS": r"[0-9]{1,6}",
            "CPFA_EVOLVED_ERROR": NAME, "CPFA_EVOLVED_INFORMATION": r'"(?:on|off)"',
-           "CPFA_EVOLVED_FITNESS": FLOAT, "CPFA_EVOLVED_SEED": r"[0-9]{1,10}",
+           "CPFA_EVOLVED_FITNESS": FLOAT, "CPFA_EVOLVED_SEED": r"[0-9]{1,10}|[0-9]{10,20}ULL",
            "CPFA_PARAMS_HASH": r'"[0-9a-f]{8}"', "CPFA_PARAMS_HASH_U32": r"0x[0-9a-f]{8}UL"}
 GUARDS = ("HARVESTER_CPFA_PARAMS_H", *PARAMETERS)  # the names an #ifndef may test
 

@@ -70,7 +70,7 @@ def test_every_condition_is_checked(field, value, match):
 
 @pytest.mark.parametrize("fitness,seed,match", [
     (float("nan"), 1, "fitness"), (float("inf"), 1, "fitness"), (-1.0, 1, "fitness"), ("927", 1, "fitness"),
-    (927.0, "x", "seed"), (927.0, 1.5, "seed"), (927.0, -1, "seed"), (927.0, 2**32, "seed")])
+    (927.0, "x", "seed"), (927.0, 1.5, "seed"), (927.0, -1, "seed"), (927.0, 2**64, "seed")])
 def test_fitness_and_seed_are_checked(fitness, seed, match):
     with pytest.raises(ValueError, match=match):
         HeaderValues.of(VECTOR, DEFAULT["conditions"], fitness, seed)
@@ -130,7 +130,7 @@ _conditions = st.fixed_dictionaries({}, optional={
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(conditions=_conditions,
        fitness=st.one_of(st.none(), st.floats(), st.integers(-10, 10**10), st.text(max_size=4)),
-       seed=st.one_of(st.none(), st.integers(-10, 2**40), st.floats(), st.text(max_size=4)))
+       seed=st.one_of(st.none(), st.integers(-10, 2**70), st.floats(), st.text(max_size=4)))
 def test_any_strategy_text_gives_a_header_of_known_defines_or_a_clear_refusal(conditions, fitness, seed):
     try:
         text = render_header(VECTOR, conditions, fitness, seed)
@@ -185,3 +185,19 @@ def test_the_firmware_build_refuses_a_header_with_a_foreign_define(tmp_path):
     assert proc.returncode != 0, out[-3000:]
     assert "HEARTBEAT_DEFAULT_MS" in out and "values only" in out
     assert not (tmp_path / ".pio" / "build" / "uno" / "firmware.elf").exists()
+
+
+@pytest.mark.parametrize("seed", [0, 2**31 - 1, 2**31, 2**63 + 5, 2**64 - 1])
+def test_a_64_bit_seed_is_a_valid_unsigned_literal(tmp_path, seed):
+    text = render_header(VECTOR, DEFAULT["conditions"], 927.0, seed)
+    assert CHECK.problems(text) == []
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler to check the header with")
+    (tmp_path / "cpfa_params.h").write_text(text)
+    src = tmp_path / "use.c"
+    src.write_text('#include "cpfa_params.h"\n#include <stdio.h>\n'
+                   'int main(void){printf("%llu\\n", (unsigned long long)CPFA_EVOLVED_SEED); return 0;}\n')
+    subprocess.run([cc, "-Wall", "-Wextra", "-Werror", "-I", str(tmp_path), str(src), "-o", str(tmp_path / "use")],
+                   check=True)
+    assert subprocess.run([str(tmp_path / "use")], capture_output=True, text=True).stdout.strip() == str(seed)

@@ -285,7 +285,7 @@ void Robot::write_params() {
   out_.keyP(PSTR("fitness"));
   out_.sci(CPFA_EVOLVED_FITNESS);
   out_.keyP(PSTR("seed"));
-  out_.u32(CPFA_EVOLVED_SEED);
+  out_.u32(static_cast<uint32_t>(CPFA_EVOLVED_SEED));  // a 64-bit seed: its low 32 bits (the hash covers all)
 }
 
 void Robot::save_calibration(const MotionEnd &e) {
