@@ -57,6 +57,14 @@ def rss_mb(proc) -> float:
     return psutil.Process(proc.pid).memory_info().rss / 1e6
 
 
+def poll(conn, now, name, after_pose, after_claim):
+    """What one poll of /stream reads (the `changes` of host/nest/app.py's stream)."""
+    r = store.get_run(conn, name)
+    tick = r.tick(now)
+    return (r.to_json(now), tick, store.poses_since(conn, r, after_pose), store.claims_since(conn, r, after_claim),
+            [store.waypoint_json(w, r, tick, s) for w, s in store.live_pheromones(conn, r, tick)])
+
+
 def vm_steps(conn, fn) -> int:
     count = [0]
 
@@ -86,13 +94,13 @@ def streams(tmp: Path, poses: int, n: int) -> None:
     conn.execute("COMMIT")
     last = conn.execute("SELECT MAX(id) FROM poses").fetchone()[0]
     now = time.time()
-    print(f"SQL cost of one poll (VM steps): empty run {vm_steps(conn, lambda: store.stream_changes(conn, now, 'empty', 0, 0))}, "
-          f"{poses:,}-pose run idle {vm_steps(conn, lambda: store.stream_changes(conn, now, 'big', last, 0))}, "
-          f"from after_pose=0 {vm_steps(conn, lambda: store.stream_changes(conn, now, 'big', 0, 0))}")
+    print(f"SQL cost of one poll (VM steps): empty run {vm_steps(conn, lambda: poll(conn, now, 'empty', 0, 0))}, "
+          f"{poses:,}-pose run idle {vm_steps(conn, lambda: poll(conn, now, 'big', last, 0))}, "
+          f"from after_pose=0 {vm_steps(conn, lambda: poll(conn, now, 'big', 0, 0))}")
     t0 = time.perf_counter()
     for _ in range(20):
         conn.execute("BEGIN")
-        store.stream_changes(conn, now, "big", last, 0)
+        poll(conn, now, "big", last, 0)
         conn.execute("COMMIT")
     idle_ms = (time.perf_counter() - t0) / 20 * 1e3
     print(f"time of an idle poll on the {poses:,}-pose run: {idle_ms:.3f} ms")

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import sqlite3
 import sys
 
 from . import __version__
@@ -44,8 +43,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except (UserError, OSError, sqlite3.DatabaseError, RecursionError) as exc:
+    except Exception as exc:  # noqa: BLE001  (anything else is raised again as it was)
         error = as_user_error(exc)
+        if error is None:
+            raise
         print(f"harvester {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

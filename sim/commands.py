@@ -214,14 +214,14 @@ def cmd_header(args) -> int:
 def cmd_plot(args) -> int:
     from .pictures import plot_fitness
 
+    if Path(args.run).exists() and not Path(args.run).is_dir():
+        raise UserError(f"{args.run} is not a run folder (one written by evolve, or an experiment's report)")
     if (Path(args.run) / "experiment.json").is_file():
         from .experiments.report import replot  # an experiment's report folder
 
         for path in replot(Path(args.run), args.output):
             print(f"wrote {path}")
         return 0
-    if Path(args.run).exists() and not Path(args.run).is_dir():
-        raise UserError(f"{args.run} is not a run folder (one written by evolve, or an experiment's report)")
     if args.output is None:
         raise UserError("plot: give -o FILE.png for a run folder's fitness curve")
     plot_fitness(args.run, args.output)

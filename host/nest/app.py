@@ -331,7 +331,12 @@ def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = 
                     del the_nest.streams[holder]
 
         def changes(conn, now, cursor):
-            return store.stream_changes(conn, now, run, cursor["pose"], cursor["claim"])
+            r = store.get_run(conn, run)
+            tick = r.tick(now)
+            poses = store.poses_since(conn, r, cursor["pose"])
+            claims = store.claims_since(conn, r, cursor["claim"])
+            live = [store.waypoint_json(w, r, tick, s) for w, s in store.live_pheromones(conn, r, tick)]
+            return r.to_json(now), tick, poses, claims, live
 
         async def events():
             try:

@@ -74,7 +74,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--arena", type=float, nargs=2, default=(10.0, 10.0), metavar=("WIDTH_M", "HEIGHT_M"))
     p.add_argument("--tick-seconds", type=float, default=0.5)
     p.add_argument("--seed", type=int, default=0)
-    p.set_defaults(func=cmd_start_run)
+    p.set_defaults(func=checked_start_run)
 
     p = with_db(nsub.add_parser("stop-run", help="stop a run"))
     p.add_argument("name")
@@ -236,10 +236,6 @@ def cmd_start_run(args) -> int:
         from sim.strategy import load_strategy
         from sim.params import as_dict
         parameters = as_dict(load_strategy(args.strategy).vector)
-    check_new_run({"name": args.name, "distribution": args.distribution, "parameters": parameters,
-                   "rate_pheromone_decay": args.rate_pheromone_decay,
-                   "arena": {"width_m": args.arena[0], "height_m": args.arena[1]},
-                   "tick_seconds": args.tick_seconds, "seed": args.seed})
     conn = open_db(args.db)
     run = in_transaction(conn, lambda: store.start_run(
         conn, time.time(), name=args.name, started_by="cli", distribution=args.distribution,
@@ -248,6 +244,17 @@ def cmd_start_run(args) -> int:
         tick_seconds=args.tick_seconds, seed=args.seed))
     print(f"run {run.name} started (λ_pd = {run.rate_pheromone_decay:g} per tick)")
     return 0
+
+
+def checked_start_run(args) -> int:
+    """start-run, after the API's own model has checked its options."""
+    fields = {"name": args.name, "rate_pheromone_decay": args.rate_pheromone_decay,
+              "arena": {"width_m": args.arena[0], "height_m": args.arena[1]},
+              "tick_seconds": args.tick_seconds, "seed": args.seed}
+    if args.distribution is not None:
+        fields["distribution"] = args.distribution
+    check_new_run(fields)
+    return cmd_start_run(args)
 
 
 def check_new_run(fields: dict) -> None:

@@ -317,14 +317,6 @@ def poses_since(conn, run: Run, after_id: int, limit: int = STREAM_POSES) -> lis
              "tick": r[6]} for r in reversed(rows)]
 
 
-def stream_changes(conn, now: float, run_name: str, after_pose: int, after_claim: int):
-    """One poll of a run's event stream: the run, its tick, new poses and claims, live pheromones."""
-    r = get_run(conn, run_name)
-    tick = r.tick(now)
-    live = [waypoint_json(w, r, tick, s) for w, s in live_pheromones(conn, r, tick)]
-    return (r.to_json(now), tick, poses_since(conn, r, after_pose), claims_since(conn, r, after_claim), live)
-
-
 def run_state(conn, now: float, run_name: str, track: int = 200) -> dict:
     """The dashboard's snapshot: every robot's last pose and recent track, tags, pheromones."""
     run = get_run(conn, run_name)

@@ -348,7 +348,16 @@ def _register_robot(sub) -> None:
     v.add_argument("--db", type=Path, default=Path("runs/virtual/nest.db"),
                    help="the local nest server's database (default runs/virtual/nest.db)")
     v.add_argument("--keep-serving", action="store_true", help="keep the local nest and its dashboard up afterwards")
-    p.set_defaults(func=cmd_robot)
+    p.set_defaults(func=checked_robot)
+
+
+def checked_robot(args) -> int:
+    """robot, after its numbers are checked: NaN and infinity are not speeds or durations."""
+    if not 0 < args.speed < float("inf"):
+        raise UserError("--speed must be a positive finite number")
+    if args.minutes is not None and not 0 < args.minutes < float("inf"):
+        raise UserError("--minutes must be a positive finite number")
+    return cmd_robot(args)
 
 
 def _strategy_params(path: Path | None):
@@ -375,10 +384,8 @@ def cmd_robot(args) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if args.trips is not None and args.trips < 1:
         raise UserError("--trips must be at least 1")
-    if not 0 < args.speed < float("inf"):  # NaN fails too
-        raise UserError("--speed must be a positive finite number")
-    if args.minutes is not None and not 0 < args.minutes < float("inf"):
-        raise UserError("--minutes must be a positive finite number")
+    if args.speed <= 0:
+        raise UserError("--speed must be positive")
     if min(args.robot_radius_cm, args.down_offset_cm, args.down_px_per_cm) <= 0:
         raise UserError("the robot's geometry must be positive numbers")
     geometry = RobotGeometry(args.robot_radius_cm, args.down_offset_cm, args.down_px_per_cm)

@@ -13,10 +13,6 @@ import pytest
 from nest_helpers import Tokens, make_db
 
 
-def expect(locator):
-    from playwright.sync_api import expect as playwright_expect  # retries, in its own world: no eval
-    return playwright_expect(locator)
-
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 LAUNCH_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                "--disable-background-networking", "--disable-component-update", "--disable-sync"]
@@ -105,3 +101,8 @@ def test_the_dashboard_shows_nothing_without_a_viewer_token(tmp_path, server_fac
     page.reload()
     expect(page.locator("#message")).to_contain_text("403", timeout=20_000)
     assert page.query_selector("circle.robot") is None
+
+
+def expect(locator):
+    from playwright.sync_api import expect as playwright_expect  # retries, in its own world: no eval
+    return playwright_expect(locator)

@@ -18,6 +18,14 @@ A = Tokens.auth
 BIG = 500_000
 
 
+def poll(conn, now, name, after_pose, after_claim):
+    """What one poll of /stream reads (the `changes` of host/nest/app.py's stream)."""
+    r = store.get_run(conn, name)
+    tick = r.tick(now)
+    return (r.to_json(now), tick, store.poses_since(conn, r, after_pose), store.claims_since(conn, r, after_claim),
+            [store.waypoint_json(w, r, tick, s) for w, s in store.live_pheromones(conn, r, tick)])
+
+
 def _steps(conn, fn):
     count = [0]
 
@@ -55,16 +63,16 @@ def runs(tmp_path_factory):
 def test_an_idle_dashboards_poll_costs_the_same_on_a_500k_pose_run_as_on_an_empty_one(runs):
     tokens, conn, now = runs
     last = conn.execute("SELECT MAX(id) FROM poses").fetchone()[0]
-    empty = [_steps(conn, lambda: store.stream_changes(conn, now, "empty", 0, 0))[0] for _ in range(3)]
-    idle = [_steps(conn, lambda: store.stream_changes(conn, now, "big", last, 0))[0] for _ in range(3)]
+    empty = [_steps(conn, lambda: poll(conn, now, "empty", 0, 0))[0] for _ in range(3)]
+    idle = [_steps(conn, lambda: poll(conn, now, "big", last, 0))[0] for _ in range(3)]
     print(f"VM steps a poll: empty run {statistics.median(empty)}, 500k-pose run {statistics.median(idle)}")
     assert statistics.median(idle) <= 2 * statistics.median(empty)
 
 
 def test_a_stream_from_the_start_reads_a_bounded_batch(runs):
     tokens, conn, now = runs
-    steps, (_, _, poses, _, _) = _steps(conn, lambda: store.stream_changes(conn, now, "big", 0, 0))
-    empty, _ = _steps(conn, lambda: store.stream_changes(conn, now, "empty", 0, 0))
+    steps, (_, _, poses, _, _) = _steps(conn, lambda: poll(conn, now, "big", 0, 0))
+    empty, _ = _steps(conn, lambda: poll(conn, now, "empty", 0, 0))
     last = conn.execute("SELECT MAX(id) FROM poses").fetchone()[0]
     assert len(poses) == store.STREAM_POSES and poses[-1]["id"] == last  # the newest, in order
     assert [p["id"] for p in poses] == sorted(p["id"] for p in poses)
