@@ -12,7 +12,7 @@ import os
 import sys
 
 from . import __version__
-from .errors import UserError
+from .errors import UserError, as_user_error
 
 # Modules that add subcommands: each has register(subparsers) and sets args.func.
 COMMAND_MODULES = ("sim.commands", "sim.compare", "sim.sweep", "sim.experiments.commands", "host.cli")
@@ -58,8 +58,11 @@ def _main(argv: list[str] | None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except UserError as exc:
-        print(f"harvester {args.command}: error: {exc}", file=sys.stderr)
+    except Exception as exc:  # noqa: BLE001  (anything else is raised again as it was)
+        error = as_user_error(exc)
+        if error is None:
+            raise
+        print(f"harvester {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"harvester {args.command}: interrupted", file=sys.stderr)

@@ -42,6 +42,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="event loop (default auto: uvloop when installed)")
     p.add_argument("--http", choices=("auto", "h11", "httptools"), default="auto",
                    help="HTTP parser (default auto: httptools when installed)")
+    p.add_argument("--request-timeout", type=float, default=5.0, metavar="S",
+                   help="a request must arrive whole within S seconds, or its connection is closed (default 5)")
+    p.add_argument("--max-connections", type=int, default=2048, metavar="N",
+                   help="open connections at most (default 2048, fewer if the open-file limit is lower); "
+                        "one more closes the oldest one still waiting for its request")
     p.set_defaults(func=cmd_serve)
 
     for role in ("robot", "operator", "viewer"):
@@ -71,7 +76,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--arena", type=float, nargs=2, default=(10.0, 10.0), metavar=("WIDTH_M", "HEIGHT_M"))
     p.add_argument("--tick-seconds", type=float, default=0.5)
     p.add_argument("--seed", type=int, default=0)
-    p.set_defaults(func=cmd_start_run)
+    p.set_defaults(func=checked_start_run)
 
     p = with_db(nsub.add_parser("stop-run", help="stop a run"))
     p.add_argument("name")
@@ -104,20 +109,39 @@ def cmd_serve(args) -> int:
     for path in (args.tls_cert, args.tls_key):
         if path is not None and not path.is_file():
             raise UserError(f"{path}: no such file")
+    if args.tls_cert is not None:
+        import ssl
+        try:  # what uvicorn would do at start, where a bad file is a traceback
+            ssl.create_default_context(ssl.Purpose.CLIENT_AUTH).load_cert_chain(args.tls_cert, args.tls_key)
+        except (ssl.SSLError, OSError) as exc:
+            raise UserError(f"--tls-cert {args.tls_cert} / --tls-key {args.tls_key}: not a usable "
+                            f"certificate and key (PEM): {exc}") from None
+    if not (0.1 <= args.request_timeout <= 3600):  # NaN fails too
+        raise UserError("--request-timeout must be between 0.1 and 3600 seconds")
+    if args.max_connections < 16:
+        raise UserError("--max-connections must be at least 16")
     try:
         import uvicorn
         from .app import create_app
     except ImportError as exc:
         raise UserError(f"the nest server needs the host extra (pip install -e .[host]): {exc}") from None
-    open_db(args.db).close()  # fail here, plainly, on a bad file
+    from .serving import KEEP_ALIVE, connection_budget, guarded_protocol
+    conn = open_db(args.db)  # fail here, plainly, on a bad file
+    try:
+        from .db import check_intact
+        check_intact(conn, args.db)
+    finally:
+        conn.close()
     app = create_app(args.db, open_view=args.open_view, max_body=args.max_body)
+    protocol = guarded_protocol(args.http, args.request_timeout, connection_budget(args.max_connections))
     settle_memory()
     scheme = "https" if args.tls_cert else "http"
     print(f"nest: serving {args.db} on {scheme}://{args.host}:{args.port} "
           f"(dashboard /dashboard, API docs /docs){' with open view' if args.open_view else ''}",
           flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level="warning", access_log=False,
-                proxy_headers=False, loop=args.loop, http=args.http, timeout_graceful_shutdown=5,
+                proxy_headers=False, loop=args.loop, http=protocol, timeout_keep_alive=KEEP_ALIVE,
+                timeout_graceful_shutdown=5,
                 ssl_certfile=args.tls_cert and str(args.tls_cert),
                 ssl_keyfile=args.tls_key and str(args.tls_key))
     return 0
@@ -230,6 +254,35 @@ def cmd_start_run(args) -> int:
         tick_seconds=args.tick_seconds, seed=args.seed, notes=notes[:2000]))
     print(f"run {run.name} started (distribution {run.distribution}, λ_pd = {run.rate_pheromone_decay:g} per tick)")
     return 0
+
+
+def checked_start_run(args) -> int:
+    """start-run, after the API's own model has checked its options."""
+    fields = {"name": args.name, "rate_pheromone_decay": args.rate_pheromone_decay,
+              "arena": {"width_m": args.arena[0], "height_m": args.arena[1]},
+              "tick_seconds": args.tick_seconds, "seed": args.seed}
+    if args.distribution is not None:
+        fields["distribution"] = args.distribution
+    check_new_run(fields)
+    return cmd_start_run(args)
+
+
+def check_new_run(fields: dict) -> None:
+    """The API's own model (POST /api/v1/runs) checks what start-run is given, so the CLI takes
+    nothing the API would refuse; a refusal names the option."""
+    from pydantic import ValidationError
+
+    from .models import NewRun
+    try:
+        NewRun.model_validate(fields)
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        msg = e["msg"].removeprefix("Value error, ")
+        # A field's own check has a loc; the model-wide one (NaN, surrogates) names it in msg.
+        field = str(e["loc"][0]) if e["loc"] else msg.split(":", 1)[0].split(".", 1)[0].split("[", 1)[0]
+        option = {"name": "the run name", "parameters": "--strategy"}.get(
+            field, "--" + field.replace("_", "-"))
+        raise UserError(f"{option}: {msg}") from None
 
 
 def cmd_stop_run(args) -> int:

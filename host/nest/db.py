@@ -106,6 +106,12 @@ MIGRATIONS: tuple[str, ...] = (
         pheromone_id INTEGER REFERENCES pheromones (id)
     );
     """,
+    # 2: the event stream reads a run's poses after a cursor (its rowid) along this index, so a
+    # poll costs what it returns, not the run's size (it was a scan plus a temp B-tree).
+    """
+    CREATE INDEX poses_by_run ON poses (run_id, id);
+    CREATE INDEX claims_by_run ON claims (run_id, id);
+    """,
 )
 
 SCHEMA_VERSION = len(MIGRATIONS)
@@ -129,6 +135,19 @@ def connect(path: Path | str, *, create: bool = True) -> sqlite3.Connection:
         raise UserError(f"{path}: not a usable nest database ({exc})") from None
     conn.row_factory = sqlite3.Row
     return conn
+
+
+def check_intact(conn: sqlite3.Connection, path: Path | str) -> None:
+    """PRAGMA quick_check (every page and index entry readable, O(size), no full comparison of
+    indexes with tables): a damaged file is refused, not served as 503s for ever."""
+    try:
+        problems = [r[0] for r in conn.execute("PRAGMA quick_check(5)")]
+    except sqlite3.DatabaseError as exc:
+        problems = [str(exc)]
+    if problems != ["ok"]:
+        raise UserError(f"{path} is damaged ({'; '.join(problems)[:200]}): serve its last good copy, or "
+                        f"save what is readable with `harvester nest export RUN --db {path}` or "
+                        f"`sqlite3 {path} .recover | sqlite3 RECOVERED.db`")
 
 
 def schema_version(conn: sqlite3.Connection) -> int:

@@ -349,7 +349,16 @@ def _register_robot(sub) -> None:
     v.add_argument("--db", type=Path, default=Path("runs/virtual/nest.db"),
                    help="the local nest server's database (default runs/virtual/nest.db)")
     v.add_argument("--keep-serving", action="store_true", help="keep the local nest and its dashboard up afterwards")
-    p.set_defaults(func=cmd_robot)
+    p.set_defaults(func=checked_robot)
+
+
+def checked_robot(args) -> int:
+    """robot, after its numbers are checked: NaN and infinity are not speeds or durations."""
+    if not 0 < args.speed < float("inf"):
+        raise UserError("--speed must be a positive finite number")
+    if args.minutes is not None and not 0 < args.minutes < float("inf"):
+        raise UserError("--minutes must be a positive finite number")
+    return cmd_robot(args)
 
 
 def _strategy_params(path: Path | None):
