@@ -21,7 +21,7 @@ def _world_options(p: argparse.ArgumentParser) -> None:
                    help="clustered, powerlaw, random, large, or a .toml/.json file (default clustered)")
     p.add_argument("--robots", type=int, default=None, help="swarm size (default 6)")
     p.add_argument("--error", default=None,
-                   help="sensor-error model: none, iant or a .toml/.json file (default iant)")
+                   help="sensor-error model: none, iant, paper or a .toml/.json file (default iant)")
     p.add_argument("--information", choices=["on", "off"], default=None,
                    help="off: no site fidelity and no pheromones (only p_s, p_r, ω matter)")
     p.add_argument("--no-site-fidelity", action="store_true", default=None, help="switch site fidelity off")
@@ -31,6 +31,9 @@ def _world_options(p: argparse.ArgumentParser) -> None:
                         "c = 0, and a pass blocks pheromone following")
     p.add_argument("--neighbour-detection", type=float, default=None,
                    help="override the error model's neighbour detection (paper 0.43; iAnt-Sim uses 0.55)")
+    p.add_argument("--turn", choices=["clip", "wrap"], default=None,
+                   help="the random-walk turn N(0, σ): clipped to [−π, π] (default, spec and iAnt-Sim) "
+                        "or wrapped (the authors' ARGoS code)")
     p.add_argument("--ticks", type=int, default=None, help="ticks of 0.5 s per run (default 7200: an hour)")
 
 
@@ -115,7 +118,8 @@ def world_from_args(args, defaults: dict | None = None):
     sf = information == "on" and not value("no_site_fidelity")
     ph = information == "on" and not value("no_pheromones")
     switches = Switches(site_fidelity=sf, pheromones=ph,
-                        fidelity_draw_without_find=bool(value("fidelity_draw_without_find")))
+                        fidelity_draw_without_find=bool(value("fidelity_draw_without_find")),
+                        turn=value("turn") or "clip")
     robots = value("robots")
     ticks = value("ticks")
     kwargs = {} if ticks is None else {"ticks": ticks}
@@ -250,6 +254,6 @@ def _strategy_defaults(s) -> dict:
         out["distribution"] = c["distribution"]
     if isinstance(c.get("robots"), int) and c["robots"] > 0:
         out["robots"] = c["robots"]
-    if c.get("error") in ("none", "iant"):
+    if c.get("error") in ("none", "iant", "paper"):
         out["error"] = c["error"]
     return out

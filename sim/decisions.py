@@ -68,6 +68,18 @@ def clip_turn(dtheta):
 
 
 @rule
+def wrap_turn(dtheta):
+    """The random-walk turn N(0, σ) wrapped into [−π, π) (the authors' ARGoS code), not clipped."""
+    return (dtheta + math.pi) % TWO_PI - math.pi
+
+
+@rule
+def bound_turn(dtheta, wrap):
+    """The turn kept within [−π, π]: wrapped with wrap (a reading), else clipped (the default)."""
+    return wrap_turn(dtheta) if wrap else clip_turn(dtheta)
+
+
+@rule
 def pheromone_strength(rate_pheromone_decay, age_ticks):
     """γ = e^(−λ_pd·t), t in ticks since the waypoint was laid."""
     return math.exp(-rate_pheromone_decay * age_ticks)

@@ -29,6 +29,13 @@ class Switches:
     # iAnt-Sim's reading: a robot back without a find also draws site fidelity with c = 0,
     # and a pass blocks pheromone following.
     fidelity_draw_without_find: bool = False
+    # a reading: the random-walk turn N(0, σ) clipped to [−π, π] (the spec, iAnt-Sim) or wrapped
+    # into [−π, π) (the authors' ARGoS code)
+    turn: str = "clip"
+
+    def __post_init__(self):
+        if self.turn not in ("clip", "wrap"):
+            raise UserError(f"turn must be clip or wrap, got {self.turn!r}")
 
     @classmethod
     def information_off(cls) -> "Switches":
@@ -39,6 +46,7 @@ class Switches:
         flags[kernel.FLAG_SITE_FIDELITY] = self.site_fidelity
         flags[kernel.FLAG_PHEROMONES] = self.pheromones
         flags[kernel.FLAG_FIDELITY_DRAW_WITHOUT_FIND] = self.fidelity_draw_without_find
+        flags[kernel.FLAG_WRAP_TURN] = self.turn == "wrap"
         return flags
 
     @property

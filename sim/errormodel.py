@@ -46,7 +46,20 @@ IANT = ErrorModel(
     # Decision: the paper's 0.43; iAnt-Sim declares 0.43 but uses 0.55 (--neighbour-detection 0.55).
     neighbour_detection=0.43,
 )
-BUILTIN = {"none": NONE, "iant": IANT}
+# The paper's own regressions (spec §7): localisation σ = 0.12·d − 16 cm, travel σ = 0.37·d cm,
+# d from the beacon in cm. In cells (8 cm) the slopes stay and the offset is −16/8 = −2 cells.
+# Decision: the paper prints one σ per kind; it is used as the σ of each axis (an isotropic
+# error, x and y independent), the same form as iAnt-Sim's per-axis constants fitted to the same
+# robots, so the two models differ only in their numbers. (Reading σ as the radial spread
+# instead would be σ/√2 per axis: an error-model file with slopes and offsets divided by √2.)
+PAPER = ErrorModel(
+    "paper",
+    localisation_x=(0.12, -16.0 / 8), localisation_y=(0.12, -16.0 / 8),
+    travel_x=(0.37, 0.0), travel_y=(0.37, 0.0),
+    resource_detection=0.55,
+    neighbour_detection=0.43,
+)
+BUILTIN = {"none": NONE, "iant": IANT, "paper": PAPER}
 
 
 def get_error_model(name_or_path: str, neighbour_detection: float | None = None) -> ErrorModel:
@@ -55,7 +68,7 @@ def get_error_model(name_or_path: str, neighbour_detection: float | None = None)
     else:
         path = Path(name_or_path)
         if not (path.suffix.lower() in (".toml", ".json") or path.exists()):
-            raise UserError(f"unknown error model {name_or_path!r}: use none, iant or a .toml/.json file")
+            raise UserError(f"unknown error model {name_or_path!r}: use none, iant, paper or a .toml/.json file")
         model = load_error_model(path)
     if neighbour_detection is not None:
         if not 0.0 <= neighbour_detection <= 1.0:

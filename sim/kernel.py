@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 
 from . import rng
-from .decisions import (GO_PHEROMONE, GO_SITE_FIDELITY, clip_turn, informed_sigma,
+from .decisions import (GO_PHEROMONE, GO_SITE_FIDELITY, bound_turn, informed_sigma,
                         lays_pheromone, nest_decision, pheromone_lifetime, pheromone_strength,
                         turning_ticks, weighted_choice)
 from .worlds import place_resources
@@ -36,7 +36,8 @@ EV_AT_NEST = 4
 FLAG_SITE_FIDELITY = 0
 FLAG_PHEROMONES = 1
 FLAG_FIDELITY_DRAW_WITHOUT_FIND = 2
-N_FLAGS = 3
+FLAG_WRAP_TURN = 3  # a reading: wrap the turn N(0, σ) into [−π, π) instead of clipping it
+N_FLAGS = 4
 
 # Indices of the per-run counters (stats array).
 ST_COLLECTED = 0
@@ -193,6 +194,7 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     site_fidelity_on = flags[FLAG_SITE_FIDELITY] != 0
     pheromones_on = flags[FLAG_PHEROMONES] != 0
     draw_without_find = flags[FLAG_FIDELITY_DRAW_WITHOUT_FIND] != 0
+    wrap_turn = flags[FLAG_WRAP_TURN] != 0
     p_detect = err[8]
     p_neighbour = err[9]
     log_q_switch = math.log1p(-p_s) if 0.0 < p_s < 1.0 else 0.0
@@ -362,7 +364,7 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                 else:
                     z, spare_normal = rng.normal_pair(state)
                     have_spare = True
-                dtheta = clip_turn(sigma * z)
+                dtheta = bound_turn(sigma * z, wrap_turn)
                 h = heading[r] + dtheta  # |dθ| ≤ π, so one wrap keeps h in [0, 2π)
                 if h >= TWO_PI:
                     h -= TWO_PI
