@@ -15,7 +15,7 @@ from .settings import PRESETS, QUICK_CHANGES, with_overrides
 OPTIONS = {"population": int, "generations": int, "evaluations": int, "repeats": int, "runs": int,
            "ticks": int, "seed": int, "robots": int, "reference_size": int, "neighbour_detection": float,
            "tournament_size": int, "crossover_rate": float, "mutation_rate": float, "mutation_sd": float,
-           "elitism": int}
+           "elitism": int, "error": str, "turn": str}
 
 
 def _int_list(text: str) -> tuple[int, ...]:
@@ -63,6 +63,12 @@ def _common(p: argparse.ArgumentParser, study: str) -> None:
                    help="shared (default): every swarm of a generation on the same layouts")
     g.add_argument("--neighbour-detection", type=float,
                    help="the iAnt error's neighbour detection (paper 0.43; iAnt-Sim uses 0.55)")
+    g.add_argument("--error", metavar="MODEL",
+                   help="the error of the worlds with error: iant (default, iAnt-Sim's per-axis "
+                        "constants), paper (the paper's printed regressions) or a .toml/.json file")
+    g.add_argument("--turn", choices=["clip", "wrap"], default=None,
+                   help="the random-walk turn N(0, σ): clipped to [−π, π] (default) or wrapped "
+                        "(the authors' ARGoS code)")
     w = p.add_argument_group("the worlds")
     if study in ("error-tolerance", "flexibility"):
         w.add_argument("--robots", type=int, help="swarm size (default 6)")

@@ -3,6 +3,7 @@ iAnt error (E2), all measured in a world with error; tolerance = (E2 − E1)/E1.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -14,21 +15,29 @@ from ..worlds import get_distribution
 from . import figures, tables
 from .records import Records
 from .settings import COMMON, Settings
-from .stats import fmt, fmt_p, fmt_percent, summary, t_test, tolerance
+from . import paper
+from .stats import ci95, fmt, fmt_mean_sd, fmt_p, fmt_percent, fmt_t, summary, t_test, tolerance
 from .units import Evaluation, Evolution
 
 NAME = "error-tolerance"
 USES = COMMON + ("robots", "distributions")
 TITLE = "Error tolerance"
-ERRORS = ("none", "iant")  # evolved without error (E1), with the iAnt error (E2)
-MEASURED_WITH = "iant"
-LABEL = {"none": "evolved without error", "iant": "evolved with error"}
+NO_ERROR = "none"  # evolved without error (E1); E2 is evolved with the error of the setting `error`
+
+
+def errors(s: Settings) -> tuple[str, str]:
+    """The two error labels of the records: without (E1) and with error (E2), e.g. none, iant."""
+    return NO_ERROR, s.error_name
+
+
+def label(e: str) -> str:
+    return "evolved without error" if e == NO_ERROR else "evolved with error"
 
 
 def describe(s: Settings) -> str:
     return (f"For each of {', '.join(distribution_names(s))}: {s.repeats} evolutions for {s.robots} robots "
-            f"without error and {s.repeats} with the iAnt error; the best final strategy of each "
-            f"measured on {s.runs} new layouts in a world with the iAnt error.")
+            f"without error and {s.repeats} with the `{s.error_name}` error; the best final strategy of "
+            f"each evolution measured on {s.runs} new layouts in a world with the `{s.error_name}` error.")
 
 
 def distribution_names(s: Settings) -> list[str]:
@@ -39,28 +48,30 @@ def plan(s: Settings) -> list:
     units = []
     for d in s.distributions:
         name = get_distribution(d).name
-        for err in ERRORS:
+        for err in errors(s):
             for r in range(s.repeats):
                 labels = {"distribution": name, "error": err, "robots": s.robots, "information": "on",
                           "repeat": r}
-                evo = Evolution(NAME, f"evolve/{name}/error-{err}/r{r:02d}", labels, s.world(d, s.robots, err))
+                world = "none" if err == NO_ERROR else "error"
+                evo = Evolution(NAME, f"evolve/{name}/error-{err}/r{r:02d}", labels, s.world(d, s.robots, world))
                 units.append(evo)
                 units.append(Evaluation(NAME, f"evaluate/{name}/error-{err}/r{r:02d}",
                                         {f"evolved_{k}": v for k, v in labels.items() if k != "repeat"}
-                                        | {"repeat": r}, evo.key, s.world(d, s.robots, MEASURED_WITH), s.runs))
+                                        | {"repeat": r}, evo.key, s.world(d, s.robots, "error"), s.runs))
     return units
 
 
-def tolerance_rows(recs: Records, names: list[str]) -> list[dict]:
-    """Per distribution: E1, E2 (means over every measured hour), tolerance, and Welch t-tests
-    over the strategies' means (the independent replicates) and over all hours."""
+def tolerance_rows(recs: Records, names: list[str], with_error: str = "iant") -> list[dict]:
+    """Per distribution, across the evolutions: E1, E2 (means over every measured hour of every
+    strategy), tolerance, and Welch t-tests over the strategies' means (the independent
+    replicates) and over all hours."""
     out = []
     for d in names:
         ev = [r for r in recs.evaluations if r["evolved_distribution"] == d]
-        e1_runs = [r["collected"] for r in ev if r["evolved_error"] == "none"]
-        e2_runs = [r["collected"] for r in ev if r["evolved_error"] == "iant"]
-        e1_means = tables.strategy_means(ev, evolved_error="none")
-        e2_means = tables.strategy_means(ev, evolved_error="iant")
+        e1_runs = [r["collected"] for r in ev if r["evolved_error"] == NO_ERROR]
+        e2_runs = [r["collected"] for r in ev if r["evolved_error"] == with_error]
+        e1_means = tables.strategy_means(ev, evolved_error=NO_ERROR)
+        e2_means = tables.strategy_means(ev, evolved_error=with_error)
         e1, e2 = summary(e1_runs), summary(e2_runs)
         out.append({"distribution": d, "E1": e1, "E2": e2, "tolerance": tolerance(e2.mean, e1.mean),
                     "test_strategies": t_test(e2_means, e1_means),
@@ -69,14 +80,194 @@ def tolerance_rows(recs: Records, names: list[str]) -> list[dict]:
     return out
 
 
+def best_rows(recs: Records, names: list[str], with_error: str = "iant") -> list[dict]:
+    """Per distribution, the paper's statistic: E1 and E2 are the hours of the single best
+    strategy of each condition (by its final GA fitness); Student's two-sample t-test over the
+    hours (df = 2·runs − 2, 198 for the paper's 100 + 100)."""
+    out = []
+    for d in names:
+        e1 = tables.best_hours(recs, distribution=d, error=NO_ERROR)
+        e2 = tables.best_hours(recs, distribution=d, error=with_error)
+        s1, s2 = summary(e1), summary(e2)
+        out.append({"distribution": d, "E1": s1, "E2": s2, "ci1": ci95(e1, 0.0), "ci2": ci95(e2, 0.0),
+                    "repeats": (tables.best_repeat(recs.strategies, distribution=d, error=NO_ERROR),
+                                tables.best_repeat(recs.strategies, distribution=d, error=with_error)),
+                    "tolerance": tolerance(s2.mean, s1.mean), "test": t_test(e2, e1, welch=False)})
+    return out
+
+
+def _ci(ci: tuple[float, float]) -> str:
+    return f"[{fmt(ci[0])}, {fmt(ci[1])}]"
+
+
+def fitness_fall(recs: Records, d: str, with_error: str) -> float:
+    """(F_none − F_error)/F_none of the mean fitness in the last generation, averaged over repeats."""
+    finals = {}
+    for e in (NO_ERROR, with_error):
+        rows = [r for r in recs.generations if r["distribution"] == d and r["error"] == e]
+        if not rows:
+            return math.nan
+        last = max(r["generation"] for r in rows)
+        finals[e] = summary([r["mean"] for r in rows if r["generation"] == last]).mean
+    return (finals[NO_ERROR] - finals[with_error]) / finals[NO_ERROR] if finals[NO_ERROR] else math.nan
+
+
+def stable_generation(recs: Records, where: dict, within: float = 0.05) -> int | None:
+    """The first generation from which the best fitness (averaged over repeats) stays within
+    `within` of its mean over the last 10 generations; None without records."""
+    g, best = figures.mean_curve(recs.generations, where, "best")
+    if g.size == 0:
+        return None
+    final = float(best[-10:].mean())
+    outside = np.nonzero(np.abs(best - final) > within * final)[0]
+    return int(g[0]) if outside.size == 0 else (int(g[outside[-1] + 1]) if outside[-1] + 1 < g.size else int(g[-1]))
+
+
+def communication(recs: Records, d: str, e: str) -> dict:
+    """Per strategy (one value per evolution), means over its hours of: pheromone waypoints laid
+    per find, and the shares of trips that follow a pheromone or return by site fidelity."""
+    by_unit: dict[str, list[dict]] = {}
+    for r in recs.evaluations:
+        if r["evolved_distribution"] == d and r["evolved_error"] == e:
+            by_unit.setdefault(r["unit"], []).append(r)
+    out = {"laid_per_find": [], "pheromone_share": [], "fidelity_share": []}
+    for rows in by_unit.values():
+        finds, trips = sum(r["finds"] for r in rows), sum(r["trips"] for r in rows)
+        if finds:  # a strategy that found nothing laid nothing per find: it has no value
+            out["laid_per_find"].append(sum(r["pheromones_laid"] for r in rows) / finds)
+        out["pheromone_share"].append(sum(r["pheromone_trips"] for r in rows) / trips if trips else math.nan)
+        out["fidelity_share"].append(sum(r["site_fidelity_trips"] for r in rows) / trips if trips else math.nan)
+    return out
+
+
+def claims(recs: Records, s: Settings, names: list[str]) -> str:
+    """The abstract's claims that this study tests, each with its statistic and verdict."""
+    err = s.error_name
+    groups = [(d, e) for d in names for e in errors(s)]
+    com = {g: communication(recs, *g) for g in groups}
+    rows = []
+    for d, e in groups:
+        c = com[(d, e)]
+        rows.append([d, label(e), *(fmt_mean_sd(summary(c[k]), 3) for k in
+                                     ("laid_per_find", "pheromone_share", "fidelity_share"))])
+    t_com = tables.markdown(["distribution", "strategy", "pheromones laid per find", "share of trips following "
+                             "a pheromone", "share of trips by site fidelity"], rows)
+    lines = [t_com, "", f"Mean ± sd over the {s.repeats} strategies of each condition (each strategy's value "
+             f"over its {s.runs} hours), all measured in a world with the `{err}` error.", ""]
+    verdicts = []
+    if "clustered" in names:
+        ref = ("clustered", NO_ERROR)
+        share = {g: summary(com[g]["pheromone_share"]).mean for g in groups}
+        others = [g for g in groups if g != ref]
+        top = all(share[ref] > share[g] for g in others)
+        vs_err = t_test(com[ref]["pheromone_share"], com[("clustered", err)]["pheromone_share"])
+        rivals = [g for g in others if g[1] == NO_ERROR]
+        vs_dist = [t_test(com[ref]["pheromone_share"], com[g]["pheromone_share"]) for g in rivals]
+        ok = top and vs_err.p < 0.05 and vs_err.t > 0 and all(t.p < 0.05 and t.t > 0 for t in vs_dist)
+        verdicts.append([
+            "1. more communication when sensed information is reliable and resources are highly clustered",
+            f"share of trips following a pheromone: clustered without error {fmt(share[ref], 3)}, the highest "
+            f"of the {len(groups)} conditions: {'yes' if top else 'no'}; against clustered with error "
+            f"{fmt(share[('clustered', err)], 3)} ({fmt_t(vs_err)})"
+            + "".join(f"; against {g[0]} without error {fmt(share[g], 3)} ({fmt_t(t)})" for g, t in zip(rivals, vs_dist)),
+            paper.verdict(ok)])
+    if "powerlaw" in names and "clustered" in names:
+        parts, ok = [], True
+        for e in errors(s):
+            pl, cl = com[("powerlaw", e)], com[("clustered", e)]
+            sf, ph = summary(pl["fidelity_share"]).mean, summary(pl["pheromone_share"]).mean
+            t = t_test(pl["pheromone_share"], cl["pheromone_share"])
+            ok = ok and sf > ph and t.t < 0 and t.p < 0.05
+            parts.append(f"{label(e)}: power law site fidelity {fmt(sf, 3)} vs pheromone {fmt(ph, 3)}; pheromone "
+                         f"share power law vs clustered {fmt(ph, 3)} vs {fmt(summary(cl['pheromone_share']).mean, 3)} "
+                         f"({fmt_t(t)})")
+        verdicts.append(["2. less communication and more individual memory when cluster sizes vary (power law)",
+                         "; ".join(parts), paper.verdict(ok)])
+    best = best_rows(recs, names, err)
+    tol = [f"{r['distribution']} {fmt_percent(r['tolerance'])} ({fmt_t(r['test'])})" for r in best]
+    sig = [r["distribution"] for r in best if r["test"].p < 0.05 and r["test"].t > 0]
+    verdicts.append(["error-tolerant strategies evolve (tolerance > 0): clustered and power law, not random",
+                     "the best strategies: " + "; ".join(tol),
+                     paper.verdict(None if not best else (
+                         all(d in sig for d in ("clustered", "powerlaw") if d in names) and "random" not in sig))])
+    lines.append(tables.markdown(["claim", "statistic (measured)", "verdict"], verdicts))
+    lines += ["", "A claim holds when every comparison named goes the claimed way with p < 0.05 (Welch over "
+              "the strategies for claims 1–2, Student over the best strategies' hours for tolerance). The "
+              "paper's tolerance for power law is itself p = 0.07."]
+    return "\n".join(lines)
+
+
+def paper_checks(recs: Records, s: Settings, names: list[str]) -> str:
+    """The paper's other numbers of this study beside the measured ones."""
+    err = s.error_name
+    rows = []
+    for d in names:
+        fall = fitness_fall(recs, d, err)
+        ref = paper.get("fitness_fall", d)
+        rows.append([f"fall in mean fitness due to error, last generation, {d}", fmt_percent(fall),
+                     paper.percent(ref), paper.difference(fall, ref)])
+    for d in names:
+        for e in errors(s):
+            gen = stable_generation(recs, {"distribution": d, "error": e})
+            rows.append([f"generation from which the best fitness stays within 5 % of its final value, {d}, "
+                         f"{label(e)}", "n/a" if gen is None else str(gen),
+                         f"about {paper.get('stabilises').get('value', '–')}", "–"])
+    best = {r["distribution"]: r for r in best_rows(recs, names, err)}
+    order_none = sorted(names, key=lambda d: -final_best(recs, d, NO_ERROR, s))
+    order_err = sorted(names, key=lambda d: -best[d]["E2"].mean if math.isfinite(best[d]["E2"].mean) else 0)
+    o = paper.get("ordering")
+    rows.append(["order of efficiency without error (final best GA fitness per hour, evolved and evaluated "
+                 "without error)", " > ".join(f"{d} {fmt(final_best(recs, d, NO_ERROR, s))}" for d in order_none),
+                 o.get("without_error", "–"), "–"])
+    rows.append(["order of efficiency with error (the best strategy evolved with error, measured with error)",
+                 " > ".join(f"{d} {fmt(best[d]['E2'].mean)}" for d in order_err), o.get("with_error", "–"), "–"])
+    for d in ("clustered", "powerlaw"):
+        ref = paper.get("physical_error_tolerance", d)
+        if d in best:
+            rows.append([f"error tolerance on physical iAnts, {d} (the paper's robots; measured: this "
+                         f"simulation's best-strategy tolerance)",
+                         fmt_percent(best[d]["tolerance"]), paper.percent(ref), "–"])
+    entries = [paper.get("fitness_fall", d) for d in names] + [paper.get("stabilises"), o]
+    return (tables.markdown(["quantity", "measured", "paper", "difference"], rows) + "\n\n"
+            + "Fitness falls are of the mean fitness of the population, averaged over repeats; differences in "
+              "percentage points. " + paper.sources(entries))
+
+
+def final_best(recs: Records, d: str, e: str, s: Settings) -> float:
+    """The best fitness of the last generation per hour of evaluation, averaged over repeats."""
+    g, best = figures.mean_curve(recs.generations, {"distribution": d, "error": e}, "best")
+    return float(best[-1]) / s.evaluations if g.size else math.nan
+
+
 def sections(recs: Records, s: Settings) -> list[tuple[str, str]]:
     names = distribution_names(s)
-    rows = tolerance_rows(recs, names)
+    err = s.error_name
+    best = best_rows(recs, names, err)
+    head = []
+    for row in best:
+        ref = paper.get("error_tolerance", row["distribution"])
+        head.append([row["distribution"], f"r{row['repeats'][0]:02d}" if row["repeats"][0] is not None else "n/a",
+                     f"{fmt(row['E1'].mean)} {_ci(row['ci1'])}",
+                     f"r{row['repeats'][1]:02d}" if row["repeats"][1] is not None else "n/a",
+                     f"{fmt(row['E2'].mean)} {_ci(row['ci2'])}", fmt_percent(row["tolerance"]),
+                     paper.percent(ref), paper.difference(row["tolerance"], ref), fmt_t(row["test"]),
+                     paper.test_text(ref)])
+    t_head = tables.markdown(["distribution", "best without error", "E1 [95 % CI]", "best with error",
+                              "E2 [95 % CI]", "tolerance (measured)", "tolerance (paper)", "difference",
+                              "Student t-test (measured)", "t-test (paper)"], head)
+    note_head = (f"**The paper's statistic.** For each condition the single best of the {s.repeats} final "
+                 f"strategies (highest final GA fitness; `rNN` names its evolution) measured on its {s.runs} "
+                 f"hours: E1 evolved without error, E2 with the `{err}` error, both resources collected per hour "
+                 f"by {s.robots} robots in a world with the `{err}` error. Student's two-sample t-test of E2 against "
+                 f"E1 over the hours (equal variances, two-sided, df = {2 * s.runs - 2}), as the paper's t(198). "
+                 f"The difference is measured − paper in percentage points. "
+                 + paper.sources([paper.get("error_tolerance", d) for d in names]))
+    rows = tolerance_rows(recs, names, err)
     eff = []
     for row in rows:
-        for err, key, sd_s in (("none", "E1", row["sd_strategies"][0]), ("iant", "E2", row["sd_strategies"][1])):
-            e = row[key]
-            eff.append([row["distribution"], LABEL[err], e.n // max(1, s.runs), e.n, fmt(e.mean), fmt(e.sd),
+        for e, key, sd_s in ((NO_ERROR, "E1", row["sd_strategies"][0]), (err, "E2", row["sd_strategies"][1])):
+            x = row[key]
+            eff.append([row["distribution"], label(e), x.n // max(1, s.runs), x.n, fmt(x.mean), fmt(x.sd),
                         fmt(sd_s)])
     t_eff = tables.markdown(["distribution", "strategy", "strategies", "hours", "mean collected",
                              "sd (hours)", "sd (strategy means)"], eff)
@@ -88,53 +279,61 @@ def sections(recs: Records, s: Settings) -> list[tuple[str, str]]:
     t_tol = tables.markdown(["distribution", "E1 (evolved without error)", "E2 (evolved with error)",
                              "tolerance (E2 − E1)/E1", "t (strategies)", "df", "p (strategies)",
                              "t (hours)", "p (hours)"], tol)
-    note = (f"E1 and E2 are resources collected per hour by {s.robots} robots in a world with the iAnt "
-            f"error, averaged over every measured hour. The t-tests are Welch's two-sample tests of "
-            f"E2 against E1, two-sided: over the strategies' means (n = {s.repeats} + {s.repeats}, the "
+    note = (f"**Across the {s.repeats} evolutions** (not the paper's statistic): E1 and E2 are resources "
+            f"collected per hour by {s.robots} robots in a world with the `{err}` error, averaged over every "
+            f"measured hour of all {s.repeats} strategies of a condition. The t-tests are Welch's two-sample "
+            f"tests of E2 against E1, two-sided: over the strategies' means (n = {s.repeats} + {s.repeats}, the "
             f"independent evolutions) and over all hours (n = {s.repeats * s.runs} + {s.repeats * s.runs}; "
             f"it ignores that hours of one strategy are not independent replicates of evolution).")
-    groups = [(f"{d}, {'no error' if e == 'none' else 'error'}", {"distribution": d, "error": e})
-              for d in names for e in ERRORS]
+    groups = [(f"{d}, {'no error' if e == NO_ERROR else 'error'}", {"distribution": d, "error": e})
+              for d in names for e in errors(s)]
     t_par = tables.parameter_table(recs.strategies, groups)
-    return [("Efficiency in a world with error", t_eff), ("Error tolerance", t_tol + "\n\n" + note),
+    return [("Error tolerance: the best strategy of each condition (the paper's statistic)", t_head + "\n\n" + note_head),
+            ("Error tolerance across the evolutions", t_tol + "\n\n" + note),
+            ("Efficiency in a world with error, across the evolutions", t_eff),
+            ("The paper's other numbers", paper_checks(recs, s, names)),
+            ("The abstract's claims", claims(recs, s, names)),
             ("Evolved parameters (mean ± sd over repeats)", t_par)]
 
 
 def draw(recs: Records, s: Settings, out: Path) -> list[tuple[Path, str]]:
     names = distribution_names(s)
+    err = s.error_name
     out = Path(out)
     made = []
-    panels = [(d, [(LABEL[e], {"distribution": d, "error": e}) for e in ERRORS]) for d in names]
+    panels = [(d, [(label(e), {"distribution": d, "error": e}) for e in errors(s)]) for d in names]
     made.append((figures.fitness_panels(recs.generations, panels, out / "fitness_curves.png",
-                                        "Fitness per generation, averaged over repeats"),
+                                        "Fitness per generation, averaged over repeats", s.evaluations),
                  "Best (solid) and mean (dashed) fitness per generation, averaged over repeats"))
 
-    rows = tolerance_rows(recs, names)
+    rows = best_rows(recs, names, err)
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    figures.grouped_bars(ax, names, [(LABEL["none"], [r["E1"].mean for r in rows], [r["E1"].sd for r in rows]),
-                                     (LABEL["iant"], [r["E2"].mean for r in rows], [r["E2"].sd for r in rows])],
-                         "resources collected per hour")
-    ax.set_title(f"Efficiency in a world with error ({s.robots} robots), ± one sd")
+    figures.ci_bars(ax, names, [(label(NO_ERROR), [r["E1"].mean for r in rows], [r["ci1"] for r in rows]),
+                                (label(err), [r["E2"].mean for r in rows], [r["ci2"] for r in rows])],
+                    "resources collected per hour")
+    ax.set_title(f"Efficiency of the best strategies, world with error ({s.robots} robots)", fontsize=10)
     ax.legend(fontsize=8)
     save_figure(fig, out / "efficiency.png")
-    made.append((out / "efficiency.png", "Efficiency (mean ± one sd over all measured hours)"))
+    made.append((out / "efficiency.png", f"Efficiency of each condition's best strategy (mean and 95 % confidence "
+                                         f"interval of the mean over its {s.runs} hours)"))
 
     categories = [(d, {"distribution": d}) for d in names]
-    series = [(LABEL[e], {"error": e}) for e in ERRORS]
+    series = [(label(e), {"error": e}) for e in errors(s)]
     made.append((figures.parameter_bars(recs.strategies, categories, series, out / "parameters.png",
-                                        "Evolved parameters, mean ± sd over repeats"),
-                 "Evolved parameters (mean ± one sd over repeats)"))
-    made.append((pheromone_figure(recs, names, out / "pheromones.png"),
+                                        "Evolved parameters: mean over repeats, 95 % CI of the mean (clipped at 0)"),
+                 "Evolved parameters (mean over repeats and the 95 % confidence interval of the mean, clipped "
+                 "at 0 where a parameter cannot be negative)"))
+    made.append((pheromone_figure(recs, names, out / "pheromones.png", errors(s)),
                  "Pois(c, λ_lp), the probability of laying a pheromone, against c, and λ_pd"))
     return made
 
 
-def pheromone_figure(recs: Records, names: list[str], path: Path) -> Path:
+def pheromone_figure(recs: Records, names: list[str], path: Path, kinds: tuple[str, str] = (NO_ERROR, "iant")) -> Path:
     cs = np.arange(1, 10)  # c = 1 + the neighbours detected (0–8)
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.2))
     for k, d in enumerate(names):
         colour = figures.COLOURS[k % len(figures.COLOURS)]
-        for e, style in (("none", "--"), ("iant", "-")):
+        for e, style in zip(kinds, ("--", "-")):
             lams = [r["rate_laying_pheromone"] for r in recs.strategies
                     if r["distribution"] == d and r["error"] == e]
             if not lams:
@@ -142,23 +341,22 @@ def pheromone_figure(recs: Records, names: list[str], path: Path) -> Path:
             # the mean over repeats of each strategy's curve (not the curve of the mean rate)
             curves = np.array([[poisson_cdf(float(c), float(lam)) for c in cs] for lam in lams])
             ax.plot(cs, curves.mean(axis=0), style, marker="o", ms=3, color=colour,
-                    label=f"{d}, {'no error' if e == 'none' else 'error'}")
+                    label=f"{d}, {'no error' if e == NO_ERROR else 'error'}")
     ax.set_xlabel("c: resources sensed at the find (1 + neighbours detected)")
     ax.set_ylabel("Pois(c, λ_lp): probability of laying a pheromone")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     series = []
-    for e in ERRORS:
-        means, sds = [], []
+    for e in kinds:
+        means, cis = [], []
         for d in names:
-            s = summary([r["rate_pheromone_decay"] for r in recs.strategies
-                         if r["distribution"] == d and r["error"] == e])
-            means.append(s.mean)
-            sds.append(s.sd)
-        series.append((LABEL[e], means, sds))
-    figures.grouped_bars(bx, names, series, "λ_pd (per tick)")
-    bx.set_title("rate of pheromone decay, mean ± sd")
+            vals = [r["rate_pheromone_decay"] for r in recs.strategies if r["distribution"] == d and r["error"] == e]
+            means.append(summary(vals).mean)
+            cis.append(ci95(vals))
+        series.append((label(e), means, cis))
+    figures.ci_bars(bx, names, series, "λ_pd (1/tick)", floor=0.0)
+    bx.set_title("rate of pheromone decay: mean, 95 % CI (clipped at 0)", fontsize=10)
     bx.legend(fontsize=8)
     fig.tight_layout()
     save_figure(fig, path)

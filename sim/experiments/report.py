@@ -26,6 +26,22 @@ FORMAT = 1
 STUDIES = {m.NAME: m for m in (error_tolerance, flexibility, scalability)}
 
 
+STATISTICS = ("**Which statistic is which.** Each result comes twice. *The best strategy* (the paper's "
+              "statistic, the headline): for each condition, the single best of the {repeats} final strategies "
+              "(by its final GA fitness) measured on its {runs} new hours, compared by Student's two-sample "
+              "t-test over the hours. *Across the {repeats} evolutions*: every final strategy's hours pooled, "
+              "compared by Welch's t-test over the strategies' means (the independent replicates). Where the "
+              "paper states a number, a \"paper\" column stands beside the measured one.")
+# the settings that set how far the GA and the measurement go; below the paper's: not converged
+SCALE = ("population", "generations", "evaluations", "repeats", "runs")
+
+
+def not_converged(s: Settings) -> list[str]:
+    """The GA and measurement settings below the paper's, as "generations 15 < 100"."""
+    paper = PRESETS["paper"]
+    return [f"{k} {getattr(s, k)} < {getattr(paper, k)}" for k in SCALE if getattr(s, k) < getattr(paper, k)]
+
+
 def read_experiment(root: Path) -> dict:
     path = Path(root) / "experiment.json"
     try:
@@ -84,10 +100,16 @@ def write_report(root: Path, data: dict, plan: list, recs: records.Records) -> P
     eval_hours = sum(u.runs for u in evaluations)
     compute = unit_seconds(root, plan)
     paper = PRESETS["paper"].to_json()
-    used = {k: v for k, v in data["settings"].items() if k in study.USES}
+    # from the Settings, so a setting added later (e.g. turn) shows its default for older runs
+    used = {k: v for k, v in s.to_json().items() if k in study.USES}
     changed = {k: v for k, v in used.items() if paper.get(k) != v}
 
-    lines = [f"# {study.TITLE}", "", study.describe(s), "", "## What was run", ""]
+    lines = [f"# {study.TITLE}", ""]
+    smaller = not_converged(s)
+    if smaller:
+        lines += [f"> **Not converged: GA smaller than the paper's** ({'; '.join(smaller)}). These numbers "
+                  "show the pipeline working, not the reproduction; run `--preset paper` for that.", ""]
+    lines += [study.describe(s), "", STATISTICS.format(repeats=s.repeats, runs=s.runs), "", "## What was run", ""]
     lines.append(f"- preset `{data['preset']}`" + (
         f"; differences from the paper's settings: {'; '.join(f'{k} = {show(v)}' for k, v in changed.items())}"
         if changed else " (the paper's settings)")

@@ -21,13 +21,14 @@ from ..pictures import save_figure
 from . import figures, tables
 from .records import Records
 from .settings import COMMON, Settings
-from .stats import fmt_mean_sd, fmt_percent, ratio, summary
+from . import paper
+from .stats import ci95, fmt, fmt_mean_sd, fmt_p, fmt_percent, fmt_t, ratio, spearman, summary, t_test
 from .units import Evaluation, Evolution
 
 NAME = "scalability"
 USES = COMMON + ("standard_sizes", "large_sizes", "reference_size", "parts")
 TITLE = "Scalability"
-ERROR = "iant"
+ERROR = "error"  # Settings.world: the worlds with the error of the setting `error`
 STANDARD = "powerlaw"
 LARGE = "large"
 INFORMATION_FREE = ("probability_switch_to_search", "probability_return_to_nest", "uninformed_search_variation")
@@ -38,11 +39,11 @@ CURVES = (("own", "evolved for each size"), ("reference", "evolved for {ref} rob
 def describe(s: Settings) -> str:
     parts = []
     if "standard" in s.parts:
-        parts.append(f"(a) standard arena, power law, iAnt error: {s.repeats} evolutions for each of "
+        parts.append(f"(a) standard arena, power law, `{s.error_name}` error: {s.repeats} evolutions for each of "
                      f"{', '.join(map(str, s.standard_sizes))} robots, each strategy measured on its own "
                      f"size ({s.runs} new layouts)")
     if "large" in s.parts:
-        parts.append(f"(b) large arena, iAnt error: {s.repeats} evolutions for each of "
+        parts.append(f"(b) large arena, `{s.error_name}` error: {s.repeats} evolutions for each of "
                      f"{', '.join(map(str, s.large_sizes))} robots with information use on and as many "
                      f"with it off, each measured on its own size; the {s.reference_size}-robot strategies "
                      f"(information on) also measured on every other size ({s.runs} new layouts each)")
@@ -59,7 +60,7 @@ def plan(s: Settings) -> list:
     if "standard" in s.parts:
         for n in s.standard_sizes:
             for r in range(s.repeats):
-                labels = {"part": "standard", "distribution": STANDARD, "error": ERROR, "robots": n,
+                labels = {"part": "standard", "distribution": STANDARD, "error": s.error_name, "robots": n,
                           "information": "on", "repeat": r}
                 evo = Evolution(NAME, f"standard/evolve/n{n:04d}/r{r:02d}", labels, s.world(STANDARD, n, ERROR))
                 units += [evo, Evaluation(NAME, f"standard/evaluate/n{n:04d}/r{r:02d}", _evaluation_labels(labels),
@@ -71,7 +72,7 @@ def plan(s: Settings) -> list:
         for info in ("on", "off"):
             for n in s.large_sizes:
                 for r in range(s.repeats):
-                    labels = {"part": "large", "distribution": LARGE, "error": ERROR, "robots": n,
+                    labels = {"part": "large", "distribution": LARGE, "error": s.error_name, "robots": n,
                               "information": info, "repeat": r}
                     evo = Evolution(NAME, f"large/evolve/info-{info}/n{n:04d}/r{r:02d}", labels,
                                     s.world(LARGE, n, ERROR, info))
@@ -83,7 +84,7 @@ def plan(s: Settings) -> list:
             if n == ref:  # its own-size measurement already is the reference curve's point
                 continue
             for r in range(s.repeats):
-                labels = {"part": "large", "distribution": LARGE, "error": ERROR, "robots": ref,
+                labels = {"part": "large", "distribution": LARGE, "error": s.error_name, "robots": ref,
                           "information": "on", "repeat": r}
                 units.append(Evaluation(NAME, f"large/evaluate/reference-n{ref:04d}/on-n{n:04d}/r{r:02d}",
                                         _evaluation_labels(labels), f"large/evolve/info-on/n{ref:04d}/r{r:02d}",
@@ -107,24 +108,97 @@ def per_robot_curve(rows: list[dict], sizes) -> list:
     return [(n, sm, ratio(sm.mean, e1)) for n, sm in zip(sizes, sums)]
 
 
+def best_curve(recs: Records, sizes, part: str, information: str = "on", evolved_robots: int | None = None) -> list:
+    """The paper's statistic at every size: the hours (per robot) of the best strategy (by final GA
+    fitness) evolved for that size (or for evolved_robots), measured on that size; E2/E1 against
+    the smallest size and Student's t-test of E2 against E1 over the hours."""
+    hours = [tables.best_hours(recs, "per_robot", measured={"robots": n}, part=part, information=information,
+                               robots=n if evolved_robots is None else evolved_robots) for n in sizes]
+    repeats = [tables.best_repeat(recs.strategies, part=part, information=information,
+                                  robots=n if evolved_robots is None else evolved_robots) for n in sizes]
+    e1 = hours[0]
+    return [{"robots": n, "summary": summary(h), "ci": ci95(h, 0.0), "repeat": r,
+             "ratio": ratio(summary(h).mean, summary(e1).mean), "test": t_test(h, e1, welch=False)}
+            for n, h, r in zip(sizes, hours, repeats)]
+
+
+def _best_table(curve: list, ref_label: str, s: Settings) -> str:
+    rows = [[c["robots"], f"r{c['repeat']:02d}" if c["repeat"] is not None else "n/a",
+             f"{fmt(c['summary'].mean, 2)} [{fmt(c['ci'][0], 2)}, {fmt(c['ci'][1], 2)}]", fmt_percent(c["ratio"]),
+             fmt_t(c["test"]) if k else "–"] for k, c in enumerate(curve)]
+    return tables.markdown(["robots", "best strategy", "per robot per hour [95 % CI]", f"E2/E1 (vs {ref_label})",
+                            "Student t-test against it, over the hours"], rows)
+
+
+def robots_label(n: int) -> str:
+    return f"{n} robot" if n == 1 else f"{n} robots"
+
+
+def dispersal(recs: Records, part: str) -> list[list]:
+    """Claim 3's statistics: Spearman's correlation over the strategies (information on) of the
+    evolved p_s and ω with swarm size; lower p_s travels further before searching."""
+    rows = [r for r in recs.strategies if r.get("part") == part and r["information"] == "on"]
+    out = []
+    for name, sym, sign in (("probability_switch_to_search", "p_s", -1), ("uninformed_search_variation", "ω", -1)):
+        rho, p = spearman([r["robots"] for r in rows], [r[name] for r in rows])
+        out.append([sym, name, rho, p, sign])
+    return out
+
+
+def claims(recs: Records, s: Settings) -> str:
+    lines, verdicts = [], []
+    for part in s.parts:
+        stats = dispersal(recs, part)
+        if not stats or not any(np.isfinite(x[2]) for x in stats):
+            continue
+        rho_ps, p_ps = stats[0][2], stats[0][3]
+        text = "; ".join(f"{sym} against swarm size: Spearman ρ = {fmt(rho, 2)}, p = {fmt_p(p)}"
+                         for sym, _, rho, p, _ in stats)
+        ok = None if not np.isfinite(rho_ps) else bool(rho_ps < 0 and p_ps < 0.05)
+        verdicts.append([f"3. greater dispersal with increasing swarm size ({'standard' if part == 'standard' else 'large'} arena)",
+                         text, paper.verdict(ok)])
+    lines.append(tables.markdown(["claim", "statistic (measured)", "verdict"], verdicts) if verdicts else
+                 "No strategies with information on: claim 3 is not tested.")
+    lines += ["", "The claim holds when the evolved p_s falls with swarm size (ρ < 0, p < 0.05, over every evolution's "
+              "final strategy): a lower p_s means an uninformed robot travels further from the nest before it "
+              "searches. ω is shown beside it (a lower ω is a straighter, more dispersed search). The mean "
+              "distance of searches and finds from the nest is not among the simulator's per-run counters, so "
+              "it is not measured here. The paper states no number for this claim."]
+    return "\n".join(lines)
+
+
 def sections(recs: Records, s: Settings) -> list[tuple[str, str]]:
     out = []
     if "standard" in s.parts:
         sizes = sorted(s.standard_sizes)
+        curve = best_curve(recs, sizes, "standard")
+        out.append(("(a) Standard arena: the best strategy of each size (the paper's statistic)",
+                    _best_table(curve, robots_label(sizes[0]), s)
+                    + f"\n\n**The paper's statistic.** At each size, the best of the {s.repeats} strategies evolved "
+                      f"for it (by final GA fitness) measured on {s.runs} hours of its own size, power law with the "
+                      f"`{s.error_name}` error; Student's two-sample t-test over the hours (df = {2 * s.runs - 2}) "
+                      f"against the best {robots_label(sizes[0])} strategy. The paper states no scalability number "
+                      f"in its text, so there is no paper column."))
         rows = [r for r in recs.evaluations if r.get("part") == "standard"]
         table = []
         for n, sm, rel in per_robot_curve(rows, sizes):
             total = summary([r["collected"] for r in rows if r["robots"] == n])
             table.append([n, total.n // max(1, s.runs), fmt_mean_sd(total), fmt_mean_sd(sm, 2), fmt_percent(rel)])
-        out.append(("(a) Standard arena, power law, with error",
+        out.append(("(a) Standard arena, power law, with error, across the evolutions",
                     tables.markdown(["robots", "strategies", "collected per hour", "per robot",
-                                     f"E2/E1 (vs {sizes[0]} robot{'s' if sizes[0] > 1 else ''})"], table)
-                    + f"\n\nEach strategy measured on its own swarm size, {s.runs} hours each; sd over all hours."))
-        groups = [(f"{n} robots", {"part": "standard", "robots": n}) for n in sizes]
+                                     f"E2/E1 (vs {robots_label(sizes[0])})"], table)
+                    + f"\n\n**Across the {s.repeats} evolutions** (not the paper's statistic): every strategy "
+                      f"measured on its own swarm size, {s.runs} hours each, pooled; sd over all hours."))
+        groups = [(robots_label(n), {"part": "standard", "robots": n}) for n in sizes]
         out.append(("(a) Evolved parameters (mean ± sd over repeats)",
                     tables.parameter_table(recs.strategies, groups)))
     if "large" in s.parts:
         sizes = sorted(s.large_sizes)
+        for c, label in CURVES:
+            curve = best_curve(recs, sizes, "large", "off" if c == "off" else "on",
+                               s.reference_size if c == "reference" else None)
+            out.append((f"(b) Large arena, {label.format(ref=s.reference_size)}: the best strategy (the paper's statistic)",
+                        _best_table(curve, robots_label(sizes[0]), s)))
         curves = {c: per_robot_curve(curve_rows(recs, s, c), sizes) for c, _ in CURVES}
         header = ["robots"]
         for c, label in CURVES:
@@ -137,16 +211,18 @@ def sections(recs: Records, s: Settings) -> list[tuple[str, str]]:
                 _, sm, rel = curves[c][k]
                 row += [fmt_mean_sd(sm, 2), fmt_percent(rel)]
             table.append(row)
-        out.append(("(b) Large arena, with error: resources collected per robot per hour",
+        out.append(("(b) Large arena, with error: resources collected per robot per hour, across the evolutions",
                     tables.markdown(header, table)
-                    + f"\n\nE2/E1 is each column's per-robot efficiency relative to its own value at "
-                      f"{sizes[0]} robot{'s' if sizes[0] > 1 else ''}; sd over all hours."))
+                    + f"\n\n**Across the {s.repeats} evolutions** (not the paper's statistic): E2/E1 is each "
+                      f"column's per-robot efficiency relative to its own value at {robots_label(sizes[0])}; "
+                      f"sd over all hours."))
         for info in ("on", "off"):
             groups = [(f"{n}", {"part": "large", "robots": n, "information": info}) for n in sizes]
             note = ("\n\nWith information off only p_s, p_r and ω act; the other four drift freely under "
                     "mutation and mean nothing.") if info == "off" else ""
             out.append((f"(b) Evolved parameters against swarm size, information {info} (mean ± sd)",
                         tables.parameter_table(recs.strategies, groups) + note))
+    out.append(("The abstract's claims", claims(recs, s)))
     return out
 
 
@@ -155,33 +231,35 @@ def draw(recs: Records, s: Settings, out: Path) -> list[tuple[Path, str]]:
     made = []
     if "standard" in s.parts:
         sizes = sorted(s.standard_sizes)
-        rows = [r for r in recs.evaluations if r.get("part") == "standard"]
-        curve = per_robot_curve(rows, sizes)
+        curve = best_curve(recs, sizes, "standard")
         fig, ax = plt.subplots(figsize=(6, 4))
-        figures.grouped_bars(ax, [str(n) for n in sizes],
-                             [("evolved for the size", [c[1].mean for c in curve], [c[1].sd for c in curve])],
-                             "resources per robot per hour")
-        for k, (_, sm, rel) in enumerate(curve):
-            top = sm.mean + (sm.sd if np.isfinite(sm.sd) else 0.0)
-            ax.annotate(f"E2/E1 {fmt_percent(rel)}", (k, top), xytext=(0, 3), textcoords="offset points",
+        figures.ci_bars(ax, [str(n) for n in sizes],
+                        [("the best strategy evolved for the size", [c["summary"].mean for c in curve],
+                          [c["ci"] for c in curve])], "resources per robot per hour")
+        for k, c in enumerate(curve):
+            top = c["ci"][1] if np.isfinite(c["ci"][1]) else c["summary"].mean
+            ax.annotate(f"E2/E1 {fmt_percent(c['ratio'])}", (k, top), xytext=(0, 3), textcoords="offset points",
                         ha="center", fontsize=8)
-        ax.set_xlabel("robots")
-        ax.set_title("(a) Standard arena, power law, with error (± one sd)")
+        ax.set_xlabel("swarm size (robots)")
+        ax.set_title("(a) Standard arena, power law, with error: best strategies, 95 % CI", fontsize=10)
         save_figure(fig, out / "standard_efficiency.png")
         made.append((out / "standard_efficiency.png",
-                     "(a) Efficiency per robot in the standard arena, E2/E1 above each bar"))
-        panels = [(f"{n} robots", [("evolved with error", {"part": "standard", "robots": n})]) for n in sizes]
+                     "(a) Efficiency per robot of each size's best strategy in the standard arena (mean and 95 % "
+                     "confidence interval over its hours), E2/E1 above each bar"))
+        panels = [(robots_label(n), [("evolved with error", {"part": "standard", "robots": n})]) for n in sizes]
         made.append((figures.fitness_panels(recs.generations, panels, out / "standard_fitness_curves.png",
-                                            "(a) Fitness per generation, averaged over repeats"),
+                                            "(a) Fitness per generation, averaged over repeats", s.evaluations),
                      "(a) Best (solid) and mean (dashed) fitness per generation"))
     if "large" in s.parts:
         sizes = sorted(s.large_sizes)
         fig, ax = plt.subplots(figsize=(7, 4.5))
         for k, (c, label) in enumerate(CURVES):
-            pts = per_robot_curve(curve_rows(recs, s, c), sizes)
-            m = np.array([p[1].mean for p in pts])
-            sd = np.array([0.0 if not np.isfinite(p[1].sd) else p[1].sd for p in pts])
-            ax.errorbar(sizes, m, yerr=sd, marker="o", ms=4, capsize=3, color=figures.COLOURS[k],
+            pts = best_curve(recs, sizes, "large", "off" if c == "off" else "on",
+                             s.reference_size if c == "reference" else None)
+            m = np.array([p["summary"].mean for p in pts])
+            err = np.array([[max(0.0, mi - p["ci"][0]) if np.isfinite(p["ci"][0]) else 0.0 for mi, p in zip(m, pts)],
+                            [p["ci"][1] - mi if np.isfinite(p["ci"][1]) else 0.0 for mi, p in zip(m, pts)]])
+            ax.errorbar(sizes, m, yerr=err, marker="o", ms=4, capsize=3, color=figures.COLOURS[k],
                         label=label.format(ref=s.reference_size))
         ax.set_xscale("log")
         ax.set_xticks(sizes)
@@ -189,7 +267,7 @@ def draw(recs: Records, s: Settings, out: Path) -> list[tuple[Path, str]]:
         ax.minorticks_off()
         ax.set_xlabel("swarm size (robots, log scale)")
         ax.set_ylabel("resources per robot per hour")
-        ax.set_title("(b) Large arena, with error (± one sd)")
+        ax.set_title("(b) Large arena, with error: best strategies, 95 % CI", fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         save_figure(fig, out / "large_efficiency_per_robot.png")
@@ -200,31 +278,35 @@ def draw(recs: Records, s: Settings, out: Path) -> list[tuple[Path, str]]:
             # with information off only p_s, p_r and ω act: the other genes drift and mean nothing
             kinds = ("on", "off") if p.name in INFORMATION_FREE else ("on",)
             for k, info in enumerate(kinds):
-                m, sd = [], []
+                m, lo, hi = [], [], []
                 for n in sizes:
-                    sm = summary([r[p.name] for r in recs.strategies
-                                  if r.get("part") == "large" and r["robots"] == n and r["information"] == info])
+                    vals = [r[p.name] for r in recs.strategies
+                            if r.get("part") == "large" and r["robots"] == n and r["information"] == info]
+                    sm, ci = summary(vals), ci95(vals)
                     m.append(sm.mean)
-                    sd.append(0.0 if not np.isfinite(sm.sd) else sm.sd)
-                ax.errorbar(sizes, m, yerr=sd, marker="o", ms=3, capsize=2, color=figures.COLOURS[k],
+                    # the 95 % CI of the mean, cut at 0 (no parameter is negative)
+                    lo.append(sm.mean - max(0.0, ci[0]) if np.isfinite(ci[0]) else 0.0)
+                    hi.append(ci[1] - sm.mean if np.isfinite(ci[1]) else 0.0)
+                ax.errorbar(sizes, m, yerr=[lo, hi], marker="o", ms=3, capsize=2, color=figures.COLOURS[k],
                             label=f"information {info}")
             ax.set_xscale("log")
             ax.set_xticks(sizes)
             ax.set_xticklabels([str(n) for n in sizes], fontsize=7)
             ax.minorticks_off()
             ax.set_title(f"{p.symbol}: {p.name}", fontsize=9)
-            ax.set_xlabel("swarm size")
+            ax.set_xlabel("swarm size (robots)")
+            ax.set_ylabel(figures.parameter_label(p))
             ax.grid(alpha=0.3)
         axes.flat[0].legend(fontsize=8)
         axes.flat[-1].set_visible(False)
-        fig.suptitle("(b) Evolved parameters against swarm size (mean ± sd over repeats); information off "
+        fig.suptitle("(b) Evolved parameters against swarm size (mean, 95 % CI clipped at 0); information off "
                      "is drawn for p_s, p_r and ω, the only ones that act without it")
         fig.tight_layout()
         save_figure(fig, out / "large_parameters.png")
         made.append((out / "large_parameters.png", "(b) Each parameter against swarm size"))
-        panels = [(f"{n} robots", [(f"information {i}", {"part": "large", "robots": n, "information": i})
+        panels = [(robots_label(n), [(f"information {i}", {"part": "large", "robots": n, "information": i})
                                    for i in ("on", "off")]) for n in sizes]
         made.append((figures.fitness_panels(recs.generations, panels, out / "large_fitness_curves.png",
-                                            "(b) Fitness per generation, averaged over repeats"),
+                                            "(b) Fitness per generation, averaged over repeats", s.evaluations),
                      "(b) Best (solid) and mean (dashed) fitness per generation"))
     return made

@@ -32,6 +32,10 @@ class Settings:
     reference_size: int = 6  # the large-arena strategy evaluated on every size
     parts: tuple[str, ...] = ("standard", "large")  # which scalability parts to run
     neighbour_detection: float | None = None  # None: the error model's own (paper 0.43)
+    # the readings (spec §3, §2.3): the error model of the worlds with error (iant, paper or a
+    # file) and how a random-walk turn N(0, σ) is kept within [−π, π] (clip or wrap)
+    error: str = "iant"
+    turn: str = "clip"
     # GA operators (spec §4); the defaults are the paper's
     tournament_size: int = 2
     crossover_rate: float = 1.0
@@ -58,6 +62,11 @@ class Settings:
         unknown = set(self.parts) - {"standard", "large"}
         if not self.parts or unknown:
             raise UserError(f"setting parts must be standard, large or both, got {self.parts!r}")
+        if self.error == "none":
+            raise UserError("setting error names the model of the worlds with error: iant, paper or a file, not none")
+        self.error_name  # an unknown model or a bad file is refused here
+        if self.turn not in ("clip", "wrap"):
+            raise UserError(f"setting turn must be clip or wrap, got {self.turn!r}")
         if self.seed < 0:
             raise UserError(f"setting seed must be ≥ 0, got {self.seed}")
         self.ga(0)  # the GA's own range checks
@@ -69,15 +78,25 @@ class Settings:
                         mutation_sd=self.mutation_sd, elitism=self.elitism,
                         cap_probabilities=self.cap_probabilities, shared_layouts=self.shared_layouts)
 
+    @property
+    def error_name(self) -> str:
+        """The name the records give the error of the worlds with error (iant, paper, a file's)."""
+        from ..errormodel import get_error_model
+
+        return get_error_model(self.error).name
+
     def world(self, distribution: str, robots: int, error: str, information: str = "on"):
-        """The world of one condition; the neighbour-detection override applies to a model with
-        error only, so `none` stays error-free."""
+        """The world of one condition; error is "none" or "error" (the setting `error`); the
+        neighbour-detection override applies to a model with error only, so `none` stays error-free."""
         from ..engine import Switches, WorldConfig
         from ..errormodel import get_error_model
         from ..worlds import get_distribution
 
         nd = None if error == "none" else self.neighbour_detection
+        error = "none" if error == "none" else self.error
         switches = Switches() if information == "on" else Switches.information_off()
+        if self.turn != "clip":
+            switches = replace(switches, turn=self.turn)
         return WorldConfig(get_distribution(distribution), robots, get_error_model(error, nd), switches,
                            self.ticks)
 
@@ -95,7 +114,7 @@ class Settings:
 
 # The settings every study reads; each study adds its own (its USES).
 COMMON = ("population", "generations", "evaluations", "repeats", "runs", "ticks", "seed",
-          "neighbour_detection", "tournament_size", "crossover_rate", "mutation_rate", "mutation_sd",
+          "error", "turn", "neighbour_detection", "tournament_size", "crossover_rate", "mutation_rate", "mutation_sd",
           "elitism", "cap_probabilities", "shared_layouts")
 
 

@@ -71,3 +71,32 @@ def fmt_p(p: float) -> str:
 
 def fmt_percent(x: float) -> str:
     return "n/a" if not math.isfinite(x) else f"{100 * x:.0f}%"
+
+
+def ci95(values, floor: float | None = None) -> tuple[float, float]:
+    """The 95 % confidence interval of the mean, Student's t with n − 1 df; (nan, nan) for n < 2.
+    floor: the least value the quantity can take (0 for counts), where the interval is cut."""
+    s = summary(values)
+    if s.n < 2:
+        return math.nan, math.nan
+    half = float(_scipy.t.ppf(0.975, s.n - 1)) * s.sd / math.sqrt(s.n)
+    low = s.mean - half if floor is None else max(floor, s.mean - half)
+    return low, s.mean + half
+
+
+def spearman(x, y) -> tuple[float, float]:
+    """Spearman's rank correlation and its two-sided p; (nan, nan) for fewer than 3 pairs."""
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if x.size < 3 or np.all(x == x[0]) or np.all(y == y[0]):
+        return math.nan, math.nan
+    r = _scipy.spearmanr(x, y)
+    return float(r.statistic), float(r.pvalue)
+
+
+def fmt_t(t: TTest) -> str:
+    """t(df) = …, p = … as the paper prints it."""
+    if not math.isfinite(t.t):
+        return "n/a"
+    df = f"{t.df:.0f}" if not t.welch else f"{t.df:.1f}"
+    return f"t({df}) = {t.t:.2f}, p = {fmt_p(t.p)}"

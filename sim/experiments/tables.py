@@ -47,3 +47,29 @@ def strategy_means(rows: list[dict], value: str = "collected", **where) -> list[
         if all(r.get(k) == v for k, v in where.items()):
             by_unit.setdefault(r["unit"], []).append(r[value])
     return [sum(v) / len(v) for v in by_unit.values()]
+
+
+def _matches(row: dict, where: dict) -> bool:
+    return all(row.get(k) == v for k, v in where.items())
+
+
+def best_repeat(strategies: list[dict], **evolved) -> int | None:
+    """The repeat whose final strategy has the highest final GA fitness among the evolutions of
+    one condition (ties: the lowest repeat); None if there is none. This is the paper's
+    selection: "the single best of those 10 strategies"."""
+    rows = [r for r in strategies if _matches(r, evolved)]
+    if not rows:
+        return None
+    return max(rows, key=lambda r: (r["fitness"], -r["repeat"]))["repeat"]
+
+
+def best_hours(recs, value: str = "collected", measured: dict | None = None, **evolved) -> list[float]:
+    """Every measured hour of the condition's best strategy (best_repeat), optionally only those
+    in the world `measured` (e.g. {"distribution": "random"}). `evolved` names the evolution's
+    conditions as the strategies record them (distribution, error, robots, information, part)."""
+    r = best_repeat(recs.strategies, **evolved)
+    if r is None:
+        return []
+    where = {("part" if k == "part" else f"evolved_{k}"): v for k, v in evolved.items()}
+    where |= dict(measured or {}) | {"repeat": r}
+    return [row[value] for row in recs.evaluations if _matches(row, where)]

@@ -62,11 +62,18 @@ def jsonl(path: Path) -> list[dict]:
 # --- the report of each study ----------------------------------------------------------
 
 EXPECTED = {
-    "error-tolerance": (["Efficiency in a world with error", "Error tolerance", "Evolved parameters"],
+    "error-tolerance": (["Error tolerance: the best strategy of each condition (the paper's statistic)",
+                         "Error tolerance across the evolutions", "Efficiency in a world with error",
+                         "The paper's other numbers", "The abstract's claims", "Evolved parameters"],
                         ["fitness_curves.png", "efficiency.png", "parameters.png", "pheromones.png"]),
-    "flexibility": (["Flexibility E2/E1", "Efficiency (resources per hour", "Is E2 different from E1?",
+    "flexibility": (["Flexibility E2/E1: the best strategies (the paper's statistic)",
+                     "Flexibility E2/E1 across the evolutions", "Efficiency across the evolutions",
+                     "Is E2 different from E1?", "The paper's numbers", "The abstract's claims",
                      "Evolved parameters"], ["flexibility.png", "fitness_curves.png"]),
-    "scalability": (["(a) Standard arena, power law, with error", "(a) Evolved parameters",
+    "scalability": (["(a) Standard arena: the best strategy of each size (the paper's statistic)",
+                     "(a) Standard arena, power law, with error, across the evolutions", "(a) Evolved parameters",
+                     "(b) Large arena, evolved for each size: the best strategy (the paper's statistic)",
+                     "The abstract's claims",
                      "(b) Large arena, with error", "(b) Evolved parameters against swarm size, information on",
                      "(b) Evolved parameters against swarm size, information off"],
                     ["standard_efficiency.png", "standard_fitness_curves.png", "large_efficiency_per_robot.png",
@@ -93,6 +100,25 @@ def test_report_has_every_table_and_figure(done, study):
     assert data["study"] == study and data["preset"] == "quick"
     assert data["overrides"]["population"] == 6 and len(data["sessions"]) == 1
     assert "wall time of the command" in text and "preset `quick`" in text
+    # a quick run is flagged, and says which statistic is which
+    assert "**Not converged: GA smaller than the paper's**" in text.split("## What was run")[0]
+    assert "**Which statistic is which.**" in text and "the paper's statistic" in text
+    claims = text.split("## The abstract's claims")[1].split("\n## ")[0]
+    assert re.search(r"\| (holds|does not hold|not tested) \|", claims), claims
+
+
+@pytest.mark.parametrize("study", ["error-tolerance", "flexibility"])
+def test_quick_report_prints_the_paper_beside_the_measured(done, study):
+    text = (done[study] / "report.md").read_text()
+    head = [line for line in text.splitlines() if line.startswith("| ") and "paper" in line]
+    assert head, "no table with a paper column"
+    if study == "error-tolerance":
+        row = next(line for line in text.splitlines() if line.startswith("| clustered | r"))
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[6] == "14.0%" and cells[9] == "t(198) = 3.6, p < 0.001"
+        assert cells[8].startswith("t(4) = ")  # Student over 3 + 3 hours of the best strategies
+    else:
+        assert "| up to 50% |" in text
 
 
 @pytest.mark.parametrize("study", sorted(EXPECTED))
@@ -126,7 +152,8 @@ def test_error_tolerance_conditions(done):
     text = (done["error-tolerance"] / "report.md").read_text()
     e1 = np.mean([r["collected"] for r in ev if r["evolved_distribution"] == "random" and r["evolved_error"] == "none"])
     e2 = np.mean([r["collected"] for r in ev if r["evolved_distribution"] == "random" and r["evolved_error"] == "iant"])
-    row = next(line for line in text.splitlines() if line.startswith("| random | ") and "%" in line)
+    pooled = text.split("## Error tolerance across the evolutions")[1]
+    row = next(line for line in pooled.splitlines() if line.startswith("| random | ") and "%" in line)
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[1] == f"{e1:.1f}" and cells[2] == f"{e2:.1f}"
     assert cells[3] == f"{100 * (e2 - e1) / e1:.0f}%"
