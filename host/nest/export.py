@@ -175,8 +175,10 @@ def render_export(folder: Path, png: Path) -> None:
     vector = np.zeros(7)
     vector[6] = meta["run"]["rate_pheromone_decay"]  # the picture fades waypoints with λ_pd
     fig, ax = pictures.plt.subplots(figsize=(7, 7))
-    pictures.draw_hour(ax, world, grid0, trace.reshape(-1, 5), None, vector)
-    ax.set_title(f"nest run {meta['run']['name']}: {len(meta['robots'])} robots, "
-                 f"{int(finds.shape[0]) if finds.size else 0} tags read in {ticks / 7200 * 60:.1f} min")
-    ax.legend(loc="upper right", fontsize=7, framealpha=0.8, markerscale=2)
+    pictures.draw_hour(ax, world, grid0, trace.reshape(-1, 5), None, vector, found_label="tag read")
+    n_read = int(finds.shape[0]) if finds.size else 0
+    n_robots = len(meta["robots"])
+    ax.set_title(f"nest run {meta['run']['name']}: {n_robots} robot{'' if n_robots == 1 else 's'}, "
+                 f"{n_read} tag{'' if n_read == 1 else 's'} read in {ticks / 7200 * 60:.1f} min")
+    pictures.key(ax)
     pictures.save_figure(fig, png)
