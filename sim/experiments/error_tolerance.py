@@ -185,15 +185,19 @@ def claims(recs: Records, s: Settings, names: list[str]) -> str:
                          "; ".join(parts), paper.verdict(ok)])
     best = best_rows(recs, names, err)
     tol = [f"{r['distribution']} {fmt_percent(r['tolerance'])} ({fmt_t(r['test'])})" for r in best]
-    sig = [r["distribution"] for r in best if r["test"].p < 0.05 and r["test"].t > 0]
-    verdicts.append(["error-tolerant strategies evolve (tolerance > 0): clustered and power law, not random",
-                     "the best strategies: " + "; ".join(tol),
-                     paper.verdict(None if not best else (
-                         all(d in sig for d in ("clustered", "powerlaw") if d in names) and "random" not in sig))])
+    by = {r["distribution"]: r for r in best}
+    sig = {d for d, r in by.items() if r["test"].p < 0.05 and r["test"].t > 0}
+    ok = None
+    if "clustered" in by:
+        ok = ("clustered" in sig and ("powerlaw" not in by or by["powerlaw"]["tolerance"] > 0)
+              and "random" not in sig)
+    verdicts.append(["error-tolerant strategies evolve: tolerance > 0 on clustered (p < 0.05) and on power law "
+                     "(the paper's own p = 0.07), not significant on random",
+                     "the best strategies: " + "; ".join(tol), paper.verdict(ok)])
     lines.append(tables.markdown(["claim", "statistic (measured)", "verdict"], verdicts))
     lines += ["", "A claim holds when every comparison named goes the claimed way with p < 0.05 (Welch over "
-              "the strategies for claims 1–2, Student over the best strategies' hours for tolerance). The "
-              "paper's tolerance for power law is itself p = 0.07."]
+              "the strategies for claims 1–2, Student over the best strategies' hours for tolerance, where "
+              "power law need only be positive since the paper's own test there gives p = 0.07)."]
     return "\n".join(lines)
 
 

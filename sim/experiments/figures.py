@@ -51,7 +51,9 @@ def fitness_panels(generations: list[dict], panels: list[tuple[str, list[tuple[s
         ax.set_title(panel_title)
         ax.set_xlabel("generation")
         ax.set_ylabel("fitness: resources collected, total over "
-                      + (f"{evaluations} hours" if evaluations else "the evaluation hours"), fontsize=8)
+                      + (f"{evaluations} hour{'' if evaluations == 1 else 's'}" if evaluations
+                         else "the evaluation hours"), fontsize=8)
+        ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     for ax in list(axes.flat)[len(panels):]:

@@ -11,6 +11,7 @@ times, so an interrupted and resumed experiment writes them byte for byte as an 
 
 from __future__ import annotations
 
+import gzip
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,13 +59,19 @@ def gather(root: Path, plan: list[Unit]) -> Records:
 
 
 def load(root: Path) -> Records:
+    """The three record files of DIR/records/, each as .jsonl or gzip-compressed .jsonl.gz (how
+    committed results keep them small)."""
     parts = {}
     for name in FILES:
         path = Path(root) / "records" / f"{name}.jsonl"
+        packed = path.with_name(path.name + ".gz")
         try:
-            text = path.read_text()
+            text = path.read_text() if path.is_file() or not packed.is_file() else gzip.decompress(
+                packed.read_bytes()).decode()
         except FileNotFoundError:
             raise UserError(f"{path}: missing (has the experiment finished? run it again with --resume)") from None
+        except (OSError, EOFError, UnicodeDecodeError) as exc:
+            raise UserError(f"{packed}: damaged ({exc})") from None
         try:
             parts[name] = [json.loads(line) for line in text.splitlines() if line.strip()]
         except json.JSONDecodeError as exc:
