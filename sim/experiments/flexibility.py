@@ -155,12 +155,14 @@ def sections(recs: Records, s: Settings) -> list[tuple[str, str]]:
                  "not a figure this study must match. " + paper.sources([ref]))
     sig = sum(1 for i in range(n) for j in range(n) if i != j and b["tests"][i][j].p < 0.05 and b["tests"][i][j].t < 0)
     claim = tables.markdown(["claim", "statistic (measured)", "verdict"], [[
-        "a strategy evolved for one distribution loses efficiency on another (it is specialised)",
+        "strategies swapped between distributions lose efficiency (the comparison the paper draws with "
+        "Letendre & Moses 2013: up to 50 %)",
         f"{sig} of {n * (n - 1)} off-diagonal best strategies significantly below the distribution's own "
         f"(Student, p < 0.05); E2/E1 from {fmt_percent(min(o[0] for o in off)) if off else 'n/a'} to "
         f"{fmt_percent(max(o[0] for o in off)) if off else 'n/a'}",
         paper.verdict(None if not off else sig > 0)]])
-    claim += ("\n\nThe abstract's three claims (communication, memory, dispersal) are tested in the error-tolerance "
+    claim += ("\n\nIt holds when at least one swapped best strategy is significantly below the distribution's own. "
+              "The abstract's three claims (communication, memory, dispersal) are tested in the error-tolerance "
               "and scalability reports; flexibility tests none of them.")
     groups = [(d, {"distribution": d}) for d in names]
     return [("Flexibility E2/E1: the best strategies (the paper's statistic)",
