@@ -112,15 +112,20 @@ def fitness_fall(recs: Records, d: str, with_error: str) -> float:
     return (finals[NO_ERROR] - finals[with_error]) / finals[NO_ERROR] if finals[NO_ERROR] else math.nan
 
 
-def stable_generation(recs: Records, where: dict, within: float = 0.05) -> int | None:
-    """The first generation from which the best fitness (averaged over repeats) stays within
-    `within` of its mean over the last 10 generations; None without records."""
+def stable_generation(recs: Records, where: dict, within: float = 0.05, window: int = 10) -> int | None:
+    """The first generation g from which the best fitness (averaged over repeats) has settled: the
+    mean over generations g … g + window − 1 is within `within` of the mean over the last `window`
+    generations (a window, since each generation is measured on fresh layouts and so is noisy).
+    None without records."""
     g, best = figures.mean_curve(recs.generations, where, "best")
     if g.size == 0:
         return None
-    final = float(best[-10:].mean())
-    outside = np.nonzero(np.abs(best - final) > within * final)[0]
-    return int(g[0]) if outside.size == 0 else (int(g[outside[-1] + 1]) if outside[-1] + 1 < g.size else int(g[-1]))
+    w = max(1, min(window, g.size // 3))
+    final = float(best[-w:].mean())
+    for k in range(g.size - w + 1):
+        if abs(float(best[k:k + w].mean()) - final) <= within * abs(final):
+            return int(g[k])
+    return int(g[-w])
 
 
 def communication(recs: Records, d: str, e: str) -> dict:
@@ -213,7 +218,7 @@ def paper_checks(recs: Records, s: Settings, names: list[str]) -> str:
     for d in names:
         for e in errors(s):
             gen = stable_generation(recs, {"distribution": d, "error": e})
-            rows.append([f"generation from which the best fitness stays within 5 % of its final value, {d}, "
+            rows.append([f"generation from which the best fitness (10-generation mean) is within 5 % of its final value, {d}, "
                          f"{label(e)}", "n/a" if gen is None else str(gen),
                          f"about {paper.get('stabilises').get('value', '–')}", "–"])
     best = {r["distribution"]: r for r in best_rows(recs, names, err)}

@@ -134,3 +134,18 @@ def test_not_converged_names_what_is_below_the_paper():
     quick = not_converged(PRESETS["quick"])
     assert "generations 15 < 100" in quick and "runs 30 < 100" in quick
     assert not_converged(Settings(runs=200)) == []
+
+
+def test_stable_generation_by_hand():
+    # best fitness rises 0, 10, …, 90 then stays at 100 for 30 generations: the 10-generation mean
+    # is within 5 % of 100 from the window starting at generation 8 ((80 + 90 + 8·100)/10 = 97; the
+    # window at 7 averages 94)
+    curve = [10.0 * g for g in range(10)] + [100.0] * 30
+    gens = [{"generation": g, "best": b, "mean": b / 2, "distribution": "d", "error": "none"}
+            for g, b in enumerate(curve)]
+    recs = Records([], gens, [])
+    assert error_tolerance.stable_generation(recs, {"distribution": "d"}) == 8
+    assert error_tolerance.stable_generation(recs, {"distribution": "nowhere"}) is None
+    # fall in mean fitness: with error the mean is 30 % lower in the last generation
+    gens += [{**r, "error": "iant", "mean": 0.7 * r["mean"]} for r in gens]
+    assert error_tolerance.fitness_fall(Records([], gens, []), "d", "iant") == pytest.approx(0.3)
