@@ -349,6 +349,9 @@ def test_plot_redraws_every_figure_from_the_records(done, tmp_path):
     (["flexibility", "--distributions", "clustered,nowhere"], "unknown distribution 'nowhere'"),
     (["error-tolerance", "--population", "1"], "population"),
     (["flexibility", "--resume"], "not an experiment's folder"),
+    (["flexibility", "--error", "bogus"], "unknown error model 'bogus'"),
+    (["error-tolerance", "--error", "none"], "not none"),
+    (["scalability", "--turn", "bounce"], "invalid choice: 'bounce'"),
 ])
 def test_bad_input_gets_a_clear_error(tmp_path, args, message):
     p = harvester("experiment", args[0], "--out", tmp_path / "x", *args[1:], check=False)
