@@ -396,3 +396,24 @@ def test_paper_preset_is_the_spec():
     ga = s.ga(5)
     assert (ga.tournament_size, ga.mutation_rate, ga.mutation_sd, ga.elitism) == (2, 0.1, 0.05, 1)
     assert Settings.from_json(s.to_json()) == s
+
+
+def test_readings_are_recorded_and_the_defaults_change_nothing(done, tmp_path):
+    root = tmp_path / "readings"
+    harvester("experiment", "error-tolerance", "--out", root, *TINY, "--distributions", "random",
+              "--error", "paper", "--turn", "wrap")
+    data = json.loads((root / "experiment.json").read_text())
+    assert data["settings"]["error"] == "paper" and data["settings"]["turn"] == "wrap"
+    for err, model in (("paper", "paper"), ("none", "none")):
+        cfg = json.loads((root / "units" / "evolve" / "random" / f"error-{err}" / "r00" / "config.json").read_text())
+        assert cfg["world"]["switches"]["turn"] == "wrap" and cfg["world"]["error_model"]["name"] == model
+    ev = jsonl(root / "records" / "evaluations.jsonl")
+    assert {r["error"] for r in ev} == {"paper"} and {r["evolved_error"] for r in ev} == {"none", "paper"}
+    text = (root / "report.md").read_text()
+    assert "| `error` | paper |" in text and "| `turn` | wrap |" in text
+    # the defaults given explicitly are the defaults: the same records, byte for byte
+    again = tmp_path / "explicit"
+    harvester("experiment", "error-tolerance", "--out", again, *TINY, "--error", "iant", "--turn", "clip")
+    assert read_records(again) == read_records(done["error-tolerance"])
+    cfg = json.loads((again / "units" / "evolve" / "random" / "error-iant" / "r00" / "config.json").read_text())
+    assert cfg["world"]["switches"]["turn"] == "clip"
