@@ -207,7 +207,7 @@ def cmd_header(args) -> int:
 
     s = load_strategy(args.strategy)
     write_text_atomic(args.output, render_header(s.vector, s.conditions, s.fitness, s.seed))
-    print(f"wrote {args.output} (strategy hash {s.hash})")
+    print(f"wrote {args.output} (header hash {s.header_hash}, parameters {s.hash})")
     return 0
 
 

@@ -13,6 +13,8 @@ def as_user_error(exc: BaseException) -> UserError | None:
 
     if isinstance(exc, UserError):
         return exc
+    if isinstance(exc, BrokenPipeError):  # the reader of our output has gone: not the user's input
+        return None
     if isinstance(exc, OSError):
         where = f"{exc.filename}: " if exc.filename else ""
         return UserError(f"{where}{exc.strerror or exc}")

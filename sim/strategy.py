@@ -11,7 +11,7 @@ import numpy as np
 from . import __version__
 from .errors import UserError
 from .header import HeaderValues
-from .params import as_dict, as_vector
+from .params import as_dict, as_vector, parameter_hash
 
 
 @dataclass
@@ -24,7 +24,12 @@ class Strategy:
 
     @property
     def hash(self) -> str:
-        """The hash of everything its header carries (what the firmware's banner reports)."""
+        """The 7 parameters' hash: the strategy's identity in strategy.json, the GA and the nest."""
+        return parameter_hash(self.vector)
+
+    @property
+    def header_hash(self) -> str:
+        """The hash of everything its header carries: what the firmware's banner reports."""
         return HeaderValues.of(self.vector, self.conditions, self.fitness, self.seed).hash()
 
     def to_json(self) -> dict:

@@ -367,7 +367,7 @@ def _strategy_params(path: Path | None):
     from sim.strategy import load_strategy
 
     s = load_strategy(path)
-    return as_dict(s.vector), s.hash
+    return as_dict(s.vector), s.header_hash  # compared with the firmware's banner
 
 
 def cmd_robot(args) -> int:
@@ -402,7 +402,7 @@ def cmd_robot(args) -> int:
 
             flashed = load_strategy(Path(__file__).resolve().parents[2] / "firmware" / "default_strategy.json")
             world = World.piles(rng) if args.world == "piles" else World.scattered(rng, 150)
-            robot = VirtualRobot(world, rng, as_dict(flashed.vector), flashed.hash, geometry=geometry,
+            robot = VirtualRobot(world, rng, as_dict(flashed.vector), flashed.header_hash, geometry=geometry,
                                  time_scale=args.speed).start()
             cleanup.append(robot.close)
             port, clock = robot.path, robot.clock

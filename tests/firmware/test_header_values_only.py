@@ -90,10 +90,11 @@ def test_the_hash_covers_every_value_the_header_carries():
     assert header_hash(VECTOR, {**DEFAULT["conditions"], "population": 3}, 927.0, 1) == base
 
 
-def test_committed_header_and_strategy_file_carry_the_whole_hash():
+def test_the_committed_header_carries_the_whole_hash_and_the_strategy_file_its_parameters():
     header = (FIRMWARE / "include" / "cpfa_params.h").read_text()
     s = load_strategy(FIRMWARE / "default_strategy.json")
-    assert f'#define CPFA_PARAMS_HASH "{s.hash}"' in header and DEFAULT["hash"] == s.hash
+    assert f'#define CPFA_PARAMS_HASH "{s.header_hash}"' in header and s.header_hash == "9e420e84"
+    assert DEFAULT["hash"] == s.hash == "f89b7b8a"  # the 7 parameters' identity, as before
     text = re.search(r"Canonical text hashed by CPFA_PARAMS_HASH: (\S+)", header)[1]
     assert text == HeaderValues.of(s.vector, s.conditions, s.fitness, s.seed).text()
     assert CHECK.problems(header) == []

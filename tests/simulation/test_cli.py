@@ -9,7 +9,7 @@ import pytest
 from PIL import Image
 
 from sim.header import header_hash
-from sim.params import PARAMETERS, as_vector
+from sim.params import PARAMETERS, parameter_hash, as_vector
 
 
 def harvester(*args, cwd=None, check=True):
@@ -34,7 +34,7 @@ def test_evolve_writes_the_run(run_dir):
     s = json.loads((run_dir / "strategy.json").read_text())
     assert set(s["parameters"]) == {p.name for p in PARAMETERS}
     assert s["conditions"]["robots"] == 4 and s["seed"] == 3
-    assert s["hash"] == header_hash(as_vector(s["parameters"]), s["conditions"], s["fitness"], s["seed"])
+    assert s["hash"] == parameter_hash(as_vector(s["parameters"]))
     assert "harvester_version" in s
 
 
@@ -72,7 +72,9 @@ def test_header_compiles_and_d_overrides(run_dir, tmp_path):
         subprocess.run([cc, "-Wall", "-Werror", "-I", str(tmp_path), *extra, str(src), "-o", str(exe)], check=True)
         printed = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()
         s = json.loads((run_dir / "strategy.json").read_text())
-        assert printed[1] == s["hash"] and printed[2] == "4"
+        # the header's hash covers every value it carries; strategy.json's, the 7 parameters
+        assert printed[1] == header_hash(as_vector(s["parameters"]), s["conditions"], s["fitness"], s["seed"])
+        assert printed[1] != s["hash"] and printed[2] == "4"
         if expect:
             assert printed[0] == expect
         else:

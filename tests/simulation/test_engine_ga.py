@@ -141,7 +141,7 @@ def test_evolution_improves_and_writes_its_files(tmp_path):
     assert mean[-1] > mean[0]
     assert strategy["hash"] == s.hash and strategy["fitness"] == best[-1]
     assert strategy["conditions"]["distribution"] == "powerlaw"
-    assert f'#define CPFA_PARAMS_HASH "{s.hash}"' in header
+    assert f'#define CPFA_PARAMS_HASH "{s.header_hash}"' in header
 
 
 def test_resume_equals_an_uninterrupted_run(tmp_path):
