@@ -38,7 +38,9 @@ def test_per_robot_pheromone_counts_follow_the_nest_during_a_trial(tmp_path, bro
     trial = box["trial"]
     page = browser_page
     page.goto(trial.dashboard)
-    page.wait_for_function("document.getElementById('connection').textContent === 'live'", timeout=30_000)
+    from playwright.sync_api import expect  # retries in its own world: the dashboard's CSP forbids eval
+
+    expect(page.locator("#connection")).to_have_text("live", timeout=30_000)
     page_live.set()
 
     state_url = f"{trial.url}/api/v1/runs/{trial.run_name}/state"
@@ -51,8 +53,9 @@ def test_per_robot_pheromone_counts_follow_the_nest_during_a_trial(tmp_path, bro
         except httpx.HTTPError:
             break
         server = {r["name"]: r["pheromones"] for r in state["robots"]}
-        shown = page.evaluate("""() => Object.fromEntries([...document.querySelectorAll('#robot-table tr[data-robot]')]
-                                   .map(tr => [tr.dataset.robot, Number(tr.lastElementChild.textContent)]))""")
+        rows = page.locator("#robot-table tr[data-robot]")
+        shown = {rows.nth(k).get_attribute("data-robot"): int(rows.nth(k).locator("td").last.inner_text())
+                 for k in range(rows.count())}
         if sum(server.values()) >= 1 and shown == server:  # laid after the page loaded
             matched = server
             break
