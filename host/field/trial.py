@@ -180,14 +180,13 @@ class Trial:
     # ------------------------------------------------------------------ the robots
 
     def _make_robots(self) -> None:
-        from sim.params import parameter_hash
-
         params = as_dict(self.strategy.vector)
         for i, name in enumerate(self.names):
             a = 360.0 * i / self.o.robots
             start = (START_RING_CM * math.sin(math.radians(a)), START_RING_CM * math.cos(math.radians(a)), a)
             rng = np.random.default_rng(self.seeds[i].spawn(1)[0])
-            robot = FieldRobot(name, self.field, self.clock, rng, params, parameter_hash(self.strategy.vector), start,
+            # the stand-in's banner carries the header's hash, as the flashed firmware's does
+            robot = FieldRobot(name, self.field, self.clock, rng, params, self.strategy.header_hash, start,
                                standin=self.o.firmware == "standin")
             self.robots.append(robot)
         if self.o.firmware == "emulated":
