@@ -15,7 +15,7 @@ FOLDERS = sorted(p.parent for p in RESULTS.glob("*/experiment.json"))
 
 
 def test_results_are_committed():
-    assert {f.name for f in FOLDERS} >= {"paper-error-tolerance", "paper-scalability-standard"}, FOLDERS
+    assert {f.name for f in FOLDERS} >= {"paper-error-tolerance", "paper-flexibility", "paper-scalability-standard"}, FOLDERS
 
 
 @pytest.mark.parametrize("folder", FOLDERS, ids=lambda p: p.name)
