@@ -32,12 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from host.nest import db, principals, store  # noqa: E402
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from host.nest.inprocess import free_loopback_port  # noqa: E402
 
 
 def serve(path: Path, port: int, *extra: str) -> subprocess.Popen:
@@ -105,7 +100,7 @@ def streams(tmp: Path, poses: int, n: int) -> None:
     idle_ms = (time.perf_counter() - t0) / 20 * 1e3
     print(f"time of an idle poll on the {poses:,}-pose run: {idle_ms:.3f} ms")
     conn.close()
-    port = free_port()
+    port = free_loopback_port()
     proc = serve(path, port)
     try:
         before = rss_mb(proc)
@@ -155,7 +150,7 @@ def slow_clients(tmp: Path, n: int) -> None:
     robot = principals.add(conn, "r1", "robot")
     conn.execute("COMMIT")
     conn.close()
-    port = free_port()
+    port = free_loopback_port()
     proc = serve(path, port)
     try:
         httpx.post(f"http://127.0.0.1:{port}/api/v1/runs", json={"name": "t1", "rate_pheromone_decay": 0.1},

@@ -18,7 +18,6 @@ import asyncio
 import json
 import os
 import random
-import socket
 import sqlite3
 import statistics
 import subprocess
@@ -33,12 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from host.nest import db, principals  # noqa: E402
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from host.nest.inprocess import free_loopback_port  # noqa: E402
 
 
 def wait_healthy(port: int, proc, timeout: float = 60.0) -> None:
@@ -148,7 +142,7 @@ def main(argv=None) -> int:
         tokens = {f"r{i:03d}": principals.add(conn, f"r{i:03d}", "robot") for i in range(args.robots)}
         conn.execute("COMMIT")
         conn.close()
-        port = free_port()
+        port = free_loopback_port()
         proc = subprocess.Popen([sys.executable, "-m", "host.nest", "serve", "--db", str(path),
                                  "--port", str(port), *args.server_args.split()], cwd=ROOT, stdout=subprocess.DEVNULL)
         try:
