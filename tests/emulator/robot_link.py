@@ -155,6 +155,7 @@ class Link:
         while True:
             for i, ev in enumerate(self.events):
                 if ev.name in names and (seq is None or ev.event_seq == seq):
+                    self.settle()
                     return self.events.pop(i)
             if time.monotonic() > end:
                 raise AssertionError(f"no {names} event within {timeout} s; events: "
@@ -168,6 +169,19 @@ class Link:
                 self.replies.remove(line)
                 if not line.ok:
                     raise ProtocolViolation(f"heartbeat PING refused: {line.raw}")
+
+    def settle(self, timeout: float = 10.0) -> None:
+        """Waits for the reply to every heartbeat still in flight, so that nothing is
+        half-sent when a test resets the robot next (a reset cuts a line short)."""
+        end = time.monotonic() + timeout
+        while self._beats:
+            if time.monotonic() > end:
+                raise AssertionError(f"heartbeats {sorted(self._beats)} unanswered")
+            for line in [r for r in self.replies if r.seq in self._beats]:
+                self._beats.discard(line.seq)
+                self.replies.remove(line)
+            if self._beats:
+                self.pump(0.02)
 
     def motion(self, body: str, timeout: float = 60.0) -> tuple[int, Line]:
         """Starts a motion, keeps the heartbeat; returns its seq and !DONE or !STOPPED."""

@@ -10,6 +10,7 @@ The heartbeat's own test uses the default 300 ms.
 from __future__ import annotations
 
 import random
+import time
 
 import pytest
 
@@ -262,7 +263,8 @@ def test_frames_with_bad_checksums_do_not_feed_the_heartbeat(start_robot, firmwa
     good = frame(b">1 PING")
     bad = good[:-3] + b"%02X\n" % (int(good[-3:-1], 16) ^ 0x5A)
     stopped = None
-    for _ in range(200):                            # a host that only sends corrupt frames
+    end = time.monotonic() + 30                     # wall time: the emulator may run slowly
+    while time.monotonic() < end:                   # a host that only sends corrupt frames
         robot.serial.write(bad)
         line = link.pump(0.01)
         if line is not None and line.kind == "<":
