@@ -24,10 +24,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from harvester_common.params import sample_population  # noqa: E402
 from sim import engine, ga  # noqa: E402
 from sim.engine import LocalExecutor, seeds  # noqa: E402
 from sim.experiments.settings import PRESETS  # noqa: E402
-from sim.params import sample_population  # noqa: E402
 
 # registry order: p_s, p_r, ω, λ_id, λ_sf, λ_lp, λ_pd
 EVOLVED = np.array([0.1, 0.02, 0.5, 0.2, 5.0, 3.0, 0.02])

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
-from sim.errors import UserError
+from harvester_common.errors import UserError
 
 # Each part and the commands it adds (for the message when its dependencies are missing).
 PARTS = {

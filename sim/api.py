@@ -28,14 +28,16 @@ from typing import Callable, Iterable, Mapping
 import numpy as np
 import pandas as pd
 
+from harvester_common.errors import UserError
+from harvester_common.params import NAMES, PARAMETERS
+from harvester_common.trace import TRACE_EVENTS
+
 from . import compare as _compare
 from . import sweep as _sweep
 from .baselines import BASELINES, resolve_strategy
 from .engine import Switches, WorldConfig, evaluate_strategy
 from .errormodel import get_error_model
-from .errors import UserError
 from .kernel import STAT_NAMES, TICKS_PER_HOUR
-from .params import NAMES, PARAMETERS
 from .strategy import Strategy
 from .worlds import get_distribution
 
@@ -43,8 +45,6 @@ __all__ = ["Strategy", "WorldConfig", "UserError", "PARAMETERS", "NAMES", "STAT_
            "load_strategy", "baseline", "strategy", "world", "executor", "evaluate", "compare", "sweep",
            "evolve", "GenerationReport", "trace_hour", "render_hour", "experiment", "read_experiment", "read_sweep",
            "compare_table", "Hour"]
-
-TRACE_EVENTS = ("depart", "search_start", "step", "find", "nest", "pheromone")  # kernel.TR_* order
 
 
 def load_strategy(path) -> Strategy:
@@ -61,7 +61,7 @@ def baseline(name: str) -> Strategy:
 
 def strategy(**parameters: float) -> Strategy:
     """A strategy from the 7 CPFA parameters by name (every one must be given)."""
-    from .params import as_vector
+    from harvester_common.params import as_vector
 
     try:
         return Strategy(as_vector(parameters))
@@ -249,8 +249,9 @@ def evolve(w: WorldConfig, population: int = 100, generations: int = 100, evalua
     GenerationReport after each generation. With `out` the run is a folder as `harvester evolve`
     writes it (checkpointed every generation; `resume=True` continues it); without, a temporary
     one. Returns the best strategy and the fitness history (generation, best, mean, best_hash)."""
+    from harvester_common.params import as_dict
+
     from . import evolution, ga
-    from .params import as_dict
 
     cfg = ga.GAConfig(population=population, generations=generations, evaluations=evaluations, seed=seed,
                       **ga_settings)

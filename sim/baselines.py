@@ -31,8 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import UserError
-from .params import as_vector
+from harvester_common.errors import UserError
+from harvester_common.params import as_vector
+
 from .strategy import Strategy
 
 ARGOS_EXAMPLE_RAW = {  # the attributes of CPFAExample.xml, in ARGoS's units

@@ -11,8 +11,9 @@ import importlib
 import os
 import sys
 
+from harvester_common.errors import UserError, as_user_error
+
 from . import __version__
-from .errors import UserError, as_user_error
 
 # Modules that add subcommands: each has register(subparsers) and sets args.func.
 COMMAND_MODULES = ("sim.commands", "sim.compare", "sim.sweep", "sim.experiments.commands", "host.cli")

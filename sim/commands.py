@@ -7,8 +7,8 @@ import csv
 import io
 from pathlib import Path
 
-from .errors import UserError
-from .params import PARAMETERS
+from harvester_common.errors import UserError
+from harvester_common.params import PARAMETERS
 
 PARAMETER_HELP = "CPFA parameters: " + "; ".join(f"{p.name} ({p.symbol}): {p.doc}" for p in PARAMETERS)
 
@@ -177,9 +177,10 @@ def _check_resume_options(args, ga_keys) -> None:
 
 def cmd_evaluate(args) -> int:
     from .engine import evaluate_strategy
+    from harvester_common.storage import write_text_atomic
+
     from .executors import open_executor
     from .progress import bar
-    from .storage import write_text_atomic
     from .strategy import load_strategy
 
     if args.runs < 1:
@@ -210,8 +211,9 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_header(args) -> int:
+    from harvester_common.storage import write_text_atomic
+
     from .header import render_header
-    from .storage import write_text_atomic
     from .strategy import load_strategy
 
     s = load_strategy(args.strategy)

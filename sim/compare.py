@@ -24,8 +24,9 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as _scipy
 
+from harvester_common.errors import UserError
+
 from .engine import Switches, WorldConfig, evaluate_strategy
-from .errors import UserError
 
 
 @dataclass(frozen=True)
@@ -185,7 +186,7 @@ def rows(c: Comparison) -> tuple[list[str], list[list]]:
 
 
 def write_csv(c: Comparison, path: Path) -> None:
-    from .storage import write_text_atomic
+    from harvester_common.storage import write_text_atomic
 
     header, data = rows(c)
     buf = io.StringIO()

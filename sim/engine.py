@@ -15,9 +15,10 @@ from typing import Callable
 
 import numpy as np
 
+from harvester_common.errors import UserError
+
 from . import kernel, rng
 from .errormodel import IANT, ErrorModel
-from .errors import UserError
 from .worlds import BUILTIN, Distribution, pile_offsets
 
 

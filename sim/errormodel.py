@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import UserError
+from harvester_common.errors import UserError
+
 from .header import check_name
 
 

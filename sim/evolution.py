@@ -16,13 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
+from harvester_common.errors import UserError
+from harvester_common.storage import write_json_atomic, write_text_atomic
+
 from . import __version__, engine, ga
 from .engine import Switches, WorldConfig
 from .errormodel import ErrorModel
-from .errors import UserError
 from .header import render_header
 from .progress import bar
-from .storage import write_json_atomic, write_text_atomic
 from .strategy import Strategy
 from .worlds import Distribution, check_fits
 

@@ -7,8 +7,9 @@ from __future__ import annotations
 
 import contextlib
 
+from harvester_common.errors import UserError
+
 from .engine import LocalExecutor
-from .errors import UserError
 
 
 class DaskExecutor:

@@ -16,11 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
+from harvester_common.errors import UserError
+from harvester_common.params import BY_NAME, LOWER, NAMES, parameter_hash, sample_population
+from harvester_common.storage import write_json_atomic
+
 from . import engine
 from .engine import KEY_BEHAVIOUR, KEY_GA, KEY_LAYOUT, seeds
-from .errors import UserError
-from .params import BY_NAME, LOWER, NAMES, parameter_hash, sample_population
-from .storage import write_json_atomic
 
 CHECKPOINT_FORMAT = 1
 

@@ -23,8 +23,9 @@ import math
 import re
 from dataclasses import dataclass
 
+from harvester_common.params import PARAMETERS, as_vector, canonical_text
+
 from . import __version__
-from .params import PARAMETERS, as_vector, canonical_text
 
 FORMAT_VERSION = 1
 
@@ -94,8 +95,9 @@ class HeaderValues:
                    float(fitness), seed)
 
     def text(self) -> str:
-        """The canonical text the hash is taken of: the 7 parameters (params.canonical_text),
-        then every other value in the order of the header, numbers to 9 significant digits."""
+        """The canonical text the hash is taken of: the 7 parameters
+        (harvester_common.params.canonical_text), then every other value in the order of the
+        header, numbers to 9 significant digits."""
         return (canonical_text(self.parameters)
                 + f";distribution={self.distribution};robots={self.robots};error={self.error}"
                   f";information={self.information};fitness={self.fitness:.9g};seed={self.seed}")

@@ -16,6 +16,9 @@ import math
 import numpy as np
 from numba import njit
 
+from harvester_common.trace import (TR_DEPART, TR_FIND, TR_NEST, TR_PHEROMONE,  # noqa: F401
+                                     TR_SEARCH_START, TR_STEP, TRACE_COLUMNS)
+
 from . import rng
 from .decisions import (GO_PHEROMONE, GO_SITE_FIDELITY, bound_turn, informed_sigma,
                         lays_pheromone, nest_decision, pheromone_lifetime, pheromone_strength,
@@ -54,15 +57,6 @@ N_STATS = 10
 # their names, in column order, for records and CSV files
 STAT_NAMES = ("collected", "finds", "trips", "pheromones_laid", "site_fidelity_trips",
               "pheromone_trips", "uninformed_trips", "search_steps", "give_ups", "resource_visits")
-
-# Kinds of trace rows (t, robot, x, y, kind): where a robot was when something happened.
-TR_DEPART = 0
-TR_SEARCH_START = 1
-TR_STEP = 2
-TR_FIND = 3
-TR_NEST = 4
-TR_PHEROMONE = 5  # robot = −1; x, y: the waypoint laid
-TRACE_COLUMNS = 5
 
 # The 8 neighbours in heading order: octant k points at angle k·π/4.
 DX = np.array([1, 1, 0, -1, -1, -1, 0, 1], dtype=np.int64)

@@ -14,12 +14,13 @@ if "ipykernel" not in sys.modules:  # headless by default; a notebook keeps its 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from harvester_common.errors import UserError  # noqa: E402
+from harvester_common.storage import write_bytes_atomic  # noqa: E402
+from harvester_common.trace import TR_FIND, TR_PHEROMONE  # noqa: E402
+
 from . import kernel  # noqa: E402
 from .decisions import PHEROMONE_FLOOR, pheromone_strength  # noqa: E402
 from .engine import WorldConfig, trace_hour  # noqa: E402
-from .errors import UserError  # noqa: E402
-from .storage import write_bytes_atomic  # noqa: E402
-
 
 TRACE_ROWS_MAX = 4_000_000  # 160 MB of trace at most
 
@@ -97,7 +98,7 @@ def simulate_traced(vector, world: WorldConfig, seed: int):
 
 
 def draw_hour(ax, world, grid0, trace, t_end, vector, found_label: str | None = None):
-    """Draws on ax the world at tick t_end (None: the end) from a trace in kernel's format.
+    """Draws on ax the world at tick t_end (None: the end) from a trace (harvester_common.trace's rows).
     found_label: when the resources known are only those found (a real run's tags read), the
     one key entry for them, instead of "not yet collected" and "collected"."""
     d = world.distribution
@@ -106,7 +107,7 @@ def draw_hour(ax, world, grid0, trace, t_end, vector, found_label: str | None = 
     ax.set_ylim(-0.5, d.height - 0.5)
     ax.set_aspect("equal")
     # resources picked up by t_end
-    finds = trace[(trace[:, 4] == kernel.TR_FIND) & (trace[:, 0] <= (t_end if t_end is not None else 1 << 62))]
+    finds = trace[(trace[:, 4] == TR_FIND) & (trace[:, 0] <= (t_end if t_end is not None else 1 << 62))]
     taken = np.zeros_like(grid0, dtype=bool)
     taken[finds[:, 2], finds[:, 3]] = True
     # the grid as an image: green = resource left, grey = collected (grid is indexed [x, y])
@@ -129,7 +130,7 @@ def draw_hour(ax, world, grid0, trace, t_end, vector, found_label: str | None = 
     if not keyed:
         ax.plot([], [], lw=1, color=cmap(0), label=f"robot paths ({world.robots} robots, a colour each)")
     ax.plot([], [], "o", ms=3, color="black", label="robot's position now")
-    ph = trace[(trace[:, 4] == kernel.TR_PHEROMONE) & (trace[:, 0] <= limit)]
+    ph = trace[(trace[:, 4] == TR_PHEROMONE) & (trace[:, 0] <= limit)]
     if ph.size:
         now = t_end if t_end is not None else world.ticks
         strength = np.array([pheromone_strength(float(vector[6]), float(now - t)) for t in ph[:, 0]])
@@ -176,7 +177,7 @@ def render_hour(vector, world: WorldConfig, seed: int, png: Path, gif: Path | No
         def frame(i):
             ax.clear()
             draw_hour(ax, world, grid0, trace, times[i], vector)
-            finds = int(((trace[:, 4] == kernel.TR_FIND) & (trace[:, 0] <= times[i])).sum())
+            finds = int(((trace[:, 4] == TR_FIND) & (trace[:, 0] <= times[i])).sum())
             ax.set_title(f"t = {times[i] / 2 / 60:4.1f} of {world.ticks / 2 / 60:.0f} min · "
                          f"{finds} resources picked up", fontsize=9, family="monospace")
             key(ax)

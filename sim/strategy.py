@@ -8,10 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
+from harvester_common.errors import UserError
+from harvester_common.params import as_dict, as_vector, parameter_hash
+
 from . import __version__
-from .errors import UserError
 from .header import HeaderValues
-from .params import as_dict, as_vector, parameter_hash
 
 
 @dataclass

@@ -26,10 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
+from harvester_common.errors import UserError
+from harvester_common.params import BY_NAME, NAMES, parameter_hash
+
 from . import __version__
 from .engine import KEY_BEHAVIOUR, KEY_EVALUATE, KEY_LAYOUT, Switches, WorldConfig, make_batch, run_chunk, seeds
-from .errors import UserError
-from .params import BY_NAME, NAMES, parameter_hash
 
 PLAN_FORMAT = 1
 # The seed path of a random sample's draws (the evaluate keys use (3, 1|2, run)).
@@ -263,7 +264,7 @@ def run(plan: Plan, out: Path, executor=None, resume: bool = False, force: bool 
     """Measures every unfinished point of the plan in `out`, then writes the table and the
     figure. stop_after: return after that many points of this call (used to test resuming).
     Returns the CSV's path, or None when stopped early."""
-    from .storage import write_json_atomic
+    from harvester_common.storage import write_json_atomic
 
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -348,7 +349,7 @@ def table(plan: Plan, out: Path) -> tuple[list[str], list[list]]:
 
 def write_table(out: Path, header: list[str], rows: list[list]) -> list[Path]:
     """runs.csv always; runs.parquet too when pyarrow is installed. Both written atomically."""
-    from .storage import write_bytes_atomic, write_text_atomic
+    from harvester_common.storage import write_bytes_atomic, write_text_atomic
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")

@@ -15,8 +15,9 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from harvester_common.errors import UserError
+
 from . import rng
-from .errors import UserError
 from .header import check_name
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from sim.errors import UserError
+from harvester_common.errors import UserError
 
 
 def register(sub) -> None:
@@ -131,7 +131,7 @@ def cmd_trial(args) -> int:
 
 
 def cmd_trial_report(args) -> int:
-    from sim.params import as_vector
+    from harvester_common.params import as_vector
     from sim.strategy import load_strategy
 
     from .plan import load_plan

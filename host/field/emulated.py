@@ -21,7 +21,7 @@ import select
 import subprocess
 from pathlib import Path
 
-from sim.errors import UserError
+from harvester_common.errors import UserError
 
 from .clock import SimClock
 from .serialport import register, unregister

@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from harvester_common.errors import UserError
+from harvester_common.storage import write_text_atomic
 from sim import rng as simrng
-from sim.errors import UserError
-from sim.storage import write_text_atomic
 from sim.worlds import get_distribution, pile_offsets, place_resources
 
 from host.robot.tags import parse_qr_payload, qr_payload

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.errors import UserError
-from sim.storage import write_json_atomic, write_text_atomic
+from harvester_common.errors import UserError
+from harvester_common.storage import write_json_atomic, write_text_atomic
 
 from .plan import FENCE_CM, Plan
 

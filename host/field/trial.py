@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.errors import UserError
-from sim.params import as_dict
+from harvester_common.errors import UserError
+from harvester_common.params import as_dict
 from sim.strategy import Strategy, load_strategy
 
 from .clock import Killed, SimClock

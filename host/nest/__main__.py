@@ -7,7 +7,7 @@ import argparse
 import sqlite3
 import sys
 
-from sim.errors import UserError, as_user_error
+from harvester_common.errors import UserError, as_user_error
 
 from .commands import register
 

@@ -11,7 +11,7 @@ import json
 import time
 from pathlib import Path
 
-from sim.errors import UserError
+from harvester_common.errors import UserError
 
 DEFAULT_DB = Path("runs/nest.db")
 
@@ -122,6 +122,7 @@ def cmd_serve(args) -> int:
         raise UserError("--max-connections must be at least 16")
     try:
         import uvicorn
+
         from .app import create_app
     except ImportError as exc:
         raise UserError(f"the nest server needs the host extra (pip install -e .[host]): {exc}") from None
@@ -237,7 +238,7 @@ def cmd_start_run(args) -> int:
     principals.check_name(args.name, "run name")
     parameters, distribution, notes = None, args.distribution, ""
     if args.strategy:
-        from sim.params import as_dict
+        from harvester_common.params import as_dict
         from sim.strategy import load_strategy
         strategy = load_strategy(args.strategy)
         parameters = as_dict(strategy.vector)
@@ -308,12 +309,13 @@ def cmd_export(args) -> int:
 
 def cmd_openapi(args) -> int:
     import tempfile
+
     from .app import create_app
     with tempfile.TemporaryDirectory() as tmp:  # the schema does not depend on the data
         schema = create_app(Path(tmp) / "schema.db").openapi()
     text = json.dumps(schema, indent=2, ensure_ascii=False) + "\n"
     if args.output:
-        from sim.storage import write_text_atomic
+        from harvester_common.storage import write_text_atomic
         write_text_atomic(args.output, text)
         print(f"wrote {args.output}")
     else:

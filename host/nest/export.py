@@ -7,39 +7,20 @@ Coordinates are metres from the nest; the cell columns and trace.csv use the sim
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 import math
-import os
-import tempfile
 import time
 from pathlib import Path
 
-from sim.errors import UserError
+from harvester_common.errors import UserError
+from harvester_common.storage import atomic_file
+from harvester_common.trace import TR_FIND, TR_PHEROMONE, TR_STEP
 
 from . import store
 
 CELL_M = 0.08  # spec §1: one cell is 8 cm × 8 cm
-TRACE_HEADER = ["tick", "robot", "x", "y", "kind"]  # sim.kernel's trace columns
-
-
-@contextlib.contextmanager
-def atomic_text(path: Path):
-    """A text file written beside path and renamed over it when complete (streams, unlike
-    sim.storage's helpers, since a run's log can be large)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            yield f
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+TRACE_HEADER = ["tick", "robot", "x", "y", "kind"]  # the trace columns of harvester_common.trace
 
 
 class Grid:
@@ -57,8 +38,6 @@ class Grid:
 
 
 def export_run(conn, run_name: str, out: Path) -> list[Path]:
-    from sim import kernel
-
     try:
         run = store.get_run(conn, run_name)
     except store.NestError as exc:
@@ -88,7 +67,7 @@ def export_run(conn, run_name: str, out: Path) -> list[Path]:
         spatial = {"poses", "claims", "pheromones"}
         for name, (sql, header) in tables.items():
             path = out / f"{name}.csv"
-            with atomic_text(path) as f:
+            with atomic_file(path, "w") as f:
                 w = csv.writer(f)
                 w.writerow(header + (["x_cell", "y_cell"] if name in spatial else []))
                 for row in conn.execute(sql, (run.id,)):
@@ -100,7 +79,7 @@ def export_run(conn, run_name: str, out: Path) -> list[Path]:
 
         # Every record, ordered by the run clock (ties: the order they were stored in).
         path = out / "log.jsonl"
-        with atomic_text(path) as f:
+        with atomic_file(path, "w") as f:
             rows = conn.execute(
                 "SELECT tick, 0 AS k, id, 'pose' AS type, robot, json_object('seq', seq, 't', t,"
                 " 'x', x, 'y', y, 'heading_deg', heading_deg, 'state', state) FROM poses WHERE run_id = ?1"
@@ -120,14 +99,14 @@ def export_run(conn, run_name: str, out: Path) -> list[Path]:
 
         # The simulator's trace: steps for poses, finds for read tags, waypoints for pheromones.
         path = out / "trace.csv"
-        with atomic_text(path) as f:
+        with atomic_file(path, "w") as f:
             w = csv.writer(f)
             w.writerow(TRACE_HEADER)
             rows = conn.execute(
                 "SELECT tick, robot, x, y, ?2 FROM poses WHERE run_id = ?1"
                 " UNION ALL SELECT tick, robot, x, y, ?3 FROM claims WHERE run_id = ?1"
                 " UNION ALL SELECT laid_tick, NULL, x, y, ?4 FROM pheromones WHERE run_id = ?1"
-                " ORDER BY 1", (run.id, kernel.TR_STEP, kernel.TR_FIND, kernel.TR_PHEROMONE))
+                " ORDER BY 1", (run.id, TR_STEP, TR_FIND, TR_PHEROMONE))
             for tick, robot, x, y, kind in rows:
                 w.writerow([int(math.floor(tick)), index[robot] if robot is not None else -1,
                             *grid.cell(x, y), kind])
@@ -142,7 +121,7 @@ def export_run(conn, run_name: str, out: Path) -> list[Path]:
     finally:
         conn.execute("COMMIT")
     path = out / "run.json"
-    with atomic_text(path) as f:
+    with atomic_file(path, "w") as f:
         f.write(json.dumps(meta, indent=2, ensure_ascii=False) + "\n")
     written.append(path)
     return written
@@ -169,7 +148,7 @@ def render_export(folder: Path, png: Path) -> None:
     world = SimpleNamespace(distribution=dist, robots=len(meta["robots"]), ticks=ticks)
     # The tags the robots read are the resources we know of (the others were never seen).
     grid0 = np.zeros((g["width"], g["height"]), dtype=np.int8)
-    finds = trace[trace[:, 4] == pictures.kernel.TR_FIND] if trace.size else trace
+    finds = trace[trace[:, 4] == TR_FIND] if trace.size else trace
     if finds.size:
         grid0[finds[:, 2], finds[:, 3]] = 1
     vector = np.zeros(7)

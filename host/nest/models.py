@@ -5,13 +5,12 @@ Coordinates are checked against the run's arena by the store (the arena belongs 
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
-
 import math
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from sim.params import NAMES
+from harvester_common.params import NAMES
 
 from .principals import NAME_PATTERN
 
@@ -194,7 +193,7 @@ class RunInfo(BaseModel):
     distribution: str
     parameters: dict[str, float] | None
     parameter_hash: str | None = Field(description="8 hex digits of the 7 parameters' canonical text "
-                                       "(sim.params.parameter_hash); the firmware's banner reports the "
+                                       "(harvester_common.params.parameter_hash); the firmware's banner reports the "
                                        "hash of its whole header, conditions included")
     rate_pheromone_decay: float
     arena: Arena

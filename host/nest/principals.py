@@ -14,7 +14,7 @@ import sqlite3
 import time
 from dataclasses import dataclass
 
-from sim.errors import UserError
+from harvester_common.errors import UserError
 
 ROLES = ("robot", "operator", "viewer")
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"

@@ -15,8 +15,8 @@ import sqlite3
 
 import numpy as np
 
+from harvester_common.params import as_dict, as_vector, parameter_hash
 from sim.decisions import PHEROMONE_FLOOR, pheromone_lifetime, pheromone_strength, weighted_choice
-from sim.params import as_dict, as_vector, parameter_hash
 
 from .errors import NestError
 from .principals import iso

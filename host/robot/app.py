@@ -22,8 +22,8 @@ from typing import Callable
 
 import numpy as np
 
-from sim.errors import UserError
-from sim.params import NAMES, as_vector, parameter_hash
+from harvester_common.errors import UserError
+from harvester_common.params import NAMES, as_vector, parameter_hash
 
 from .clock import WALL_CLOCK, Clock
 from .controller import Controller, Record, RobotGeometry, Settings, params_from_firmware

@@ -22,8 +22,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sim.errors import UserError
-from sim.storage import write_json_atomic
+from harvester_common.errors import UserError
+from harvester_common.storage import write_json_atomic
 
 DEFAULT_THRESHOLD = 240
 DEFAULT_HFOV_DEG = 60.0

@@ -11,7 +11,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
-from sim.errors import UserError
+from harvester_common.errors import UserError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 

@@ -6,7 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
-from sim.errors import UserError
+from harvester_common.errors import UserError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -188,7 +188,7 @@ def cmd_beacon_render(args) -> int:
     import cv2
     import numpy as np
 
-    from sim.storage import write_bytes_atomic, write_text_atomic
+    from harvester_common.storage import write_bytes_atomic, write_text_atomic
 
     from .render import BeaconScene, beacon_frame
 
@@ -364,7 +364,7 @@ def checked_robot(args) -> int:
 def _strategy_params(path: Path | None):
     if path is None:
         return None, None
-    from sim.params import as_dict
+    from harvester_common.params import as_dict
     from sim.strategy import load_strategy
 
     s = load_strategy(path)
@@ -396,7 +396,7 @@ def cmd_robot(args) -> int:
     cleanup = []
     try:
         if args.virtual:
-            from sim.params import as_dict
+            from harvester_common.params import as_dict
             from sim.strategy import load_strategy
 
             from .virtual import LocalNest, VirtualRobot, World

@@ -32,8 +32,8 @@ from typing import Callable
 
 import numpy as np
 
+from harvester_common.params import NAMES
 from sim import decisions
-from sim.params import NAMES
 
 from .camera import CameraError
 from .link import FirmwareError, LinkError, MotionLost

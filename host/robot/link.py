@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import serial
 
-from sim.errors import UserError
+from harvester_common.errors import UserError
 
 try:  # a port that vanishes mid-call can fail inside termios, which is not an OSError
     from termios import error as _TermiosError

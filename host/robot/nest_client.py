@@ -38,7 +38,7 @@ from pathlib import Path
 
 import httpx
 
-from sim.errors import UserError
+from harvester_common.errors import UserError
 
 log = logging.getLogger(__name__)
 API = "/api/v1"

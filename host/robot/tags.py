@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from sim.errors import UserError
+from harvester_common.errors import UserError
 
 QR_PREFIX = "T"
 # ASCII digits only (\d would take any Unicode digit, so "T١٢٣" would read as 123), and a

@@ -15,8 +15,8 @@ import cv2
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from sim.errors import UserError
-from sim.storage import write_bytes_atomic
+from harvester_common.errors import UserError
+from harvester_common.storage import write_bytes_atomic
 
 from .tags import APRILTAG_IDS, MAX_TAG_ID, qr_payload, tag_matrix
 

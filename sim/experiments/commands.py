@@ -8,7 +8,8 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
-from ..errors import UserError
+from harvester_common.errors import UserError
+
 from .settings import PRESETS, QUICK_CHANGES, with_overrides
 
 # command-line option → Settings field (all default to None: "not given")

@@ -14,7 +14,8 @@ import hashlib
 from dataclasses import replace
 from pathlib import Path
 
-from ..storage import write_bytes_atomic
+from harvester_common.storage import write_bytes_atomic
+
 from ..worlds import BUILTIN
 from .settings import Settings
 

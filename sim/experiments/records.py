@@ -16,9 +16,10 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import UserError
+from harvester_common.errors import UserError
+from harvester_common.storage import write_text_atomic
+
 from ..pictures import read_generations
-from ..storage import write_text_atomic
 from .units import RECORDS, Evaluation, Evolution, Unit, folder
 
 FILES = ("evaluations", "generations", "strategies")

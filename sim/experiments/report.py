@@ -14,9 +14,10 @@ import os
 import platform
 from pathlib import Path
 
+from harvester_common.errors import UserError
+from harvester_common.storage import write_json_atomic, write_text_atomic
+
 from .. import __version__
-from ..errors import UserError
-from ..storage import write_json_atomic, write_text_atomic
 from . import error_tolerance, flexibility, records, scalability
 from .settings import PRESETS, Settings, show
 from .tables import markdown

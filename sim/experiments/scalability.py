@@ -15,13 +15,13 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from ..errors import UserError
-from ..params import PARAMETERS
+from harvester_common.errors import UserError
+from harvester_common.params import PARAMETERS
+
 from ..pictures import save_figure
-from . import figures, tables
+from . import figures, paper, tables
 from .records import Records
 from .settings import COMMON, Settings
-from . import paper
 from .stats import ci95, fmt, fmt_mean_sd, fmt_p, fmt_percent, fmt_t, ratio, spearman, summary, t_test
 from .units import Evaluation, Evolution
 

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields, replace
 
-from ..errors import UserError
+from harvester_common.errors import UserError
+
 from ..ga import GAConfig
 
 LARGE_SIZES = (1, 3, 6, 12, 24, 48, 96, 192, 384, 768)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 
-from ..params import PARAMETERS
+from harvester_common.params import PARAMETERS
+
 from .stats import Summary, fmt_mean_sd, summary
 
 

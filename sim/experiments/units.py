@@ -22,12 +22,13 @@ from typing import Callable
 
 import numpy as np
 
+from harvester_common.errors import UserError
+from harvester_common.storage import write_json_atomic, write_text_atomic
+
 from .. import evolution
 from ..engine import WorldConfig, evaluate_strategy, seeds
-from ..errors import UserError
 from ..kernel import STAT_NAMES  # the kernel's per-run statistics, in column order
 from ..progress import bar
-from ..storage import write_json_atomic, write_text_atomic
 from ..strategy import load_strategy
 from .settings import Settings
 

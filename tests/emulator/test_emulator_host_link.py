@@ -7,11 +7,10 @@ import hashlib
 import re
 
 import pytest
-
 from robot_harness import ROOT
 
 host_link = pytest.importorskip("host.robot.link")
-sim_params = pytest.importorskip("sim.params")
+sim_params = pytest.importorskip("harvester_common.params")
 
 pytestmark = pytest.mark.slow
 

@@ -7,12 +7,13 @@ import collections
 import math
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from host.field.plan import (CLEAR_CM, FENCE_CM, PLAN_RADIUS_CM, Plan, load_plan, make_plan, plan_piles,
-                             write_plan)
-from sim.errors import UserError
+from harvester_common.errors import UserError
 from sim.worlds import get_distribution
+
+from host.field.plan import CLEAR_CM, FENCE_CM, PLAN_RADIUS_CM, Plan, load_plan, make_plan, plan_piles, write_plan
 
 
 @pytest.mark.parametrize("name", ["clustered", "powerlaw", "random"])

@@ -18,9 +18,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sim.errors import UserError
+from harvester_common.errors import UserError
+from harvester_common.params import PARAMETERS
 from sim.header import DEFINES, HeaderValues, header_hash, render_header
-from sim.params import PARAMETERS
 from sim.strategy import load_strategy
 
 ROOT = Path(__file__).resolve().parents[2]

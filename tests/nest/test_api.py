@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from sim.params import NAMES, parameter_hash, as_vector
+from harvester_common.params import NAMES, parameter_hash, as_vector
 
 from nest_helpers import Tokens, start_run
 

@@ -12,10 +12,10 @@ import time
 import httpx
 import pytest
 from fastapi.testclient import TestClient
+from nest_helpers import ROOT, FakeClock, Tokens, make_db, start_run
 
 from host.nest import db
 from host.nest.app import create_app
-from nest_helpers import ROOT, FakeClock, Tokens, make_db, start_run
 
 A = Tokens.auth
 
@@ -76,7 +76,7 @@ def test_commands_on_a_missing_or_foreign_file_exit_2(tmp_path):
 def test_runs_start_and_stop_from_the_command_line(tmp_path):
     path = tmp_path / "nest.db"
     strategy = tmp_path / "strategy.json"
-    from sim.params import NAMES
+    from harvester_common.params import NAMES
     strategy.write_text(json.dumps({"parameters": {n: 0.25 for n in NAMES}}))
     harvester("nest", "start-run", "field-1", "--strategy", strategy, "--distribution", "clustered", "--db", path)
     again = harvester("nest", "start-run", "field-2", "--rate-pheromone-decay", "0.1", "--db", path, check=False)

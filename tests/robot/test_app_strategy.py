@@ -9,10 +9,11 @@ import sqlite3
 
 import pytest
 
-from host.robot.app import choose_strategy, same_parameters
+from harvester_common.errors import UserError
+from harvester_common.params import NAMES, as_vector, parameter_hash
 from sim.cli import main
-from sim.errors import UserError
-from sim.params import NAMES, as_vector, parameter_hash
+
+from host.robot.app import choose_strategy, same_parameters
 
 A = dict(zip(NAMES, (0.1, 0.01, 0.45, 0.58, 10.7, 0.99, 0.0101)))
 B = dict(zip(NAMES, (0.2, 0.02, 0.50, 0.60, 9.0, 1.50, 0.0500)))

@@ -8,7 +8,7 @@ import pytest
 from host.robot.beacon import (BeaconCalibration, BeaconDetector, calibrate_from_images,
                                fit_calibration, virtual_calibration)
 from host.robot.render import BeaconScene, FrontCamera, Light, beacon_frame
-from sim.errors import UserError
+from harvester_common.errors import UserError
 
 
 @pytest.fixture(scope="module")

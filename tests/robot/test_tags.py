@@ -6,9 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
+from harvester_common.errors import UserError
+
 from host.robot.render import Lighting, PlacedTag, floor_frame
 from host.robot.tags import make_detector, parse_qr_payload, qr_payload, tag_image
-from sim.errors import UserError
 
 
 def _photo_reads(folder: Path, detector_name: str) -> tuple[int, int]:

@@ -6,9 +6,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from harvester_common.errors import UserError
+
 from host.robot.tags import MAX_TAG_ID, parse_qr_payload, qr_payload
 from host.robot.tagsheet import parse_ids
-from sim.errors import UserError
 
 
 def test_a_payload_of_thousands_of_digits_is_foreign_not_a_crash():

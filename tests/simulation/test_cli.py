@@ -8,8 +8,8 @@ import sys
 import pytest
 from PIL import Image
 
+from harvester_common.params import PARAMETERS, as_vector, parameter_hash
 from sim.header import header_hash
-from sim.params import PARAMETERS, parameter_hash, as_vector
 
 
 def harvester(*args, cwd=None, check=True):

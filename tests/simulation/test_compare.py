@@ -7,16 +7,15 @@ import re
 import numpy as np
 import pytest
 from scipy import stats as scipy_stats
+from test_cli import harvester
 
+from harvester_common.errors import UserError
+from harvester_common.params import as_vector
 from sim import compare as cmp
 from sim.baselines import ARGOS_EXAMPLE_RAW, BASELINES, argos_to_ours, resolve_strategy
 from sim.engine import WorldConfig, evaluate_strategy
-from sim.errors import UserError
 from sim.kernel import STAT_NAMES
-from sim.params import as_vector
 from sim.worlds import BUILTIN
-
-from test_cli import harvester
 
 DEFAULT = "firmware/default_strategy.json"
 

@@ -7,9 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim import engine, evolution, ga, params
+from harvester_common import params
+from harvester_common.errors import UserError
+from sim import engine, evolution, ga
 from sim.engine import LocalExecutor, WorldConfig
-from sim.errors import UserError
 from sim.worlds import BUILTIN
 
 

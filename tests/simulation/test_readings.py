@@ -8,16 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy import stats as scipy_stats
+from simhelpers import STRATEGY
 
+from harvester_common.errors import UserError
 from sim import kernel, rng
 from sim.decisions import bound_turn, clip_turn, wrap_turn
 from sim.engine import Switches, WorldConfig, evaluate_strategy
 from sim.errormodel import IANT, NONE, PAPER, get_error_model
-from sim.errors import UserError
 from sim.strategy import load_strategy
 from sim.worlds import BUILTIN
-
-from simhelpers import STRATEGY
 
 ROOT = Path(__file__).resolve().parents[2]
 

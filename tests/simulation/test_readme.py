@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from sim.params import markdown_table
+from harvester_common.params import markdown_table
 
 README = Path(__file__).resolve().parents[2] / "README.md"
 
@@ -12,4 +12,4 @@ def test_readme_parameter_table_is_the_registry():
     start = text.index("<!-- parameters:begin -->") + len("<!-- parameters:begin -->")
     end = text.index("<!-- parameters:end -->")
     assert text[start:end].strip() == markdown_table(), \
-        "regenerate with: .venv/bin/python -c 'from sim.params import markdown_table; print(markdown_table())'"
+        "regenerate with: .venv/bin/python -c 'from harvester_common.params import markdown_table; print(markdown_table())'"

@@ -7,16 +7,16 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from test_cli import harvester
 
+from harvester_common.errors import UserError
+from harvester_common.params import NAMES
 from sim import sweep
 from sim.baselines import resolve_strategy
 from sim.engine import evaluate_strategy
-from sim.errors import UserError
 from sim.kernel import STAT_NAMES
-from sim.params import NAMES
-
-from test_cli import harvester
 
 
 def small_plan(runs=3, seed=4, sample=None, sets=("probability_return_to_nest=0:0.2:3", "robots=1,3"),

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from sim.errors import UserError
+from harvester_common.errors import UserError
 from sim.worlds import BUILTIN, get_distribution, load_distribution, make_layout
 
 

@@ -1,12 +1,15 @@
-"""Atomic writes: a file is written beside its target, flushed, then renamed over it."""
+"""Atomic writes: a file is written beside its target, flushed, then renamed over it, so a reader
+(or a crash) sees the old file or the new one, never half of one."""
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
 import tempfile
 from pathlib import Path
+from typing import IO, Iterator
 
 
 def _umask() -> int:
@@ -19,7 +22,13 @@ def _umask() -> int:
 _FILE_MODE = 0o666 & ~_umask()
 
 
-def write_bytes_atomic(path: Path, data: bytes) -> None:
+@contextlib.contextmanager
+def atomic_file(path: Path, mode: str = "wb") -> Iterator[IO]:
+    """A file to write ("wb", or "w" for text with newline="") that replaces `path` when the
+    block ends without an error; on an error it is removed and `path` stays as it was. For
+    output too large to build in memory first (a run's log, say)."""
+    if mode not in ("wb", "w"):
+        raise ValueError(f"atomic_file writes in mode 'wb' or 'w', not {mode!r}")
     path = Path(path)
     if path.is_dir():
         raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(path))
@@ -30,17 +39,20 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
         raise OSError(exc.errno, f"cannot write there ({exc.strerror})", str(path)) from None
     try:
         os.fchmod(fd, _FILE_MODE)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
+        with os.fdopen(fd, mode, **({"newline": ""} if mode == "w" else {})) as f:
+            yield f
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        try:
+        with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-        except FileNotFoundError:
-            pass
         raise
+
+
+def write_bytes_atomic(path: Path, data: bytes) -> None:
+    with atomic_file(path, "wb") as f:
+        f.write(data)
 
 
 def write_text_atomic(path: Path, text: str) -> None:
