@@ -55,10 +55,7 @@ def robot_ticks_per_second(world: WorldConfig, n: int, repeats: int = 5) -> floa
 
 
 def generation_time(population: np.ndarray, workers: int, repeats: int = 5) -> float:
-    cfg = ga.GAConfig(population=population.shape[0], evaluations=8, seed=1)
-    state = ga.initial_state(cfg)
-    state.population = population
-    batch = ga.generation_batch(cfg, state)
+    batch = engine.generation_batch(population, 1, 0, 8)
     world = WorldConfig()
     with LocalExecutor(workers) as ex:
         engine.evaluate(world, batch.chunk(0, 2), ex)

@@ -19,6 +19,7 @@ from harvester_common.errors import UserError
 
 from . import kernel, rng
 from .errormodel import IANT, ErrorModel
+from .rng import KEY_BEHAVIOUR, KEY_EVALUATE, KEY_GA, KEY_LAYOUT, seeds  # noqa: F401 (engine.seeds, engine.KEY_*)
 from .worlds import BUILTIN, Distribution, pile_offsets
 
 
@@ -107,6 +108,21 @@ def make_batch(params: np.ndarray, layout_seeds, behaviour_seeds) -> Batch:
     return Batch(params, ls, bs)
 
 
+def generation_batch(population: np.ndarray, root_seed: int, generation: int, evaluations: int,
+                     shared_layouts: bool = True) -> Batch:
+    """Every swarm of a GA generation on `evaluations` layouts: job (i, j) is row i·E + j.
+    shared_layouts: every swarm on the same E layouts of the generation (else a layout per swarm
+    and evaluation); the behaviour seeds always differ per swarm and evaluation."""
+    P, E, gen = population.shape[0], evaluations, generation
+    params = np.repeat(population, E, axis=0)
+    if shared_layouts:
+        layout = [seeds(root_seed, KEY_LAYOUT, gen, j) for i in range(P) for j in range(E)]
+    else:
+        layout = [seeds(root_seed, KEY_LAYOUT, gen, j, i) for i in range(P) for j in range(E)]
+    behaviour = [seeds(root_seed, KEY_BEHAVIOUR, gen, i, j) for i in range(P) for j in range(E)]
+    return make_batch(params, layout, behaviour)
+
+
 def run_chunk(config: WorldConfig, batch: Batch) -> tuple[np.ndarray, np.ndarray]:
     """Runs a chunk in this process: (counts, stats). Module-level so executors can ship it."""
     d = config.distribution
@@ -165,18 +181,6 @@ def evaluate(config: WorldConfig, batch: Batch, executor: Executor | None = None
         if progress:
             progress(b - a)
     return counts, stats
-
-
-def seeds(root: int, *key: int) -> np.random.SeedSequence:
-    """The SeedSequence of one purpose, spawned from the root seed by a key path."""
-    return np.random.SeedSequence(entropy=int(root), spawn_key=tuple(int(k) for k in key))
-
-
-# Purposes for seed keys, so streams for different uses never coincide.
-KEY_GA = 0
-KEY_LAYOUT = 1
-KEY_BEHAVIOUR = 2
-KEY_EVALUATE = 3
 
 
 def trace_hour(vector, world: WorldConfig, seed: int, trace_rows: int, grid=None):

@@ -5,6 +5,9 @@
     DIR/generations.csv   generation, best and mean fitness
     DIR/strategy.json     the best swarm of the final generation, with its conditions
     DIR/cpfa_params.h     the same, as the firmware's header
+
+The loop asks the GA (sim.ga, which knows nothing of the simulator) for a population, has the
+engine evaluate it, and tells the GA the fitness.
 """
 
 from __future__ import annotations
@@ -101,6 +104,15 @@ def write_results(out: Path, cfg: ga.GAConfig, world: WorldConfig, state: ga.GAS
     return s
 
 
+def generation_fitness(world: WorldConfig, cfg: ga.GAConfig, generation: int, population: np.ndarray,
+                       executor: Executor | None, progress=None) -> np.ndarray:
+    """Each swarm's fitness: resources collected in its `cfg.evaluations` hours, on the
+    generation's layouts, with seeds from the root seed (purpose, generation, swarm, layout)."""
+    batch = engine.generation_batch(population, cfg.seed, generation, cfg.evaluations, cfg.shared_layouts)
+    counts, _ = engine.evaluate(world, batch, executor, progress=progress)
+    return counts.reshape(population.shape[0], cfg.evaluations).sum(axis=1).astype(np.float64)
+
+
 def run(cfg: ga.GAConfig, world: WorldConfig, out: Path, executor: Executor | None,
         resume: bool = False, force: bool = False, stop_after: int | None = None,
         show_progress: bool = True, callbacks=()) -> Strategy | None:
@@ -126,17 +138,17 @@ def run(cfg: ga.GAConfig, world: WorldConfig, out: Path, executor: Executor | No
     progress = bar(cfg.generations * per_gen, f"evolve {world.distribution.name}") if show_progress else None
     if progress is not None:
         progress.update(state.generation * per_gen)
+    optimiser = ga.GeneticAlgorithm(cfg, state)
     ran = 0
     try:
-        while not ga.done(cfg, state):
+        while not optimiser.stop():
             if stop_after is not None and ran >= stop_after:
                 return None
             started = time.perf_counter()
-            batch = ga.generation_batch(cfg, state)
-            counts, _ = engine.evaluate(world, batch, executor,
-                                        progress=progress.update if progress is not None else None)
-            fitness = counts.reshape(cfg.population, cfg.evaluations).sum(axis=1).astype(np.float64)
-            state = ga.tell(cfg, state, fitness, time.perf_counter() - started)
+            fitness = generation_fitness(world, cfg, optimiser.generation, optimiser.ask(), executor,
+                                         progress.update if progress is not None else None)
+            optimiser.tell(fitness, time.perf_counter() - started)
+            state = optimiser.state
             ga.save_checkpoint(out / "checkpoint.json", cfg, world_to_json(world), state)
             write_generations(out, state, cfg, world)
             for callback in callbacks:

@@ -1,10 +1,14 @@
-"""The GA of spec §4 as an explicit state with ask/tell steps, checkpointed every generation.
+"""The GA of spec §4 as an ask-and-tell optimiser over an explicit state, checkpointed every
+generation.
 
-The state (population to evaluate, the last evaluated population and its fitness, the GA's RNG
-state, the generation and the history) is a plain dataclass; saving it after every generation
-and loading it again continues a run to exactly the result an uninterrupted run gives, because
-every evaluation's seeds are derived from the root seed and the generation, never from the
-GA's own stream.
+`GeneticAlgorithm.ask()` returns the population to evaluate and `tell(fitness)` takes one fitness
+per swarm, then breeds the next population (pycma's OOOptimizer interface). The GA knows nothing
+of how fitness is computed: sim.evolution drives it with the engine. The state (population to
+evaluate, the last evaluated population and its fitness, the GA's RNG state, the generation and
+the history) is a plain dataclass; saving it after every generation and loading it again
+continues a run to exactly the result an uninterrupted run gives, because the GA's own stream
+is in the state and the evaluator derives every evaluation's seeds from the root seed and the
+generation, never from the GA's stream.
 """
 
 from __future__ import annotations
@@ -20,8 +24,7 @@ from harvester_common.errors import UserError
 from harvester_common.params import BY_NAME, LOWER, NAMES, parameter_hash, sample_population
 from harvester_common.storage import write_json_atomic
 
-from . import engine
-from .engine import KEY_BEHAVIOUR, KEY_GA, KEY_LAYOUT, seeds
+from .rng import KEY_GA, seeds
 
 CHECKPOINT_FORMAT = 1
 
@@ -30,7 +33,7 @@ CHECKPOINT_FORMAT = 1
 class GAConfig:
     population: int = 100
     generations: int = 100  # evaluated generations, the initial one included
-    evaluations: int = 8  # layouts per swarm per generation; fitness is their total
+    evaluations: int = 8  # layouts per swarm per generation; fitness is their total (the evaluator's)
     seed: int = 8
     tournament_size: int = 2  # deterministic tournament with replacement
     crossover_rate: float = 1.0  # probability that a child is a uniform crossover of its parents
@@ -38,7 +41,7 @@ class GAConfig:
     mutation_sd: float = 0.05  # N(0, sd) added to a mutated gene
     elitism: int = 1  # best swarms copied unaltered
     cap_probabilities: bool = True  # Decision: p_s and p_r capped at 1 (iAnt-Sim has no cap)
-    shared_layouts: bool = True  # Decision: one set of layouts per generation for every swarm
+    shared_layouts: bool = True  # Decision: one set of layouts per generation for every swarm (the evaluator's)
 
     def __post_init__(self):
         checks = [("population", self.population >= 2), ("generations", self.generations >= 1),
@@ -139,19 +142,7 @@ def breed(cfg: GAConfig, g: np.random.Generator, pop: np.ndarray, fitness: np.nd
     return nxt
 
 
-def generation_batch(cfg: GAConfig, state: GAState) -> engine.Batch:
-    """Every swarm of this generation on `evaluations` layouts: job (i, j) is row i·E + j."""
-    P, E, gen = cfg.population, cfg.evaluations, state.generation
-    params = np.repeat(state.population, E, axis=0)
-    if cfg.shared_layouts:
-        layout = [seeds(cfg.seed, KEY_LAYOUT, gen, j) for i in range(P) for j in range(E)]
-    else:
-        layout = [seeds(cfg.seed, KEY_LAYOUT, gen, j, i) for i in range(P) for j in range(E)]
-    behaviour = [seeds(cfg.seed, KEY_BEHAVIOUR, gen, i, j) for i in range(P) for j in range(E)]
-    return engine.make_batch(params, layout, behaviour)
-
-
-def tell(cfg: GAConfig, state: GAState, fitness: np.ndarray, seconds: float = 0.0) -> GAState:
+def _record_and_breed(cfg: GAConfig, state: GAState, fitness: np.ndarray, seconds: float = 0.0) -> GAState:
     """Records a generation's fitness and breeds the next population (unless it was the last)."""
     ranked = _ranked(fitness)
     finite = fitness[np.isfinite(fitness)]
@@ -171,6 +162,69 @@ def tell(cfg: GAConfig, state: GAState, fitness: np.ndarray, seconds: float = 0.
 
 def done(cfg: GAConfig, state: GAState) -> bool:
     return state.generation >= cfg.generations
+
+
+class AskTellError(RuntimeError):
+    """ask and tell called out of turn: a mistake in the code driving the GA, not in user input."""
+
+
+class GeneticAlgorithm:
+    """The GA as an ask-and-tell optimiser: ask() gives the population, tell() takes its fitness.
+
+    Args:
+        cfg: the GA's settings (its `evaluations` and `shared_layouts` are the evaluator's and
+            are not read here).
+        state: a state to continue (from a checkpoint); None starts at generation 0 from the
+            root seed `cfg.seed`.
+
+    Every iteration is one ask() and then one tell(); a second tell() in one iteration, a tell()
+    before ask(), or an ask() after the last generation raises AskTellError. A fitness that is
+    not one number per swarm raises ValueError; NaN (or ±∞) marks a failed evaluation, which can
+    never become the best.
+    """
+
+    def __init__(self, cfg: GAConfig, state: GAState | None = None):
+        self.cfg = cfg
+        self.state = initial_state(cfg) if state is None else state
+        self._asked = False
+
+    @property
+    def generation(self) -> int:
+        """The generation that ask() gives (0 = the initial one)."""
+        return self.state.generation
+
+    def stop(self) -> bool:
+        """True once every generation has been told its fitness."""
+        return done(self.cfg, self.state)
+
+    def ask(self) -> np.ndarray:
+        """The (population, 7) parameter vectors to evaluate, in registry order (a copy)."""
+        if self.stop():
+            raise AskTellError(f"the GA has finished its {self.cfg.generations} generations: nothing to ask")
+        self._asked = True
+        return self.state.population.copy()
+
+    def tell(self, fitness, seconds: float = 0.0) -> None:
+        """Takes the fitness of every swarm ask() gave, in its order, and breeds the next
+        population. seconds: the generation's wall time, kept in the history."""
+        if not self._asked:
+            raise AskTellError(f"tell can only be called once per iteration, after ask (generation "
+                               f"{self.generation} has not been asked for)")
+        try:
+            values = np.asarray(fitness, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError("fitness must be numbers, one per swarm") from None
+        if values.shape != (self.cfg.population,):
+            raise ValueError(f"fitness must hold one number per swarm: {self.cfg.population} expected, "
+                             f"got an array of shape {values.shape}")
+        self._asked = False
+        self.state = _record_and_breed(self.cfg, self.state, values, seconds)
+
+    def best(self) -> tuple[np.ndarray, float]:
+        """The best swarm of the last generation told and its fitness."""
+        if self.state.last_fitness is None:
+            raise AskTellError("no generation has been told its fitness yet")
+        return best(self.state)
 
 
 def best(state: GAState) -> tuple[np.ndarray, float]:

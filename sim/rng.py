@@ -1,7 +1,9 @@
 """The simulator's random stream: xoshiro256** compiled with numba.
 
 A simulation carries its own 4-word state (an explicit array, never global state), seeded from
-numpy's SeedSequence, so a run is reproducible whatever thread or process it lands on.
+numpy's SeedSequence, so a run is reproducible whatever thread or process it lands on. Every
+stream is spawned from one root seed by a key path (`seeds`): the GA's own stream and each
+evaluation's layout and behaviour seeds.
 """
 
 from __future__ import annotations
@@ -12,6 +14,18 @@ import numpy as np
 from numba import njit
 
 _U53 = 1.0 / 9007199254740992.0  # 2**-53
+
+
+def seeds(root: int, *key: int) -> np.random.SeedSequence:
+    """The SeedSequence of one purpose, spawned from the root seed by a key path."""
+    return np.random.SeedSequence(entropy=int(root), spawn_key=tuple(int(k) for k in key))
+
+
+# Purposes for seed keys, so streams for different uses never coincide.
+KEY_GA = 0
+KEY_LAYOUT = 1
+KEY_BEHAVIOUR = 2
+KEY_EVALUATE = 3
 
 
 def seed_words(seq: np.random.SeedSequence) -> np.ndarray:

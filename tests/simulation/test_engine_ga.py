@@ -1,6 +1,8 @@
 """The batch engine's determinism contract, the GA's operators, checkpoints and Dask."""
 
 import json
+import subprocess
+import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -16,7 +18,7 @@ from sim.worlds import BUILTIN
 
 def small_batch(n=24, seed=5):
     cfg = ga.GAConfig(population=n // 4, evaluations=4, seed=seed)
-    return ga.generation_batch(cfg, ga.initial_state(cfg))
+    return engine.generation_batch(ga.initial_state(cfg).population, cfg.seed, 0, cfg.evaluations)
 
 
 def test_counts_do_not_depend_on_workers_or_chunking():
@@ -110,13 +112,84 @@ def test_ga_settings_are_checked():
 
 def test_shared_layouts_give_every_swarm_the_same_worlds():
     cfg = ga.GAConfig(population=3, evaluations=2, seed=1)
-    b = ga.generation_batch(cfg, ga.initial_state(cfg))
+    b = engine.generation_batch(ga.initial_state(cfg).population, cfg.seed, 0, cfg.evaluations)
     assert np.array_equal(b.layout_states[0], b.layout_states[2])  # swarm 0 and 1, layout 0
     assert not np.array_equal(b.layout_states[0], b.layout_states[1])
     assert not np.array_equal(b.behaviour_states[0], b.behaviour_states[2])
     cfg2 = ga.GAConfig(population=3, evaluations=2, seed=1, shared_layouts=False)
-    b2 = ga.generation_batch(cfg2, ga.initial_state(cfg2))
+    b2 = engine.generation_batch(ga.initial_state(cfg2).population, cfg2.seed, 0, cfg2.evaluations,
+                                 cfg2.shared_layouts)
     assert not np.array_equal(b2.layout_states[0], b2.layout_states[2])
+
+
+# --- ask and tell ----------------------------------------------------------------------
+
+def test_ask_and_tell_breed_from_the_fitness_told():
+    cfg = ga.GAConfig(population=6, generations=3, evaluations=1, seed=4)
+    optimiser = ga.GeneticAlgorithm(cfg)
+    first = optimiser.ask()
+    assert first.shape == (6, 7) and optimiser.generation == 0
+    first[:] = -1.0  # ask gives a copy: the caller cannot change the GA's state through it
+    assert np.all(optimiser.state.population >= 0)
+    fitness = np.array([3.0, np.nan, 9.0, 1.0, 2.0, 0.0])
+    optimiser.tell(fitness)
+    assert optimiser.generation == 1 and not optimiser.stop()
+    vector, best = optimiser.best()
+    assert best == 9.0 and np.array_equal(vector, optimiser.state.last_population[2])
+    assert np.array_equal(optimiser.ask()[0], vector)  # elitism 1: the best goes on unaltered
+    assert optimiser.state.history[-1][1:] == [9.0, pytest.approx(15.0 / 5)]  # NaN left out of the mean
+
+
+def test_tell_refuses_a_fitness_of_the_wrong_length_or_kind():
+    optimiser = ga.GeneticAlgorithm(ga.GAConfig(population=4, generations=2, seed=1))
+    optimiser.ask()
+    for bad in ([1.0, 2.0, 3.0], np.zeros(5), np.zeros((4, 1)), ["a", "b", "c", "d"], 7.0):
+        with pytest.raises(ValueError, match="one number per swarm|numbers"):
+            optimiser.tell(bad)
+    assert optimiser.generation == 0  # nothing was recorded
+    optimiser.tell(np.arange(4.0))
+    assert optimiser.generation == 1
+
+
+def test_tell_can_only_be_called_once_per_iteration_after_ask():
+    optimiser = ga.GeneticAlgorithm(ga.GAConfig(population=4, generations=2, seed=1))
+    with pytest.raises(ga.AskTellError, match="once per iteration"):
+        optimiser.tell(np.zeros(4))
+    optimiser.ask()
+    optimiser.tell(np.zeros(4))
+    with pytest.raises(ga.AskTellError, match="once per iteration"):
+        optimiser.tell(np.zeros(4))
+    assert len(optimiser.state.history) == 1
+    optimiser.ask()
+    optimiser.tell(np.ones(4))
+    assert optimiser.stop()
+    with pytest.raises(ga.AskTellError, match="finished"):
+        optimiser.ask()
+
+
+def test_a_ga_continued_from_its_state_equals_an_uninterrupted_one():
+    cfg = ga.GAConfig(population=8, generations=4, seed=9)
+
+    def fitness(population):  # any deterministic function of the population will do
+        return population @ np.arange(1.0, 8.0)
+
+    whole = ga.GeneticAlgorithm(cfg)
+    while not whole.stop():
+        whole.tell(fitness(whole.ask()))
+    cut = ga.GeneticAlgorithm(cfg)
+    for _ in range(2):
+        cut.tell(fitness(cut.ask()))
+    resumed = ga.GeneticAlgorithm(cfg, ga.GAState.from_json(json.loads(json.dumps(cut.state.to_json()))))
+    while not resumed.stop():
+        resumed.tell(fitness(resumed.ask()))
+    assert resumed.state.to_json() == whole.state.to_json()
+
+
+def test_the_ga_knows_nothing_of_the_engine():
+    code = "import sys, sim.ga; print(' '.join(m for m in sys.modules if m.startswith('sim.')))"
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                            timeout=120).stdout.split()
+    assert "sim.ga" in loaded and not {"sim.engine", "sim.kernel", "sim.worlds"} & set(loaded)
 
 
 # --- runs, checkpoints, resume --------------------------------------------------------
