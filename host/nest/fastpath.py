@@ -3,8 +3,8 @@ machinery.
 
 768 robots posting at 2 Hz is 1,536 requests a second, and on a small nest computer most of a
 request's CPU goes to routing and dependency solving, not to the work. This middleware answers
-only the common case (the robot's own token; a body that the same pydantic model
-accepts) and hands everything else to the FastAPI route, which gives the documented answers
+only the common case (the robot's own token, by the routes' own check
+access.robot_self_refusal; a body that the same pydantic model accepts) and hands everything else to the FastAPI route, which gives the documented answers
 and stays the OpenAPI description. Both call the same store.add_telemetry.
 """
 
@@ -17,10 +17,11 @@ import sqlite3
 from pydantic import ValidationError
 
 from . import store
+from .access import API, robot_self_refusal
 from .errors import NestError, unavailable
 from .models import Telemetry
 
-PATH = re.compile(r"^/api/v1/runs/([A-Za-z0-9_.-]{1,64})/robots/([A-Za-z0-9_.-]{1,64})/telemetry$")
+PATH = re.compile("^" + re.escape(API) + r"/runs/([A-Za-z0-9_.-]{1,64})/robots/([A-Za-z0-9_.-]{1,64})/telemetry$")
 
 
 class TelemetryFastPath:
@@ -41,7 +42,7 @@ class TelemetryFastPath:
                 token = value[7:].strip().decode("latin-1")
                 principal = nest.cached_principal(token) or await nest.principal(token)
         body = await read_body(receive)
-        if principal is not None and principal.role == "robot" and principal.name == match[2]:
+        if robot_self_refusal(principal, match[2]) is None:  # else the route refuses, as documented
             try:
                 batch = Telemetry.model_validate_json(body)
             except ValidationError:

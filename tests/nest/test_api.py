@@ -33,6 +33,20 @@ def test_requests_without_a_valid_token_get_401(client, tokens, headers):
         assert r.headers["www-authenticate"] == "Bearer"
 
 
+@pytest.mark.parametrize("caller", ["r1", "r2", "op", "wall", "none", "unknown"])
+def test_the_telemetry_fast_path_and_the_routes_share_one_robot_self_check(client, tokens, caller):
+    """Telemetry is answered by host.nest.fastpath, pheromone-choice by its FastAPI route: a
+    caller writing as robot r1 gets the same status and reason from both."""
+    start_run(client, tokens)
+    token = {"op": tokens.operator, "wall": tokens.viewer, "unknown": "nope", **tokens.robots}.get(caller)
+    headers = A(token) if token else {}
+    fast = client.post("/api/v1/runs/t1/robots/r1/telemetry", json={"poses": [POSE]}, headers=headers)
+    route = client.post("/api/v1/runs/t1/robots/r1/pheromone-choice", headers=headers)
+    assert fast.status_code == route.status_code == {"r1": 200, "none": 401, "unknown": 401}.get(caller, 403)
+    if fast.status_code != 200:
+        assert fast.json()["detail"] == route.json()["detail"]
+
+
 def test_whoami_names_the_token_and_its_role(client, tokens):
     assert client.get("/api/v1/whoami", headers=A(tokens.robots["r2"])).json() == {"name": "r2", "role": "robot"}
     assert client.get("/api/v1/whoami", headers=A(tokens.operator)).json() == {"name": "op", "role": "operator"}

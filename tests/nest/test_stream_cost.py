@@ -93,11 +93,12 @@ def test_each_token_has_a_limit_of_streams_and_the_dashboard_a_csp(tmp_path):
     from fastapi.testclient import TestClient
 
     from host.nest import app as nest_app
+    from host.nest.routes import views
     tokens = make_db(tmp_path / "nest.db")
     with TestClient(nest_app.create_app(tokens.path, clock=FakeClock())) as client:
         client.post("/api/v1/runs", json={"name": "t1", "rate_pheromone_decay": 0.1}, headers=A(tokens.operator))
         nest = client.app.state.nest
-        nest.streams[f"viewer:wall"] = nest_app.STREAMS_PER_TOKEN  # as if that many were open
+        nest.streams[f"viewer:wall"] = views.STREAMS_PER_TOKEN  # as if that many were open
         r = client.get("/api/v1/runs/t1/stream", headers=A(tokens.viewer))
         assert r.status_code == 429 and "already open" in r.json()["detail"]
         nest.streams.clear()
