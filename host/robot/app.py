@@ -175,7 +175,7 @@ class RobotApp:
     def close(self) -> None:
         try:
             if self.link is not None:
-                self.link.__exit__(None, None, None)  # STOP, then close the port
+                self.link.stop_and_close()
         finally:
             if self.client is not None:
                 self.client.close()

@@ -305,7 +305,7 @@ def cmd_link(args) -> int:
         return 0 if ok else 1
     finally:
         try:
-            link.__exit__(None, None, None)
+            link.stop_and_close()
         finally:
             if port_server is not None:
                 port_server.close()
@@ -372,13 +372,15 @@ def _strategy_params(path: Path | None):
 
 
 def cmd_robot(args) -> int:
+    """Validation, the rig (real or virtual), the foraging loop, the report."""
+    import contextlib
     import logging
 
     import numpy as np
 
     from .app import AppOptions, RobotApp
-    from .beacon import BeaconCalibration, virtual_calibration
     from .controller import RobotGeometry
+    from .rig import close_quietly, open_rig
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if args.trips is not None and args.trips < 1:
@@ -393,77 +395,21 @@ def cmd_robot(args) -> int:
     strategy, _ = _strategy_params(args.strategy)
     seed = args.seed if args.seed is not None else int(np.random.SeedSequence().entropy % 2**32)
     rng = np.random.default_rng(seed)
-    cleanup = []
-    try:
-        if args.virtual:
-            from harvester_common.params import as_dict
-            from sim.strategy import load_strategy
-
-            from .virtual import LocalNest, VirtualRobot, World
-
-            flashed = load_strategy(Path(__file__).resolve().parents[2] / "firmware" / "default_strategy.json")
-            world = World.piles(rng) if args.world == "piles" else World.scattered(rng, 150)
-            robot = VirtualRobot(world, rng, as_dict(flashed.vector), flashed.header_hash, geometry=geometry,
-                                 time_scale=args.speed).start()
-            cleanup.append(robot.close)
-            port, clock = robot.path, robot.clock
-            down, front = robot.down, robot.front
-            calibration = (BeaconCalibration.load(args.beacon_calibration) if args.beacon_calibration
-                           else virtual_calibration())
-            if args.nest:
-                if not args.token:
-                    raise UserError("--nest needs --token (the robot's token)")
-                url, token = args.nest, args.token
-            else:
-                nest = LocalNest(args.db, strategy=strategy or as_dict(flashed.vector)).start()
-                cleanup.append(nest.stop)
-                url, token = nest.url, nest.robot_token
-                print(f"nest server at {nest.url}, run {nest.run_name!r}; watch it forage on the dashboard:\n"
-                      f"  {nest.dashboard}")
-            outbox = args.outbox or Path("runs/virtual") / f"outbox-{url.split('//')[-1].replace(':', '-')}.sqlite"
-        else:
-            from .camera import open_source
-
-            if not (args.down_camera and args.front_camera):
-                raise UserError("a real robot needs --down-camera and --front-camera (device numbers, "
-                                "stream URLs, folders of images or video files)")
-            if not (args.nest and args.token):
-                raise UserError("a real robot needs --nest URL and --token (harvester nest add-robot NAME)")
-            port = args.port
-            down = open_source(args.down_camera)
-            cleanup.append(down.close)
-            front = open_source(args.front_camera)
-            cleanup.append(front.close)
-            if args.beacon_calibration:
-                calibration = BeaconCalibration.load(args.beacon_calibration)
-            else:
-                calibration = virtual_calibration()
-                print("note: no --beacon-calibration: using the virtual camera's distance fit; "
-                      "calibrate yours with `harvester beacon calibrate`")
-            url, token = args.nest, args.token
-            outbox = args.outbox or Path("runs/robot/outbox.sqlite")
-
-        options = AppOptions(port=str(port), down=down, front=front, calibration=calibration, nest_url=url,
-                             token=token, outbox=outbox, seed=int(rng.integers(2**63)), detector=args.detector,
-                             strategy=strategy, strategy_name=str(args.strategy) if args.strategy else None,
-                             geometry=geometry)
-        if args.virtual:  # the CPFA counts on the simulated body's clock; the link on the wall clock
-            options.controller_clock = clock
+    with open_rig(args, rng, geometry, strategy) as rig, contextlib.ExitStack() as stack:
+        options = AppOptions(port=rig.port, down=rig.down, front=rig.front, calibration=rig.calibration,
+                             nest_url=rig.nest_url, token=rig.token, outbox=rig.outbox,
+                             seed=int(rng.integers(2**63)), detector=args.detector, strategy=strategy,
+                             strategy_name=str(args.strategy) if args.strategy else None, geometry=geometry,
+                             controller_clock=rig.controller_clock)
         app = RobotApp(options).open()
-        cleanup.append(app.close)
+        stack.callback(close_quietly, app.close)
         record = app.forage(trips=args.trips, minutes=args.minutes)
         print(f"done: {record.trips} trips, {len(record.finds)} finds, {len(record.fixes)} fixes, "
               f"{record.localisation_failures} localisation failures, {len(app.client.outbox)} records still queued")
-        if args.virtual and args.keep_serving and not args.nest:
+        if rig.local_nest is not None and args.keep_serving:
             import time
 
             print("nest still serving; Ctrl-C ends")
             while True:
                 time.sleep(1)
         return 0
-    finally:
-        for close in reversed(cleanup):
-            try:
-                close()
-            except Exception as exc:  # a failing close must not hide the run's own error
-                logging.getLogger(__name__).warning("while closing: %s", exc)

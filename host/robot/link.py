@@ -121,6 +121,11 @@ class Link:
         return self
 
     def __exit__(self, *exc) -> None:
+        self.stop_and_close()
+
+    def stop_and_close(self) -> None:
+        """Stops the motors if the port is open (one try: the link may be why we are closing),
+        then closes the port."""
         if self._serial is not None:
             try:
                 self.request("STOP", retries=0)
