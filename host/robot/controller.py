@@ -28,7 +28,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -39,6 +39,12 @@ from .camera import CameraError
 from .link import FirmwareError, LinkError, MotionLost
 from .localisation import Pose, distance_to_fence, nest_fix, turn_between
 from .nest_client import NestUnavailable
+
+if TYPE_CHECKING:
+    from .beacon import BeaconSighting
+    from .nest_client import ClaimResult
+    from .protocol import Event
+    from .tags import Tag
 
 log = logging.getLogger(__name__)
 
@@ -105,9 +111,97 @@ class Record:
     decisions: list[str] = field(default_factory=list)
 
 
+# What the controller is plugged into. The real parts (host.robot.link.Link, the camera sources,
+# the detectors, host.robot.nest_client.NestClient) satisfy these, and so must any fake a test
+# plugs in instead.
+
+@runtime_checkable
+class RobotLink(Protocol):
+    """The firmware over the serial link (host.robot.link.Link)."""
+
+    def move(self, command: str, *args, timeout: float = 30.0) -> "Event":
+        """Runs a motion (DRIVE cm, TURN degrees) to its end: the !DONE or !STOPPED event.
+        Raises MotionLost when the board reset or the link was reopened meanwhile."""
+
+    def stop(self) -> bool:
+        """Motors off; True when the firmware confirmed it."""
+
+    def heading(self) -> float:
+        """The compass heading, degrees."""
+
+    def range_cm(self) -> float:
+        """The ultrasonic ranger's distance ahead, cm."""
+
+
+@runtime_checkable
+class FrameSource(Protocol):
+    """A camera (host.robot.camera): the next frame, BGR; CameraError when it gives none."""
+
+    def read(self) -> np.ndarray: ...
+
+
+@runtime_checkable
+class TagDetector(Protocol):
+    """Reads the floor's tags in a down-camera frame (host.robot.tags.make_detector)."""
+
+    def detect(self, image: np.ndarray) -> list["Tag"]: ...
+
+
+@runtime_checkable
+class BeaconFinder(Protocol):
+    """Finds the nest's beacon in a front-camera frame (host.robot.beacon.BeaconDetector)."""
+
+    def detect(self, image: np.ndarray) -> "BeaconSighting | None": ...
+
+
+@runtime_checkable
+class NestServer(Protocol):
+    """The nest server as the robot sees it (host.robot.nest_client.NestClient): writes are
+    queued and flushed, so only claim and pheromone_choice wait for an answer."""
+
+    def claim(self, tag: str, x_m: float, y_m: float) -> "ClaimResult | None":
+        """Reports a tag read at (x, y) m: the outcome, or None when it is queued."""
+
+    def lay_pheromone(self, x_m: float, y_m: float, count: int) -> None: ...
+
+    def pheromone_choice(self) -> dict | None:
+        """A waypoint chosen by the server, or None; NestUnavailable when it cannot be asked."""
+
+    def pose(self, t: float, x_m: float, y_m: float, heading_deg: float, state: str) -> None: ...
+
+    def event(self, t: float, kind: str, data: dict | None = None) -> None: ...
+
+    def flush(self, force: bool = False) -> int:
+        """Delivers what is queued; never raises NestUnavailable."""
+
+
 class Controller:
-    def __init__(self, link, down_camera, front_camera, tag_detector, beacon_detector, params: dict,
-                 rng: np.random.Generator, nest=None, geometry: RobotGeometry = RobotGeometry(),
+    """The CPFA on one robot: run() forages trip after trip; record holds what it did.
+
+    Args:
+        link: the firmware, over the serial link.
+        down_camera: the camera looking at the floor ahead, for tags.
+        front_camera: the camera looking ahead, for the nest's beacon.
+        tag_detector: reads tags in down-camera frames.
+        beacon_detector: finds the beacon in front-camera frames (its calibration gives the
+            distance).
+        params: the 7 CPFA parameters by their registry names (harvester_common.params);
+            other keys are ignored.
+        rng: every random draw of the CPFA (p_s, p_r, the turns, the nest decisions), so a seed
+            gives the same decisions.
+        nest: the nest server; None runs with site fidelity alone and no claims or telemetry.
+        geometry: where the sensors sit on the robot.
+        settings: the fence, the localisation tolerances and the telemetry period.
+        clock: seconds, monotonic: the wall clock on a robot, the simulated body's on a virtual
+            one. Telemetry times and max_seconds count from the controller's creation.
+        start_pose: where the robot stands at the start (cm from the beacon, heading in
+            degrees).
+    """
+
+    def __init__(self, link: RobotLink, down_camera: FrameSource, front_camera: FrameSource,
+                 tag_detector: TagDetector, beacon_detector: BeaconFinder, params: dict,
+                 rng: np.random.Generator, nest: NestServer | None = None,
+                 geometry: RobotGeometry = RobotGeometry(),
                  settings: Settings = Settings(), clock: Callable[[], float] = time.monotonic,
                  start_pose: Pose = Pose(0.0, 0.0, 0.0)):
         self.link = link
