@@ -16,12 +16,18 @@ GA_DEFAULTS = {"distribution": "clustered", "robots": 6, "error": "iant", "popul
                "generations": 100, "evaluations": 8, "seed": 1}
 
 
-def _world_options(p: argparse.ArgumentParser) -> None:
+def _world_options(p: argparse.ArgumentParser, defaults_from: str | None = None) -> None:
+    """The world's options; defaults_from names where a command takes its defaults (a strategy's
+    conditions) before the paper's setup."""
+    def default(value) -> str:
+        return f"(default {value})" if defaults_from is None else f"(default: {defaults_from}, else {value})"
+
     p.add_argument("--distribution", default=None,
-                   help="clustered, powerlaw, random, large, or a .toml/.json file (default clustered)")
-    p.add_argument("--robots", type=int, default=None, help="swarm size (default 6)")
+                   help="clustered, powerlaw, random, large, or a .toml/.json file "
+                        + default(GA_DEFAULTS["distribution"]))
+    p.add_argument("--robots", type=int, default=None, help="swarm size " + default(GA_DEFAULTS["robots"]))
     p.add_argument("--error", default=None,
-                   help="sensor-error model: none, iant, paper or a .toml/.json file (default iant)")
+                   help="sensor-error model: none, iant, paper or a .toml/.json file " + default(GA_DEFAULTS["error"]))
     p.add_argument("--information", choices=["on", "off"], default=None,
                    help="off: no site fidelity and no pheromones (only p_s, p_r, ω matter)")
     p.add_argument("--no-site-fidelity", action="store_true", default=None, help="switch site fidelity off")
@@ -67,7 +73,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "the mean and standard deviation of resources collected. The world "
                                    "defaults to the conditions the strategy was evolved for.")
     p.add_argument("strategy", type=Path, help="strategy.json")
-    _world_options(p)
+    _world_options(p, "the strategy's conditions")
     p.add_argument("--runs", type=int, default=100, help="hours, each on a new layout (default 100)")
     p.add_argument("--seed", type=int, default=1, help="root seed (default 1)")
     p.add_argument("--csv", type=Path, help="write one row per run to this file")
@@ -89,7 +95,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "waypoints and the nest after one simulated hour. The world "
                                    "defaults to the conditions the strategy was evolved for.")
     p.add_argument("strategy", type=Path, help="strategy.json")
-    _world_options(p)
+    _world_options(p, "the strategy's conditions")
     p.add_argument("--seed", type=int, default=1, help="seed of the layout and the run (default 1)")
     p.add_argument("-o", "--output", type=Path, required=True, help="PNG to write")
     p.add_argument("--gif", type=Path, help="also write an animation of the hour")

@@ -258,7 +258,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    + "; ".join(f"{b.name}: {b.doc}" for b in BASELINES.values())
                                    + ". The world defaults to the first strategy file's conditions.")
     p.add_argument("strategies", nargs="+", help="strategy.json files or baseline names")
-    _world_options(p)
+    _world_options(p, "the first strategy file's conditions")
     p.add_argument("--runs", type=int, default=100, help="paired hours, each on a new layout (default 100)")
     p.add_argument("--seed", type=int, default=1, help="root seed (default 1)")
     p.add_argument("-o", "--output", type=Path, default=Path("compare.png"),

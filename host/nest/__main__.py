@@ -15,7 +15,9 @@ from .commands import register
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m host.nest")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    register(sub)
+    # the one command, `nest`, is implied: its usage and its commands' usages read
+    # `python -m host.nest serve …`, which is what is typed
+    register(sub, prog="python -m host.nest")
     args = parser.parse_args(["nest", *(sys.argv[1:] if argv is None else argv)])
     try:
         return int(args.func(args) or 0)

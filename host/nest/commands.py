@@ -16,9 +16,12 @@ from harvester_common.errors import UserError
 DEFAULT_DB = Path("runs/nest.db")
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction, prog: str | None = None) -> None:
+    """Adds `nest` and its commands to sub; prog: how the usage names the nest's command when it
+    is not `harvester nest` (python -m host.nest)."""
     nest = sub.add_parser("nest", help="the nest server: pheromones, read-once tags, telemetry, dashboard",
-                          description="The nest server and its operator commands (host/nest/README.md).")
+                          description="The nest server and its operator commands (host/nest/README.md).",
+                          **({"prog": prog} if prog else {}))
     nsub = nest.add_subparsers(dest="nest_command", metavar="NEST_COMMAND", required=True)
 
     def with_db(p):
@@ -75,7 +78,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="λ_pd per tick, when the robots run their own parameters")
     p.add_argument("--arena", type=float, nargs=2, default=(10.0, 10.0), metavar=("WIDTH_M", "HEIGHT_M"))
     p.add_argument("--tick-seconds", type=float, default=0.5)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0,
+                   help="the run's seed, from which the server draws its pheromone choices (default 0)")
     p.set_defaults(func=checked_start_run)
 
     p = with_db(nsub.add_parser("stop-run", help="stop a run"))
