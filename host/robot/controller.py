@@ -35,7 +35,9 @@ import numpy as np
 from sim import decisions
 from sim.params import NAMES
 
+from . import board
 from .camera import CameraError
+from .command_table import params_keys
 from .link import FirmwareError, LinkError, MotionLost
 from .localisation import Pose, distance_to_fence, nest_fix, turn_between
 from .nest_client import NestUnavailable
@@ -48,11 +50,12 @@ SEARCH_STEP_CM = 8.15  # 0.5 s of driving after each turn
 SURVEY_STEPS, SURVEY_STEP_DEG = 36, 10.0
 FENCE_CM = 500.0
 NEST_CM = 50.0  # a returning robot stops within this of the beacon
-MAX_DRIVE_CM = 500.0  # the firmware's longest DRIVE
+MAX_DRIVE_CM = float(board.value("DRIVE_MAX_CM"))  # the firmware's longest DRIVE
 OBSTACLE_CLEAR_CM = 30.0
 
-# PARAMS reply keys (firmware/README.md) → the registry's names (sim/params.py).
-FIRMWARE_PARAM_KEYS = dict(zip(("p_s", "p_r", "omega", "lambda_id", "lambda_sf", "lambda_lp", "lambda_pd"), NAMES))
+# PARAMS reply keys → the registry's names (sim/params.py), from the firmware's table
+# (firmware/protocol/params_keys.csv), matched by name, not by position.
+FIRMWARE_PARAM_KEYS = params_keys()
 
 
 def params_from_firmware(fields: dict) -> dict[str, float]:

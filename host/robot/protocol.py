@@ -3,7 +3,8 @@
 Frames are ASCII lines ending in `*HH\\n`, HH the CRC-8/SMBUS of every byte before the `*`:
 commands `>SEQ CMD ARGS`, replies `<SEQ OK VALUES` or `<SEQ ERR CODE NAME`, events `!NAME
 FIELDS`. The error codes are read from the table the firmware's header is generated from,
-firmware/protocol/error_codes.csv, so the two cannot drift apart.
+firmware/protocol/error_codes.csv, and the commands from firmware/protocol/commands.csv
+(host/robot/command_table.py), so the two sides cannot drift apart.
 """
 
 from __future__ import annotations
@@ -14,20 +15,20 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
-PROTOCOL_VERSION = 1
-MAX_COMMAND_BYTES = 48  # a framed line, before its \n
+from . import board
+from .command_table import MAX_NUMBER_CHARS, NUMBER, motion_commands
+
+PROTOCOL_VERSION = 1  # the protocol this app speaks (the firmware's is in its banner)
+MAX_COMMAND_BYTES = int(board.value("FRAME_MAX_LEN"))  # a framed line, before its \n
 MAX_LINE_BYTES = 1024  # a line from the firmware (its longest, PARAMS, is about 300): more is noise
 SEQ_MODULUS = 65536
-MOTION_COMMANDS = frozenset({"ALIGN", "TURN", "DRIVE", "MOTORS", "CAL"})
+MOTION_COMMANDS = motion_commands()
 ERROR_TABLE = Path(__file__).resolve().parents[2] / "firmware" / "protocol" / "error_codes.csv"
 
-_NUMBER = re.compile(r"^-?[0-9]+(\.[0-9]+)?$")
 _TAIL = re.compile(rb"\*([0-9A-Fa-f]{2})$")
-
 
 class FrameError(ValueError):
     """A line from the firmware that is not a valid frame (bad checksum, bad form)."""
-
 
 def _crc8_bitwise(data: bytes) -> int:
     """CRC-8/SMBUS: polynomial 0x07, initial value 0, not reflected, no final XOR."""
@@ -38,9 +39,7 @@ def _crc8_bitwise(data: bytes) -> int:
             crc = ((crc << 1) ^ 0x07) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
     return crc
 
-
 _CRC8_TABLE = bytes(_crc8_bitwise(bytes([b])) for b in range(256))  # the CRC of each byte alone
-
 
 def crc8(data: bytes) -> int:
     """CRC-8/SMBUS (polynomial 0x07, initial 0, not reflected, no final XOR), a byte at a time
@@ -51,11 +50,9 @@ def crc8(data: bytes) -> int:
         crc = table[crc ^ byte]
     return crc
 
-
 def seal(body: bytes) -> bytes:
     """A frame's bytes: the body, `*`, its checksum in upper-case hex, `\\n`."""
     return body + b"*%02X\n" % crc8(body)
-
 
 def format_arg(value) -> str:
     """Numbers as the firmware reads them: decimal, no exponent, at most 9 characters."""
@@ -69,10 +66,9 @@ def format_arg(value) -> str:
             text = "0"
     else:
         text = str(value)
-    if not _NUMBER.match(text) or len(text) > 9:
+    if not NUMBER.match(text) or len(text) > MAX_NUMBER_CHARS:
         raise ValueError(f"argument {value!r} is not a number the firmware reads (≤ 9 characters, no exponent)")
     return text
-
 
 def encode_command(seq: int, command: str, *args) -> bytes:
     if not 0 <= seq < SEQ_MODULUS:
@@ -83,7 +79,6 @@ def encode_command(seq: int, command: str, *args) -> bytes:
     if len(body) + 3 > MAX_COMMAND_BYTES:
         raise ValueError(f"frame {body!r} would be longer than {MAX_COMMAND_BYTES} bytes")
     return seal(body)
-
 
 def _fields(words: list[str]) -> dict[str, str]:
     """key=value words; a quoted value (PARAMS' distribution="power law") may hold spaces."""
@@ -104,10 +99,8 @@ def _fields(words: list[str]) -> dict[str, str]:
                 out[k] = v[1:-1] if len(v) >= 2 and v.startswith('"') and v.endswith('"') else v
     return out
 
-
 def _split(text: str) -> list[str]:
     return text.split()
-
 
 @dataclass(frozen=True)
 class Reply:
@@ -132,7 +125,6 @@ class Reply:
     def error_name(self) -> str | None:
         return None if self.ok else (self.words[1] if len(self.words) > 1 else error_name(int(self.words[0])))
 
-
 @dataclass(frozen=True)
 class Event:
     name: str
@@ -150,7 +142,6 @@ class Event:
     @property
     def command(self) -> str | None:
         return self.words[1] if self.name in ("DONE", "STOPPED") and len(self.words) > 1 else None
-
 
 def parse_line(line: bytes) -> Reply | Event | None:
     """A line from the firmware (without or with its \\n/\\r): a Reply, an Event, or None for a
@@ -192,7 +183,6 @@ def parse_line(line: bytes) -> Reply | Event | None:
         return Reply(seq, False, rest, raw)
     raise FrameError(f"a reply is OK or ERR CODE NAME: {line!r}")
 
-
 @lru_cache(maxsize=1)
 def error_codes() -> dict[int, tuple[str, str]]:
     """code → (NAME, meaning), from the firmware's table."""
@@ -202,20 +192,17 @@ def error_codes() -> dict[int, tuple[str, str]]:
             table[int(row["code"])] = (row["name"], row["meaning"])
     return table
 
-
 def error_name(code: int) -> str:
     try:
         return error_codes()[code][0]
     except (KeyError, OSError):
         return f"ERROR_{code}"
 
-
 def error_meaning(code: int) -> str:
     try:
         return error_codes()[code][1]
     except (KeyError, OSError):
         return "unknown error code"
-
 
 def error_code(name: str) -> int:
     for code, (n, _) in error_codes().items():

@@ -4,6 +4,12 @@ a pseudo-terminal, driving a simulated body instead of motors.
 It serves `harvester robot --virtual` and the link's tests, which also inject the faults a
 real cable shows: lost and garbled replies, noise, a reset, an unplugged port. The real
 firmware, run in the simavr emulator, is tested against the same link in tests/robot.
+
+What it shares with the firmware is read, not retyped: the commands, their arguments and ranges,
+which are motions and which need the compass, the PARAMS keys from the command table
+(firmware/protocol/commands.csv, host/robot/command_table.py), the speeds and limits from
+board.h (host/robot/board.py). tests/robot/test_conformance.py runs the shared vectors,
+sequences of commands, replies and events included, against it and against the real firmware.
 """
 
 from __future__ import annotations
@@ -21,18 +27,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from . import board
+from .command_table import commands, params_keys
 from .protocol import MAX_COMMAND_BYTES, PROTOCOL_VERSION, crc8, error_code, seal
 
-DRIVE_CM_PER_S = 16.3
-TURN_DEG_PER_S = 90.0
-OBSTACLE_CM = 30.0
-_NUMBER = re.compile(r"^-?[0-9]+(\.[0-9]+)?$")
+DRIVE_CM_PER_S = float(board.value("ROBOT_SPEED_CM_PER_S"))
+OBSTACLE_CM = float(board.value("OBSTACLE_CM"))
+RANGE_MAX_CM = float(board.value("RANGE_MAX_CM"))
+HEARTBEAT_DEFAULT_MS = int(board.value("HEARTBEAT_DEFAULT_MS"))
+TURN_DEG_PER_S = 90.0  # the stand-in's own turning model (the firmware's is a controller)
 _TAIL = re.compile(rb"\*([0-9A-Fa-f]{2})$")
+_SEQ = re.compile(r"^[0-9]{1,5}$")
 
 
-def _canonical_seq(text: str) -> bool:
-    """0…65535 in plain decimal: no sign, no leading zero (the firmware's rule)."""
-    return text.isdigit() and (text == "0" or not text.startswith("0")) and int(text) <= 65535
+def _seq(text: str) -> int | None:
+    """The firmware's rule (lib/protocol/frame.cpp): 1 to 5 digits, leading zeros allowed
+    (`>007` is 7), at most 65535."""
+    return int(text) if _SEQ.match(text) and int(text) <= 65535 else None
 
 
 def wrap_deg(a: float) -> float:
@@ -57,7 +68,7 @@ class Body:
     trail: deque = field(default_factory=lambda: deque(maxlen=20000))  # recent true positions
 
     def range_cm(self) -> float:
-        return 300.0 if self.range_fn is None else max(2.0, min(300.0, self.range_fn(self)))
+        return RANGE_MAX_CM if self.range_fn is None else max(2.0, min(RANGE_MAX_CM, self.range_fn(self)))
 
     def advance(self, cm: float) -> None:
         h = math.radians(self.heading + self.heading_bias)
@@ -90,16 +101,20 @@ class VirtualFirmware:
     """The protocol and the motions, stepped in simulated milliseconds."""
 
     def __init__(self, body: Body | None = None, params: dict | None = None, params_hash: str = "00000000",
-                 protocol: int = PROTOCOL_VERSION, firmware: str = "0.1.0-virtual", magnetometer: str = "HMC5883L"):
+                 protocol: int = PROTOCOL_VERSION, firmware: str = "0.1.0-virtual", magnetometer: str = "HMC5883L",
+                 calibration: str = "ok"):
+        """magnetometer "none" is a robot without a compass (ERR 9 for the commands that need one);
+        calibration is what the banner and INFO say (ok, none, bad) until a CAL is done."""
         self.body = body or Body()
         self.params = params or {}
         self.params_hash = params_hash
         self.protocol = protocol
         self.firmware = firmware
         self.magnetometer = magnetometer
+        self.calibration = calibration
         self.faults = Faults()
         self.now_ms = 0.0
-        self.heartbeat_ms = 300
+        self.heartbeat_ms = HEARTBEAT_DEFAULT_MS
         self.last_frame_ms = 0.0
         self.motion: Motion | None = None
         self.last_error = 0
@@ -111,9 +126,16 @@ class VirtualFirmware:
     def boot(self, reason: str = "power") -> list[bytes]:
         self.motion = None
         self.body.left = self.body.right = 0
-        self.heartbeat_ms = 300
-        return [self._event(f"BOOT fw={self.firmware} proto={self.protocol} mag={self.magnetometer} cal=ok "
-                            f"hash={self.params_hash} reset={reason}")]
+        self.heartbeat_ms = HEARTBEAT_DEFAULT_MS
+        return [self._event(f"BOOT {self._identity()} reset={reason}")]
+
+    def _identity(self) -> str:
+        return (f"fw={self.firmware} proto={self.protocol} mag={self.magnetometer} cal={self.calibration} "
+                f"hash={self.params_hash}")
+
+    @property
+    def has_compass(self) -> bool:
+        return self.magnetometer != "none"
 
     def _event(self, text: str) -> bytes:
         return seal(b"!" + text.encode())
@@ -156,125 +178,100 @@ class VirtualFirmware:
         self.last_frame_ms = self.now_ms  # any checksummed frame feeds the heartbeat
         self.frames_ok += 1
         words = body[1:].decode().split()
-        if not words or not _canonical_seq(words[0]):
+        seq = _seq(words[0]) if words else None
+        if seq is None:
             return [self._err("-", "BAD_SEQ")]
-        seq = int(words[0])
         self.log.append(" ".join(words[1:]))
-        if len(words) < 2:
-            return [self._err(seq, "UNKNOWN_COMMAND")]
-        handler = getattr(self, "_cmd_" + words[1], None) if words[1].isupper() else None
+        command = commands().get(words[1]) if len(words) > 1 else None
+        handler = getattr(self, "_cmd_" + command.name, None) if command else None
         if handler is None:
             return [self._err(seq, "UNKNOWN_COMMAND")]
-        return handler(seq, words[2:])
+        # The firmware's order: arguments, the compass, a motion already running.
+        values, error = command.parse_args(words[2:])
+        if not error and command.compass and not self.has_compass:
+            error = "NO_COMPASS"
+        if not error and command.motion and self.motion is not None:
+            error = "BUSY"
+        if error:
+            return [self._err(seq, error)]
+        if command.motion:
+            self.motion = Motion(seq, command.name, self.now_ms)
+            self.last_frame_ms = self.now_ms
+        return handler(seq, values)
 
     # ------------------------------------------------------------------ commands
-
-    def _args(self, seq, args, n: int, ranges, integer: bool = False):
-        if len(args) != n or not all(_NUMBER.match(a) and len(a) <= 9 for a in args):
-            return None, [self._err(seq, "BAD_ARGUMENT")]
-        if integer and any("." in a for a in args):
-            return None, [self._err(seq, "BAD_ARGUMENT")]
-        values = [float(a) for a in args]
-        for v, (lo, hi, hi_open) in zip(values, ranges):
-            if v < lo or v > hi or (hi_open and v >= hi):
-                return None, [self._err(seq, "OUT_OF_RANGE")]
-        return values, None
-
-    def _no_args(self, seq, args):
-        return None if not args else [self._err(seq, "BAD_ARGUMENT")]
+    # One handler per command of the table, called with its checked arguments; a motion's
+    # handler finds self.motion already started.
 
     def _cmd_PING(self, seq, args):
-        return self._no_args(seq, args) or [self._reply(seq, "OK")]
+        return [self._reply(seq, "OK")]
 
     def _cmd_INFO(self, seq, args):
-        return self._no_args(seq, args) or [self._reply(
-            seq, f"OK fw={self.firmware} proto={self.protocol} mag={self.magnetometer} cal=ok hash={self.params_hash}")]
+        return [self._reply(seq, f"OK {self._identity()}")]
 
     def _cmd_STATUS(self, seq, args):
         state = self.motion.command if self.motion else "IDLE"
-        return self._no_args(seq, args) or [self._reply(
-            seq, f"OK state={state} uptime={int(self.now_ms)} err={self.last_error} hb={self.heartbeat_ms} "
-                 f"left={self.body.left} right={self.body.right}")]
+        return [self._reply(seq, f"OK state={state} uptime={int(self.now_ms)} err={self.last_error} "
+                                 f"hb={self.heartbeat_ms} left={self.body.left} right={self.body.right}")]
 
     def _cmd_HEADING(self, seq, args):
-        return self._no_args(seq, args) or [self._reply(seq, f"OK {wrap_deg(self.body.heading):.1f}")]
+        return [self._reply(seq, f"OK {self._heading_text()}")]
 
     def _cmd_MAG(self, seq, args):
         h = math.radians(self.body.heading)
-        return self._no_args(seq, args) or [self._reply(
-            seq, f"OK x={int(400 * math.cos(h))} y={int(400 * math.sin(h))} z=-300")]
+        return [self._reply(seq, f"OK x={int(400 * math.cos(h))} y={int(400 * math.sin(h))} z=-300")]
 
     def _cmd_RANGE(self, seq, args):
-        return self._no_args(seq, args) or [self._reply(seq, f"OK {int(round(self.body.range_cm()))}")]
+        return [self._reply(seq, f"OK {int(round(self.body.range_cm()))}")]
 
     def _cmd_PARAMS(self, seq, args):
-        p = self.params
-        keys = ("p_s", "p_r", "omega", "lambda_id", "lambda_sf", "lambda_lp", "lambda_pd")
-        text = " ".join(f"{k}={float(p.get(k, 0.0)):.6e}" for k in keys)
-        return self._no_args(seq, args) or [self._reply(
-            seq, f'OK {text} hash={self.params_hash} format=1 distribution="virtual" robots=1 '
-                 f'error="none" information="on" fitness=0.000000e+00 seed=0')]
+        text = " ".join(f"{k}={float(self.params.get(k, 0.0)):.6e}" for k in params_keys())
+        return [self._reply(seq, f'OK {text} hash={self.params_hash} format=1 distribution="virtual" robots=1 '
+                                 f'error="none" information="on" fitness=0.000000e+00 seed=0')]
 
     def _cmd_HB(self, seq, args):
-        v, err = self._args(seq, args, 1, [(50, 10000, False)], integer=True)
-        if err:
-            return err
-        self.heartbeat_ms = int(v[0])
+        self.heartbeat_ms = int(args[0])
         return [self._reply(seq, f"OK {self.heartbeat_ms}")]
 
-    def _start(self, seq, command, target) -> list[bytes]:
-        if self.motion is not None:
-            return [self._err(seq, "BUSY")]
-        self.motion = Motion(seq, command, self.now_ms, target)
-        self.last_frame_ms = self.now_ms
+    def _cmd_ALIGN(self, seq, args):
+        self.motion.target = args[0]
         return [self._reply(seq, "OK")]
 
-    def _cmd_ALIGN(self, seq, args):
-        v, err = self._args(seq, args, 1, [(0, 360, True)])
-        return err or self._start(seq, "ALIGN", v[0])
-
-    def _cmd_TURN(self, seq, args):
-        v, err = self._args(seq, args, 1, [(-360, 360, False)])
-        return err or self._start(seq, "TURN", v[0])
-
-    def _cmd_DRIVE(self, seq, args):
-        v, err = self._args(seq, args, 1, [(1, 500, False)])
-        return err or self._start(seq, "DRIVE", v[0])
+    _cmd_TURN = _cmd_ALIGN
+    _cmd_DRIVE = _cmd_ALIGN
+    _cmd_CAL = _cmd_ALIGN
 
     def _cmd_MOTORS(self, seq, args):
-        v, err = self._args(seq, args, 3, [(-255, 255, False), (-255, 255, False), (1, 10000, False)], integer=True)
-        if err:
-            return err
-        out = self._start(seq, "MOTORS", v[2])
-        if self.motion and self.motion.seq == seq:
-            self.body.left, self.body.right = int(v[0]), int(v[1])
-        return out
-
-    def _cmd_CAL(self, seq, args):
-        v, err = self._args(seq, args, 1, [(2000, 30000, False)], integer=True)
-        return err or self._start(seq, "CAL", v[0])
+        self.motion.target = args[2]
+        self.body.left, self.body.right = int(args[0]), int(args[1])
+        return [self._reply(seq, "OK")]
 
     def _cmd_STOP(self, seq, args):
-        if self._no_args(seq, args):
-            return self._no_args(seq, args)
         out = [self._reply(seq, "OK")]
         if self.motion is not None:
             out.append(self._end("STOPPED", "reason=stop"))
         return out
 
+    def _heading_text(self) -> str:
+        """One decimal in [0, 360): 359.96 reads 0.0, as on the firmware."""
+        text = f"{wrap_deg(self.body.heading):.1f}"
+        return "0.0" if text == "360.0" else text
+
     # ------------------------------------------------------------------ motion
 
     def _end(self, kind: str, extra: str = "") -> bytes:
-        """The motion's closing event, with the fields firmware/README.md lists."""
+        """The motion's closing event, with the fields of the command table (commands.csv)."""
         m = self.motion
         self.motion = None
         self.body.left = self.body.right = 0
-        heading = f"heading={wrap_deg(self.body.heading):.1f}"
-        fields = {"ALIGN": [heading], "TURN": [heading], "MOTORS": [],
-                  "DRIVE": [f"cm={m.done_cm:.1f}", heading] if kind == "DONE" else [f"cm={m.done_cm:.1f}"],
-                  "CAL": ["ox=0", "oy=0", "sx=800", "sy=800"]}[m.command]
+        heading = [f"heading={self._heading_text()}"] if self.has_compass else []
+        cal = ["ox=0", "oy=0", "sx=800", "sy=800"] if kind == "DONE" else []  # offsets only once done
+        if m.command == "CAL" and kind == "DONE":
+            self.calibration = "ok"
+        fields = {"ALIGN": heading, "TURN": heading, "MOTORS": [], "CAL": cal,
+                  "DRIVE": [f"cm={m.done_cm:.1f}"] + (heading if kind == "DONE" else [])}[m.command]
         if kind == "STOPPED" and m.command == "DRIVE":
-            fields = fields + extra.split()[1:] + [heading]  # cm, range (an obstacle), heading
+            fields = fields + extra.split()[1:] + heading  # cm, range (an obstacle), heading
             extra = extra.split()[0]
         words = [kind, str(m.seq), m.command] + ([extra] if extra else []) + fields
         words.append(f"ms={int(self.now_ms - m.started_ms)}")

@@ -11,6 +11,7 @@
 #define pgm_read_byte(p) (*(const unsigned char *)(p))
 #define strcmp_P(a, b) strcmp((a), (b))
 #define strlen_P(a) strlen(a)
+#define memcpy_P(d, s, n) memcpy((d), (s), (n))
 #define pgm_read_float(p) (*(const float *)(p))
 #endif
 

@@ -123,38 +123,12 @@ void Robot::reply_ok(uint16_t seq) {
   out_.textP(PSTR(" OK"));
 }
 
-/* Argument checks shared by the commands: count, form, range. */
-struct Args {
-  const Frame &f;
-  uint8_t error;
-  explicit Args(const Frame &frame, uint8_t count) : f(frame), error(0) {
-    if (frame.argc != count) error = ERR_BAD_ARGUMENT;
-  }
-  float decimal(uint8_t i, float lo, float hi, bool hi_inclusive = true) {
-    float v = 0;
-    if (error) return v;
-    if (!parse_decimal(f.args[i], &v)) error = ERR_BAD_ARGUMENT;
-    else if (v < lo || v > hi || (!hi_inclusive && v >= hi)) error = ERR_OUT_OF_RANGE;
-    return v;
-  }
-  int32_t integer(uint8_t i, int32_t lo, int32_t hi) {
-    int32_t v = 0;
-    if (error) return v;
-    if (!parse_integer(f.args[i], &v)) error = ERR_BAD_ARGUMENT;
-    else if (v < lo || v > hi) error = ERR_OUT_OF_RANGE;
-    return v;
-  }
-};
+/* The command table (firmware/protocol/commands.csv): names, flags, argument ranges. */
+#include "commands.h"
 
-enum Command : uint8_t {
-  CMD_PING, CMD_INFO, CMD_STATUS, CMD_HEADING, CMD_MAG, CMD_RANGE, CMD_PARAMS, CMD_STOP, CMD_HB,
-  CMD_ALIGN, CMD_TURN, CMD_DRIVE, CMD_MOTORS, CMD_CAL, CMD_COUNT
-};
-/* Names in Command order, NUL-separated, in flash. */
-static const char COMMAND_NAMES[] PROGMEM =
-    "PING\0INFO\0STATUS\0HEADING\0MAG\0RANGE\0PARAMS\0STOP\0HB\0ALIGN\0TURN\0DRIVE\0MOTORS\0CAL\0";
-/* Arguments each command takes. */
-static const uint8_t COMMAND_ARGS[CMD_COUNT] PROGMEM = {0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 3, 1};
+/* Every command of the table must have its case below: a row added to commands.csv fails the
+ * build here until Robot::dispatch handles it (and tests/robot checks both sides answer it). */
+static_assert(CMD_COUNT == 14, "commands.csv changed: handle the command in Robot::dispatch, then update this count");
 
 static uint8_t lookup_command(const char *cmd) {
   const char *name = COMMAND_NAMES;
@@ -165,6 +139,19 @@ static uint8_t lookup_command(const char *cmd) {
   return CMD_COUNT;
 }
 
+/* One argument's form, then its range, as the table gives them. */
+static uint8_t parse_arg(const char *text, const ArgSpec &spec, float *out) {
+  if (spec.integer) {
+    int32_t v;
+    if (!parse_integer(text, &v)) return ERR_BAD_ARGUMENT;
+    *out = (float)v; /* exact: every bound is far below 2^24 */
+  } else if (!parse_decimal(text, out)) {
+    return ERR_BAD_ARGUMENT;
+  }
+  if (*out < spec.lo || *out > spec.hi || (!spec.hi_inclusive && *out >= spec.hi)) return ERR_OUT_OF_RANGE;
+  return 0;
+}
+
 void Robot::dispatch(const Frame &f) {
   uint8_t cmd = lookup_command(f.cmd);
   if (cmd == CMD_COUNT) {
@@ -172,30 +159,23 @@ void Robot::dispatch(const Frame &f) {
     return;
   }
   uint32_t now = hw_.millis();
-  Args a(f, pgm_read_byte(&COMMAND_ARGS[cmd]));
-  float deg = 0, cm = 0;
-  int32_t left = 0, right = 0, ms = 0;
-  switch (cmd) {
-    case CMD_HB: ms = a.integer(0, HEARTBEAT_MIN_MS, HEARTBEAT_MAX_MS); break;
-    case CMD_ALIGN: deg = a.decimal(0, 0.0f, 360.0f, false); break;
-    case CMD_TURN: deg = a.decimal(0, -360.0f, 360.0f); break;
-    case CMD_DRIVE: cm = a.decimal(0, 1.0f, (float)DRIVE_MAX_CM); break;
-    case CMD_MOTORS:
-      left = a.integer(0, -MOTOR_PWM_MAX, MOTOR_PWM_MAX);
-      right = a.integer(1, -MOTOR_PWM_MAX, MOTOR_PWM_MAX);
-      ms = a.integer(2, 1, (int32_t)MOTORS_MAX_MS);
-      break;
-    case CMD_CAL: ms = a.integer(0, (int32_t)CAL_MIN_MS, (int32_t)CAL_MAX_MS); break;
-    default: break;
+  CommandSpec spec;
+  memcpy_P(&spec, &COMMAND_SPECS[cmd], sizeof spec);
+  /* The checks in the documented order: argument count, each one's form and range, then the
+   * command's own conditions. */
+  float arg[FRAME_MAX_ARGS] = {0};
+  uint8_t err = f.argc == spec.argc ? 0 : ERR_BAD_ARGUMENT;
+  for (uint8_t i = 0; !err && i < spec.argc; ++i) {
+    ArgSpec a;
+    memcpy_P(&a, &COMMAND_ARGS[spec.first_arg + i], sizeof a);
+    err = parse_arg(f.args[i], a, &arg[i]);
   }
-  uint8_t err = a.error;
-  bool needs_compass = cmd == CMD_HEADING || cmd == CMD_MAG || cmd == CMD_ALIGN ||
-                       cmd == CMD_TURN || cmd == CMD_CAL;
+  bool motion = spec.flags & COMMAND_MOTION;
+  bool needs_compass = spec.flags & COMMAND_COMPASS;
   if (!err && needs_compass && mag_.chip() == MAG_NONE) err = ERR_NO_COMPASS;
-  if (!err && cmd >= CMD_ALIGN && motion_.busy()) err = ERR_BUSY;
+  if (!err && motion && motion_.busy()) err = ERR_BUSY;
   MagReading m;
-  if (!err && (cmd == CMD_HEADING || cmd == CMD_MAG) && mag_.read(&m, now) != MAG_OK)
-    err = ERR_SENSOR_FAILED;
+  if (!err && needs_compass && !motion && mag_.read(&m, now) != MAG_OK) err = ERR_SENSOR_FAILED;
   if (err) {
     reply_error(true, f.seq, err);
     return;
@@ -241,7 +221,7 @@ void Robot::dispatch(const Frame &f) {
       break;
     case CMD_PARAMS: write_params(); break;
     case CMD_HB:
-      heartbeat_ms_ = (uint16_t)ms;
+      heartbeat_ms_ = (uint16_t)arg[0];
       out_.space();
       out_.u32(heartbeat_ms_);
       break;
@@ -249,25 +229,22 @@ void Robot::dispatch(const Frame &f) {
   }
   out_.end();
   switch (cmd) {
-    case CMD_ALIGN: motion_.start_align(f.seq, now, deg); break;
-    case CMD_TURN: motion_.start_turn(f.seq, now, deg); break;
-    case CMD_DRIVE: motion_.start_drive(f.seq, now, cm, mag_.chip() != MAG_NONE); break;
-    case CMD_MOTORS: motion_.start_motors(f.seq, now, (int16_t)left, (int16_t)right, (uint32_t)ms); break;
-    case CMD_CAL: motion_.start_cal(f.seq, now, (uint32_t)ms); break;
+    case CMD_ALIGN: motion_.start_align(f.seq, now, arg[0]); break;
+    case CMD_TURN: motion_.start_turn(f.seq, now, arg[0]); break;
+    case CMD_DRIVE: motion_.start_drive(f.seq, now, arg[0], mag_.chip() != MAG_NONE); break;
+    case CMD_MOTORS:
+      motion_.start_motors(f.seq, now, (int16_t)arg[0], (int16_t)arg[1], (uint32_t)arg[2]);
+      break;
+    case CMD_CAL: motion_.start_cal(f.seq, now, (uint32_t)arg[0]); break;
     default: break;
   }
 }
 
 void Robot::write_params() {
-  static const char KEYS[] PROGMEM = "p_s\0p_r\0omega\0lambda_id\0lambda_sf\0lambda_lp\0lambda_pd\0";
-  static const float VALUES[7] PROGMEM = {CPFA_PROBABILITY_SWITCH_TO_SEARCH, CPFA_PROBABILITY_RETURN_TO_NEST,
-                           CPFA_UNINFORMED_SEARCH_VARIATION,  CPFA_RATE_INFORMED_SEARCH_DECAY,
-                           CPFA_RATE_SITE_FIDELITY,           CPFA_RATE_LAYING_PHEROMONE,
-                           CPFA_RATE_PHEROMONE_DECAY};
-  const char *key = KEYS;
-  for (uint8_t i = 0; i < 7; ++i) {
+  const char *key = PARAMS_KEYS;
+  for (uint8_t i = 0; i < PARAMS_KEY_COUNT; ++i) {
     out_.keyP(key);
-    out_.sci(pgm_read_float(&VALUES[i]));
+    out_.sci(pgm_read_float(&PARAMS_VALUES[i]));
     key += strlen_P(key) + 1;
   }
   out_.keyP(PSTR("hash"));
