@@ -24,6 +24,17 @@ HEADER = """\
 #                 corrupt                checksum wrong: a host must discard the line
 #   REPLY      (to_robot, optional) the exact reply a freshly booted robot with an HMC5883L,
 #              no calibration, nothing in range and no motion running sends back
+#
+# Sequences: commands over time on such a robot, facing north, its banner already read. Lines
+#   sequence  NAME  send    LINE          the bytes sent (as LINE above), then "\\n"
+#   sequence  NAME  expect  BODY [MS]     the next line from the robot, within MS simulated ms
+#                                         (default 100): its checksum right, its body (without
+#                                         "*HH") these words; a field written KEY=* takes any
+#                                         value of its type, KEY=LO..HI a number in [LO, HI]
+#   sequence  NAME  quiet   MS            MS simulated ms pass without any line from the robot
+#                                         (and without a frame to it: the heartbeat is not fed)
+# in order; every line from the robot must be expected. Every field of a reply or event must
+# also be the command table's (commands.csv), in its order.
 # Lines starting with '#' and empty lines are comments.
 """
 
@@ -74,6 +85,10 @@ def main() -> None:
     to(frame(">1 PING"), "ok 1 PING", frame("<1 OK"))
     to(frame(">0 PING"), "ok 0 PING", frame("<0 OK"))
     to(frame(">65535 PING"), "ok 65535 PING", frame("<65535 OK"))
+    # leading zeros: at most 5 digits, read as decimal (lib/protocol/frame.cpp)
+    to(frame(">007 PING"), "ok 7 PING", frame("<7 OK"))
+    to(frame(">00000 PING"), "ok 0 PING", frame("<0 OK"))
+    to(frame(">065535 PING"), "error 4 -", err(4, "BAD_SEQ"))
     to(frame(">2 PING", lower=True), "ok 2 PING", frame("<2 OK"))
     to(frame(">3   PING"), "ok 3 PING", frame("<3 OK"))
     to(frame(">4 PING") + b"\r", "ok 4 PING", frame("<4 OK"))
@@ -173,9 +188,70 @@ def main() -> None:
     frm(ok[:-2] + (b"00" if ok[-2:] != b"00" else b"01"), "corrupt")
     frm(frame("<1 OK 5")[:-3] + b"6" + frame("<1 OK 5")[-3:], "corrupt")
 
+    sequences: list[tuple[str, ...]] = []
+
+    def sequence(name: str, *steps: tuple) -> None:
+        for action, *args in steps:
+            if action == "send":
+                args = [escape(frame(args[0]))]
+            sequences.append(("sequence", name, action, *map(str, args)))
+
+    # DRIVE 10: 10 / 16.3 cm/s = 613 ms at full speed, then !DONE with the distance driven.
+    sequence("drive-ends",
+             ("send", ">1 HB 2000"), ("expect", "<1 OK 2000"),
+             ("send", ">2 DRIVE 10"), ("expect", "<2 OK"),
+             ("expect", "!DONE 2 DRIVE cm=9.9..10.1 heading=* ms=600..700", 1500),
+             ("send", ">3 PING"), ("expect", "<3 OK"))
+    sequence("drive-stopped",
+             ("send", ">1 HB 2000"), ("expect", "<1 OK 2000"),
+             ("send", ">2 DRIVE 100"), ("expect", "<2 OK"),
+             ("quiet", 300),
+             ("send", ">3 STOP"), ("expect", "<3 OK"),
+             ("expect", "!STOPPED 2 DRIVE reason=stop cm=3.0..7.0 heading=* ms=250..450"))
+    sequence("motors-stopped",
+             ("send", ">1 HB 2000"), ("expect", "<1 OK 2000"),
+             ("send", ">2 MOTORS 100 -100 5000"), ("expect", "<2 OK"),
+             ("quiet", 200),
+             ("send", ">3 STOP"), ("expect", "<3 OK"),
+             ("expect", "!STOPPED 2 MOTORS reason=stop ms=150..350"),
+             ("send", ">4 STOP"), ("expect", "<4 OK"),  # nothing running: no event
+             ("quiet", 100))
+    # The heartbeat: the boot default of 300 ms, and nothing sent after the motion.
+    sequence("heartbeat-lapse",
+             ("send", ">1 MOTORS 100 100 5000"), ("expect", "<1 OK"),
+             ("expect", "!STOPPED 1 MOTORS reason=heartbeat ms=300..400", 800),
+             ("send", ">2 PING"), ("expect", "<2 OK"))
+    sequence("busy",
+             ("send", ">1 HB 2000"), ("expect", "<1 OK 2000"),
+             ("send", ">2 MOTORS 100 100 1000"), ("expect", "<2 OK"),
+             ("send", ">3 DRIVE 10"), ("expect", "<3 ERR 8 BUSY"),
+             ("send", ">4 ALIGN 400"), ("expect", "<4 ERR 7 OUT_OF_RANGE"),  # range before busy
+             ("send", ">5 PING"), ("expect", "<5 OK"),
+             ("expect", "!DONE 2 MOTORS ms=1000..1100", 1500))
+    # A stopped calibration carries no offsets (only a finished one does), stores nothing.
+    sequence("cal-stopped",
+             ("send", ">1 HB 2000"), ("expect", "<1 OK 2000"),
+             ("send", ">2 CAL 2000"), ("expect", "<2 OK"),
+             ("quiet", 300),
+             ("send", ">3 STOP"), ("expect", "<3 OK"),
+             ("expect", "!STOPPED 2 CAL reason=stop ms=250..450"),
+             ("send", ">4 INFO"), ("expect", f"<4 OK fw=0.1.0 proto=1 mag=HMC5883L cal=none hash={strategy_hash()}"))
+    sequence("cal-done",
+             ("send", ">1 HB 3000"), ("expect", "<1 OK 3000"),
+             ("send", ">2 CAL 2000"), ("expect", "<2 OK"),
+             ("expect", "!DONE 2 CAL ox=* oy=* sx=100..2000 sy=100..2000 ms=2000..2100", 2500),
+             ("send", ">3 INFO"), ("expect", f"<3 OK fw=0.1.0 proto=1 mag=HMC5883L cal=ok hash={strategy_hash()}"))
+    sequence("turn-ends",
+             ("send", ">1 HB 5000"), ("expect", "<1 OK 5000"),
+             ("send", ">2 TURN 90"), ("expect", "<2 OK"),
+             ("expect", "!DONE 2 TURN heading=87.0..93.0 ms=*", 5000),
+             ("send", ">3 HEADING"), ("expect", "<3 OK 87.0..93.0"))
+
     text = [HEADER]
     for direction, line, meaning, reply in rows:
         fields = [direction, escape(line), meaning] + ([escape(reply)] if reply else [])
+        text.append("\t".join(fields) + "\n")
+    for fields in sequences:
         text.append("\t".join(fields) + "\n")
     out = Path(__file__).resolve().parent / "vectors.txt"
     tmp = out.with_suffix(".tmp")

@@ -121,6 +121,9 @@ static std::vector<Vector> load_vectors() {
   for (int n = 1; std::getline(in, text); ++n) {
     if (text.empty() || text[0] == '#') continue;
     auto f = split(text, '\t');
+    /* Sequences over time (commands, replies, events) run against the stand-in and the Uno
+     * image in the emulator: tests/robot/test_conformance.py. */
+    if (!f.empty() && f[0] == "sequence") continue;
     EXPECT_TRUE(f.size() == 3 || f.size() == 4) << "vectors.txt:" << n;
     if (f.size() < 3) continue;
     out.push_back({n, f[0], unescape(f[1]), f[2], f.size() > 3 ? unescape(f[3]) : ""});
