@@ -51,6 +51,9 @@ def test_desktop_unit_tests_pass():
     total, failed, passed = int(summary[1]), int(summary[2] or 0), int(summary[3])
     print(f"pio test -e native: {passed} of {total} googletest cases passed")
     assert failed == 0 and passed == total and total >= 40
+    # firmware/README.md states the count: it must be the one pio reports
+    stated = re.findall(r"(\d+) googletest cases", (FIRMWARE / "README.md").read_text())
+    assert stated == [str(total)], f"firmware/README.md states {stated} googletest cases, pio ran {total}"
 
 
 @pytest.mark.slow
@@ -104,6 +107,23 @@ def test_error_code_header_is_generated_from_the_table():
     readme = (FIRMWARE / "README.md").read_text()
     documented = dict(re.findall(r"^\| (\d+) \| ([A-Z_]+) \|", readme, re.M))
     assert documented == {row["code"]: row["name"] for row in rows}
+
+
+def test_command_header_is_generated_from_the_table():
+    proc = subprocess.run([sys.executable, str(FIRMWARE / "protocol" / "gen_commands.py"), "--check"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    header = (FIRMWARE / "include" / "commands.h").read_text()
+    with open(FIRMWARE / "protocol" / "commands.csv", newline="") as f:
+        names = [row["name"] for row in csv.DictReader(f)]
+    assert "enum Command : uint8_t {\n  " + ", ".join(f"CMD_{n}" for n in names) + ", CMD_COUNT\n};" in header
+    # the firmware counts the commands it handles: a row added to the table fails its build
+    robot = (FIRMWARE / "lib" / "robot" / "robot.cpp").read_text()
+    assert re.search(r"static_assert\(CMD_COUNT == (\d+),", robot)[1] == str(len(names))
+    # and the protocol document lists the same commands
+    readme = (FIRMWARE / "README.md").read_text()
+    section = readme.split("### Commands", 1)[1].split("###", 1)[0]
+    assert sorted(re.findall(r"^\| `([A-Z]+)` \|", section, re.M)) == sorted(names)
 
 
 def test_committed_strategy_header_is_the_default_strategy(tmp_path):

@@ -86,7 +86,8 @@ def test_host_encoding_and_virtual_firmware_agree_with_every_command_vector(line
         encoded = encode_command(seq, command, *args)
         canonical = line.replace(b"\r", b"")
         body, _, crc = canonical.rpartition(b"*")
-        if b"  " not in body and not body.endswith(b" "):  # the vector is written as the host writes
+        written_as_host = b"  " not in body and not body.endswith(b" ") and body[1:].split(b" ")[0] == str(seq).encode()
+        if written_as_host:  # not `>3   PING` or `>007 PING`, which the firmware also reads
             assert encoded == body + b"*" + crc.upper() + b"\n"
         assert int(crc, 16) == crc8(body)
     # The stand-in firmware answers every vector as the real one does on a fresh boot.

@@ -825,11 +825,28 @@ static void ctl_drain(void)
 
 /* ---------------------------------------------------------------- main */
 
+/* simavr's ATmega328P timer tables lack the phase-correct PWM mode Arduino sets on timer 2
+ * (motor pins 3 and 11), so simavr warns "TIMER: avr_timer_write_ocr-2 mode 0 UNSUPPORTED" on
+ * every compare-register write: hundreds a second while the motors run. The harness reads the
+ * duty from those very writes (motor_reg_hook), so the warning says nothing new: it is shown
+ * once, with why, and then only counted. Every other warning and error is printed. */
+static unsigned long timer_warnings;
+
 static void quiet_logger(struct avr_t *a, const int level, const char *fmt, va_list ap)
 {
 	(void)a;
-	if (level <= LOG_WARNING)
-		vfprintf(stderr, fmt, ap);
+	if (level > LOG_WARNING)
+		return;
+	char text[256];
+	vsnprintf(text, sizeof text, fmt, ap);
+	if (!strncmp(text, "TIMER: ", 7) && (strstr(text, "UNSUPPORTED") || strstr(text, "unsupported timer mode"))) {
+		if (timer_warnings++ == 0)
+			fprintf(stderr, "%s(robot_sim: simavr does not simulate the phase-correct PWM of timer 2; the "
+			        "motor duties are read from its compare registers instead. Further such warnings "
+			        "are not shown.)\n", text);
+		return;
+	}
+	fputs(text, stderr);
 }
 
 static void start_timers(void)
