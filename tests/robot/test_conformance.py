@@ -6,11 +6,13 @@ command of the command table (firmware/protocol/commands.csv) with the fields th
 from __future__ import annotations
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from firmware_sides import (BUILD_LOGS, Emulated, StandIn, emulator_fixtures, pattern_mismatch, sequences,
                             single_vectors, strategy_hash, table_violation, unescape)
 from host.robot.command_table import commands
-from host.robot.protocol import Reply, encode_command, parse_line
+from host.robot.protocol import Reply, crc8, encode_command, parse_line
 
 harness_bin = emulator_fixtures.harness_bin
 firmware_elf = emulator_fixtures.firmware_elf
@@ -164,3 +166,65 @@ def test_every_command_of_the_table_is_answered(side, name):
         assert lines[0] and parse_line(lines[0]).ok, lines
         event = parse_line(lines[1]) if lines[1] else None
         assert event is not None and event.name == "STOPPED" and event.seq == 2 and event.command == name, lines
+
+
+# ---------------------------------------------------------------- any command line, both sides
+
+_DIGITS = st.text("0123456789", min_size=1, max_size=7)
+_NUMBERISH = st.one_of(
+    st.integers(-100000, 100000).map(str),
+    st.builds(lambda z, n: "0" * z + str(n), st.integers(1, 4), st.integers(0, 70000)),  # leading zeros
+    st.builds(lambda a, b: f"{a}.{b}", st.integers(-1000, 1000), _DIGITS),
+    st.text("0123456789.-+eEx", min_size=1, max_size=11),
+)
+
+
+@st.composite
+def command_lines(draw) -> bytes:
+    """A checksummed frame: a sequence number (leading zeros, too long, too big), a command of the
+    table (or a near miss), and arguments the table's checks must sort out."""
+    seq = draw(st.one_of(st.integers(0, 65535).map(str), _DIGITS, st.just("-1"),
+                         st.builds(lambda z, n: "0" * z + str(n), st.integers(1, 3), st.integers(0, 999))))
+    name = draw(st.one_of(st.sampled_from(list(commands())), st.sampled_from(["ping", "FLY", "DRIVEX", "HB1"])))
+    args = draw(st.lists(_NUMBERISH, max_size=4))
+    gaps = draw(st.lists(st.sampled_from([" ", "  "]), min_size=len(args) + 1, max_size=len(args) + 1))
+    body = ">" + seq + gaps[0] + name + "".join(g + a for g, a in zip(gaps[1:], args))
+    return body.encode() + b"*%02X" % crc8(body.encode())
+
+
+@pytest.fixture(scope="module")
+def both(harness_bin, firmware_elf):
+    BUILD_LOGS.mkdir(parents=True, exist_ok=True)
+    sides = [StandIn(), Emulated(harness_bin, firmware_elf, BUILD_LOGS / "conformance-any-line.log")]
+    sessions = [Session(s) for s in sides]
+    try:
+        yield sessions
+    finally:
+        for s in sides:
+            s.close()
+
+
+@pytest.mark.slow
+@settings(max_examples=150, deadline=None, derandomize=True)
+@given(line=command_lines())
+def test_both_sides_answer_any_command_line_alike(both, line):
+    """Stand-in and firmware give the same reply to the same frame, byte for byte when it is an
+    error or a command without values; a motion accepted is stopped at once on both."""
+    replies = []
+    for session in both:
+        session.send(line + b"\n")
+        replies.append(session.next_line(150))
+    assert None not in replies, (line, replies)
+    stand_in, firmware = (parse_line(r) for r in replies)
+    assert (stand_in.ok, stand_in.seq, stand_in.error_code) == (firmware.ok, firmware.seq, firmware.error_code), \
+        (line, replies)
+    words = line.rpartition(b"*")[0].split()
+    command = commands().get(words[1].decode()) if len(words) > 1 else None
+    if not firmware.ok or (command is not None and not command.reply):
+        assert replies[0] == replies[1], line
+    elif command.name == "HB":
+        assert replies[0] == replies[1], line
+    if firmware.ok and command is not None and command.motion:
+        for session in both:
+            session.send(encode_command(1, "STOP"))
+            session.quiet(50)
