@@ -233,13 +233,12 @@ class VirtualFirmware:
         self.heartbeat_ms = int(args[0])
         return [self._reply(seq, f"OK {self.heartbeat_ms}")]
 
-    def _cmd_ALIGN(self, seq, args):
+    def _start_towards(self, seq, args):
+        """ALIGN (heading), TURN (degrees), DRIVE (cm), CAL (ms): the argument is the target."""
         self.motion.target = args[0]
         return [self._reply(seq, "OK")]
 
-    _cmd_TURN = _cmd_ALIGN
-    _cmd_DRIVE = _cmd_ALIGN
-    _cmd_CAL = _cmd_ALIGN
+    _cmd_ALIGN = _cmd_TURN = _cmd_DRIVE = _cmd_CAL = _start_towards
 
     def _cmd_MOTORS(self, seq, args):
         self.motion.target = args[2]
