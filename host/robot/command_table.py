@@ -166,7 +166,7 @@ def _yes_no(text: str, column: str, row: str) -> bool:
 
 
 def read_params_keys(path: Path = PARAMS_KEYS_TABLE) -> dict[str, str]:
-    """PARAMS reply key → the parameter registry's name (sim/params.py), in reply order."""
+    """PARAMS reply key → the parameter registry's name (harvester_common/params.py), in reply order."""
     with path.open(newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     keys = {}

@@ -59,7 +59,7 @@ NEST_CM = 50.0  # a returning robot stops within this of the beacon
 MAX_DRIVE_CM = float(board.value("DRIVE_MAX_CM"))  # the firmware's longest DRIVE
 OBSTACLE_CLEAR_CM = 30.0
 
-# PARAMS reply keys → the registry's names (sim/params.py), from the firmware's table
+# PARAMS reply keys → the registry's names (harvester_common/params.py), from the firmware's table
 # (firmware/protocol/params_keys.csv), matched by name, not by position.
 FIRMWARE_PARAM_KEYS = params_keys()
 

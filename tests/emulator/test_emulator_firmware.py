@@ -264,11 +264,15 @@ def test_frames_with_bad_checksums_do_not_feed_the_heartbeat(start_robot, firmwa
     bad = good[:-3] + b"%02X\n" % (int(good[-3:-1], 16) ^ 0x5A)
     stopped = None
     end = time.monotonic() + 30                     # wall time: the emulator may run slowly
+    answered = True
     while time.monotonic() < end:                   # a host that only sends corrupt frames
-        robot.serial.write(bad)
+        if answered:                                # one at a time: a flood would overrun the
+            robot.serial.write(bad)                 # Uno's receive buffer on a slow machine
+            answered = False
         line = link.pump(0.01)
         if line is not None and line.kind == "<":
             assert link.replies.pop().error_code == 1
+            answered = True
         stopped = next((e for e in link.events if e.name == "STOPPED"), None)
         if stopped:
             break

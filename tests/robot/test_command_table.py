@@ -14,7 +14,7 @@ from host.robot.command_table import COMMAND_TABLE, TableError, commands, params
 from host.robot.controller import FIRMWARE_PARAM_KEYS, MAX_DRIVE_CM
 from host.robot.protocol import MAX_COMMAND_BYTES, MOTION_COMMANDS
 from host.robot.virtual_firmware import VirtualFirmware
-from sim.params import NAMES
+from harvester_common.params import NAMES
 
 HEADER = "name,args,motion,compass,reply,done_fields,stop_reasons,stopped_fields\n"
 
