@@ -17,6 +17,7 @@ PARTS = {
     "host.nest.commands": ("nest",),
     "host.robot.commands": ("robot", "link", "tags", "beacon"),
     "host.field.commands": ("field", "trial"),
+    "host.calibration.records": ("calibration",),
 }
 
 

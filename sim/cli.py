@@ -15,7 +15,7 @@ from . import __version__
 from .errors import UserError, as_user_error
 
 # Modules that add subcommands: each has register(subparsers) and sets args.func.
-COMMAND_MODULES = ("sim.commands", "sim.compare", "sim.sweep", "sim.experiments.commands", "host.cli")
+COMMAND_MODULES = ("sim.commands", "sim.compare", "sim.sweep", "sim.errormodel_fit", "sim.experiments.commands", "host.cli")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -80,7 +80,7 @@ def get_error_model(name_or_path: str, neighbour_detection: float | None = None)
 
 def load_error_model(path: Path) -> ErrorModel:
     """A file with every field of ErrorModel, e.g. TOML: resource_detection = 0.6,
-    localisation_x = [0.1, -1.0], …"""
+    localisation_x = [0.1, -1.0], …; a table `fit` (a fitted model's statistics) is not read."""
     try:
         text = Path(path).read_text()
         data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
@@ -96,7 +96,8 @@ def load_error_model(path: Path) -> ErrorModel:
     except ValueError as exc:
         raise UserError(f"{path}: {exc}") from None
     names = [f.name for f in fields(ErrorModel) if f.name != "name"]
-    unknown = set(data) - set(names) - {"name"}
+    # "fit": the statistics `harvester errormodel fit` writes beside the model (n, intervals, R²)
+    unknown = set(data) - set(names) - {"name", "fit"}
     if unknown:
         raise UserError(f"{path}: unknown field(s) {', '.join(sorted(unknown))}")
     for name in names:

@@ -49,6 +49,15 @@ def register(sub) -> None:
                         "e.g. kill-app@120+30:2 (repeatable)")
     p.add_argument("--port", type=int, default=0, help="the nest server's loopback port (default: a free one)")
     p.add_argument("--prediction-runs", type=int, default=100, help="simulated hours behind the prediction (default 100)")
+    p.add_argument("--robot-noise", type=Path, metavar="FILE.toml",
+                   help="the virtual robots' wheel, compass and camera noise (README: field trials; default: 3 %% "
+                        "wheel scale error, 2° compass bias, no random part, every tag in view readable)")
+    p.add_argument("--calibration", action="store_true",
+                   help="calibration rounds instead of foraging: travel to a tag of the plan, a pass over it, the "
+                        "survey, the fix; writes calibration/ (the operator's sheet and the observation CSVs)")
+    p.add_argument("--hold-seconds", type=float, default=0.0,
+                   help="with --calibration: how long a robot holds still at each stop (default 0 in a virtual "
+                        "trial, whose operator measures at once)")
     p.set_defaults(func=cmd_trial)
     tsub = p.add_subparsers(dest="trial_command", metavar="report")
     r = tsub.add_parser("report", help="the report of a run from the nest's database (a real trial)")
@@ -110,12 +119,20 @@ def cmd_trial(args) -> int:
         raise UserError("--prediction-runs must be 1…10000")
     if args.robots < 1:
         raise UserError(f"--robots must be at least 1, got {args.robots}")
+    from .noise import DEFAULT_NOISE, load_noise
+
+    if (args.calibration or args.hold_seconds) and not args.virtual:
+        raise UserError("--calibration here needs --virtual; on real robots: harvester robot --calibration-plan")
+    if args.hold_seconds and not args.calibration:
+        raise UserError("--hold-seconds goes with --calibration")
+    noise = load_noise(args.robot_noise) if args.robot_noise is not None else DEFAULT_NOISE
     plan = _plan_for(args)
     out = args.out or Path("runs") / f"trial-{args.seed}"
     options = TrialOptions(robots=args.robots, plan=plan, seed=args.seed, minutes=args.minutes, out=out,
                            speed=_speed(args.speed), strategy_path=args.strategy,
                            faults=[Fault.parse(f, args.robots) for f in args.fault], port=args.port,
-                           prediction_runs=args.prediction_runs, firmware=args.firmware,
+                           prediction_runs=args.prediction_runs, firmware=args.firmware, noise=noise,
+                           calibration=args.calibration, hold_s=args.hold_seconds,
                            on_start=lambda t: print(f"nest server at {t.url}, run {t.run_name!r}; the dashboard:\n"
                                                     f"  {t.dashboard}", flush=True))
     trial = Trial(options)
@@ -127,6 +144,11 @@ def cmd_trial(args) -> int:
     print(f"{trial.wall_seconds:.1f} s of wall time; report: {out / 'report.md'}")
     if rec["errors"]:
         print("robot apps that ended with an error: " + "; ".join(rec["errors"]))
+    if "calibration" in rec:
+        cal = rec["calibration"]
+        print(f"calibration: {cal['rounds']} rounds; observations: "
+              + ", ".join(f"{k} {n}" for k, n in cal["observations"].items())
+              + f"; next: harvester errormodel fit {out} -o robot.toml")
     return 0
 
 

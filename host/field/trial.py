@@ -27,6 +27,7 @@ from sim.params import as_dict
 from sim.strategy import Strategy, load_strategy
 
 from .clock import Killed, SimClock
+from .noise import DEFAULT_NOISE, RobotNoise
 from .plan import Plan
 from .world import Field, FieldRobot
 
@@ -92,6 +93,9 @@ class TrialOptions:
     port: int = 0  # the nest server's loopback port (0: any free one)
     on_start: object = None  # callable(trial) once the nest serves (tests, the dashboard)
     firmware: str = "standin"  # or "emulated": the real Uno image in simavr, one harness per robot
+    noise: RobotNoise = DEFAULT_NOISE  # the virtual robots' wheels, compass and camera (host.field.noise)
+    calibration: bool = False  # the calibration rounds (host.calibration) instead of foraging
+    hold_s: float = 0.0  # a calibrating robot's pause at each stop (the virtual operator marks at once)
 
     def check(self) -> None:
         if not 1 <= self.robots <= MAX_ROBOTS:
@@ -104,6 +108,12 @@ class TrialOptions:
             raise UserError("--seed must be a non-negative integer")
         if self.firmware not in ("standin", "emulated"):
             raise UserError(f"--firmware {self.firmware!r}: standin or emulated")
+        if self.calibration and self.faults:
+            raise UserError("--calibration takes no --fault: a restarted robot would number its rounds again")
+        if self.firmware == "emulated" and self.noise != DEFAULT_NOISE:
+            raise UserError("--robot-noise needs the stand-in firmware (the emulated robot's motion is simavr's)")
+        if not (math.isfinite(self.hold_s) and 0 <= self.hold_s <= 600):
+            raise UserError("--hold-seconds must be 0…600")
         for f in self.faults:
             f.check(self.robots)
             if self.firmware == "emulated" and f.kind == "unplug":
@@ -133,6 +143,11 @@ class Trial:
         self.run_name = f"trial-{options.seed}"
         self.wall_seconds = None
         self.emulated = None
+        self.operator = None
+        if options.calibration:
+            from host.calibration.virtual import VirtualOperator
+
+            self.operator = VirtualOperator()
 
     # ------------------------------------------------------------------ the nest
 
@@ -185,9 +200,10 @@ class Trial:
             a = 360.0 * i / self.o.robots
             start = (START_RING_CM * math.sin(math.radians(a)), START_RING_CM * math.cos(math.radians(a)), a)
             rng = np.random.default_rng(self.seeds[i].spawn(1)[0])
+            noise_rng = np.random.default_rng(np.random.SeedSequence(self.o.seed, spawn_key=(2, i)))
             # the stand-in's banner carries the header's hash, as the flashed firmware's does
             robot = FieldRobot(name, self.field, self.clock, rng, params, self.strategy.header_hash, start,
-                               standin=self.o.firmware == "standin")
+                               noise=self.o.noise, noise_rng=noise_rng, standin=self.o.firmware == "standin")
             self.robots.append(robot)
         if self.o.firmware == "emulated":
             from .emulated import EmulatedField, build
@@ -215,7 +231,10 @@ class Trial:
             self.apps[i] = app
             try:
                 app.open()
-                app.forage(minutes=max(0.0, self.o.minutes - self.clock.now / 60.0) + 10.0)
+                if self.operator is not None:
+                    self._calibrate(i, app, seed)
+                else:
+                    app.forage(minutes=max(0.0, self.o.minutes - self.clock.now / 60.0) + 10.0)
             except Killed:
                 # The process died: the OS closes its port and files; nothing is sent or stopped.
                 if app.link is not None:
@@ -233,6 +252,13 @@ class Trial:
                 self._write_lines(name, lines)
 
         return part
+
+    def _calibrate(self, i: int, app, seed: int) -> None:
+        """The calibration rounds, the same code as `harvester robot --calibration-plan` on a real robot."""
+        from host.calibration.rounds import calibrate_app
+
+        calibrate_app(app, self.o.plan, seed, self.o.hold_s, minutes=self.o.minutes + 10.0,
+                      witness=self.operator.witness(self.names[i], self.robots[i].body))
 
     def _write_lines(self, name: str, lines: list[str]) -> None:
         path = self.out / "robots" / name / "app.log"
@@ -367,7 +393,12 @@ class Trial:
                 self.emulated.close()
             if self.server is not None:
                 self.server.stop()
-        return write_trial_outputs(self)
+        rec = write_trial_outputs(self)
+        if self.operator is not None:
+            from host.calibration.virtual import write_calibration
+
+            rec["calibration"] = write_calibration(self)
+        return rec
 
 
 def _run_distribution(name: str) -> str:

@@ -19,6 +19,7 @@ from host.robot.virtual import RANGER_CONE_DEG, DownView, FrontView, World
 from host.robot.virtual_firmware import Body, VirtualFirmware
 
 from .clock import SimClock
+from .noise import DEFAULT_NOISE, NoisyBody, NoisyDownView, RobotNoise
 from .serialport import FieldPort
 
 BODY_RADIUS_CM = 12.0  # an iAnt's chassis, as the other robots' rangers see it
@@ -60,13 +61,17 @@ class FieldRobot:
 
     def __init__(self, name: str, field: Field, clock: SimClock, rng: np.random.Generator,
                  params: dict[str, float], params_hash: str, start: tuple[float, float, float],
-                 geometry: RobotGeometry = RobotGeometry(), scale_error: float = 0.03, heading_bias: float = 2.0,
-                 standin: bool = True):
+                 geometry: RobotGeometry = RobotGeometry(), noise: RobotNoise = DEFAULT_NOISE,
+                 noise_rng: np.random.Generator | None = None, standin: bool = True):
         x, y, heading = start
         self.name = name
         self.field = field
         self.geometry = geometry
-        self.body = Body(x=x, y=y, heading=heading, scale_error=scale_error, heading_bias=heading_bias)
+        self.noise = noise
+        # The noise draws come from their own stream, so the robot's other draws (the camera's
+        # grain) are the same whatever the noise.
+        noise_rng = noise_rng if noise_rng is not None else np.random.default_rng(0)
+        self.body: Body = NoisyBody(x=x, y=y, heading=heading, noise=noise, rng=noise_rng)
         self.body.range_fn = lambda body: field.ranger(body, geometry.robot_radius_cm)
         field.bodies.append(self.body)
         self.firmware = self.port = None  # with the emulated firmware, host.field.emulated moves the body
@@ -74,7 +79,9 @@ class FieldRobot:
             firmware_params = {key: params[name] for key, name in FIRMWARE_PARAM_KEYS.items()}
             self.firmware = VirtualFirmware(self.body, firmware_params, params_hash)
             self.port = FieldPort(name, self.firmware, clock)
-        self.down = SyntheticSource(DownView(field, self.body, geometry, rng).render, f"{name} down camera")
+        self.down_view = (DownView(field, self.body, geometry, rng) if noise.detection_probability >= 1.0 else
+                          NoisyDownView(field, self.body, geometry, rng, noise.detection_probability, noise_rng))
+        self.down = SyntheticSource(self.down_view.render, f"{name} down camera")
         self.front = SyntheticSource(FrontView(field, self.body, geometry, rng).render, f"{name} front camera")
 
     def close(self) -> None:

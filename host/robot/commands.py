@@ -335,6 +335,11 @@ def _register_robot(sub) -> None:
                                                "(default runs/robot/outbox.sqlite)")
     p.add_argument("--trips", type=int, help="stop after this many trips (default: run until Ctrl-C)")
     p.add_argument("--minutes", type=float, help="stop after this many minutes of the robot's clock")
+    p.add_argument("--calibration-plan", type=Path, metavar="PLAN.csv",
+                   help="calibration rounds over the tags of this plan instead of foraging (README: calibration)")
+    p.add_argument("--hold-seconds", type=float, default=20.0,
+                   help="with --calibration-plan: how long the robot holds still at each stop for the operator "
+                        "to mark it (default 20)")
     p.add_argument("--seed", type=int, default=None, help="random seed of the CPFA's draws (and the virtual world)")
     g = p.add_argument_group("robot geometry (cm, from the centre of rotation)")
     g.add_argument("--robot-radius-cm", type=float, default=10.0, help="to the ranger and front camera (default 10)")
@@ -451,6 +456,16 @@ def cmd_robot(args) -> int:
             options.controller_clock = clock
         app = RobotApp(options).open()
         cleanup.append(app.close)
+        if args.calibration_plan is not None:  # the protocol of host.calibration.rounds
+            from host.calibration.rounds import calibrate_app
+            from host.field.plan import load_plan
+
+            if not (math.isfinite(args.hold_seconds) and 0 <= args.hold_seconds <= 600):
+                raise UserError("--hold-seconds must be 0…600")
+            done = calibrate_app(app, load_plan(args.calibration_plan), seed, args.hold_seconds,
+                                 rounds=args.trips, minutes=args.minutes)
+            print(f"done: {done} calibration rounds; {len(app.client.outbox)} records still queued")
+            return 0
         record = app.forage(trips=args.trips, minutes=args.minutes)
         print(f"done: {record.trips} trips, {len(record.finds)} finds, {len(record.fixes)} fixes, "
               f"{record.localisation_failures} localisation failures, {len(app.client.outbox)} records still queued")

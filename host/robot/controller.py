@@ -344,6 +344,7 @@ class Controller:
                 key = str(tag.tag_id)
                 if tag.tag_id is not None and key != found_key and key not in self.known_tags:
                     seen.add(key)  # (a tag already read is gone, as a collected resource is)
+        self.last_survey = seen  # which tags, for the calibration's neighbour detection
         return len(seen)
 
     def _avoid(self) -> None:
