@@ -15,7 +15,8 @@ The operator's sheet (`operator.csv`), one row per round a robot stopped:
 The four CSVs (columns in sim.errormodel_fit, which reads them), one row per observation:
 localisation.csv (the first tag read in each pass, the find: the position the robot recorded
 against the plan's, d from the beacon), travel.csv (the operator's stop against the robot's target, d the distance
-from the robot's fix to the target), resource_detection.csv (each pass the operator saw go over
+from the robot's fix to the target; legs the robot reports it had to go round another robot
+are left out), resource_detection.csv (each pass the operator saw go over
 its tag: read or not), neighbour_detection.csv (each survey: every plan tag on the 8 cells
 around the found tag's cell, seen or not — the simulator's neighbourhood).
 """
@@ -154,7 +155,9 @@ def observations(events, plan: Plan, sheet: dict[tuple[str, int], dict]) -> dict
     for (robot, rnd), steps in sorted(calibration_notes(events).items()):
         marks = sheet.get((robot, rnd), {})
         stop = steps.get("stop")
-        if stop is not None and stop.get("tag") in by and marks.get("stop") is not None:
+        # A leg that met another robot went round it: its end says more of the detour than of the
+        # dead reckoning the simulator's travel error stands for (its robots pass through each other).
+        if stop is not None and stop.get("tag") in by and marks.get("stop") is not None and stop.get("detours") == 0:
             start, target = _point(stop.get("start")), _point(stop.get("target"))
             if start is not None and target is not None:
                 sx, sy = marks["stop"]

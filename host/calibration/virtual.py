@@ -76,7 +76,7 @@ class VirtualOperator:
         for key, steps in sorted(calibration_notes(events).items()):
             s = self.seen.get(key, {})
             stop = steps.get("stop")
-            if stop is not None and "start" in s and "stop" in s and stop.get("tag") in by:
+            if stop is not None and "start" in s and "stop" in s and stop.get("tag") in by and stop.get("detours") == 0:
                 target = _point(stop.get("target"))
                 if target is not None:
                     (sx, sy, _), (ex, ey, _) = s["start"], s["stop"]
