@@ -104,6 +104,7 @@ def write_calibration(trial) -> dict:
     events = read_run(trial.db_path, trial.run_name)["events"]
     notes = calibration_notes(events)
     op = trial.operator
+    write_text_atomic(folder / "plan.csv", trial.o.plan.csv_text())  # for `harvester calibration extract`
     sheet_path = folder / "operator.csv"
     write_text_atomic(sheet_path, operator_csv_text(op.sheet(notes, trial.o.plan)))
     sheet = read_operator_csv(sheet_path)  # the sheet as a real operator's is read
