@@ -57,7 +57,7 @@ def targets_from_plan(plan) -> list[Target]:
 class Calibration:
     def __init__(self, controller, targets: list[Target], rng: np.random.Generator,
                  sleep: Callable[[float], None], hold_s: float = 0.0,
-                 witness: Callable[..., None] | None = None):
+                 witness: Callable[..., None] | None = None, out: Callable[[str], None] = lambda line: None):
         if not targets:
             raise ValueError(f"the plan has no tag at least {MIN_TARGET_CM:g} cm from the beacon")
         self.c = controller
@@ -66,6 +66,7 @@ class Calibration:
         self.sleep = sleep
         self.hold_s = hold_s
         self.witness = witness or (lambda *a, **k: None)
+        self.out = out  # a line per stop, for the operator's sheet
         self.rounds = 0
         self.near = [t for t in targets if math.hypot(t.x, t.y) <= NEAR_CM] or targets
 
@@ -113,6 +114,8 @@ class Calibration:
         self.witness("stop", self.rounds)
         self._note("stop", {**common, "estimate": [round(c.pose.x, 2), round(c.pose.y, 2)], "detours": detours})
         c._maybe_flush(force=True)
+        self.out(f"round {self.rounds}: stopped short of {t.tag}; mark the floor under the robot's centre "
+                 f"(robot's estimate {c.pose.x:.0f}, {c.pose.y:.0f} cm); holding {self.hold_s:g} s")
         if self.hold_s > 0:
             self.sleep(self.hold_s)
         # 2. the pass over the tag
@@ -161,5 +164,5 @@ def calibrate_app(app, plan, seed: int, hold_s: float, rounds: int | None = None
     --calibration-plan` on a real robot, and every robot of `harvester trial --virtual --calibration`."""
     cal = Calibration(app.controller, targets_from_plan(plan),
                       np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(3,))),
-                      sleep=app.o.clock.sleep, hold_s=hold_s, witness=witness)
+                      sleep=app.o.clock.sleep, hold_s=hold_s, witness=witness, out=app.out)
     return cal.run(rounds=rounds, max_seconds=None if minutes is None else minutes * 60.0)

@@ -102,3 +102,21 @@ def test_a_calibration_trial_is_refused_with_faults(tmp_path, capsys):
                  str(tmp_path / "t")]) == 2
     err = capsys.readouterr().err
     assert "--calibration takes no --fault" in err and err.count("\n") == 1
+
+
+def test_the_robot_command_runs_the_same_rounds_on_its_own_robot(tmp_path, capsys):
+    """`harvester robot --calibration-plan`: the rounds a real robot runs (here the virtual robot)."""
+    assert main(["field", "plan", "--distribution", "powerlaw", "--seed", "1", "-o", str(tmp_path / "plan")]) == 0
+    capsys.readouterr()
+    assert main(["robot", "--virtual", "--calibration-plan", str(tmp_path / "plan" / "plan.csv"), "--trips", "1",
+                 "--speed", "20", "--hold-seconds", "0", "--seed", "1", "--db", str(tmp_path / "nest.db")]) == 0
+    out = capsys.readouterr().out
+    assert "round 0: stopped short of T" in out and "done: 1 calibration rounds" in out
+    from host.calibration.records import calibration_notes
+    from host.field.report import read_run
+    import sqlite3
+
+    with sqlite3.connect(tmp_path / "nest.db") as conn:
+        run = conn.execute("SELECT name FROM runs").fetchone()[0]
+    notes = calibration_notes(read_run(tmp_path / "nest.db", run)["events"])
+    assert list(notes) == [("virtual-1", 0)] and {"stop", "pass"} <= set(notes[("virtual-1", 0)])
