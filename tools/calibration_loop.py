@@ -26,13 +26,14 @@ ROOT = Path(__file__).resolve().parents[1]
 HARVESTER = [sys.executable, "-m", "sim.cli"]
 
 
-def run(argv: list[str], log: list[str]) -> None:
-    line = "harvester " + " ".join(argv)
+def run(argv: list[str], log: list[str]) -> str:
+    line = "harvester " + " ".join(str(a).replace(str(ROOT) + "/", "") for a in argv)
     print(line, flush=True)
     log.append(line)
     t = time.monotonic()
-    subprocess.run(HARVESTER + argv, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+    done = subprocess.run(HARVESTER + argv, check=True, cwd=ROOT, stdout=subprocess.PIPE, text=True)
     print(f"  ({time.monotonic() - t:.0f} s)", flush=True)
+    return done.stdout
 
 
 def main() -> int:
@@ -78,6 +79,13 @@ def main() -> int:
         run(["header", str(evo / "strategy.json"), "-o", str(out / f"cpfa_params-{name}.h")], log)
         strategies[name] = evo / "strategy.json"
 
+    # the simulator's view first: both strategies under both models, on the same 100 hours
+    simulated = {}
+    for name, error in (("fitted", str(model)), ("iant", "iant")):
+        text = run(["compare", str(strategies["fitted"]), str(strategies["iant"]), "--error", error, "--runs", "100",
+                    "--seed", "1", "-o", str(work / f"compare-{name}.png")], log)
+        simulated[name] = "\n".join(l for l in text.splitlines() if not l.startswith("wrote"))
+
     # 3. both strategies on the same plans and seeds, in virtual 6-robot trials
     rows = []
     for seed in range(1, a.trials + 1):
@@ -95,11 +103,11 @@ def main() -> int:
         w = csv.DictWriter(f, fieldnames=["seed", *strategies])
         w.writeheader()
         w.writerows(rows)
-    summarise(out, rows, a, log)
+    summarise(out, rows, a, log, simulated)
     return 0
 
 
-def summarise(out: Path, rows: list[dict], a, log: list[str]) -> None:
+def summarise(out: Path, rows: list[dict], a, log: list[str], simulated: dict[str, str]) -> None:
     import numpy as np
     from scipy import stats
 
@@ -127,6 +135,8 @@ def summarise(out: Path, rows: list[dict], a, log: list[str]) -> None:
              f"Paired difference fitted − iant: {diff.mean():+.1f} tags, 95 % CI [{diff.mean() - half:+.1f}, "
              f"{diff.mean() + half:+.1f}] (Student's t, {n - 1} df), t = {t.statistic:.2f}, p = {t.pvalue:.3g}.",
              "",
+             "In the simulator (100 paired hours each; the first strategy is the one evolved for the fitted model):",
+             "", "```", "under the fitted model:", simulated["fitted"], "", "under iant:", simulated["iant"], "```", "",
              f"GA: population {a.population}, {a.generations} generations, {a.evaluations} evaluations, seed 1 "
              "(reduced from the paper's 100 × 100 × 8).",
              "",

@@ -409,6 +409,7 @@ def write_trial_outputs(trial) -> dict:
                       on_plan=True)
     extra = {"robots": o.robots, "minutes": o.minutes, "distribution": distribution, "seed": o.seed,
              "firmware": o.firmware, "speed": "max" if o.speed is None else o.speed,
+             "robot_noise": o.noise.to_json(),
              "wall_seconds": None if trial.wall_seconds is None else round(trial.wall_seconds, 2),
              "strategy_conditions": trial.strategy.conditions, "faults": trial.fault_log,
              "restarts": dict(zip(trial.names, trial.restarts)), "errors": trial.errors,

@@ -397,7 +397,10 @@ class Trial:
         if self.operator is not None:
             from host.calibration.virtual import write_calibration
 
+            from sim.storage import write_json_atomic
+
             rec["calibration"] = write_calibration(self)
+            write_json_atomic(self.out / "trial.json", rec)
         return rec
 
 
