@@ -138,8 +138,8 @@ def summarise(out: Path, rows: list[dict], a, log: list[str], simulated: dict[st
              "In the simulator (100 paired hours each; the first strategy is the one evolved for the fitted model):",
              "", "```", "under the fitted model:", simulated["fitted"], "", "under iant:", simulated["iant"], "```", "",
              f"GA: population {a.population}, {a.generations} generations, {a.evaluations} evaluations, seed 1 "
-             ("(the paper's GA)." if (a.population, a.generations, a.evaluations) == (100, 100, 8)
-              else "(reduced from the paper's 100 × 100 × 8)."),
+             + ("(the paper's GA)." if (a.population, a.generations, a.evaluations) == (100, 100, 8)
+                else "(reduced from the paper's 100 × 100 × 8)."),
              "",
              "Commands:", "", "```sh", *log, "```", ""]
     (out / "summary.md").write_text("\n".join(lines))
