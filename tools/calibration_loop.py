@@ -26,10 +26,18 @@ ROOT = Path(__file__).resolve().parents[1]
 HARVESTER = [sys.executable, "-m", "sim.cli"]
 
 
-def run(argv: list[str], log: list[str]) -> str:
-    line = "harvester " + " ".join(str(a).replace(str(ROOT) + "/", "") for a in argv)
-    print(line, flush=True)
+def _line(argv: list[str]) -> str:
+    return "harvester " + " ".join(str(a).replace(str(ROOT) + "/", "") for a in argv)
+
+
+def run(argv: list[str], log: list[str], done: bool = False) -> str:
+    """Runs a step, or (done) only records it: its output exists from an earlier run."""
+    line = _line(argv)
     log.append(line)
+    if done:
+        print(line + "  (done before)", flush=True)
+        return ""
+    print(line, flush=True)
     t = time.monotonic()
     done = subprocess.run(HARVESTER + argv, check=True, cwd=ROOT, stdout=subprocess.PIPE, text=True)
     print(f"  ({time.monotonic() - t:.0f} s)", flush=True)
@@ -55,10 +63,11 @@ def main() -> int:
 
     # 1. calibrate the virtual iAnt (default noise) and fit its model
     cal = work / "calibration-trial"
-    if not (cal / "calibration" / "travel.csv").exists():
+    done = (cal / "calibration" / "travel.csv").exists()
+    if not done:
         shutil.rmtree(cal, ignore_errors=True)
-        run(["trial", "--virtual", "--calibration", "--robots", "6", "--minutes", f"{a.calibration_minutes:g}",
-             "--distribution", "powerlaw", "--seed", "1", "--prediction-runs", "1", "--out", str(cal)], log)
+    run(["trial", "--virtual", "--calibration", "--robots", "6", "--minutes", f"{a.calibration_minutes:g}",
+         "--distribution", "powerlaw", "--seed", "1", "--prediction-runs", "1", "--out", str(cal)], log, done)
     model = out / "robot.toml"
     run(["errormodel", "fit", str(cal), "-o", str(model)], log)
     obs = out / "observations"
@@ -70,11 +79,12 @@ def main() -> int:
     strategies = {}
     for name, error in (("fitted", str(model)), ("iant", "iant")):
         evo = work / f"evolve-{name}"
-        if not (evo / "strategy.json").exists():
+        done = (evo / "strategy.json").exists()
+        if not done:
             shutil.rmtree(evo, ignore_errors=True)
-            run(["evolve", "--distribution", a.distribution, "--robots", "6", "--error", error,
-                 "--population", str(a.population), "--generations", str(a.generations),
-                 "--evaluations", str(a.evaluations), "--seed", "1", "--out", str(evo)], log)
+        run(["evolve", "--distribution", a.distribution, "--robots", "6", "--error", error,
+             "--population", str(a.population), "--generations", str(a.generations),
+             "--evaluations", str(a.evaluations), "--seed", "1", "--out", str(evo)], log, done)
         shutil.copy(evo / "strategy.json", out / f"strategy-{name}.json")
         run(["header", str(evo / "strategy.json"), "-o", str(out / f"cpfa_params-{name}.h")], log)
         strategies[name] = evo / "strategy.json"
@@ -84,7 +94,8 @@ def main() -> int:
     for name, error in (("fitted", str(model)), ("iant", "iant")):
         text = run(["compare", str(strategies["fitted"]), str(strategies["iant"]), "--error", error, "--runs", "100",
                     "--seed", "1", "-o", str(work / f"compare-{name}.png")], log)
-        simulated[name] = "\n".join(l for l in text.splitlines() if not l.startswith("wrote"))
+        simulated[name] = "\n".join(l.replace(str(ROOT) + "/", "") for l in text.splitlines()
+                                     if not l.startswith("wrote"))
 
     # 3. both strategies on the same plans and seeds, in virtual 6-robot trials
     rows = []
@@ -92,11 +103,12 @@ def main() -> int:
         row = {"seed": seed}
         for name, path in strategies.items():
             trial = work / f"trial-{name}-{seed}"
-            if not (trial / "trial.json").exists():
+            done = (trial / "trial.json").exists()
+            if not done:
                 shutil.rmtree(trial, ignore_errors=True)
-                run(["trial", "--virtual", "--robots", "6", "--distribution", a.distribution, "--seed", str(seed),
-                     "--minutes", f"{a.trial_minutes:g}", "--strategy", str(path), "--prediction-runs", "1",
-                     "--out", str(trial)], log)
+            run(["trial", "--virtual", "--robots", "6", "--distribution", a.distribution, "--seed", str(seed),
+                 "--minutes", f"{a.trial_minutes:g}", "--strategy", str(path), "--prediction-runs", "1",
+                 "--out", str(trial)], log, done)
             row[name] = json.loads((trial / "trial.json").read_text())["collected"]
         rows.append(row)
     with open(out / "trials.csv", "w", newline="") as f:
