@@ -32,6 +32,7 @@ def _line(argv: list[str]) -> str:
 
 def run(argv: list[str], log: list[str], done: bool = False) -> str:
     """Runs a step, or (done) only records it: its output exists from an earlier run."""
+    argv = [str(a).replace(str(ROOT) + "/", "") for a in argv]  # paths as the README gives them (cwd: ROOT)
     line = _line(argv)
     log.append(line)
     if done:
