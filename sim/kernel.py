@@ -55,6 +55,17 @@ N_STATS = 10
 STAT_NAMES = ("collected", "finds", "trips", "pheromones_laid", "site_fidelity_trips",
               "pheromone_trips", "uninformed_trips", "search_steps", "give_ups", "resource_visits")
 
+# Dispersal counters (claim 3: how far from the nest a swarm searches and finds), kept only when
+# the stats array has room for them (N_STATS_DISPERSAL slots), so every existing caller's
+# N_STATS-long array, and with it every record, stays as it was. Distances are Euclidean, from
+# the nest, in thousandths of a cell (rounded per event), so the counters stay integers.
+ST_SEARCH_STARTS = 10  # searches begun (after uninformed or informed travel)
+ST_SEARCH_DISTANCE = 11  # sum over searches begun of the start cell's distance
+ST_FIND_DISTANCE = 12  # sum over finds (ST_FINDS of them) of the find cell's distance
+N_STATS_DISPERSAL = 13
+DISPERSAL_NAMES = ("search_starts", "search_distance_sum", "find_distance_sum")
+DISTANCE_SCALE = 1000  # counter units per cell
+
 # Kinds of trace rows (t, robot, x, y, kind): where a robot was when something happened.
 TR_DEPART = 0
 TR_SEARCH_START = 1
@@ -180,8 +191,10 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     """Runs one hour on grid (resources placed; it is consumed). Returns resources delivered.
 
     params: the 7 CPFA parameters in registry order; err: ErrorModel.as_array(); flags: the
-    switches (FLAG_*); state: the run's xoshiro256** state; stats: N_STATS counters (filled);
-    trace: (capacity, 5) int64 rows (TR_*), capacity 0 for none. Returns (delivered, rows).
+    switches (FLAG_*); state: the run's xoshiro256** state; stats: N_STATS counters (filled),
+    or N_STATS_DISPERSAL to keep the dispersal counters too (they draw nothing, so the hour is
+    the same either way); trace: (capacity, 5) int64 rows (TR_*), capacity 0 for none.
+    Returns (delivered, rows).
     """
     p_s = params[0]
     p_r = params[1]
@@ -200,7 +213,8 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     log_q_switch = math.log1p(-p_s) if 0.0 < p_s < 1.0 else 0.0
     # a waypoint is gone once older than its lifetime (strength below PHEROMONE_FLOOR)
     pheromone_life = pheromone_lifetime(lam_pd)
-    for i in range(N_STATS):
+    dispersal = stats.shape[0] >= N_STATS_DISPERSAL
+    for i in range(stats.shape[0]):
         stats[i] = 0
 
     x = np.full(n_robots, nest_x, dtype=np.int64)
@@ -329,6 +343,8 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                                                        width, height, state)
                         carrying[r] = True
                         stats[ST_FINDS] += 1
+                        if dispersal:
+                            stats[ST_FIND_DISTANCE] += int(round(d * DISTANCE_SCALE))
                         n_trace = _trace(trace, n_trace, t, r, x[r], y[r], TR_FIND)
                         event[r] = EV_SURVEY_DONE
                         next_t[r] = t + SURVEY_TICKS
@@ -343,6 +359,10 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                 else:  # EV_BEGIN_SEARCH
                     steps[r] = 0
                     n_trace = _trace(trace, n_trace, t, r, x[r], y[r], TR_SEARCH_START)
+                    if dispersal:
+                        stats[ST_SEARCH_STARTS] += 1
+                        stats[ST_SEARCH_DISTANCE] += int(round(math.hypot(x[r] - nest_x, y[r] - nest_y)
+                                                               * DISTANCE_SCALE))
 
                 # One step of the correlated random walk (after a begin or a fruitless arrival).
                 if rng.uniform(state) < p_r:

@@ -78,7 +78,7 @@ def plan(s: Settings) -> list:
                                     s.world(LARGE, n, ERROR, info))
                     units += [evo, Evaluation(NAME, f"large/evaluate/info-{info}/n{n:04d}/r{r:02d}",
                                               _evaluation_labels(labels), evo.key, s.world(LARGE, n, ERROR, info),
-                                              s.runs)]
+                                              s.runs, dispersal=True)]
         ref = s.reference_size
         for n in s.large_sizes:
             if n == ref:  # its own-size measurement already is the reference curve's point
@@ -88,7 +88,7 @@ def plan(s: Settings) -> list:
                           "information": "on", "repeat": r}
                 units.append(Evaluation(NAME, f"large/evaluate/reference-n{ref:04d}/on-n{n:04d}/r{r:02d}",
                                         _evaluation_labels(labels), f"large/evolve/info-on/n{ref:04d}/r{r:02d}",
-                                        s.world(LARGE, n, ERROR), s.runs))
+                                        s.world(LARGE, n, ERROR), s.runs, dispersal=True))
     return units
 
 

@@ -22,7 +22,7 @@ from typing import Callable
 
 import numpy as np
 
-from .. import evolution
+from .. import dispersal, evolution
 from ..engine import WorldConfig, evaluate_strategy, seeds
 from ..errors import UserError
 from ..kernel import STAT_NAMES  # the kernel's per-run statistics, in column order
@@ -62,6 +62,7 @@ class Evaluation:
     source: str  # the key of the evolution whose strategy is measured
     world: WorldConfig
     runs: int
+    dispersal: bool = False  # also record how far from the nest the hours searched and found
 
     def seed(self, s: Settings) -> int:
         return unit_seed(s.seed, f"{self.study}/{self.key}")
@@ -113,8 +114,8 @@ def run_evaluation(root: Path, unit: Evaluation, s: Settings, executor) -> dict:
     strategy = load_strategy(Path(root) / "units" / unit.source / "strategy.json")
     started = time.perf_counter()
     with bar(unit.runs, f"evaluate {unit.world.distribution.name} × {unit.world.robots}") as progress:
-        counts, stats = evaluate_strategy(strategy.vector, unit.world, unit.runs, unit.seed(s), executor,
-                                          progress.update)
+        measure = dispersal.evaluate_strategy if unit.dispersal else evaluate_strategy
+        counts, stats = measure(strategy.vector, unit.world, unit.runs, unit.seed(s), executor, progress.update)
     seconds = time.perf_counter() - started
     w = unit.world
     lines = []
@@ -124,6 +125,8 @@ def run_evaluation(root: Path, unit: Evaluation, s: Settings, executor) -> dict:
                "information": w.switches.information, "ticks": w.ticks,
                "collected": int(counts[i]), "per_robot": float(counts[i]) / w.robots}
         rec.update({name: int(v) for name, v in zip(STAT_NAMES, stats[i]) if name != "collected"})
+        if unit.dispersal:
+            rec.update(dispersal.record_fields(stats[i]))
         lines.append(json.dumps(rec))
     write_text_atomic(out / RECORDS, "\n".join(lines) + "\n")
     done = {"seconds": round(seconds, 3), "runs": unit.runs}
