@@ -155,6 +155,29 @@ def cmd_evolve(args) -> int:
     return 0
 
 
+def _resumed_value(saved: dict, key: str):
+    """The run's own value of a command-line option, in the option's terms (None: not recorded)."""
+    world, switches = saved.get("world", {}), saved.get("world", {}).get("switches", {})
+    if key in saved.get("ga", {}):
+        return saved["ga"][key]
+    if key == "turn":  # a run from before the setting existed clipped its turns
+        return switches.get("turn", "clip") if switches else None
+    if key == "fidelity_draw_without_find":
+        return switches.get(key)
+    if key in ("no_site_fidelity", "no_pheromones"):
+        on = switches.get(key[3:])
+        return None if on is None else not on
+    if key == "neighbour_detection":
+        return world.get("error_model", {}).get(key)
+    if key == "no_probability_cap":
+        cap = saved.get("ga", {}).get("cap_probabilities")
+        return None if cap is None else not cap
+    if key == "layouts":
+        shared = saved.get("ga", {}).get("shared_layouts")
+        return None if shared is None else ("shared" if shared else "per-swarm")
+    return world.get(key)
+
+
 def _check_resume_options(args, ga_keys) -> None:
     """With --resume the run's own settings apply; refuse options that would contradict them."""
     import json
@@ -166,10 +189,14 @@ def _check_resume_options(args, ga_keys) -> None:
         raise UserError(f"{args.out}: nothing to resume (no config.json)") from None
     except json.JSONDecodeError as exc:
         raise UserError(f"{path}: damaged ({exc})") from None
-    given = {k for k in ga_keys | set(GA_DEFAULTS) | {"information", "ticks", "neighbour_detection"}
+    if not isinstance(saved, dict):
+        raise UserError(f"{path}: damaged (not a JSON object)")
+    given = {k for k in ga_keys | set(GA_DEFAULTS) | {"information", "ticks", "neighbour_detection", "turn",
+                                                      "fidelity_draw_without_find", "no_site_fidelity",
+                                                      "no_pheromones", "no_probability_cap", "layouts"}
              if getattr(args, k, None) is not None}
     for key in sorted(given):
-        have = saved.get("ga", {}).get(key, saved.get("world", {}).get(key))
+        have = _resumed_value(saved, key)
         if have is not None and have != getattr(args, key):
             raise UserError(f"--{key.replace('_', '-')} {getattr(args, key)} differs from the run's "
                             f"{have!r}: a resumed run keeps its own settings")

@@ -39,6 +39,20 @@ FLAG_FIDELITY_DRAW_WITHOUT_FIND = 2
 FLAG_WRAP_TURN = 3  # a reading: wrap the turn N(0, σ) into [−π, π) instead of clipping it
 N_FLAGS = 4
 
+# Indices of the error model's numbers (err array, ErrorModel.as_array()): each σ is
+# max(0, slope·d + offset) cells at d cells from the nest, per axis (spec §3).
+ERR_LOC_SLOPE_X = 0  # localisation: where a find is recorded
+ERR_LOC_OFFSET_X = 1
+ERR_LOC_SLOPE_Y = 2
+ERR_LOC_OFFSET_Y = 3
+ERR_TRAVEL_SLOPE_X = 4  # travel: the cell reached going to a remembered or pheromone location
+ERR_TRAVEL_OFFSET_X = 5
+ERR_TRAVEL_SLOPE_Y = 6
+ERR_TRAVEL_OFFSET_Y = 7
+ERR_RESOURCE_DETECTION = 8  # p that a searching robot on a resource cell sees it
+ERR_NEIGHBOUR_DETECTION = 9  # p that the survey after a find sees a neighbouring resource
+N_ERR = 10
+
 # Indices of the per-run counters (stats array).
 ST_COLLECTED = 0
 ST_FINDS = 1
@@ -208,8 +222,8 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     pheromones_on = flags[FLAG_PHEROMONES] != 0
     draw_without_find = flags[FLAG_FIDELITY_DRAW_WITHOUT_FIND] != 0
     wrap_turn = flags[FLAG_WRAP_TURN] != 0
-    p_detect = err[8]
-    p_neighbour = err[9]
+    p_detect = err[ERR_RESOURCE_DETECTION]
+    p_neighbour = err[ERR_NEIGHBOUR_DETECTION]
     log_q_switch = math.log1p(-p_s) if 0.0 < p_s < 1.0 else 0.0
     # a waypoint is gone once older than its lifetime (strength below PHEROMONE_FLOOR)
     pheromone_life = pheromone_lifetime(lam_pd)
@@ -302,7 +316,8 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                         # informed travel: the cell reached misses the target by the travel error
                         stats[ST_SITE_FIDELITY_TRIPS if go == GO_SITE_FIDELITY else ST_PHEROMONE_TRIPS] += 1
                         d = math.hypot(tx - nest_x, ty - nest_y)
-                        ax, ay = perturb(tx, ty, d, err[4], err[5], err[6], err[7], width, height, state)
+                        ax, ay = perturb(tx, ty, d, err[ERR_TRAVEL_SLOPE_X], err[ERR_TRAVEL_OFFSET_X],
+                                         err[ERR_TRAVEL_SLOPE_Y], err[ERR_TRAVEL_OFFSET_Y], width, height, state)
                         n = _chebyshev(nest_x, nest_y, ax, ay)
                         heading[r] = (math.atan2(ay - nest_y, ax - nest_x) % TWO_PI) if n > 0 else rng.uniform(state) * TWO_PI
                         x[r] = ax
@@ -339,7 +354,8 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                         find_c[r] = survey(grid, x[r], y[r], p_neighbour, state)
                         # the find's location as the robot records it (localisation error)
                         d = math.hypot(x[r] - nest_x, y[r] - nest_y)
-                        find_x[r], find_y[r] = perturb(x[r], y[r], d, err[0], err[1], err[2], err[3],
+                        find_x[r], find_y[r] = perturb(x[r], y[r], d, err[ERR_LOC_SLOPE_X], err[ERR_LOC_OFFSET_X],
+                                                       err[ERR_LOC_SLOPE_Y], err[ERR_LOC_OFFSET_Y],
                                                        width, height, state)
                         carrying[r] = True
                         stats[ST_FINDS] += 1

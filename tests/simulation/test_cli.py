@@ -152,3 +152,25 @@ def test_evolve_on_dask_local_equals_local_threads(tmp_path):
 def test_resume_refuses_contradicting_settings(run_dir):
     p = harvester("evolve", "--out", run_dir, "--resume", "--population", "50", check=False)
     assert p.returncode == 2 and "differs from the run's" in p.stderr
+
+
+@pytest.mark.parametrize("option, value, have", [
+    (["--turn", "wrap"], "wrap", "'clip'"),
+    (["--neighbour-detection", "0.55"], "0.55", "0.43"),
+    (["--layouts", "per-swarm"], "per-swarm", "'shared'"),
+    (["--no-probability-cap"], "True", "False"),
+    (["--no-pheromones"], "True", "False"),
+    (["--fidelity-draw-without-find"], "True", "False"),
+])
+def test_resume_refuses_a_world_setting_that_contradicts_the_run(run_dir, option, value, have):
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
+    p = harvester("evolve", "--out", run_dir, "--resume", *option, check=False)
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    # the message names the option, its value and the run's own
+    assert f"{option[0]} {value} differs from the run's {have}" in p.stderr
+    assert {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()} == before
+
+
+def test_resume_accepts_the_run_own_turn(run_dir):
+    p = harvester("evolve", "--out", run_dir, "--resume", "--turn", "clip", "--neighbour-detection", "0.43")
+    assert "best fitness" in p.stdout
