@@ -3,6 +3,7 @@ and one hour of 768 robots in the large arena (time and peak memory).
 
     .venv/bin/python bench/sim_speed.py            # everything but the whole GA (~1 min)
     .venv/bin/python bench/sim_speed.py --full-ga  # also the paper's 100 × 100 × 8 GA
+    .venv/bin/python bench/sim_speed.py --against REF  # this tree's kernel against git REF's (~3 min)
 
 Times are medians of repeated runs measured in this one process; compare ratios, not absolute
 numbers, across machines.
@@ -90,10 +91,65 @@ def large_hour() -> tuple[float, int, float]:
     return float(out[0]), int(out[1]), float(out[2])
 
 
+# One measurement of a tree's kernel, run in its own process (two trees' `sim` cannot share one):
+# the median time of the same hours, and a digest of every count and statistic they produced.
+KERNEL_TIMING = """
+import hashlib, statistics, sys, time, numpy as np
+sys.path.insert(0, {root!r})
+from sim import engine
+from sim.engine import WorldConfig
+from sim.strategy import load_strategy
+from sim.worlds import BUILTIN
+v = load_strategy({root!r} + "/firmware/default_strategy.json").vector
+for name, robots, n in (("clustered", 6, 100), ("large", 768, 2)):
+    w = WorldConfig(BUILTIN[name], robots=robots)
+    b = engine.make_batch(np.tile(v, (n, 1)), [engine.seeds(1, 1, i) for i in range(n)],
+                          [engine.seeds(1, 2, i) for i in range(n)])
+    engine.run_chunk(w, b.chunk(0, 1))
+    ts = []
+    for _ in range(5):
+        t = time.perf_counter(); c, s = engine.run_chunk(w, b); ts.append(time.perf_counter() - t)
+    digest = hashlib.sha256(c.tobytes() + s.tobytes()).hexdigest()[:16]
+    print(name, statistics.median(ts), digest)
+"""
+
+
+def kernel_against(ref: str, rounds: int) -> None:
+    """This tree's kernel against git REF's: the same hours timed in alternating processes (so a
+    change in the machine's load hits both), medians over rounds, the ratio, and whether every
+    count and statistic is identical."""
+    with tempfile.TemporaryDirectory() as tmp:
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", ref, "sim", "firmware/default_strategy.json"],
+                                 capture_output=True, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
+        times: dict = {}
+        digests: dict = {}
+        for _ in range(rounds):
+            for label, root in (("this tree", str(ROOT)), (ref, tmp)):
+                out = subprocess.run([sys.executable, "-c", KERNEL_TIMING.format(root=root)], capture_output=True,
+                                     text=True, check=True).stdout.split("\n")
+                for line in filter(None, out):
+                    world, t, digest = line.split()
+                    times.setdefault((world, label), []).append(float(t))
+                    digests.setdefault((world, label), set()).add(digest)
+    print(f"| world | this tree (median s) | {ref} (median s) | ratio | identical counts and statistics |")
+    print("|---|---|---|---|---|")
+    for world in ("clustered", "large"):
+        a, b = statistics.median(times[(world, "this tree")]), statistics.median(times[(world, ref)])
+        same = digests[(world, "this tree")] == digests[(world, ref)] and len(digests[(world, ref)]) == 1
+        what = "100 hours, 6 robots, clustered" if world == "clustered" else "2 hours, 768 robots, large arena"
+        print(f"| {what} | {a:.4f} | {b:.4f} | {a / b:.3f} | {'yes' if same else 'NO'} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--full-ga", action="store_true", help="also time the paper's whole GA")
+    ap.add_argument("--against", metavar="REF", help="only compare this tree's kernel with git REF's")
+    ap.add_argument("--rounds", type=int, default=5, help="alternating processes per tree for --against")
     args = ap.parse_args()
+    if args.against:
+        kernel_against(args.against, args.rounds)
+        return
     rows = []
     std = WorldConfig()
     rows.append(("robot-ticks/s, one core, 6 robots, standard arena (evolved strategy)",

@@ -377,6 +377,10 @@ def test_refuses_to_mix_experiments_or_settings(done, tmp_path):
     for args, message in ([["error-tolerance"], "is not empty"],
                           [["flexibility", "--resume"], "holds a error-tolerance experiment"],
                           [["error-tolerance", "--resume", "--runs", "7"], "--runs 7 differs"],
+                          [["error-tolerance", "--resume", "--turn", "wrap"],
+                           "--turn wrap differs from the experiment's 'clip'"],
+                          [["error-tolerance", "--resume", "--error", "paper"],
+                           "--error paper differs from the experiment's 'iant'"],
                           [["error-tolerance", "--resume", "--preset", "paper"], "--preset paper differs"]):
         p = harvester("experiment", args[0], "--out", root, *args[1:], check=False)
         assert p.returncode == 2 and message in p.stderr, (args, p.stderr)
