@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import UserError
 from ..params import PARAMETERS
-from ..pictures import save_figure
+from ..pictures import CELL_M, save_figure
 from . import figures, tables
 from .records import Records
 from .settings import COMMON, Settings
@@ -145,6 +145,59 @@ def dispersal(recs: Records, part: str) -> list[list]:
     return out
 
 
+# The dispersal records of the large arena (kernel.DISPERSAL_NAMES): what is summed, what counts it.
+DISTANCES = (("search", "search_distance_sum", "search_starts", "searches begin"),
+             ("find", "find_distance_sum", "finds", "resources are found"))
+
+
+def has_distances(recs: Records) -> bool:
+    return any("search_distance_sum" in r for r in recs.evaluations if r.get("part") == "large")
+
+
+def strategy_distances(recs: Records, s: Settings, curve: str, measure: str) -> list[tuple[int, float]]:
+    """(swarm size measured on, mean distance from the nest in m) of every measured strategy of a
+    curve: its summed distances over all its hours divided by their count (searches or finds)."""
+    _, total, count, _ = next(d for d in DISTANCES if d[0] == measure)
+    sums: dict[str, list] = {}
+    for r in curve_rows(recs, s, curve):
+        if total in r:
+            acc = sums.setdefault(r["unit"], [r["robots"], 0.0, 0])
+            acc[1] += r[total]
+            acc[2] += r[count]
+    return [(n, CELL_M * t / c if c else np.nan) for n, t, c in sums.values()]
+
+
+def distance_trend(points: list[tuple[int, float]]) -> tuple[float, float, int]:
+    """Spearman's ρ and p of distance against swarm size over the strategies, and their number."""
+    pts = [(n, d) for n, d in points if np.isfinite(d)]
+    rho, p = spearman([n for n, _ in pts], [d for _, d in pts])
+    return rho, p, len(pts)
+
+
+def _dispersal_table(recs: Records, s: Settings) -> str:
+    sizes = sorted(s.large_sizes)
+    header, cols = ["robots"], []
+    for c, label in CURVES:
+        for measure, _, _, what in DISTANCES:
+            header.append(f"{label.format(ref=s.reference_size)}: where {what}")
+            cols.append(strategy_distances(recs, s, c, measure))
+    rows = [[n] + [fmt_mean_sd(summary([d for m, d in col if m == n and np.isfinite(d)]), 1) for col in cols]
+            for n in sizes]
+    trends = []
+    for (c, label) in CURVES:
+        for measure, _, _, what in DISTANCES:
+            rho, p, k = distance_trend(strategy_distances(recs, s, c, measure))
+            trends.append(f"{label.format(ref=s.reference_size)}, where {what}: ρ = {fmt(rho, 2)}, p = {fmt_p(p)} "
+                          f"({k} strategies)")
+    return (tables.markdown(header, rows)
+            + "\n\nMean distance from the nest (m; mean ± sd over the strategies, each strategy's distance the "
+              "sum over all its measured hours divided by the number of searches begun or of finds). A search "
+              "begins where uninformed travel switches to searching (p_s) or where informed travel arrives. "
+              "Spearman's ρ against swarm size over the strategies: " + "; ".join(trends) + ". The "
+              f"{s.reference_size}-robot strategy measured on every size shows how far finds move out only "
+              "because more robots empty the piles near the nest faster.")
+
+
 def claims(recs: Records, s: Settings) -> str:
     lines, verdicts = [], []
     for part in s.parts:
@@ -157,13 +210,25 @@ def claims(recs: Records, s: Settings) -> str:
         ok = None if not np.isfinite(rho_ps) else bool(rho_ps < 0 and p_ps < 0.05)
         verdicts.append([f"3. greater dispersal with increasing swarm size ({'standard' if part == 'standard' else 'large'} arena)",
                          text, paper.verdict(ok)])
+    measured = "large" in s.parts and has_distances(recs)
+    if measured:
+        for measure, _, _, what in DISTANCES:
+            rho, p, k = distance_trend(strategy_distances(recs, s, "own", measure))
+            ok = None if not np.isfinite(rho) else bool(rho > 0 and p < 0.05)
+            verdicts.append([f"3. greater dispersal with increasing swarm size (large arena): where {what}",
+                             f"mean distance from the nest of each strategy evolved for its size, against swarm "
+                             f"size: Spearman ρ = {fmt(rho, 2)}, p = {fmt_p(p)} ({k} strategies)", paper.verdict(ok)])
     lines.append(tables.markdown(["claim", "statistic (measured)", "verdict"], verdicts) if verdicts else
                  "No strategies with information on: claim 3 is not tested.")
-    lines += ["", "The claim holds when the evolved p_s falls with swarm size (ρ < 0, p < 0.05, over every evolution's "
-              "final strategy): a lower p_s means an uninformed robot travels further from the nest before it "
-              "searches. ω is shown beside it (a lower ω is a straighter, more dispersed search). The mean "
-              "distance of searches and finds from the nest is not among the simulator's per-run counters, so "
-              "it is not measured here. The paper states no number for this claim."]
+    lines += ["", "The claim holds on the evolved parameters when p_s falls with swarm size (ρ < 0, p < 0.05, over "
+              "every evolution's final strategy): a lower p_s means an uninformed robot travels further from the "
+              "nest before it searches. ω is shown beside it (a lower ω is a straighter, more dispersed search). "
+              + ("It holds on the direct measure when the mean distance from the nest of the searches begun, and "
+                 "of the finds, rises with swarm size (ρ > 0, p < 0.05, over the strategies evolved for each size, "
+                 "each measured on its own size; the dispersal table gives the other curves). "
+                 if measured else "The mean distance of searches and finds from the nest is measured in the large "
+                                  "arena only, and this experiment's records do not hold it. ")
+              + "The paper states no number for this claim."]
     return "\n".join(lines)
 
 
@@ -222,6 +287,8 @@ def sections(recs: Records, s: Settings) -> list[tuple[str, str]]:
                     "mutation and mean nothing.") if info == "off" else ""
             out.append((f"(b) Evolved parameters against swarm size, information {info} (mean ± sd)",
                         tables.parameter_table(recs.strategies, groups) + note))
+        if has_distances(recs):
+            out.append(("(b) Dispersal: mean distance from the nest of searches and finds", _dispersal_table(recs, s)))
     out.append(("The abstract's claims", claims(recs, s)))
     return out
 
@@ -304,9 +371,42 @@ def draw(recs: Records, s: Settings, out: Path) -> list[tuple[Path, str]]:
         fig.tight_layout()
         save_figure(fig, out / "large_parameters.png")
         made.append((out / "large_parameters.png", "(b) Each parameter against swarm size"))
+        if has_distances(recs):
+            made.append(_draw_dispersal(recs, s, out / "large_dispersal.png"))
         panels = [(robots_label(n), [(f"information {i}", {"part": "large", "robots": n, "information": i})
                                    for i in ("on", "off")]) for n in sizes]
         made.append((figures.fitness_panels(recs.generations, panels, out / "large_fitness_curves.png",
                                             "(b) Fitness per generation, averaged over repeats", s.evaluations),
                      "(b) Best (solid) and mean (dashed) fitness per generation"))
     return made
+
+
+def _draw_dispersal(recs: Records, s: Settings, path: Path) -> tuple[Path, str]:
+    sizes = sorted(s.large_sizes)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    for ax, (measure, _, _, what) in zip(axes, DISTANCES):
+        for k, (c, label) in enumerate(CURVES):
+            pts = strategy_distances(recs, s, c, measure)
+            m, lo, hi = [], [], []
+            for n in sizes:
+                vals = [d for size, d in pts if size == n and np.isfinite(d)]
+                sm, ci = summary(vals), ci95(vals, 0.0)
+                m.append(sm.mean)
+                lo.append(sm.mean - ci[0] if np.isfinite(ci[0]) else 0.0)
+                hi.append(ci[1] - sm.mean if np.isfinite(ci[1]) else 0.0)
+            ax.errorbar(sizes, m, yerr=[lo, hi], marker="o", ms=4, capsize=3, color=figures.COLOURS[k],
+                        label=label.format(ref=s.reference_size))
+        ax.set_xscale("log")
+        ax.set_xticks(sizes)
+        ax.set_xticklabels([str(n) for n in sizes], fontsize=8)
+        ax.minorticks_off()
+        ax.set_xlabel("swarm size (robots, log scale)")
+        ax.set_ylabel("mean distance from the nest (m)")
+        ax.set_title(f"where {what}", fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("(b) Large arena, with error: dispersal against swarm size (mean over strategies, 95 % CI "
+                 "clipped at 0)")
+    fig.tight_layout()
+    save_figure(fig, path)
+    return path, "(b) Mean distance from the nest of the searches begun and of the finds, against swarm size"

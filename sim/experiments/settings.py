@@ -130,11 +130,13 @@ PRESETS: dict[str, Settings] = {
     # 3 evolutions per condition, 30 hours per final strategy; large-arena sizes 1, 6 and 24.
     "quick": Settings(population=20, generations=15, evaluations=4, repeats=3, runs=30,
                       large_sizes=(1, 6, 24)),
-    # The large arena at every size of the paper (1…768) in about 75 minutes of one core's half
-    # (an hour of 768 robots costs about 0.1 s of a core, 1 robot about 1 ms): 20 swarms × 20
-    # generations × 4 hours, 3 evolutions per condition; each final strategy measured on the
-    # paper's 100 hours, so the best-strategy t-test keeps its df = 198.
-    "large-reduced": Settings(population=20, generations=20, evaluations=4, repeats=3, runs=100,
+    # The large arena at every size of the paper (1…768) in about 75 minutes of half a core: an
+    # hour of 768 robots costs about 0.07 s of a core, one robot about 1 ms, so an evolution of
+    # 768 robots with the paper's GA (100 × 100 × 8 hours) would take about 1.6 hours of a core.
+    # 20 swarms × 22 generations (the paper's fitness levels off after about 20) × 4 hours,
+    # 4 evolutions per condition; each final strategy measured on the paper's 100 hours, so the
+    # best-strategy t-test keeps its df = 198.
+    "large-reduced": Settings(population=20, generations=22, evaluations=4, repeats=4, runs=100,
                               parts=("large",)),
 }
 
