@@ -75,9 +75,10 @@ EXPECTED = {
                      "(b) Large arena, evolved for each size: the best strategy (the paper's statistic)",
                      "The abstract's claims",
                      "(b) Large arena, with error", "(b) Evolved parameters against swarm size, information on",
-                     "(b) Evolved parameters against swarm size, information off"],
+                     "(b) Evolved parameters against swarm size, information off",
+                     "(b) Dispersal: mean distance from the nest of searches and finds"],
                     ["standard_efficiency.png", "standard_fitness_curves.png", "large_efficiency_per_robot.png",
-                     "large_parameters.png", "large_fitness_curves.png"]),
+                     "large_parameters.png", "large_fitness_curves.png", "large_dispersal.png"]),
 }
 
 
@@ -181,6 +182,35 @@ def test_scalability_curves(done):
     assert all(r["distribution"] == "large" and r["error"] == "iant" for r in large)
     assert {r["robots"] for r in ev if r["part"] == "standard"} == {1, 3}
     assert all(r["distribution"] == "powerlaw" for r in ev if r["part"] == "standard")
+    # the large arena's hours also say how far from the nest they searched and found; the
+    # standard arena's records are those of before the dispersal counters
+    assert all(r["search_starts"] >= 1 and r["search_distance_sum"] >= 0 and r["find_distance_sum"] >= 0
+               for r in large)
+    assert all(r["find_distance_sum"] == 0 for r in large if r["finds"] == 0)
+    assert not any("search_starts" in r for r in ev if r["part"] == "standard")
+
+
+def test_dispersal_statistic_on_fixed_records():
+    """Each strategy's distance is its summed distances over its count; ρ over the strategies."""
+    s = Settings(repeats=1, large_sizes=(1, 6, 12), reference_size=6, parts=("large",))
+    rows = []
+    for n, hours in ((1, [(10.0, 5, 2.0, 1), (20.0, 5, 0.0, 0)]), (6, [(60.0, 4, 9.0, 3)]), (12, [(100.0, 2, 50.0, 5)])):
+        for run, (search, starts, find, finds) in enumerate(hours):
+            rows.append({"unit": f"u{n}", "part": "large", "evolved_information": "on", "information": "on",
+                         "evolved_robots": n, "robots": n, "run": run, "search_distance_sum": search,
+                         "search_starts": starts, "find_distance_sum": find, "finds": finds})
+    recs = Records(rows, [], [])
+    assert scalability.has_distances(recs)
+    search = scalability.strategy_distances(recs, s, "own", "search")
+    assert search == [(1, pytest.approx(0.08 * 30 / 10)), (6, pytest.approx(0.08 * 15)), (12, pytest.approx(0.08 * 50))]
+    find = scalability.strategy_distances(recs, s, "own", "find")
+    assert find == [(1, pytest.approx(0.08 * 2)), (6, pytest.approx(0.08 * 3)), (12, pytest.approx(0.08 * 10))]
+    rho, p, k = scalability.distance_trend(search)
+    assert (rho, k) == (pytest.approx(1.0), 3)
+    # a strategy with no finds has no find distance, and drops out of the trend
+    rows[3]["finds"] = 0
+    assert math.isnan(scalability.strategy_distances(recs, s, "own", "find")[-1][1])
+    assert scalability.distance_trend(scalability.strategy_distances(recs, s, "own", "find"))[2] == 2
 
 
 # --- statistics on fixed data -----------------------------------------------------------
@@ -391,6 +421,15 @@ def test_refuses_to_mix_experiments_or_settings(done, tmp_path):
     assert read_records(root) == before
     p = harvester("experiment", check=False)
     assert p.returncode == 2 and "error-tolerance" in p.stdout
+
+
+def test_large_reduced_preset_runs_every_paper_size_with_a_smaller_ga():
+    s, paper = PRESETS["large-reduced"], PRESETS["paper"]
+    assert s.large_sizes == paper.large_sizes and s.parts == ("large",) and s.runs == paper.runs
+    assert report.not_converged(s)  # so its report carries the banner
+    # only the scale of the GA changes: the worlds, the readings and the operators are the paper's
+    same = {k for k in paper.to_json() if k not in ("population", "generations", "evaluations", "repeats", "parts")}
+    assert all(getattr(s, k) == getattr(paper, k) for k in same)
 
 
 def test_paper_preset_is_the_spec():
