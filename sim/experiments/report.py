@@ -18,7 +18,7 @@ from .. import __version__
 from ..errors import UserError
 from ..storage import write_json_atomic, write_text_atomic
 from . import error_tolerance, flexibility, records, scalability
-from .settings import PRESETS, Settings, show
+from .settings import PRESET_NOTES, PRESETS, Settings, show
 from .tables import markdown
 from .units import Evaluation, Evolution, unit_seconds
 
@@ -121,6 +121,8 @@ def write_report(root: Path, data: dict, plan: list, recs: records.Records) -> P
         if changed else " (the paper's settings)")
         + (f"; given on the command line: {'; '.join(f'{k} = {show(v)}' for k, v in data['overrides'].items())}"
            if data.get("overrides") else ""))
+    if data["preset"] in PRESET_NOTES:
+        lines.append(f"- what preset `{data['preset']}` gives up: {PRESET_NOTES[data['preset']]}")
     lines.append(f"- {len(evolutions)} evolutions of {s.population} swarms × {s.generations} generations × "
                  f"{s.evaluations} hours ({ga_hours:,} simulated hours each) and {len(evaluations)} "
                  f"measurements of a final strategy ({eval_hours:,} simulated hours in all)")

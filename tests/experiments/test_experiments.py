@@ -101,6 +101,7 @@ def test_report_has_every_table_and_figure(done, study):
     assert data["study"] == study and data["preset"] == "quick"
     assert data["overrides"]["population"] == 6 and len(data["sessions"]) == 1
     assert "wall time of the command" in text and "preset `quick`" in text
+    assert "- what preset `quick` gives up: " in text
     # a quick run is flagged, and says which statistic is which
     assert "**Not converged: GA smaller than the paper's**" in text.split("## What was run")[0]
     assert "**Which statistic is which.**" in text and "the paper's statistic" in text
