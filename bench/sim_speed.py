@@ -92,7 +92,8 @@ def large_hour() -> tuple[float, int, float]:
 
 
 # One measurement of a tree's kernel, run in its own process (two trees' `sim` cannot share one):
-# the median time of the same hours, and a digest of every count and statistic they produced.
+# the median CPU time of the same hours (CPU, not wall time: on a shared machine the wall time
+# swings with the others' load), and a digest of every count and statistic they produced.
 KERNEL_TIMING = """
 import hashlib, statistics, sys, time, numpy as np
 sys.path.insert(0, {root!r})
@@ -108,7 +109,7 @@ for name, robots, n in (("clustered", 6, 100), ("large", 768, 2)):
     engine.run_chunk(w, b.chunk(0, 1))
     ts = []
     for _ in range(5):
-        t = time.perf_counter(); c, s = engine.run_chunk(w, b); ts.append(time.perf_counter() - t)
+        t = time.process_time(); c, s = engine.run_chunk(w, b); ts.append(time.process_time() - t)
     digest = hashlib.sha256(c.tobytes() + s.tobytes()).hexdigest()[:16]
     print(name, statistics.median(ts), digest)
 """
@@ -132,7 +133,7 @@ def kernel_against(ref: str, rounds: int) -> None:
                     world, t, digest = line.split()
                     times.setdefault((world, label), []).append(float(t))
                     digests.setdefault((world, label), set()).add(digest)
-    print(f"| world | this tree (median s) | {ref} (median s) | ratio | identical counts and statistics |")
+    print(f"| world | this tree (median CPU s) | {ref} (median CPU s) | ratio | identical counts and statistics |")
     print("|---|---|---|---|---|")
     for world in ("clustered", "large"):
         a, b = statistics.median(times[(world, "this tree")]), statistics.median(times[(world, ref)])
