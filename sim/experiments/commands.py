@@ -43,7 +43,7 @@ def _common(p: argparse.ArgumentParser, study: str) -> None:
                                     for k, v in QUICK_CHANGES.items()
                                     if study == "scalability" or k != "large_sizes")
                         + "; large-reduced: the large-arena scalability at every size of the paper with a smaller GA "
-                          "(population 20, generations 22, evaluations 4, repeats 4)")
+                          "(population 20, generations 22, evaluations 4, repeats 3)")
     p.add_argument("--resume", action="store_true",
                    help="continue the experiment in --out, skipping finished units (keeps its settings)")
     g = p.add_argument_group("GA and measurement (override the preset)")

@@ -134,9 +134,9 @@ PRESETS: dict[str, Settings] = {
     # hour of 768 robots costs about 0.07–0.1 s of a core, one robot about 1 ms, so one evolution
     # of 768 robots with the paper's GA (100 × 100 × 8 hours) would take about 2 hours of a core.
     # 20 swarms × 22 generations (the paper's fitness levels off after about 20) × 4 hours,
-    # 4 evolutions per condition; each final strategy measured on the paper's 100 hours, so the
+    # 3 evolutions per condition; each final strategy measured on the paper's 100 hours, so the
     # best-strategy t-test keeps its df = 198.
-    "large-reduced": Settings(population=20, generations=22, evaluations=4, repeats=4, runs=100,
+    "large-reduced": Settings(population=20, generations=22, evaluations=4, repeats=3, runs=100,
                               parts=("large",)),
 }
 
@@ -146,7 +146,7 @@ PRESET_NOTES = {
              "1, 6 and 24 only",
     "large-reduced": "the large arena at every size of the paper (1…768) within about 75 minutes of half a "
                      "core: the GA reduced to 20 swarms × 22 generations × 4 hours (the paper's 100 × 100 × 8, "
-                     "a 45th of its simulated hours) and 4 evolutions per condition (the paper's 10); each final "
+                     "a 45th of its simulated hours) and 3 evolutions per condition (the paper's 10); each final "
                      "strategy measured on the paper's 100 hours",
 }
 
