@@ -42,6 +42,20 @@ FLAG_FIDELITY_DRAW_WITHOUT_FIND = 2
 FLAG_WRAP_TURN = 3  # a reading: wrap the turn N(0, σ) into [−π, π) instead of clipping it
 N_FLAGS = 4
 
+# Indices of the error model's numbers (err array, ErrorModel.as_array()): each σ is
+# max(0, slope·d + offset) cells at d cells from the nest, per axis (spec §3).
+ERR_LOC_SLOPE_X = 0  # localisation: where a find is recorded
+ERR_LOC_OFFSET_X = 1
+ERR_LOC_SLOPE_Y = 2
+ERR_LOC_OFFSET_Y = 3
+ERR_TRAVEL_SLOPE_X = 4  # travel: the cell reached going to a remembered or pheromone location
+ERR_TRAVEL_OFFSET_X = 5
+ERR_TRAVEL_SLOPE_Y = 6
+ERR_TRAVEL_OFFSET_Y = 7
+ERR_RESOURCE_DETECTION = 8  # p that a searching robot on a resource cell sees it
+ERR_NEIGHBOUR_DETECTION = 9  # p that the survey after a find sees a neighbouring resource
+N_ERR = 10
+
 # Indices of the per-run counters (stats array).
 ST_COLLECTED = 0
 ST_FINDS = 1
@@ -57,6 +71,17 @@ N_STATS = 10
 # their names, in column order, for records and CSV files
 STAT_NAMES = ("collected", "finds", "trips", "pheromones_laid", "site_fidelity_trips",
               "pheromone_trips", "uninformed_trips", "search_steps", "give_ups", "resource_visits")
+
+# Dispersal counters (claim 3: how far from the nest a swarm searches and finds), kept only when
+# the stats array has room for them (N_STATS_DISPERSAL slots), so every existing caller's
+# N_STATS-long array, and with it every record, stays as it was. Distances are Euclidean, from
+# the nest, in thousandths of a cell (rounded per event), so the counters stay integers.
+ST_SEARCH_STARTS = 10  # searches begun (after uninformed or informed travel)
+ST_SEARCH_DISTANCE = 11  # sum over searches begun of the start cell's distance
+ST_FIND_DISTANCE = 12  # sum over finds (ST_FINDS of them) of the find cell's distance
+N_STATS_DISPERSAL = 13
+DISPERSAL_NAMES = ("search_starts", "search_distance_sum", "find_distance_sum")
+DISTANCE_SCALE = 1000  # counter units per cell
 
 # The 8 neighbours in heading order: octant k points at angle k·π/4.
 DX = np.array([1, 1, 0, -1, -1, -1, 0, 1], dtype=np.int64)
@@ -174,8 +199,10 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     """Runs one hour on grid (resources placed; it is consumed). Returns resources delivered.
 
     params: the 7 CPFA parameters in registry order; err: ErrorModel.as_array(); flags: the
-    switches (FLAG_*); state: the run's xoshiro256** state; stats: N_STATS counters (filled);
-    trace: (capacity, 5) int64 rows (TR_*), capacity 0 for none. Returns (delivered, rows).
+    switches (FLAG_*); state: the run's xoshiro256** state; stats: N_STATS counters (filled),
+    or N_STATS_DISPERSAL to keep the dispersal counters too (they draw nothing, so the hour is
+    the same either way); trace: (capacity, 5) int64 rows (TR_*), capacity 0 for none.
+    Returns (delivered, rows).
     """
     p_s = params[0]
     p_r = params[1]
@@ -189,12 +216,13 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     pheromones_on = flags[FLAG_PHEROMONES] != 0
     draw_without_find = flags[FLAG_FIDELITY_DRAW_WITHOUT_FIND] != 0
     wrap_turn = flags[FLAG_WRAP_TURN] != 0
-    p_detect = err[8]
-    p_neighbour = err[9]
+    p_detect = err[ERR_RESOURCE_DETECTION]
+    p_neighbour = err[ERR_NEIGHBOUR_DETECTION]
     log_q_switch = math.log1p(-p_s) if 0.0 < p_s < 1.0 else 0.0
     # a waypoint is gone once older than its lifetime (strength below PHEROMONE_FLOOR)
     pheromone_life = pheromone_lifetime(lam_pd)
-    for i in range(N_STATS):
+    dispersal = stats.shape[0] >= N_STATS_DISPERSAL
+    for i in range(stats.shape[0]):
         stats[i] = 0
 
     x = np.full(n_robots, nest_x, dtype=np.int64)
@@ -282,7 +310,8 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                         # informed travel: the cell reached misses the target by the travel error
                         stats[ST_SITE_FIDELITY_TRIPS if go == GO_SITE_FIDELITY else ST_PHEROMONE_TRIPS] += 1
                         d = math.hypot(tx - nest_x, ty - nest_y)
-                        ax, ay = perturb(tx, ty, d, err[4], err[5], err[6], err[7], width, height, state)
+                        ax, ay = perturb(tx, ty, d, err[ERR_TRAVEL_SLOPE_X], err[ERR_TRAVEL_OFFSET_X],
+                                         err[ERR_TRAVEL_SLOPE_Y], err[ERR_TRAVEL_OFFSET_Y], width, height, state)
                         n = _chebyshev(nest_x, nest_y, ax, ay)
                         heading[r] = (math.atan2(ay - nest_y, ax - nest_x) % TWO_PI) if n > 0 else rng.uniform(state) * TWO_PI
                         x[r] = ax
@@ -319,10 +348,13 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                         find_c[r] = survey(grid, x[r], y[r], p_neighbour, state)
                         # the find's location as the robot records it (localisation error)
                         d = math.hypot(x[r] - nest_x, y[r] - nest_y)
-                        find_x[r], find_y[r] = perturb(x[r], y[r], d, err[0], err[1], err[2], err[3],
+                        find_x[r], find_y[r] = perturb(x[r], y[r], d, err[ERR_LOC_SLOPE_X], err[ERR_LOC_OFFSET_X],
+                                                       err[ERR_LOC_SLOPE_Y], err[ERR_LOC_OFFSET_Y],
                                                        width, height, state)
                         carrying[r] = True
                         stats[ST_FINDS] += 1
+                        if dispersal:
+                            stats[ST_FIND_DISTANCE] += int(round(d * DISTANCE_SCALE))
                         n_trace = _trace(trace, n_trace, t, r, x[r], y[r], TR_FIND)
                         event[r] = EV_SURVEY_DONE
                         next_t[r] = t + SURVEY_TICKS
@@ -337,6 +369,10 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                 else:  # EV_BEGIN_SEARCH
                     steps[r] = 0
                     n_trace = _trace(trace, n_trace, t, r, x[r], y[r], TR_SEARCH_START)
+                    if dispersal:
+                        stats[ST_SEARCH_STARTS] += 1
+                        stats[ST_SEARCH_DISTANCE] += int(round(math.hypot(x[r] - nest_x, y[r] - nest_y)
+                                                               * DISTANCE_SCALE))
 
                 # One step of the correlated random walk (after a begin or a fruitless arrival).
                 if rng.uniform(state) < p_r:

@@ -19,7 +19,7 @@ from harvester_common.storage import write_json_atomic, write_text_atomic
 
 from .. import __version__
 from . import error_tolerance, flexibility, records, scalability
-from .settings import PRESETS, Settings, show
+from .settings import PRESET_NOTES, PRESETS, Settings, show
 from .tables import markdown
 from .units import Evaluation, Evolution, unit_seconds
 
@@ -122,6 +122,8 @@ def write_report(root: Path, data: dict, plan: list, recs: records.Records) -> P
         if changed else " (the paper's settings)")
         + (f"; given on the command line: {'; '.join(f'{k} = {show(v)}' for k, v in data['overrides'].items())}"
            if data.get("overrides") else ""))
+    if data["preset"] in PRESET_NOTES:
+        lines.append(f"- what preset `{data['preset']}` gives up: {PRESET_NOTES[data['preset']]}")
     lines.append(f"- {len(evolutions)} evolutions of {s.population} swarms × {s.generations} generations × "
                  f"{s.evaluations} hours ({ga_hours:,} simulated hours each) and {len(evaluations)} "
                  f"measurements of a final strategy ({eval_hours:,} simulated hours in all)")
@@ -131,7 +133,7 @@ def write_report(root: Path, data: dict, plan: list, recs: records.Records) -> P
     sessions = data.get("sessions", [])
     total_wall = sum(x["seconds"] for x in sessions)
     lines.append(f"- wall time of the command: {_hours(total_wall)} in {len(sessions)} session(s), on "
-                 f"{platform.node() or 'this machine'} ({os.cpu_count()} cores; shared with other work, "
+                 f"{platform.node() or 'this machine'} ({os.cpu_count()} cores; wall time grows with the machine's load, "
                  f"so times are an upper bound)")
     lines += ["", markdown(["session started (UTC)", "wall time", "CPU time of the process", "units run",
                             "units already done", "executor"],
