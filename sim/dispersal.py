@@ -12,29 +12,15 @@ from concurrent.futures import Executor
 
 import numpy as np
 
-from harvester_common.errors import UserError
-
 from . import kernel
 from .engine import (KEY_BEHAVIOUR, KEY_EVALUATE, KEY_LAYOUT, Batch, WorldConfig, default_workers,
                      make_batch, seeds)
-from .worlds import pile_offsets
+from .engine import run_chunk as engine_run_chunk
 
 
 def run_chunk(config: WorldConfig, batch: Batch) -> tuple[np.ndarray, np.ndarray]:
     """engine.run_chunk with room for the dispersal counters: (counts, stats (n, N_STATS_DISPERSAL))."""
-    d = config.distribution
-    sizes = d.pile_sizes()
-    off_x, off_y = pile_offsets(int(sizes.max()))
-    nest_x, nest_y = d.nest
-    n = len(batch)
-    counts = np.zeros(n, dtype=np.int64)
-    stats = np.zeros((n, kernel.N_STATS_DISPERSAL), dtype=np.int64)
-    kernel.run_batch(batch.params, batch.layout_states, batch.behaviour_states, d.width, d.height,
-                     nest_x, nest_y, sizes, off_x, off_y, config.robots, config.ticks,
-                     config.error.as_array(), config.switches.as_array(), counts, stats)
-    if (counts < 0).any():
-        raise UserError(f"{d.name}: a layout could not be placed without overlapping piles")
-    return counts, stats
+    return engine_run_chunk(config, batch, kernel.N_STATS_DISPERSAL)
 
 
 def evaluate_strategy(vector: np.ndarray, config: WorldConfig, runs: int, seed: int,

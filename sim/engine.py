@@ -123,15 +123,16 @@ def generation_batch(population: np.ndarray, root_seed: int, generation: int, ev
     return make_batch(params, layout, behaviour)
 
 
-def run_chunk(config: WorldConfig, batch: Batch) -> tuple[np.ndarray, np.ndarray]:
-    """Runs a chunk in this process: (counts, stats). Module-level so executors can ship it."""
+def run_chunk(config: WorldConfig, batch: Batch, n_stats: int = kernel.N_STATS) -> tuple[np.ndarray, np.ndarray]:
+    """Runs a chunk in this process: (counts, stats (n, n_stats)). Module-level so executors can
+    ship it; n_stats = kernel.N_STATS_DISPERSAL also keeps the dispersal counters."""
     d = config.distribution
     sizes = d.pile_sizes()
     off_x, off_y = pile_offsets(int(sizes.max()))
     nest_x, nest_y = d.nest
     n = len(batch)
     counts = np.zeros(n, dtype=np.int64)
-    stats = np.zeros((n, kernel.N_STATS), dtype=np.int64)
+    stats = np.zeros((n, n_stats), dtype=np.int64)
     kernel.run_batch(batch.params, batch.layout_states, batch.behaviour_states, d.width, d.height,
                      nest_x, nest_y, sizes, off_x, off_y, config.robots, config.ticks,
                      config.error.as_array(), config.switches.as_array(), counts, stats)
