@@ -18,6 +18,7 @@ ROOT = HERE.parents[1]
 HEADER_PATH = ROOT / "firmware" / "include" / "commands.h"
 sys.path.insert(0, str(ROOT))
 
+from generated_header import write_or_check  # noqa: E402  (this folder: the script's own)
 from host.robot.command_table import TableError, read_params_keys, read_table  # noqa: E402
 
 def _bound_expr(text: str) -> str:
@@ -109,15 +110,7 @@ def main(argv: list[str]) -> int:
     except (TableError, OSError) as exc:
         print(f"gen_commands: {exc}", file=sys.stderr)
         return 1
-    if "--check" in argv:
-        if not HEADER_PATH.exists() or HEADER_PATH.read_text(encoding="utf-8") != text:
-            print(f"{HEADER_PATH} is out of date: run {Path(__file__).name}", file=sys.stderr)
-            return 1
-        return 0
-    tmp = HEADER_PATH.with_suffix(".h.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(HEADER_PATH)
-    return 0
+    return write_or_check(HEADER_PATH, text, argv, __file__)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,8 @@ import re
 import sys
 from pathlib import Path
 
+from generated_header import write_or_check  # this folder: the script's own
+
 HERE = Path(__file__).resolve().parent
 CSV_PATH = HERE / "error_codes.csv"
 HEADER_PATH = HERE.parent / "include" / "error_codes.h"
@@ -54,15 +56,7 @@ def render_header(rows: list[dict]) -> str:
 
 def main(argv: list[str]) -> int:
     text = render_header(read_table())
-    if "--check" in argv:
-        if not HEADER_PATH.exists() or HEADER_PATH.read_text(encoding="utf-8") != text:
-            print(f"{HEADER_PATH} is out of date: run {Path(__file__).name}", file=sys.stderr)
-            return 1
-        return 0
-    tmp = HEADER_PATH.with_suffix(".h.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(HEADER_PATH)
-    return 0
+    return write_or_check(HEADER_PATH, text, argv, __file__)
 
 
 if __name__ == "__main__":

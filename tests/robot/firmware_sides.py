@@ -17,6 +17,7 @@ from pathlib import Path
 from host.robot.command_table import Field, commands
 from host.robot.protocol import Event, Reply, parse_line
 from host.robot.virtual_firmware import VirtualFirmware
+from vector_text import unescape  # noqa: F401 (the vectors' escapes; test_conformance takes it from here)
 
 ROOT = Path(__file__).resolve().parents[2]
 VECTORS = ROOT / "firmware" / "protocol" / "vectors.txt"
@@ -37,21 +38,6 @@ def strategy_hash() -> str:
 
 
 # ---------------------------------------------------------------- the vectors
-
-def unescape(text: str) -> bytes:
-    out, i = bytearray(), 0
-    while i < len(text):
-        if text.startswith("\\\\", i):
-            out += b"\\"
-            i += 2
-        elif text.startswith("\\x", i):
-            out.append(int(text[i + 2:i + 4], 16))
-            i += 4
-        else:
-            out += text[i].encode()
-            i += 1
-    return bytes(out)
-
 
 @dataclass(frozen=True)
 class Step:

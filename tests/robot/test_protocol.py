@@ -8,25 +8,11 @@ import pytest
 from host.robot.protocol import (ERROR_TABLE, Event, FrameError, Reply, crc8, encode_command, error_codes,
                                  parse_line)
 from host.robot.virtual_firmware import VirtualFirmware
+from vector_text import unescape
 
 ROOT = Path(__file__).resolve().parents[2]
 VECTORS = ROOT / "firmware" / "protocol" / "vectors.txt"
 ERROR_HEADER = ROOT / "firmware" / "include" / "error_codes.h"
-
-
-def _unescape(text: str) -> bytes:
-    out, i = bytearray(), 0
-    while i < len(text):
-        if text.startswith("\\\\", i):
-            out += b"\\"
-            i += 2
-        elif text.startswith("\\x", i):
-            out.append(int(text[i + 2:i + 4], 16))
-            i += 4
-        else:
-            out += text[i].encode()
-            i += 1
-    return bytes(out)
 
 
 def _vectors(direction: str):
@@ -36,8 +22,8 @@ def _vectors(direction: str):
             continue
         fields = line.split("\t")
         if fields[0] == direction:
-            reply = _unescape(fields[3]) if len(fields) > 3 else None
-            rows.append(pytest.param(_unescape(fields[1]), fields[2].split(), reply, id=f"line{n}"))
+            reply = unescape(fields[3]) if len(fields) > 3 else None
+            rows.append(pytest.param(unescape(fields[1]), fields[2].split(), reply, id=f"line{n}"))
     return rows
 
 
