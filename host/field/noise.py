@@ -154,21 +154,7 @@ class NoisyDownView(DownView):
 
     def in_view(self) -> set[int]:
         """Tags that lie (wholly) in the camera's patch now: DownView's own test."""
-        b, g = self.body, self.g
-        h = math.radians(b.heading)
-        cx = b.x + g.down_offset_cm * math.sin(h)
-        cy = b.y + g.down_offset_cm * math.cos(h)
-        half_w, half_h = self.width / 2 / g.down_px_per_cm, self.height / 2 / g.down_px_per_cm
-        out = set()
-        for tag_id, (tx, ty, _) in self.world.tags.items():
-            dx, dy = tx - cx, ty - cy
-            if dx * dx + dy * dy > (half_w + half_h) ** 2:
-                continue
-            forward = dx * math.sin(h) + dy * math.cos(h)
-            right = dx * math.cos(h) - dy * math.sin(h)
-            if abs(right) < half_w - 1.5 and abs(forward) < half_h - 1.5:
-                out.add(tag_id)
-        return out
+        return {tag_id for tag_id, *_ in self.in_patch()}
 
     def render(self) -> np.ndarray:
         if self.p >= 1.0:

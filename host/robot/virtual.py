@@ -86,13 +86,14 @@ class DownView:
         self.textures = [floor_texture(rng, width, height) for _ in range(4)]
         self._n = 0
 
-    def render(self) -> np.ndarray:
+    def in_patch(self):
+        """(tag id, its angle, cm right of and ahead of the patch's centre) for every tag that lies
+        wholly in the camera's patch now."""
         b, g = self.body, self.g
         h = math.radians(b.heading)
         cx = b.x + g.down_offset_cm * math.sin(h)
         cy = b.y + g.down_offset_cm * math.cos(h)
         half_w, half_h = self.width / 2 / g.down_px_per_cm, self.height / 2 / g.down_px_per_cm
-        placed = []
         for tag_id, (tx, ty, angle) in self.world.tags.items():
             dx, dy = tx - cx, ty - cy
             if dx * dx + dy * dy > (half_w + half_h) ** 2:
@@ -100,9 +101,13 @@ class DownView:
             forward = dx * math.sin(h) + dy * math.cos(h)
             right = dx * math.cos(h) - dy * math.sin(h)
             if abs(right) < half_w - 1.5 and abs(forward) < half_h - 1.5:  # whole tag in view
-                px = 320.0 + right * g.down_px_per_cm
-                py = 240.0 - forward * g.down_px_per_cm
-                placed.append(PlacedTag(tag_id, (px, py), TAG_CM * g.down_px_per_cm, angle - b.heading))
+                yield tag_id, angle, right, forward
+
+    def render(self) -> np.ndarray:
+        b, g = self.body, self.g
+        placed = [PlacedTag(tag_id, (320.0 + right * g.down_px_per_cm, 240.0 - forward * g.down_px_per_cm),
+                            TAG_CM * g.down_px_per_cm, angle - b.heading)
+                  for tag_id, angle, right, forward in self.in_patch()]
         self._n += 1
         texture = self.textures[self._n % len(self.textures)]
         return floor_frame(placed, self.rng, self.width, self.height,
