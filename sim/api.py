@@ -84,10 +84,11 @@ def _resolve(s) -> tuple[str, Strategy, str | None]:
 def world(distribution: str = "clustered", robots: int = 6, error: str = "iant", information: str = "on",
           ticks: int = TICKS_PER_HOUR, neighbour_detection: float | None = None,
           site_fidelity: bool | None = None, pheromones: bool | None = None,
-          fidelity_draw_without_find: bool = False) -> WorldConfig:
+          fidelity_draw_without_find: bool = False, fence_cm: float | None = None) -> WorldConfig:
     """A world: a distribution (built-in name or .toml/.json file), the swarm size, an error model
     (none, iant or a file), information use (on/off; site_fidelity and pheromones switch one
-    alone), the hour's length in ticks of 0.5 s."""
+    alone), the hour's length in ticks of 0.5 s, and a circular fence of fence_cm round the nest
+    (None: none, the paper's model; 500 is the field's)."""
     if information not in ("on", "off"):
         raise UserError(f"information must be 'on' or 'off', got {information!r}")
     on = information == "on"
@@ -95,7 +96,7 @@ def world(distribution: str = "clustered", robots: int = 6, error: str = "iant",
                         pheromones=on if pheromones is None else bool(pheromones) and on,
                         fidelity_draw_without_find=fidelity_draw_without_find)
     return WorldConfig(get_distribution(distribution), int(robots), get_error_model(error, neighbour_detection),
-                       switches, int(ticks))
+                       switches, int(ticks), fence_cm)
 
 
 @contextlib.contextmanager
@@ -144,6 +145,7 @@ def evaluate(s, w: WorldConfig, runs: int = 100, seed: int = 1, executor=None,
     frame["error"] = w.error.name
     frame["information"] = w.switches.information
     frame["ticks"] = w.ticks
+    frame["fence_cm"] = np.nan if w.fence_cm is None else w.fence_cm
     frame["seed"] = seed
     return frame
 
@@ -197,6 +199,8 @@ def sweep(s, settings: Mapping[str, Iterable], w: WorldConfig | None = None, run
         if w.switches.information not in ("on", "off") or w.switches.fidelity_draw_without_find:
             raise UserError("sweep: the world's switches must be information on or off (sweep "
                             "'information' for both)")
+        if w.fence_cm is not None:
+            raise UserError("sweep: the fence is not a sweep setting; evaluate or compare a fenced world")
         fixed = {"distribution": _distribution_arg(w), "robots": w.robots, "error": _error_arg(w),
                  "information": info or w.switches.information, "ticks": w.ticks,
                  "neighbour_detection": w.error.neighbour_detection}

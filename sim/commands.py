@@ -41,6 +41,11 @@ def _world_options(p: argparse.ArgumentParser, defaults_from: str | None = None)
                    help="the random-walk turn N(0, σ): clipped to [−π, π] (default, spec and iAnt-Sim) "
                         "or wrapped (the authors' ARGoS code)")
     p.add_argument("--ticks", type=int, default=None, help="ticks of 0.5 s per run (default 7200: an hour)")
+    p.add_argument("--fence-cm", type=float, default=None, metavar="CM",
+                   help="a circular fence of this radius round the nest, kept as the field's robots keep "
+                        "theirs (500 in a field trial): an uninformed traveller stops at it and searches "
+                        "there, a search step that would cross it is drawn again, a remembered or pheromone "
+                        "target beyond it is travelled to only up to it (default: none, the paper's model)")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -131,7 +136,8 @@ def world_from_args(args, defaults: dict | None = None):
     ticks = value("ticks")
     kwargs = {} if ticks is None else {"ticks": ticks}
     return WorldConfig(get_distribution(value("distribution")), int(robots),
-                       get_error_model(value("error"), value("neighbour_detection")), switches, **kwargs)
+                       get_error_model(value("error"), value("neighbour_detection")), switches,
+                       fence_cm=value("fence_cm"), **kwargs)
 
 
 def cmd_evolve(args) -> int:
@@ -181,6 +187,8 @@ def _resumed_value(saved: dict, key: str):
     if key == "layouts":
         shared = saved.get("ga", {}).get("shared_layouts")
         return None if shared is None else ("shared" if shared else "per-swarm")
+    if key == "fence_cm":  # a run without a fence (or from before the setting existed) has none
+        return "none" if world.get(key) is None else world[key]
     return world.get(key)
 
 
@@ -199,7 +207,8 @@ def _check_resume_options(args, ga_keys) -> None:
         raise UserError(f"{path}: damaged (not a JSON object)")
     given = {k for k in ga_keys | set(GA_DEFAULTS) | {"information", "ticks", "neighbour_detection", "turn",
                                                       "fidelity_draw_without_find", "no_site_fidelity",
-                                                      "no_pheromones", "no_probability_cap", "layouts"}
+                                                      "no_pheromones", "no_probability_cap", "layouts",
+                                                      "fence_cm"}
              if getattr(args, k, None) is not None}
     for key in sorted(given):
         have = _resumed_value(saved, key)
@@ -230,17 +239,27 @@ def cmd_evaluate(args) -> int:
         w = csv.writer(buf)
         # tidy and self-describing: every row carries the strategy, the world and the seeds
         w.writerow(["run", *STAT_NAMES, "strategy_hash", "distribution", "robots", "error",
-                    "information", "ticks", "seed"])
+                    "information", "ticks", "fence_cm", "seed"])
         conditions = [s.hash, world.distribution.name, world.robots, world.error.name,
-                      world.switches.information, world.ticks, args.seed]
+                      world.switches.information, world.ticks, fence_text(world), args.seed]
         for i, row in enumerate(stats):
             w.writerow([i, *row.tolist(), *conditions])
         write_text_atomic(args.csv, buf.getvalue())
     sd = counts.std(ddof=1) if len(counts) > 1 else 0.0
     print(f"{world.distribution.name}, {world.robots} robots, error {world.error.name}, "
-          f"information {world.switches.information}: {len(counts)} runs, "
+          f"information {world.switches.information}{fence_words(world)}: {len(counts)} runs, "
           f"collected mean {counts.mean():.2f} sd {sd:.2f}")
     return 0
+
+
+def fence_text(world) -> str:
+    """The fence in a table's cell: its radius in cm, empty for none."""
+    return "" if world.fence_cm is None else f"{world.fence_cm:g}"
+
+
+def fence_words(world) -> str:
+    """The fence in a printed line of conditions: nothing for none."""
+    return "" if world.fence_cm is None else f", fence {world.fence_cm:g} cm"
 
 
 def cmd_header(args) -> int:

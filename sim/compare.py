@@ -156,8 +156,10 @@ def _p(p: float) -> str:
 def report(c: Comparison) -> str:
     """The printed table: means with 95 % CIs, then paired differences against the reference."""
     w0 = c.entries[0].world
-    lines = [f"{w0.distribution.name}, {w0.robots} robots, error {w0.error.name}, {c.runs} paired runs, "
-             f"seed {c.seed} (the same layouts and seeds for every strategy)"]
+    from .commands import fence_words
+
+    lines = [f"{w0.distribution.name}, {w0.robots} robots, error {w0.error.name}{fence_words(w0)}, {c.runs} "
+             f"paired runs, seed {c.seed} (the same layouts and seeds for every strategy)"]
     width = max(len(m.label) for m in c.means)
     lines.append(f"{'strategy':<{width}}  hash      information  mean     95% CI")
     for m, e in zip(c.means, c.entries):
@@ -172,16 +174,17 @@ def report(c: Comparison) -> str:
 
 def rows(c: Comparison) -> tuple[list[str], list[list]]:
     """The tidy table: one row per strategy and run, with its conditions, hash and seeds."""
+    from .commands import fence_text
     from .kernel import STAT_NAMES
 
     header = ["strategy", "strategy_hash", "distribution", "robots", "error", "information", "ticks",
-              "seed", "run", *STAT_NAMES]
+              "fence_cm", "seed", "run", *STAT_NAMES]
     out = []
     for e in c.entries:
         w = e.world
         for i, st in enumerate(c.stats[e.label]):
             out.append([e.label, e.hash, w.distribution.name, w.robots, w.error.name,
-                        w.switches.information, w.ticks, c.seed, i, *st.tolist()])
+                        w.switches.information, w.ticks, fence_text(w), c.seed, i, *st.tolist()])
     return header, out
 
 
@@ -239,8 +242,10 @@ def plot(c: Comparison, path: Path) -> None:
     bx.set_xlabel(f"paired difference to {names[c.entries[0].label]}")
     bx.set_title("paired differences, 95 % CI", fontsize=9)
     w = c.entries[0].world
-    fig.suptitle(f"{w.distribution.name}, {w.robots} robots, error {w.error.name}: {c.runs} paired runs, "
-                 f"seed {c.seed}", fontsize=10)
+    from .commands import fence_words
+
+    fig.suptitle(f"{w.distribution.name}, {w.robots} robots, error {w.error.name}{fence_words(w)}: {c.runs} "
+                 f"paired runs, seed {c.seed}", fontsize=10)
     save_figure(fig, path)
 
 

@@ -8,6 +8,8 @@ depend on the number of workers nor on how the jobs are chunked.
 
 from __future__ import annotations
 
+import math
+import numbers
 import os
 from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
@@ -20,7 +22,7 @@ from harvester_common.errors import UserError
 from . import kernel, rng
 from .errormodel import IANT, ErrorModel
 from .rng import KEY_BEHAVIOUR, KEY_EVALUATE, KEY_GA, KEY_LAYOUT, seeds  # noqa: F401 (engine.seeds, engine.KEY_*)
-from .worlds import BUILTIN, Distribution, pile_offsets
+from .worlds import BUILTIN, CELL_CM, Distribution, pile_offsets
 
 
 @dataclass(frozen=True)
@@ -68,19 +70,34 @@ class WorldConfig:
     error: ErrorModel = IANT
     switches: Switches = field(default_factory=Switches)
     ticks: int = kernel.TICKS_PER_HOUR
+    # A circular fence round the nest, its radius in cm, kept as the field's robots keep their
+    # 5 m one (sim.kernel.simulate); None: no fence, the paper's model.
+    fence_cm: float | None = None
 
     def __post_init__(self):
         if not 1 <= self.robots <= 100_000:
             raise UserError(f"robots must be between 1 and 100000, got {self.robots}")
         if not 1 <= self.ticks <= 10_000_000:
             raise UserError(f"ticks must be between 1 and 10000000, got {self.ticks}")
+        if self.fence_cm is not None:
+            low = kernel.MIN_FENCE * CELL_CM
+            if isinstance(self.fence_cm, bool) or not isinstance(self.fence_cm, numbers.Real) \
+                    or not math.isfinite(self.fence_cm) or self.fence_cm < low:
+                raise UserError(f"the fence's radius must be a number of cm of at least {low:g} "
+                                f"({kernel.MIN_FENCE:g} cells), got {self.fence_cm!r}")
+            object.__setattr__(self, "fence_cm", float(self.fence_cm))
+
+    @property
+    def fence_cells(self) -> float:
+        """The fence's radius in cells, as the kernel takes it (0: no fence)."""
+        return 0.0 if self.fence_cm is None else self.fence_cm / CELL_CM
 
     def describe(self) -> dict:
         return {"distribution": self.distribution.name, "grid": [self.distribution.width, self.distribution.height],
                 "piles": [list(p) for p in self.distribution.piles], "robots": self.robots,
                 "error": self.error.name, "error_model": self.error.to_json(),
                 "switches": asdict(self.switches), "information": self.switches.information,
-                "ticks": self.ticks}
+                "ticks": self.ticks, "fence_cm": self.fence_cm}
 
 
 @dataclass
@@ -135,7 +152,7 @@ def run_chunk(config: WorldConfig, batch: Batch, n_stats: int = kernel.N_STATS) 
     stats = np.zeros((n, n_stats), dtype=np.int64)
     kernel.run_batch(batch.params, batch.layout_states, batch.behaviour_states, d.width, d.height,
                      nest_x, nest_y, sizes, off_x, off_y, config.robots, config.ticks,
-                     config.error.as_array(), config.switches.as_array(), counts, stats)
+                     config.error.as_array(), config.switches.as_array(), counts, stats, config.fence_cells)
     if (counts < 0).any():
         raise UserError(f"{d.name}: a layout could not be placed without overlapping piles")
     return counts, stats
@@ -198,7 +215,8 @@ def trace_hour(vector, world: WorldConfig, seed: int, trace_rows: int, grid=None
     nx, ny = d.nest
     delivered, rows = kernel.simulate(np.asarray(vector, dtype=np.float64), final, nx, ny, world.robots,
                                       world.ticks, world.error.as_array(), world.switches.as_array(),
-                                      rng.seed_words(seeds(seed, KEY_BEHAVIOUR, 0)), stats, trace)
+                                      rng.seed_words(seeds(seed, KEY_BEHAVIOUR, 0)), stats, trace,
+                                      world.fence_cells)
     return delivered, stats, trace[:rows], grid0, final
 
 

@@ -43,7 +43,9 @@ def world_from_json(data: dict) -> WorldConfig:
     error = ErrorModel(em["name"], tuple(em["localisation_x"]), tuple(em["localisation_y"]),
                        tuple(em["travel_x"]), tuple(em["travel_y"]), float(em["resource_detection"]),
                        float(em["neighbour_detection"]))
-    return WorldConfig(d, int(data["robots"]), error, Switches(**data["switches"]), int(data["ticks"]))
+    fence = data.get("fence_cm")  # absent in a run from before the setting existed: no fence
+    return WorldConfig(d, int(data["robots"]), error, Switches(**data["switches"]), int(data["ticks"]),
+                       None if fence is None else float(fence))
 
 
 def load_config(path: Path):

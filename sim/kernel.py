@@ -27,6 +27,8 @@ from .worlds import place_resources
 
 TICKS_PER_HOUR = 7200
 SURVEY_TICKS = 9
+FENCE_REDRAWS = 1000  # redraws of a search heading at the fence before it heads for the nest
+MIN_FENCE = 1.5  # cells: every neighbour of the nest lies within a fence at least this wide
 
 # What happens to a robot at its next event tick.
 EV_FIRST_TRIP = 0
@@ -116,6 +118,26 @@ def _chebyshev(x0, y0, x1, y1):
     return max(abs(x1 - x0), abs(y1 - y0))
 
 
+@njit(cache=True, inline="always")
+def _within(x, y, cx, cy, radius_sq):
+    dx = x - cx
+    dy = y - cy
+    return dx * dx + dy * dy <= radius_sq
+
+
+@njit(cache=True)
+def to_fence(x, y, cx, cy, fence):
+    """(x, y) if it lies within the fence (radius `fence` cells round (cx, cy)), else the cell where
+    the line from (cx, cy) to it meets the fence, rounded towards (cx, cy) so that it lies within."""
+    dx = x - cx
+    dy = y - cy
+    d = math.hypot(dx, dy)
+    if d <= fence:
+        return x, y
+    s = fence / d
+    return cx + int(dx * s), cy + int(dy * s)  # int() truncates towards zero: towards the nest
+
+
 @njit(cache=True)
 def _edge_point(cx, cy, h, width, height):
     """Where a ray from (cx, cy) with heading h meets the grid's edge."""
@@ -195,13 +217,19 @@ def _trace(trace, n_trace, t, r, x, y, kind):
 
 
 @njit(cache=True)
-def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, stats, trace):
+def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, stats, trace, fence=0.0):
     """Runs one hour on grid (resources placed; it is consumed). Returns resources delivered.
 
     params: the 7 CPFA parameters in registry order; err: ErrorModel.as_array(); flags: the
     switches (FLAG_*); state: the run's xoshiro256** state; stats: N_STATS counters (filled),
     or N_STATS_DISPERSAL to keep the dispersal counters too (they draw nothing, so the hour is
-    the same either way); trace: (capacity, 5) int64 rows (TR_*), capacity 0 for none.
+    the same either way); trace: (capacity, 5) int64 rows (TR_*), capacity 0 for none;
+    fence: the radius in cells of a circular fence round the nest, 0 for none (the paper's
+    model). The fence is kept as the field's robots keep theirs (host.robot.controller): an
+    uninformed traveller stops at it and searches there, a search step that would cross it is
+    drawn again (as one that would leave the grid), and a remembered or pheromone target beyond
+    it is travelled to only up to it. It draws nothing while no robot meets it, so a fence
+    beyond every cell of the grid gives the hour of no fence.
     Returns (delivered, rows).
     """
     p_s = params[0]
@@ -222,6 +250,8 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     # a waypoint is gone once older than its lifetime (strength below PHEROMONE_FLOOR)
     pheromone_life = pheromone_lifetime(lam_pd)
     dispersal = stats.shape[0] >= N_STATS_DISPERSAL
+    fenced = fence > 0.0
+    fence_sq = fence * fence
     for i in range(stats.shape[0]):
         stats[i] = 0
 
@@ -309,9 +339,13 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                     if go == GO_SITE_FIDELITY or go == GO_PHEROMONE:
                         # informed travel: the cell reached misses the target by the travel error
                         stats[ST_SITE_FIDELITY_TRIPS if go == GO_SITE_FIDELITY else ST_PHEROMONE_TRIPS] += 1
+                        if fenced:  # a target beyond the fence is travelled to only up to it
+                            tx, ty = to_fence(tx, ty, nest_x, nest_y, fence)
                         d = math.hypot(tx - nest_x, ty - nest_y)
                         ax, ay = perturb(tx, ty, d, err[ERR_TRAVEL_SLOPE_X], err[ERR_TRAVEL_OFFSET_X],
                                          err[ERR_TRAVEL_SLOPE_Y], err[ERR_TRAVEL_OFFSET_Y], width, height, state)
+                        if fenced:  # and the travel error does not carry it past the fence
+                            ax, ay = to_fence(ax, ay, nest_x, nest_y, fence)
                         n = _chebyshev(nest_x, nest_y, ax, ay)
                         heading[r] = (math.atan2(ay - nest_y, ax - nest_x) % TWO_PI) if n > 0 else rng.uniform(state) * TWO_PI
                         x[r] = ax
@@ -328,6 +362,8 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                         else:
                             heading[r] = rng.uniform(state) * TWO_PI
                             ex, ey = _edge_point(nest_x, nest_y, heading[r], width, height)
+                        if fenced:  # the leg ends at the fence, where it searches anyway
+                            ex, ey = to_fence(ex, ey, nest_x, nest_y, fence)
                         n = _chebyshev(nest_x, nest_y, ex, ey)
                         k = rng.failures_before_success(state, p_s, log_q_switch)
                         if k < 0 or k > n:
@@ -403,11 +439,29 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                 o = _octant(h)
                 nx = x[r] + DX[o]
                 ny = y[r] + DY[o]
-                while nx < 0 or nx >= width or ny < 0 or ny >= height:  # redraw off-grid headings
-                    h = rng.uniform(state) * TWO_PI
-                    o = _octant(h)
-                    nx = x[r] + DX[o]
-                    ny = y[r] + DY[o]
+                if not fenced:
+                    while nx < 0 or nx >= width or ny < 0 or ny >= height:  # redraw off-grid headings
+                        h = rng.uniform(state) * TWO_PI
+                        o = _octant(h)
+                        nx = x[r] + DX[o]
+                        ny = y[r] + DY[o]
+                else:  # off-grid headings and those that would cross the fence are drawn again
+                    redraws = 0
+                    while nx < 0 or nx >= width or ny < 0 or ny >= height or \
+                            not _within(nx, ny, nest_x, nest_y, fence_sq):
+                        redraws += 1
+                        if redraws > FENCE_REDRAWS:
+                            # (never met from within the fence, where the nestward neighbour is
+                            # inside; a bound all the same, as the field's controller has)
+                            h = math.atan2(nest_y - y[r], nest_x - x[r]) % TWO_PI
+                            o = _octant(h)
+                            nx = x[r] + DX[o]
+                            ny = y[r] + DY[o]
+                            break
+                        h = rng.uniform(state) * TWO_PI
+                        o = _octant(h)
+                        nx = x[r] + DX[o]
+                        ny = y[r] + DY[o]
                 heading[r] = h
                 x[r] = nx
                 y[r] = ny
@@ -423,8 +477,9 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
 
 @njit(cache=True, nogil=True)
 def run_batch(params, layout_states, behaviour_states, width, height, nest_x, nest_y,
-              pile_sizes, off_x, off_y, n_robots, ticks, err, flags, counts, stats):
+              pile_sizes, off_x, off_y, n_robots, ticks, err, flags, counts, stats, fence=0.0):
     """Runs len(params) hours, each on its own layout; fills counts and stats (rows per job).
+    fence: as simulate's (0: none).
 
     Releases the GIL, so threads run batches in parallel. A job whose layout cannot be placed
     gets count −1 (the caller turns that into an error).
@@ -439,5 +494,5 @@ def run_batch(params, layout_states, behaviour_states, width, height, nest_x, ne
             continue
         bstate = behaviour_states[j].copy()
         delivered, _ = simulate(params[j], grid, nest_x, nest_y, n_robots, ticks, err, flags,
-                                bstate, stats[j], no_trace)
+                                bstate, stats[j], no_trace, fence)
         counts[j] = delivered

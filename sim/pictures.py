@@ -144,6 +144,12 @@ def draw_hour(ax, world, grid0, trace, t_end, vector, found_label: str | None = 
             ax.scatter([], [], s=30, facecolors="none", edgecolors="#7b1fa2",
                        label="pheromone waypoint (fainter: decayed)")
     nx, ny = d.nest
+    fence = getattr(world, "fence_cells", 0.0)
+    if fence > 0:
+        from matplotlib.patches import Circle
+
+        ax.add_patch(Circle((nx, ny), fence, fill=False, ls="--", lw=1.0, color="#c62828", zorder=4))
+        ax.plot([], [], ls="--", lw=1.0, color="#c62828", label=f"fence ({world.fence_cm / 100:g} m)")
     ax.plot(nx, ny, marker="*", ms=14, color="#f9a825", markeredgecolor="black", zorder=5)
     # the key's star is smaller than the map's, so it stays beside its text
     ax.plot([], [], marker="*", ms=9, ls="", color="#f9a825", markeredgecolor="black", label="nest")

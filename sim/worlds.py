@@ -46,6 +46,7 @@ class Distribution:
         return f"{self.name}: {self.width}×{self.height} cells, {self.resources} resources ({parts})"
 
 
+CELL_CM = 8.0  # a cell's side (spec §1); one resource a cell
 STANDARD = 125  # cells a side: 10 m at 8 cm a cell
 LARGE = 1323
 
