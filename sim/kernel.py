@@ -27,7 +27,7 @@ from .worlds import place_resources
 
 TICKS_PER_HOUR = 7200
 SURVEY_TICKS = 9
-FENCE_REDRAWS = 1000  # redraws of a search heading at the fence before it heads for the nest
+MAX_REDRAWS = 1000  # redraws of a search heading (at the edge or the fence) before it heads for the nest
 MIN_FENCE = 1.5  # cells: every neighbour of the nest lies within a fence at least this wide
 
 # What happens to a robot at its next event tick.
@@ -136,6 +136,24 @@ def to_fence(x, y, cx, cy, fence):
         return x, y
     s = fence / d
     return cx + int(dx * s), cy + int(dy * s)  # int() truncates towards zero: towards the nest
+
+
+@njit(cache=True)
+def _redraw_heading(x, y, width, height, nest_x, nest_y, fenced, fence_sq, state):
+    """A search heading drawn again at random until its step stays on the grid (spec §1) and,
+    with a fence, within it: (heading, octant). From any cell within the fence the nestward step
+    is such a step, so the bound (after which it heads for the nest, as the field's controller
+    does after 20 draws) is a guard, not a rule: at the grid's corner 5 of 8 headings leave it,
+    and 1000 draws all doing so has probability (5/8)^1000."""
+    for _ in range(MAX_REDRAWS):
+        h = rng.uniform(state) * TWO_PI
+        o = _octant(h)
+        nx = x + DX[o]
+        ny = y + DY[o]
+        if 0 <= nx < width and 0 <= ny < height and (not fenced or _within(nx, ny, nest_x, nest_y, fence_sq)):
+            return h, o
+    h = math.atan2(nest_y - y, nest_x - x) % TWO_PI
+    return h, _octant(h)
 
 
 @njit(cache=True)
@@ -439,29 +457,13 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                 o = _octant(h)
                 nx = x[r] + DX[o]
                 ny = y[r] + DY[o]
-                if not fenced:
-                    while nx < 0 or nx >= width or ny < 0 or ny >= height:  # redraw off-grid headings
-                        h = rng.uniform(state) * TWO_PI
-                        o = _octant(h)
-                        nx = x[r] + DX[o]
-                        ny = y[r] + DY[o]
-                else:  # off-grid headings and those that would cross the fence are drawn again
-                    redraws = 0
-                    while nx < 0 or nx >= width or ny < 0 or ny >= height or \
-                            not _within(nx, ny, nest_x, nest_y, fence_sq):
-                        redraws += 1
-                        if redraws > FENCE_REDRAWS:
-                            # (never met from within the fence, where the nestward neighbour is
-                            # inside; a bound all the same, as the field's controller has)
-                            h = math.atan2(nest_y - y[r], nest_x - x[r]) % TWO_PI
-                            o = _octant(h)
-                            nx = x[r] + DX[o]
-                            ny = y[r] + DY[o]
-                            break
-                        h = rng.uniform(state) * TWO_PI
-                        o = _octant(h)
-                        nx = x[r] + DX[o]
-                        ny = y[r] + DY[o]
+                # a heading whose step would leave the grid, or cross the fence, is drawn again
+                # (out of line: the common step pays only this test)
+                if nx < 0 or nx >= width or ny < 0 or ny >= height or \
+                        (fenced and not _within(nx, ny, nest_x, nest_y, fence_sq)):
+                    h, o = _redraw_heading(x[r], y[r], width, height, nest_x, nest_y, fenced, fence_sq, state)
+                    nx = x[r] + DX[o]
+                    ny = y[r] + DY[o]
                 heading[r] = h
                 x[r] = nx
                 y[r] = ny
