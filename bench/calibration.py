@@ -22,7 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from host.field.plan import make_plan  # noqa: E402
+from host.field.plan import PLAN_RADIUS_CM, make_plan  # noqa: E402
 from host.field.trial import Trial, TrialOptions  # noqa: E402
 
 TARGET_OBSERVATIONS = 120  # per kind of positional error, as the paper's 20 trials × 6 robots
@@ -44,7 +44,7 @@ def main() -> int:
         load0 = os.getloadavg()[0]
         cpu0 = time.process_time()
         wall0 = time.monotonic()
-        trial = Trial(TrialOptions(robots=args.robots, plan=make_plan("powerlaw", seed), seed=seed,
+        trial = Trial(TrialOptions(robots=args.robots, plan=make_plan("powerlaw", seed, radius_cm=PLAN_RADIUS_CM), seed=seed,
                                    minutes=args.minutes, out=out, progress=sys.stderr.isatty(), prediction_runs=1,
                                    calibration=True))
         rec = trial.run()

@@ -11,14 +11,26 @@ from harvester_common.errors import UserError
 def register(sub) -> None:
     p = sub.add_parser("field", help="the floor of a field trial: plan where the tags go")
     fsub = p.add_subparsers(dest="field_command", metavar="COMMAND", required=True)
-    q = fsub.add_parser("plan", help="place the tags of a distribution within the fence: plan.csv, a printable "
-                                     "map (plan.pdf) and the tag sheet (tags.pdf)")
+    q = fsub.add_parser("plan", help="place the tags of a distribution on the simulator's arena: plan.csv, a "
+                                     "printable map (plan.pdf) and the tag sheet (tags.pdf)",
+                        description="Places the tags by the simulator's own generator on the simulator's own arena "
+                                    "(the distribution's grid of 8 cm cells, the beacon on the nest's cell), the "
+                                    "same cells as the simulator's layout of the same seed, except that nothing lies "
+                                    "within --clear-cm of the beacon (its cylinder and the ring the robots start "
+                                    "on): a pile there is slid straight out until clear. Tags beyond the robots' "
+                                    "5 m fence are laid too, as the simulator has them; --radius-cm lays them only "
+                                    "within that of the beacon instead.")
     q.add_argument("--distribution", default="clustered",
                    help="clustered, powerlaw, random, or a distribution file (TOML/JSON) (default clustered)")
     q.add_argument("--seed", type=int, default=1, help="layout seed (default 1)")
     q.add_argument("-o", "--out", type=Path, required=True, help="folder for plan.csv, plan.pdf and tags.pdf")
-    q.add_argument("--radius-cm", type=float, default=470.0,
-                   help="tags lie within this of the beacon (default 470: the 5 m fence less the robots' margin)")
+    q.add_argument("--radius-cm", type=float, default=None, metavar="CM",
+                   help="lay the tags only within this of the beacon, placing them afresh there (470: the 5 m fence "
+                        "less the robots' margin, this command's floor before it took the simulator's arena); "
+                        "default: the simulator's whole arena")
+    q.add_argument("--clear-cm", type=float, default=None, metavar="CM",
+                   help="nothing within this of the beacon: its cylinder and the ring the robots are set down on, "
+                        "50 cm out, under their 12 cm chassis (default 62)")
     q.set_defaults(func=cmd_field_plan)
 
     p = sub.add_parser("trial", help="a field trial: N robots against one nest (--virtual: without hardware), "
@@ -74,22 +86,34 @@ def register(sub) -> None:
 
 
 def _plan_for(args):
-    from .plan import load_plan, make_plan
+    from .plan import PLAN_RADIUS_CM, load_plan, make_plan
 
     if args.plan is not None:
         plan = load_plan(args.plan)
         return plan
+    if getattr(args, "calibration", False):
+        # Calibration rounds drive straight to a tag of the plan (host.calibration.rounds), not
+        # keeping the fence as foraging does: their tags lie within it.
+        return make_plan(args.distribution or "clustered", args.seed, radius_cm=PLAN_RADIUS_CM)
     return make_plan(args.distribution or "clustered", args.seed)
 
 
 def cmd_field_plan(args) -> int:
     from .plan import make_plan, write_plan
 
-    if not math.isfinite(args.radius_cm):
+    from .plan import CLEAR_CM, FENCE_CM
+
+    if args.radius_cm is not None and not math.isfinite(args.radius_cm):
         raise UserError("--radius-cm must be a number")
-    plan = make_plan(args.distribution, args.seed, radius_cm=args.radius_cm)
+    clear_cm = CLEAR_CM if args.clear_cm is None else args.clear_cm
+    if not math.isfinite(clear_cm) or clear_cm <= 0:
+        raise UserError("--clear-cm must be a positive number")
+    plan = make_plan(args.distribution, args.seed, radius_cm=args.radius_cm, clear_cm=clear_cm)
     files = write_plan(plan, args.out)
-    print(f"{len(plan)} tags of {plan.distribution} (seed {args.seed}) within {args.radius_cm:g} cm of the beacon:")
+    moved = "" if plan.moved is None else \
+        f" ({plan.moved} slid out of it from where the simulator's layout of this seed has them)"
+    print(f"{len(plan)} tags of {plan.distribution} (seed {args.seed}) {plan.floor_words()}{moved}; "
+          f"{plan.beyond()} beyond the robots' {FENCE_CM:g} cm fence:")
     for f in files:
         print(f"  {f}")
     return 0

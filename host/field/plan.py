@@ -1,12 +1,18 @@
 """The field plan: where each tag lies on the floor of a trial, around the beacon at (0, 0).
 
-Tags are placed by the simulator's own generator (sim.worlds.place_resources: the
-distribution's pile sizes and counts, compact round piles that never touch, 8 cm cells) on the
-distribution's grid with the nest at its centre cell, restricted to the floor the robots can
-reach: cells whose centre lies within `radius_cm` of the beacon (the 5 m fence less the robots'
-6 % dead-reckoning margin, 470 cm) and not within `clear_cm` of it (the beacon's cylinder and the
-robots' parking ring; the simulator has no beacon to keep clear). The restriction is laid as
-occupied cells before the generator runs, so the placement rule itself is the simulator's.
+By default the floor is the simulator's own arena: the distribution's grid of 8 cm cells with the
+beacon on the nest's cell (125 × 125 cells, 10 m square, for the standard distributions), and
+the tags lie on the very cells of the simulator's layout of the same seed (sim.worlds'
+generator, place_resources: the distribution's pile sizes and counts, compact round piles that
+never touch). One thing differs, because the simulator has no beacon: nothing lies within
+`clear_cm` (62 cm) of it — the beacon's cylinder and the ring the robots are set down on — and a
+pile the layout puts there is slid straight out until it is clear (`Plan.moved` counts its
+tags). So some tags lie beyond the robots' 5 m fence, as in the simulator (`Plan.beyond`); a
+simulator with the same fence (`--fence-cm 500`) counts them the same way.
+
+`radius_cm` lays the older, smaller floor instead: only cells within radius_cm of the beacon (470
+cm: the fence less the robots' 6 % margin) and not within clear_cm of it, laid as taken before
+the generator runs, so the placement rule is still the simulator's but the layout is not its.
 
 `plan.csv` (`tag,x_cm,y_cm`, x east, y north, the beacon at (0, 0), `tag` the payload a robot
 reports) drives virtual and real trials alike; `plan.pdf` is the map an operator lays the tags
@@ -26,16 +32,20 @@ import numpy as np
 from harvester_common.errors import UserError
 from harvester_common.storage import write_text_atomic
 from sim import rng as simrng
-from sim.worlds import get_distribution, pile_offsets, place_resources
+from sim.worlds import CELL_CM, STANDARD, get_distribution, pile_offsets, place_resources
 
+from host.robot.controller import FENCE_CM, Settings
 from host.robot.tags import parse_qr_payload, qr_payload
 
-FENCE_CM = 500.0
-PLAN_RADIUS_CM = 470.0  # the fence less the robots' 6 % margin (host.robot.controller.Settings)
-CLEAR_CM = 30.0
+PLAN_RADIUS_CM = FENCE_CM * (1.0 - Settings.fence_margin)  # 470: the fence less the robots' 6 % margin
+# Nothing is laid within this of the beacon: its cylinder (8.9 cm), and the ring the robots are
+# set down on, 50 cm out (host.field.trial.START_RING_CM), under their 12 cm chassis
+# (host.field.world.BODY_RADIUS_CM). Inside that ring a robot's ranger sees the beacon within
+# its 30 cm obstacle range, so the robots seldom look at that floor anyway.
+CLEAR_CM = 62.0
+FLOOR_HALF_CM = STANDARD / 2 * CELL_CM  # 500: a tag lies on the 10 m square floor round the beacon
 MAX_TAGS = 10_000
 COLUMNS = ("tag", "x_cm", "y_cm")
-CELL_CM = 8.0  # the simulator's cell (spec §1)
 
 
 @dataclass(frozen=True)
@@ -48,6 +58,10 @@ class PlanTag:
     def tag_id(self) -> int:
         return parse_qr_payload(self.tag)
 
+    @property
+    def distance_cm(self) -> float:
+        return math.hypot(self.x_cm, self.y_cm)
+
 
 @dataclass
 class Plan:
@@ -55,12 +69,30 @@ class Plan:
     distribution: str = "custom"
     seed: int | None = None
     piles: list[list[int]] | None = None  # indices into tags, known when the plan was made here
+    # How it was made (known when made here): the floor (None: the simulator's whole arena; a
+    # number: only within that of the beacon), the clearance round the beacon, and how many tags
+    # the clearance moved from where the simulator's layout of the same seed has them.
+    radius_cm: float | None = None
+    clear_cm: float | None = None
+    moved: int | None = None
 
     def __len__(self) -> int:
         return len(self.tags)
 
     def by_tag(self) -> dict[str, PlanTag]:
         return {t.tag: t for t in self.tags}
+
+    def beyond(self, fence_cm: float = FENCE_CM) -> int:
+        """How many tags lie farther than fence_cm from the beacon (beyond the robots' fence)."""
+        return sum(t.distance_cm > fence_cm for t in self.tags)
+
+    def floor_words(self) -> str:
+        """Where the tags were laid, in words."""
+        if self.radius_cm is not None:
+            return f"within {self.radius_cm:g} cm of the beacon"
+        if self.clear_cm is None:
+            return "as the plan file has them"
+        return f"on the simulator's arena, none within {self.clear_cm:g} cm of the beacon"
 
     def world_tags(self, seed: int = 0) -> dict[int, tuple[float, float, float]]:
         """Tags for the virtual field: id → (x, y, angle); each lies at its own random angle."""
@@ -76,9 +108,108 @@ class Plan:
         return out.getvalue()
 
 
-def make_plan(distribution: str, seed: int, radius_cm: float = PLAN_RADIUS_CM, clear_cm: float = CLEAR_CM) -> Plan:
+def make_plan(distribution: str, seed: int, radius_cm: float | None = None, clear_cm: float = CLEAR_CM) -> Plan:
+    """The tags of a distribution, placed by the simulator's own generator from seed: on the
+    simulator's whole arena (radius_cm None, the default), or only within radius_cm of the beacon."""
     dist = get_distribution(distribution)
-    if not (0 < clear_cm < radius_cm <= FENCE_CM):
+    if not (math.isfinite(clear_cm) and 0 < clear_cm):
+        raise UserError(f"the beacon's clearance must be a positive number of cm, got {clear_cm:g}")
+    if radius_cm is None:
+        return _arena_plan(dist, int(seed), clear_cm)
+    return _disc_plan(dist, int(seed), radius_cm, clear_cm)
+
+
+def _check_tags(dist) -> None:
+    if dist.resources > MAX_TAGS:
+        raise UserError(f"{dist.name}: {dist.resources} tags is more than a plan holds ({MAX_TAGS})")
+
+
+def _placed_pile(grid, nx, ny, size, off_x, off_y, state) -> list[tuple[int, int]] | None:
+    """One pile placed by the simulator's rule (sim.worlds.place_resources) on grid, continuing the
+    generator's state; its cells (None: no room). The generator's state runs on from call to
+    call, so piles placed one at a time lie where a single call puts them."""
+    before = grid == 1
+    if place_resources(grid, nx, ny, np.array([size], dtype=np.int64), off_x, off_y, state) < 0:
+        return None
+    return [(int(i), int(j)) for i, j in np.argwhere((grid == 1) & ~before)]
+
+
+def _distances_cm(dist, cells) -> np.ndarray:
+    nx, ny = dist.nest
+    c = np.asarray(cells, dtype=np.float64).reshape(-1, 2)
+    return np.hypot(c[:, 0] - nx, c[:, 1] - ny) * CELL_CM
+
+
+def _arena_plan(dist, seed: int, clear_cm: float) -> Plan:
+    """The simulator's layout of this seed (sim.worlds.make_layout: the same generator, the same
+    cells), except that a pile with a cell within clear_cm of the beacon (which the simulator does
+    not have) is slid straight out, away from the beacon, until it is clear of it and touches
+    nothing — the least change to the layout, keeping the pile's shape and the simulator's rule
+    that piles never touch."""
+    nx, ny = dist.nest
+    reach = max(nx, dist.width - 1 - nx, ny, dist.height - 1 - ny) * CELL_CM
+    if reach > FLOOR_HALF_CM:
+        raise UserError(f"{dist.name}: its {dist.width}×{dist.height}-cell grid is larger than the "
+                        f"{2 * FLOOR_HALF_CM / 100:g} m floor of a trial; lay it within the fence with --radius-cm "
+                        f"{PLAN_RADIUS_CM:g}")
+    _check_tags(dist)
+    grid = np.zeros((dist.width, dist.height), dtype=np.uint8)
+    sizes = dist.pile_sizes()
+    off_x, off_y = pile_offsets(int(sizes.max()))
+    state = simrng.seed_words(np.random.SeedSequence(seed))
+    piles = []
+    for size in sizes:
+        cells = _placed_pile(grid, nx, ny, int(size), off_x, off_y, state)
+        if cells is None:
+            raise UserError(f"{dist.name}: could not place every pile without overlap; make the piles fewer")
+        piles.append(cells)
+    # That is make_layout(dist, seed). Now the piles in the beacon's clearance, largest first.
+    near = [k for k, cells in enumerate(piles) if (_distances_cm(dist, cells) < clear_cm).any()]
+    xs, ys = np.mgrid[0:dist.width, 0:dist.height]
+    clearance = np.hypot(xs - nx, ys - ny) * CELL_CM < clear_cm
+    for k in near:
+        for i, j in piles[k]:
+            grid[i, j] = 0
+    grid[clearance] = 2  # taken: no resource goes there
+    for k in near:
+        cells = _slid_out(grid, nx, ny, piles[k])
+        if cells is None:  # (no room on its line: placed afresh, by the simulator's generator)
+            cells = _placed_pile(grid, nx, ny, len(piles[k]), off_x, off_y, state)
+        if cells is None:
+            raise UserError(f"{dist.name}: could not place every pile clear of the beacon ({clear_cm:g} cm) "
+                            "without touching; make the piles fewer or smaller")
+        for i, j in cells:
+            grid[i, j] = 1
+        piles[k] = cells
+    plan = _plan_of(dist, seed, piles)
+    plan.clear_cm, plan.moved = float(clear_cm), sum(len(piles[k]) for k in near)
+    return plan
+
+
+def _slid_out(grid, nx, ny, cells) -> list[tuple[int, int]] | None:
+    """The pile's cells shifted along the line from the nest through its centre, by the fewest
+    cells that put it where place_resources could have put it: on the grid, on free cells, and
+    (a pile of more than one) with a free cell between it and anything taken. None: no room."""
+    width, height = grid.shape
+    c = np.asarray(cells, dtype=np.int64)
+    u = c.mean(axis=0) - (nx, ny)
+    u = u / max(float(np.hypot(*u)), 1e-9)
+    margin = 1 if len(cells) > 1 else 0
+    for step in range(1, width + height):
+        moved = c + np.round(step * u).astype(np.int64)
+        if (moved < 0).any() or (moved[:, 0] >= width).any() or (moved[:, 1] >= height).any():
+            return None
+        lo = np.maximum(moved - margin, 0)
+        hi = moved + margin + 1
+        if all(not grid[a:b, e:f].any() for (a, e), (b, f) in zip(lo, hi)):
+            return [(int(i), int(j)) for i, j in moved]
+    return None
+
+
+def _disc_plan(dist, seed: int, radius_cm: float, clear_cm: float) -> Plan:
+    """Only the cells within radius_cm of the beacon and not within clear_cm of it, laid as taken
+    before the generator runs, so the placement rule itself is the simulator's."""
+    if not (math.isfinite(radius_cm) and clear_cm < radius_cm <= FENCE_CM):
         raise UserError(f"the plan's radius must lie between the beacon's clearance ({clear_cm:g} cm) and the "
                         f"fence ({FENCE_CM:g} cm), got {radius_cm:g} cm")
     nx, ny = dist.nest
@@ -88,29 +219,34 @@ def make_plan(distribution: str, seed: int, radius_cm: float = PLAN_RADIUS_CM, c
     if dist.resources > 0.5 * floor.sum():
         raise UserError(f"{dist.name}: {dist.resources} resources do not fit on the {int(floor.sum())} cells "
                         f"within {radius_cm:g} cm of the beacon")
-    if dist.resources > MAX_TAGS:
-        raise UserError(f"{dist.name}: {dist.resources} tags is more than a plan holds ({MAX_TAGS})")
+    _check_tags(dist)
     grid = np.where(floor, 0, 2).astype(np.uint8)  # 2: off the robots' floor, taken before placement
     sizes = dist.pile_sizes()
     off_x, off_y = pile_offsets(int(sizes.max()))
-    state = simrng.seed_words(np.random.SeedSequence(int(seed)))
-    # One pile at a time (the generator's state runs on from call to call, so the layout is the one
-    # a single call gives) to know which cells make each pile.
-    tags, piles = [], []
+    state = simrng.seed_words(np.random.SeedSequence(seed))
+    piles = []
     for size in sizes:
-        before = grid == 1
-        if place_resources(grid, nx, ny, np.array([size], dtype=sizes.dtype), off_x, off_y, state) < 0:
+        cells = _placed_pile(grid, nx, ny, int(size), off_x, off_y, state)
+        if cells is None:
             raise UserError(f"{dist.name}: could not place every pile within {radius_cm:g} cm of the beacon "
                             "without touching; make the piles fewer or smaller")
-        cells = np.argwhere((grid == 1) & ~before)
-        # In a pile, ids run row by row, south to north, west to east.
-        cells = sorted(map(tuple, cells), key=lambda c: (c[1], c[0]))
-        piles.append(list(range(len(tags), len(tags) + len(cells))))
+        piles.append(cells)
+    plan = _plan_of(dist, seed, piles)
+    plan.radius_cm, plan.clear_cm = float(radius_cm), float(clear_cm)
+    return plan
+
+
+def _plan_of(dist, seed: int, piles: list[list[tuple[int, int]]]) -> Plan:
+    """Tags numbered pile by pile (in placement order), in a pile row by row, south to north, west
+    to east; x east and y north of the beacon, which stands on the nest's cell."""
+    nx, ny = dist.nest
+    tags, groups = [], []
+    for cells in piles:
+        cells = sorted(cells, key=lambda c: (c[1], c[0]))
+        groups.append(list(range(len(tags), len(tags) + len(cells))))
         for i, j in cells:
             tags.append(PlanTag(qr_payload(len(tags)), float((i - nx) * CELL_CM), float((j - ny) * CELL_CM)))
-    plan = Plan(tags, dist.name, int(seed))
-    plan.piles = piles
-    return plan
+    return Plan(tags, dist.name, seed, groups)
 
 
 def load_plan(path: Path) -> Plan:
@@ -144,9 +280,9 @@ def load_plan(path: Path) -> Plan:
             x, y = float(row[1]), float(row[2])
         except ValueError:
             raise UserError(f"{path}:{line}: x_cm and y_cm must be numbers") from None
-        if not (math.isfinite(x) and math.isfinite(y)) or math.hypot(x, y) > FENCE_CM:
-            raise UserError(f"{path}:{line}: tag {tag} at ({row[1]}, {row[2]}) cm is not within the "
-                            f"{FENCE_CM:g} cm fence")
+        if not (math.isfinite(x) and math.isfinite(y) and abs(x) <= FLOOR_HALF_CM and abs(y) <= FLOOR_HALF_CM):
+            raise UserError(f"{path}:{line}: tag {tag} at ({row[1]}, {row[2]}) cm is off the floor: the "
+                            f"{2 * FLOOR_HALF_CM / 100:g} m square round the beacon (the simulator's arena)")
         seen.add(tag)
         tags.append(PlanTag(tag, x, y))
         if len(tags) > MAX_TAGS:
@@ -200,7 +336,7 @@ def draw_plan(plan: Plan, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.backends.backend_pdf import PdfPages
-    from matplotlib.patches import Circle
+    from matplotlib.patches import Circle, Rectangle
 
     piles = plan_piles(plan)
     fig, ax = plt.subplots(figsize=(11.69, 16.54))  # A3 portrait, inches
@@ -213,11 +349,23 @@ def draw_plan(plan: Plan, path: Path) -> Path:
     ax.set_yticks(ticks)
     ax.grid(True, color="0.75", linewidth=0.6)
     ax.add_patch(Circle((0, 0), FENCE_CM / 100.0, fill=False, linestyle="--", color="tab:red", linewidth=1.2,
-                        label="fence (5 m)"))
+                        label=f"the robots' fence ({FENCE_CM / 100:g} m)"))
+    if plan.radius_cm is None:
+        h = FLOOR_HALF_CM / 100.0
+        ax.add_patch(Rectangle((-h, -h), 2 * h, 2 * h, fill=False, linestyle=":", color="0.3", linewidth=1.0,
+                               label=f"the simulator's arena ({2 * h:g} m square)"))
+    if plan.clear_cm is not None:
+        ax.add_patch(Circle((0, 0), plan.clear_cm / 100.0, fill=False, linestyle=":", color="tab:orange",
+                            linewidth=1.0, label=f"kept clear: the beacon and the robots' start ring "
+                                                 f"({plan.clear_cm:g} cm)"))
     ax.add_patch(Circle((0, 0), 0.089, color="gold", ec="k", zorder=3, label="beacon (r 8.9 cm)"))
     x = np.array([t.x_cm for t in plan.tags]) / 100.0
     y = np.array([t.y_cm for t in plan.tags]) / 100.0
-    ax.scatter(x, y, s=6, marker="s", color="k", zorder=4, label=f"tag ({len(plan)})")
+    out = np.hypot(x, y) > FENCE_CM / 100.0
+    ax.scatter(x[~out], y[~out], s=6, marker="s", color="k", zorder=4, label=f"tag ({int((~out).sum())})")
+    if out.any():
+        ax.scatter(x[out], y[out], s=6, marker="s", color="tab:red", zorder=4,
+                   label=f"tag beyond the fence ({int(out.sum())}: the robots do not go there)")
     for k, pile in enumerate(piles):
         px = np.mean([t.x_cm for t in pile]) / 100.0
         py = max(t.y_cm for t in pile) / 100.0
@@ -229,7 +377,9 @@ def draw_plan(plan: Plan, path: Path) -> Path:
     title = f"field plan: {plan.distribution}, {len(plan)} tags in {len(piles)} piles"
     if plan.seed is not None:
         title += f", seed {plan.seed}"
-    ax.set_title(title + "\n1 m grid; the beacon at (0, 0); y points north; each pile on a page of its own")
+    title += f", {plan.floor_words()}"
+    ax.set_title(title + "\n1 m grid; the beacon at (0, 0); y points north; each pile on a page of its own",
+                 fontsize=10)
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     tmp = path.with_name(path.name + ".tmp")

@@ -10,7 +10,7 @@ import math
 import pytest
 
 from host.field.noise import DEFAULT_NOISE
-from host.field.plan import make_plan
+from host.field.plan import PLAN_RADIUS_CM, make_plan
 from host.field.trial import Trial, TrialOptions
 from sim.cli import main
 from sim.errormodel_fit import KINDS, fit_folders
@@ -20,7 +20,10 @@ MINUTES = 30
 
 
 def _calibrate(out, noise):
-    options = TrialOptions(robots=6, plan=make_plan("powerlaw", 1), seed=1, minutes=MINUTES, out=out,
+    # calibration rounds do not keep the fence: the plan within it (this one, the floor the
+    # known answers were first drawn on: 470 cm, 30 cm clear of the beacon)
+    plan = make_plan("powerlaw", 1, radius_cm=PLAN_RADIUS_CM, clear_cm=30.0)
+    options = TrialOptions(robots=6, plan=plan, seed=1, minutes=MINUTES, out=out,
                            progress=False, prediction_runs=1, noise=noise, calibration=True)
     return Trial(options).run()
 
