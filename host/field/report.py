@@ -3,13 +3,16 @@ virtual trial and for a real run exported from the nest.
 
 What a real run gives: the claims (tag, robot, time), every pose the robots reported (their own
 estimates), the pheromones, the events, and the plan. What only a virtual trial adds is the
-ground truth: where each robot really was (the fence check) and how far a robot's reported
-find lay from the tag's planned place. `harvester trial report` says so in the report.
+ground truth: where each robot really was (the fence check, with every crossing of the fence,
+host.field.fence) and how far a robot's reported find lay from the tag's planned place.
+`harvester trial report` says so in the report.
 
 The simulator's prediction is `evaluate` of the same strategy, distribution and robot count
-with the `iant` error over the same minutes, on fresh layouts (100 hours; an hour of the
-simulator takes about a millisecond), and on the plan's own layout when the plan has no named
-distribution.
+with the `iant` error over the same minutes, in a world with the fence the trial's robots keep
+(500 cm round the nest: they do not go beyond it, so neither do the simulator's), on fresh layouts
+(100 hours; an hour of the simulator takes about a millisecond), and on the plan's own layout
+(also when the plan has no named distribution). The plan's tags beyond the fence count the same
+in both: there, but out of the robots' reach.
 """
 
 from __future__ import annotations
@@ -24,10 +27,12 @@ import numpy as np
 from harvester_common.errors import UserError
 from harvester_common.storage import write_json_atomic, write_text_atomic
 
+from .fence import FenceWatch, with_estimates
 from .plan import FENCE_CM, Plan
 
 CURVE_POINTS = 12
 TICK_S = 0.5
+PREDICTION_KEYS = ("mean", "sd", "runs", "error", "layouts", "fence_cm")
 
 
 # ----------------------------------------------------------------------------- the nest's records
@@ -101,10 +106,10 @@ def per_robot(records: dict) -> dict[str, dict]:
 # ----------------------------------------------------------------------------- the simulator's prediction
 
 def predict(strategy_vector, distribution: str | None, plan: Plan, robots: int, minutes: float, seed: int,
-            runs: int, on_plan: bool = False) -> dict:
+            runs: int, on_plan: bool = False, fence_cm: float | None = FENCE_CM) -> dict:
     """The simulator's collection over the same minutes: mean, sd, and the curve over time; on fresh
     layouts of the distribution, or (on_plan, or a plan without a named distribution) on the
-    plan's own layout."""
+    plan's own layout; in a world with the robots' fence (fence_cm None: the paper's, without)."""
     from sim import engine, kernel
     from sim.errormodel import IANT
     from sim.worlds import BUILTIN
@@ -116,8 +121,8 @@ def predict(strategy_vector, distribution: str | None, plan: Plan, robots: int, 
         dist, layouts = BUILTIN[distribution], "fresh layouts of the distribution"
         curve = []
         for t in points:
-            counts, _ = engine.evaluate_strategy(vector, engine.WorldConfig(dist, robots, IANT, ticks=int(t)),
-                                                 runs, seed)
+            counts, _ = engine.evaluate_strategy(vector, engine.WorldConfig(dist, robots, IANT, ticks=int(t),
+                                                                            fence_cm=fence_cm), runs, seed)
             curve.append(counts)
     else:
         grid = plan_grid(plan)
@@ -126,13 +131,13 @@ def predict(strategy_vector, distribution: str | None, plan: Plan, robots: int, 
         for t in points:
             counts = []
             for k in range(runs):
-                world = engine.WorldConfig(_grid_distribution(grid), robots, IANT, ticks=int(t))
+                world = engine.WorldConfig(_grid_distribution(grid), robots, IANT, ticks=int(t), fence_cm=fence_cm)
                 delivered, *_ = engine.trace_hour(vector, world, seed + k, 1, grid=grid)
                 counts.append(delivered)
             curve.append(np.asarray(counts, dtype=np.float64))
     final = np.asarray(curve[-1], dtype=np.float64)
     return {"mean": round(float(final.mean()), 3), "sd": round(float(final.std(ddof=1)) if runs > 1 else 0.0, 3),
-            "runs": int(runs), "error": "iant", "layouts": layouts, "minutes": minutes,
+            "runs": int(runs), "error": "iant", "layouts": layouts, "fence_cm": fence_cm, "minutes": minutes,
             "curve": [{"minute": round(float(t) * TICK_S / 60.0, 3), "mean": round(float(np.mean(c)), 3),
                        "sd": round(float(np.std(c, ddof=1)) if runs > 1 else 0.0, 3)}
                       for t, c in zip(points, curve)],
@@ -173,12 +178,13 @@ def trial_record(records: dict, plan: Plan, prediction: dict | None, extra: dict
         "collected": collected,
         "collected_per_robot": {name: rows[name]["claims"] for name in rows},
         "tags_in_plan": len(plan),
-        "sim_prediction": None if prediction is None else {k: prediction[k] for k in ("mean", "sd", "runs", "error",
-                                                                                        "layouts")},
+        # the plan's tags beyond the fence the robots keep: on the floor, out of their reach
+        "fence_cm": FENCE_CM,
+        "tags_beyond_fence": plan.beyond(FENCE_CM),
+        "sim_prediction": None if prediction is None else {k: prediction.get(k) for k in PREDICTION_KEYS},
         "ratio": (round(collected / prediction["mean"], 4) if prediction and prediction["mean"] > 0 else None),
         # The same, on this plan's own layout: the floor's part of the ratio taken out.
-        "sim_prediction_on_plan": None if on_plan is None else {k: on_plan[k] for k in ("mean", "sd", "runs",
-                                                                                         "error", "layouts")},
+        "sim_prediction_on_plan": None if on_plan is None else {k: on_plan.get(k) for k in PREDICTION_KEYS},
         "ratio_on_plan": (round(collected / on_plan["mean"], 4) if on_plan and on_plan["mean"] > 0 else None),
         "per_robot": rows,
         "claims": [{"tag": c["tag"], "robot": c["robot"], "tick": round(c["tick"], 3)} for c in records["claims"]],
@@ -188,14 +194,21 @@ def trial_record(records: dict, plan: Plan, prediction: dict | None, extra: dict
     return rec
 
 
-def ground_truth(truth: dict[str, list], records: dict, plan: Plan) -> dict:
-    """What only a virtual trial knows: the true farthest reach, and each claim's localisation error."""
-    farthest = {name: round(max((math.hypot(x, y) for _, x, y in pts), default=0.0), 1)
-                for name, pts in truth.items()}
+def ground_truth(truth: dict[str, list], records: dict, plan: Plan, fence: FenceWatch | None = None) -> dict:
+    """What only a virtual trial knows: the true farthest reach, every crossing of the fence (with
+    the robot's estimate at its farthest point), and each claim's localisation error."""
+    farthest = {name: max((math.hypot(x, y) for _, x, y in pts), default=0.0) for name, pts in truth.items()}
+    crossings = []
+    if fence is not None:  # seen after every quantum of the clock, between the truth's samples too
+        for name, d in fence.farthest().items():
+            farthest[name] = max(farthest.get(name, 0.0), d)
+        crossings = [c.to_json() for c in with_estimates(fence.crossings(), records["poses"])]
+    farthest = {name: round(d, 1) for name, d in farthest.items()}
     where = plan.by_tag()
     errors = [math.hypot(c["x"] * 100.0 - where[c["tag"]].x_cm, c["y"] * 100.0 - where[c["tag"]].y_cm)
               for c in records["claims"] if c["tag"] in where]
     return {"farthest_cm": farthest, "fence_cm": FENCE_CM, "inside_fence": all(v <= FENCE_CM for v in farthest.values()),
+            "fence_crossing_count": len(crossings), "fence_crossings": crossings,
             "claim_position_error_cm": {"median": round(float(np.median(errors)), 1) if errors else None,
                                         "max": round(float(np.max(errors)), 1) if errors else None,
                                         "n": len(errors)},
@@ -328,10 +341,12 @@ def report_markdown(rec: dict, virtual: bool) -> str:
     lines += [f"This is {kind}: {rec['robots']} robots, {rec['minutes']:g} minutes, distribution "
               f"{rec['distribution']}, seed {rec['seed']}, strategy {rec['strategy']}.", ""]
     lines += ["| measure | value |", "|---|---|",
-              f"| tags collected (claimed at the nest) | {rec['collected']} of {rec['tags_in_plan']} |"]
+              f"| tags collected (claimed at the nest) | {rec['collected']} of {rec['tags_in_plan']} |",
+              f"| the plan's tags beyond the robots' fence ({rec['fence_cm']:g} cm) | {rec['tags_beyond_fence']} |"]
     if pred:
+        fence = f", fence {pred['fence_cm']:g} cm" if pred.get("fence_cm") else ", no fence"
         lines += [f"| simulator's prediction | {pred['mean']:.1f} ± {pred['sd']:.1f} (sd, {pred['runs']} runs, "
-                  f"{pred['error']} error, {pred['layouts']}) |",
+                  f"{pred['error']} error, {pred['layouts']}{fence}) |",
                   f"| ratio collected / predicted | {rec['ratio'] if rec['ratio'] is not None else '–'} |"]
         op = rec.get("sim_prediction_on_plan")
         if op and op["layouts"] != pred["layouts"]:
@@ -354,9 +369,12 @@ def report_markdown(rec: dict, virtual: bool) -> str:
         lines += ["## Ground truth (virtual trial only)", "",
                   "- Farthest true distance from the beacon: "
                   + ", ".join(f"{k} {v:.0f} cm" for k, v in truth["farthest_cm"].items())
-                  + f" (fence {truth['fence_cm']:.0f} cm: {'kept' if truth['inside_fence'] else 'CROSSED'}).",
+                  + f" (fence {truth['fence_cm']:.0f} cm: "
+                  + ("kept" if truth["inside_fence"] else
+                     f"CROSSED, {truth.get('fence_crossing_count', 0)} time(s): the crossings below") + ").",
                   f"- A claim's reported position against the tag's planned one: median {err['median']} cm, "
                   f"max {err['max']} cm over {err['n']} claims.", ""]
+        lines += _crossings_markdown(truth)
         if rec.get("faults"):
             lines += ["Faults applied: " + "; ".join(f"{f['kind']} {f['phase']} at {f['t']:.0f} s"
                                                       + (f" ({f['robot']})" if f["robot"] else "")
@@ -374,8 +392,32 @@ def report_markdown(rec: dict, virtual: bool) -> str:
     return "\n".join(lines)
 
 
+def _crossings_markdown(truth: dict) -> list[str]:
+    crossings = truth.get("fence_crossings") or []
+    fence = truth["fence_cm"]
+    if not crossings:
+        return [f"No robot crossed the fence ({fence:.0f} cm from the beacon), by its true position after every "
+                "step of the clock.", ""]
+    lines = [f"### Crossings of the fence ({len(crossings)})", "",
+             f"Each time a robot's true position went past the fence ({fence:.0f} cm from the beacon) until it came "
+             "back, seen after every step of the clock; the estimate is the robot's own distance from the beacon "
+             "in the last pose it had reported to the nest at the farthest point (and how long before). The robots "
+             "keep the fence on that estimate, less a 6 % margin.", "",
+             "| robot | start (s) | end (s) | farthest at (s) | true distance (cm) | estimated distance (cm) | "
+             "estimate reported (s before) |",
+             "|---|---|---|---|---|---|---|"]
+    for c in crossings:
+        end = "still beyond at the end" if c["end_s"] is None else f"{c['end_s']:.1f}"
+        est = "–" if c["estimate_cm"] is None else f"{c['estimate_cm']:.0f}"
+        age = "–" if c["estimate_age_s"] is None else f"{c['estimate_age_s']:.1f}"
+        lines.append(f"| {c['robot']} | {c['start_s']:.1f} | {end} | {c['farthest_s']:.1f} | {c['true_cm']:.0f} | "
+                     f"{est} | {age} |")
+    return lines + [""]
+
+
 def write_report(out: Path, records: dict, plan: Plan, prediction: dict | None, extra: dict,
-                 truth: dict | None = None, db_path: Path | None = None, on_plan: dict | None = None) -> dict:
+                 truth: dict | None = None, db_path: Path | None = None, on_plan: dict | None = None,
+                 fence: FenceWatch | None = None) -> dict:
     from host.nest import db
     from host.nest.export import export_run
 
@@ -385,7 +427,7 @@ def write_report(out: Path, records: dict, plan: Plan, prediction: dict | None, 
     if prediction is not None:
         rec["sim_prediction"]["curve"] = prediction["curve"]
     if truth is not None:
-        rec["ground_truth"] = ground_truth(truth, records, plan)
+        rec["ground_truth"] = ground_truth(truth, records, plan, fence)
     if db_path is not None:
         conn = db.connect(db_path, create=False)
         try:
@@ -415,4 +457,4 @@ def write_trial_outputs(trial) -> dict:
              "restarts": dict(zip(trial.names, trial.restarts)), "errors": trial.errors,
              "dashboard": trial.dashboard if trial.server is not None else None}
     return write_report(o.out, records, o.plan, prediction, extra, truth=trial.truth, db_path=trial.db_path,
-                        on_plan=on_plan)
+                        on_plan=on_plan, fence=trial.fence)

@@ -27,6 +27,7 @@ from harvester_common.params import as_dict
 from sim.strategy import Strategy, load_strategy
 
 from .clock import Killed, SimClock
+from .fence import FenceWatch
 from .noise import DEFAULT_NOISE, RobotNoise
 from .plan import Plan
 from .world import Field, FieldRobot
@@ -136,6 +137,7 @@ class Trial:
         self.restarts = [0] * options.robots
         self.errors: list[str] = []
         self.truth: dict[str, list[tuple[float, float, float]]] = {n: [] for n in self.names}
+        self.fence: FenceWatch | None = None  # every crossing of the fence, from the true poses
         self.fault_log: list[dict] = []
         self.server = None
         self.tokens: dict[str, str] = {}
@@ -378,6 +380,8 @@ class Trial:
             if self.o.on_start is not None:
                 self.o.on_start(self)
             self._make_robots()
+            self.fence = FenceWatch(self.names, [r.body for r in self.robots])
+            self.clock.add_world(self.fence.step)  # after the bodies' own steps: it sees where they went
             for i in range(self.o.robots):
                 self._start_app(i)
             self.clock.spawn("conductor", self._conductor)
