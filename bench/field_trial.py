@@ -7,7 +7,8 @@ simulator's prediction.
 For each distribution and seed: one `harvester trial --virtual` (stand-in firmware, --speed
 max) in this process; prints the wall time, the simulated-to-wall ratio, the process CPU time,
 the peak resident memory (ru_maxrss, the whole process: apps, stand-ins, nest server, renderer)
-and per robot, and tags collected against the prediction (ratio). The load average is printed
+and per robot, tags collected against the prediction (ratio), the plan's tags beyond the fence,
+and the crossings of the fence with the farthest true distance. The load average is printed
 beside, since the machine may be shared. A markdown table is printed at the end.
 """
 from __future__ import annotations
@@ -58,18 +59,22 @@ def main() -> int:
                    "collected": rec["collected"], "predicted": rec["sim_prediction"]["mean"],
                    "sd": rec["sim_prediction"]["sd"], "ratio": rec["ratio"],
                    "on_plan": rec["sim_prediction_on_plan"]["mean"], "ratio_on_plan": rec["ratio_on_plan"],
+                   "beyond_fence": rec["tags_beyond_fence"],
+                   "crossings": rec["ground_truth"]["fence_crossing_count"],
+                   "farthest_cm": max(rec["ground_truth"]["farthest_cm"].values()),
                    "load": f"{load0:.1f}→{os.getloadavg()[0]:.1f}"}
             rows.append(row)
             print(" ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True)
     print()
     print("| firmware | distribution | seed | robots | minutes | wall (s) | × real time | CPU (s) | peak RSS (MB) | collected | "
-          "predicted (± sd) | ratio | predicted on the plan | ratio on the plan | load average |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "predicted (± sd) | ratio | predicted on the plan | ratio on the plan | tags beyond the fence | "
+          "crossings of the fence | farthest true (cm) | load average |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['firmware']} | {r['distribution']} | {r['seed']} | {r['robots']} | {r['minutes']:g} | {r['wall_s']:.0f} | "
               f"{r['x_real_time']:.0f} | {r['cpu_s']:.0f} | {r['peak_rss_mb']:.0f} | {r['collected']} | "
               f"{r['predicted']:.1f} ± {r['sd']:.1f} | {r['ratio']:.2f} | {r['on_plan']:.1f} | {r['ratio_on_plan']:.2f} | "
-              f"{r['load']} |")
+              f"{r['beyond_fence']} | {r['crossings']} | {r['farthest_cm']:.0f} | {r['load']} |")
     if len(rows) > 1:
         print(f"\nmedian wall {statistics.median(r['wall_s'] for r in rows):.0f} s, "
               f"median ratio {statistics.median(r['ratio'] for r in rows):.2f}")
