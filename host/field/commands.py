@@ -49,9 +49,10 @@ def register(sub) -> None:
                         "e.g. kill-app@120+30:2 (repeatable)")
     p.add_argument("--port", type=int, default=0, help="the nest server's loopback port (default: a free one)")
     p.add_argument("--prediction-runs", type=int, default=100, help="simulated hours behind the prediction (default 100)")
-    p.add_argument("--robot-noise", type=Path, metavar="FILE.toml",
-                   help="the virtual robots' wheel, compass and camera noise (README: field trials; default: 3 %% "
-                        "wheel scale error, 2° compass bias, no random part, every tag in view readable)")
+    p.add_argument("--robot-profile", metavar="NAME|FILE.toml",
+                   help="the virtual robots' physical error: a named profile (ideal, iant-2015, …) or a profile "
+                        "file (README: the virtual iAnt; default iant-2015 with the stand-in firmware, ideal with "
+                        "the emulated one)")
     p.add_argument("--calibration", action="store_true",
                    help="calibration rounds instead of foraging: travel to a tag of the plan, a pass over it, the "
                         "survey, the fix; writes calibration/ (the operator's sheet and the observation CSVs)")
@@ -119,19 +120,19 @@ def cmd_trial(args) -> int:
         raise UserError("--prediction-runs must be 1…10000")
     if args.robots < 1:
         raise UserError(f"--robots must be at least 1, got {args.robots}")
-    from .noise import DEFAULT_NOISE, load_noise
+    from .profile import load_profile
 
     if (args.calibration or args.hold_seconds) and not args.virtual:
         raise UserError("--calibration here needs --virtual; on real robots: harvester robot --calibration-plan")
     if args.hold_seconds and not args.calibration:
         raise UserError("--hold-seconds goes with --calibration")
-    noise = load_noise(args.robot_noise) if args.robot_noise is not None else DEFAULT_NOISE
+    profile = load_profile(args.robot_profile) if args.robot_profile is not None else None
     plan = _plan_for(args)
     out = args.out or Path("runs") / f"trial-{args.seed}"
     options = TrialOptions(robots=args.robots, plan=plan, seed=args.seed, minutes=args.minutes, out=out,
                            speed=_speed(args.speed), strategy_path=args.strategy,
                            faults=[Fault.parse(f, args.robots) for f in args.fault], port=args.port,
-                           prediction_runs=args.prediction_runs, firmware=args.firmware, noise=noise,
+                           prediction_runs=args.prediction_runs, firmware=args.firmware, profile=profile,
                            calibration=args.calibration, hold_s=args.hold_seconds,
                            on_start=lambda t: print(f"nest server at {t.url}, run {t.run_name!r}; the dashboard:\n"
                                                     f"  {t.dashboard}", flush=True))

@@ -199,7 +199,28 @@ def ground_truth(truth: dict[str, list], records: dict, plan: Plan) -> dict:
             "claim_position_error_cm": {"median": round(float(np.median(errors)), 1) if errors else None,
                                         "max": round(float(np.max(errors)), 1) if errors else None,
                                         "n": len(errors)},
+            "claim_position_error_by_distance": claim_errors_by_distance(records["claims"], where),
             "unknown_tags_claimed": sorted({c["tag"] for c in records["claims"]} - set(where))}
+
+
+DISTANCE_BANDS_CM = (0.0, 100.0, 200.0, 300.0, 400.0, 500.0, math.inf)
+
+
+def claim_errors_by_distance(claims: list[dict], where: dict) -> list[dict]:
+    """Each claim's reported position against the tag's true one, by the tag's distance from the
+    beacon: n, the per-axis sd (the fit's convention, README: the virtual iAnt) and the median miss."""
+    rows = []
+    pairs = [(math.hypot(t.x_cm, t.y_cm), c["x"] * 100.0 - t.x_cm, c["y"] * 100.0 - t.y_cm)
+             for c in claims if (t := where.get(c["tag"])) is not None]
+    for lo, hi in zip(DISTANCE_BANDS_CM, DISTANCE_BANDS_CM[1:]):
+        band = [(ex, ey) for d, ex, ey in pairs if lo <= d < hi]
+        if not band:
+            continue
+        e = np.asarray(band)
+        rows.append({"from_cm": lo, "to_cm": None if math.isinf(hi) else hi, "n": len(band),
+                     "sd_per_axis_cm": round(float(np.sqrt(np.mean(e ** 2))), 1),
+                     "median_miss_cm": round(float(np.median(np.hypot(e[:, 0], e[:, 1]))), 1)})
+    return rows
 
 
 # ----------------------------------------------------------------------------- pictures
@@ -409,7 +430,8 @@ def write_trial_outputs(trial) -> dict:
                       on_plan=True)
     extra = {"robots": o.robots, "minutes": o.minutes, "distribution": distribution, "seed": o.seed,
              "firmware": o.firmware, "speed": "max" if o.speed is None else o.speed,
-             "robot_noise": o.noise.to_json(),
+             "robot_profile": o.profile.to_json(),
+             "robot_constants": {r.name: r.constants.to_json() for r in trial.robots},
              "wall_seconds": None if trial.wall_seconds is None else round(trial.wall_seconds, 2),
              "strategy_conditions": trial.strategy.conditions, "faults": trial.fault_log,
              "restarts": dict(zip(trial.names, trial.restarts)), "errors": trial.errors,

@@ -27,7 +27,7 @@ from harvester_common.params import as_dict
 from sim.strategy import Strategy, load_strategy
 
 from .clock import Killed, SimClock
-from .noise import DEFAULT_NOISE, RobotNoise
+from .profile import DEFAULT_PROFILE, IDEAL, RobotProfile, load_profile
 from .plan import Plan
 from .world import Field, FieldRobot
 
@@ -93,7 +93,8 @@ class TrialOptions:
     port: int = 0  # the nest server's loopback port (0: any free one)
     on_start: object = None  # callable(trial) once the nest serves (tests, the dashboard)
     firmware: str = "standin"  # or "emulated": the real Uno image in simavr, one harness per robot
-    noise: RobotNoise = DEFAULT_NOISE  # the virtual robots' wheels, compass and camera (host.field.noise)
+    profile: RobotProfile | None = None  # the virtual robots' physical error (host.field.profile);
+    # None: iant-2015 with the stand-in firmware, ideal with the emulated one (whose motion is simavr's)
     calibration: bool = False  # the calibration rounds (host.calibration) instead of foraging
     hold_s: float = 0.0  # a calibrating robot's pause at each stop (the virtual operator marks at once)
 
@@ -110,8 +111,11 @@ class TrialOptions:
             raise UserError(f"--firmware {self.firmware!r}: standin or emulated")
         if self.calibration and self.faults:
             raise UserError("--calibration takes no --fault: a restarted robot would number its rounds again")
-        if self.firmware == "emulated" and self.noise != DEFAULT_NOISE:
-            raise UserError("--robot-noise needs the stand-in firmware (the emulated robot's motion is simavr's)")
+        if self.profile is None:
+            self.profile = load_profile(DEFAULT_PROFILE) if self.firmware == "standin" else IDEAL
+        if self.firmware == "emulated" and not self.profile.moves_exactly:
+            raise UserError(f"--robot-profile {self.profile.name}: its wheel, drive and compass errors need the "
+                            "stand-in firmware (the emulated robot's motion is simavr's); use --robot-profile ideal")
         if not (math.isfinite(self.hold_s) and 0 <= self.hold_s <= 600):
             raise UserError("--hold-seconds must be 0…600")
         for f in self.faults:
@@ -203,7 +207,7 @@ class Trial:
             noise_rng = np.random.default_rng(np.random.SeedSequence(self.o.seed, spawn_key=(2, i)))
             # the stand-in's banner carries the header's hash, as the flashed firmware's does
             robot = FieldRobot(name, self.field, self.clock, rng, params, self.strategy.header_hash, start,
-                               noise=self.o.noise, noise_rng=noise_rng, standin=self.o.firmware == "standin")
+                               profile=self.o.profile, noise_rng=noise_rng, standin=self.o.firmware == "standin")
             self.robots.append(robot)
         if self.o.firmware == "emulated":
             from .emulated import EmulatedField, build

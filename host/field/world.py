@@ -15,11 +15,12 @@ import numpy as np
 
 from host.robot.camera import SyntheticSource
 from host.robot.controller import FIRMWARE_PARAM_KEYS, RobotGeometry
-from host.robot.virtual import RANGER_CONE_DEG, DownView, FrontView, World
+from host.robot.virtual import RANGER_CONE_DEG, World
 from host.robot.virtual_firmware import Body, VirtualFirmware
 
 from .clock import SimClock
-from .noise import DEFAULT_NOISE, NoisyBody, NoisyDownView, RobotNoise
+from .physics import ErrorBody, ErrorDownView, ErrorFrontView, noisy_ranger
+from .profile import IDEAL, RobotProfile
 from .serialport import FieldPort
 
 BODY_RADIUS_CM = 12.0  # an iAnt's chassis, as the other robots' rangers see it
@@ -37,7 +38,7 @@ class Field(World):
     def ranger(self, body: Body, radius_cm: float) -> float:
         """The beacon's surface or the nearest other robot in the ranger's cone, else 300."""
         best = super().ranger(body, radius_cm)
-        h = math.radians(body.heading)
+        h = math.radians(body.facing)
         sin_h, cos_h = math.sin(h), math.cos(h)
         fx, fy = body.x + radius_cm * sin_h, body.y + radius_cm * cos_h
         reach = RANGER_MAX_CM + BODY_RADIUS_CM
@@ -61,28 +62,32 @@ class FieldRobot:
 
     def __init__(self, name: str, field: Field, clock: SimClock, rng: np.random.Generator,
                  params: dict[str, float], params_hash: str, start: tuple[float, float, float],
-                 geometry: RobotGeometry = RobotGeometry(), noise: RobotNoise = DEFAULT_NOISE,
+                 geometry: RobotGeometry = RobotGeometry(), profile: RobotProfile = IDEAL,
                  noise_rng: np.random.Generator | None = None, standin: bool = True):
         x, y, heading = start
         self.name = name
         self.field = field
         self.geometry = geometry
-        self.noise = noise
-        # The noise draws come from their own stream, so the robot's other draws (the camera's
-        # grain) are the same whatever the noise.
+        self.profile = profile
+        # The error draws come from their own stream, so the robot's other draws (the camera's
+        # grain) are the same whatever the profile.
         noise_rng = noise_rng if noise_rng is not None else np.random.default_rng(0)
-        self.body: Body = NoisyBody(x=x, y=y, heading=heading, noise=noise, rng=noise_rng)
-        self.body.range_fn = lambda body: field.ranger(body, geometry.robot_radius_cm)
+        self.body: ErrorBody = ErrorBody(x=x, y=y, heading=heading, profile=profile, rng=noise_rng)
+        self.constants = self.body.constants
+        self.body.heading = (heading + self.body.compass_error) % 360.0  # set down facing `heading`
+        self.body.range_fn = noisy_ranger(lambda body: field.ranger(body, geometry.robot_radius_cm),
+                                          profile.ranger_noise_sd_cm, noise_rng)
         field.bodies.append(self.body)
         self.firmware = self.port = None  # with the emulated firmware, host.field.emulated moves the body
         if standin:
             firmware_params = {key: params[name] for key, name in FIRMWARE_PARAM_KEYS.items()}
             self.firmware = VirtualFirmware(self.body, firmware_params, params_hash)
             self.port = FieldPort(name, self.firmware, clock)
-        self.down_view = (DownView(field, self.body, geometry, rng) if noise.detection_probability >= 1.0 else
-                          NoisyDownView(field, self.body, geometry, rng, noise.detection_probability, noise_rng))
+        self.down_view = ErrorDownView(field, self.body, geometry, rng, profile, noise_rng)
         self.down = SyntheticSource(self.down_view.render, f"{name} down camera")
-        self.front = SyntheticSource(FrontView(field, self.body, geometry, rng).render, f"{name} front camera")
+        front = ErrorFrontView(field, self.body, geometry, rng, size_noise_per_m=profile.beacon_size_noise_per_m,
+                               noise_rng=noise_rng)
+        self.front = SyntheticSource(front.render, f"{name} front camera")
 
     def close(self) -> None:
         if self.port is not None:

@@ -31,6 +31,7 @@ class PlacedTag:
     angle_deg: float = 0.0
     family: str = "qr"
     tilt: float = 0.0  # perspective: the far edge is (1 − tilt) as long as the near edge
+    legible: bool = True  # False: glare or defocus smears its modules (the paper square still shows)
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,10 @@ def floor_frame(tags: list[PlacedTag], rng: np.random.Generator, width: int = 64
         printed = tag_image(t.tag_id, t.family, module_px=module_px, quiet_modules=quiet).astype(np.float32)
         # Paper is not pure white and ink not pure black.
         printed = 25.0 + printed * (225.0 - 25.0) / 255.0
+        if not t.legible:  # the modules smeared to grey: no decoder reads them, the paper stays bright
+            modules_px = printed.shape[0] / (modules + 2 * quiet)
+            core = slice(int(quiet * modules_px), int((quiet + modules) * modules_px))
+            printed[core, core] = cv2.GaussianBlur(printed[core, core], (0, 0), 2.0 * modules_px)
         s = printed.shape[0]
         src = np.array([[0, 0], [s, 0], [s, s], [0, s]], dtype=np.float32)
         dst = _tag_quad(t, quiet / modules)

@@ -184,3 +184,35 @@ def make_detector(name: str = DEFAULT_DETECTOR):
         return _DETECTORS[name]()
     except KeyError:
         raise UserError(f"unknown tag detector {name!r} (choose from {', '.join(DETECTORS)})") from None
+
+
+# ----------------------------------------------------------------------------- tags not yet read
+
+CANDIDATE_THRESHOLD = 200  # paper white under the robot's light; a concrete floor stays below
+CANDIDATE_MIN_AREA_PX = 300  # at 640 × 480: a sliver of a tag's paper at the edge of the view
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A tag's printed square seen before (or without) reading its code: where to align to."""
+    center: tuple[float, float]  # pixels, of the part in view
+    area_px: int
+    at_edge: bool  # cut by the frame: the tag's centre lies further out than `center`
+
+
+def tag_candidates(image: np.ndarray, threshold: int = CANDIDATE_THRESHOLD,
+                   min_area_px: int = CANDIDATE_MIN_AREA_PX) -> list[Candidate]:
+    """The bright paper squares in a down-camera frame, largest first. The iAnt centres a tag in
+    its down camera before it reads it (paper §3.4); this is what it centres on."""
+    gray = _gray(image)
+    h, w = gray.shape
+    mask = (gray >= threshold).astype(np.uint8)
+    n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    floor = min_area_px * (w * h) / (640 * 480)
+    out = []
+    for i in range(1, n):
+        x, y, bw, bh, area = (int(v) for v in stats[i])
+        if area >= floor:
+            edge = x == 0 or y == 0 or x + bw >= w or y + bh >= h
+            out.append(Candidate((float(centroids[i][0]), float(centroids[i][1])), area, edge))
+    return sorted(out, key=lambda c: -c.area_px)

@@ -66,10 +66,10 @@ class World:
 
     def ranger(self, body: Body, radius_cm: float) -> float:
         """Ultrasound from the robot's front: the beacon's surface when it is in the cone."""
-        h = math.radians(body.heading)
+        h = math.radians(body.facing)
         fx, fy = body.x + radius_cm * math.sin(h), body.y + radius_cm * math.cos(h)
         d = math.hypot(fx, fy)
-        bearing = math.degrees(math.atan2(-fx, -fy)) - body.heading
+        bearing = math.degrees(math.atan2(-fx, -fy)) - body.facing
         bearing = (bearing + 180.0) % 360.0 - 180.0
         if abs(bearing) > RANGER_CONE_DEG or d - BEACON_RADIUS_CM > 300.0:
             return 300.0
@@ -84,30 +84,46 @@ class DownView:
         self.world, self.body, self.g, self.rng = world, body, geometry, rng
         self.width, self.height = width, height
         self.textures = [floor_texture(rng, width, height) for _ in range(4)]
+        self.half_w, self.half_h = width / 2 / geometry.down_px_per_cm, height / 2 / geometry.down_px_per_cm
         self._n = 0
+
+    def visible(self):
+        """(tag id, its angle, cm right of and ahead of the patch's centre, whole) for every tag any
+        part of which lies in the camera's patch now; whole: the tag lies wholly in it."""
+        b, g = self.body, self.g
+        h = math.radians(b.facing)
+        sin_h, cos_h = math.sin(h), math.cos(h)
+        cx = b.x + g.down_offset_cm * sin_h
+        cy = b.y + g.down_offset_cm * cos_h
+        half_w, half_h = self.half_w, self.half_h
+        reach = (half_w + half_h + TAG_CM) ** 2
+        paper = TAG_CM * 0.6  # half the printed square with its quiet zone
+        for tag_id, (tx, ty, angle) in self.world.tags.items():
+            dx, dy = tx - cx, ty - cy
+            if dx * dx + dy * dy > reach:
+                continue
+            forward = dx * sin_h + dy * cos_h
+            right = dx * cos_h - dy * sin_h
+            if abs(right) < half_w + paper and abs(forward) < half_h + paper:
+                yield tag_id, angle, right, forward, abs(right) < half_w - 1.5 and abs(forward) < half_h - 1.5
 
     def in_patch(self):
         """(tag id, its angle, cm right of and ahead of the patch's centre) for every tag that lies
         wholly in the camera's patch now."""
-        b, g = self.body, self.g
-        h = math.radians(b.heading)
-        cx = b.x + g.down_offset_cm * math.sin(h)
-        cy = b.y + g.down_offset_cm * math.cos(h)
-        half_w, half_h = self.width / 2 / g.down_px_per_cm, self.height / 2 / g.down_px_per_cm
-        for tag_id, (tx, ty, angle) in self.world.tags.items():
-            dx, dy = tx - cx, ty - cy
-            if dx * dx + dy * dy > (half_w + half_h) ** 2:
-                continue
-            forward = dx * math.sin(h) + dy * math.cos(h)
-            right = dx * math.cos(h) - dy * math.sin(h)
-            if abs(right) < half_w - 1.5 and abs(forward) < half_h - 1.5:  # whole tag in view
+        for tag_id, angle, right, forward, whole in self.visible():
+            if whole:
                 yield tag_id, angle, right, forward
+
+    def legible(self, tag_id: int, right: float, forward: float, whole: bool) -> bool:
+        """Whether this look could read the tag (a camera with read errors overrides it)."""
+        return True
 
     def render(self) -> np.ndarray:
         b, g = self.body, self.g
-        placed = [PlacedTag(tag_id, (320.0 + right * g.down_px_per_cm, 240.0 - forward * g.down_px_per_cm),
-                            TAG_CM * g.down_px_per_cm, angle - b.heading)
-                  for tag_id, angle, right, forward in self.in_patch()]
+        placed = [PlacedTag(tag_id, (self.width / 2 + right * g.down_px_per_cm, self.height / 2 - forward * g.down_px_per_cm),
+                            TAG_CM * g.down_px_per_cm, angle - b.facing,
+                            legible=self.legible(tag_id, right, forward, whole))
+                  for tag_id, angle, right, forward, whole in self.visible()]
         self._n += 1
         texture = self.textures[self._n % len(self.textures)]
         return floor_frame(placed, self.rng, self.width, self.height,
@@ -123,13 +139,17 @@ class FrontView:
 
     def render(self) -> np.ndarray:
         b = self.body
-        h = math.radians(b.heading)
+        h = math.radians(b.facing)
         fx, fy = b.x + self.g.robot_radius_cm * math.sin(h), b.y + self.g.robot_radius_cm * math.cos(h)
-        distance = max(BEACON_RADIUS_CM + 1.0, math.hypot(fx, fy))
-        bearing = (math.degrees(math.atan2(-fx, -fy)) - b.heading + 180.0) % 360.0 - 180.0
+        distance = max(BEACON_RADIUS_CM + 1.0, self.apparent_distance(math.hypot(fx, fy)))
+        bearing = (math.degrees(math.atan2(-fx, -fy)) - b.facing + 180.0) % 360.0 - 180.0
         scene = BeaconScene(distance, bearing, beacon_level=252.0 if self.world.beacon_lit else 120.0,
                             reflectivity=0.8)
         return beacon_frame(scene, self.rng, self.camera)
+
+    def apparent_distance(self, distance_cm: float) -> float:
+        """The distance the beacon looks at in this frame (a camera with size noise overrides it)."""
+        return distance_cm
 
 
 class VirtualRobot:

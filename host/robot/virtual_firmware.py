@@ -35,6 +35,7 @@ DRIVE_CM_PER_S = float(board.value("ROBOT_SPEED_CM_PER_S"))
 OBSTACLE_CM = float(board.value("OBSTACLE_CM"))
 RANGE_MAX_CM = float(board.value("RANGE_MAX_CM"))
 HEARTBEAT_DEFAULT_MS = int(board.value("HEARTBEAT_DEFAULT_MS"))
+MOTOR_PWM_MAX = int(board.value("MOTOR_PWM_MAX"))
 TURN_DEG_PER_S = 90.0  # the stand-in's own turning model (the firmware's is a controller)
 _TAIL = re.compile(rb"\*([0-9A-Fa-f]{2})$")
 _SEQ = re.compile(r"^[0-9]{1,5}$")
@@ -66,6 +67,12 @@ class Body:
     heading_bias: float = 0.0
     farthest: float = 0.0  # the greatest distance from (0, 0) ever reached (the fence test)
     trail: deque = field(default_factory=lambda: deque(maxlen=20000))  # recent true positions
+
+    @property
+    def facing(self) -> float:
+        """Where the chassis really points, compass degrees. `heading` is what its compass reads
+        (the firmware's world); a body with a compass error faces elsewhere."""
+        return self.heading
 
     def range_cm(self) -> float:
         return RANGE_MAX_CM if self.range_fn is None else max(2.0, min(RANGE_MAX_CM, self.range_fn(self)))
@@ -305,7 +312,16 @@ class VirtualFirmware:
             m.done_cm += step
             if m.done_cm >= m.target - 1e-9:
                 return [self._end("DONE")]
-        elif self.now_ms - m.started_ms >= m.target:  # MOTORS, CAL
+        elif m.command == "MOTORS":
+            # Both sides alike: straight at the PWM's share of full speed (backwards when negative);
+            # the stand-in models no differential arc (the app turns with TURN and ALIGN).
+            if self.body.left == self.body.right and self.body.left:
+                elapsed = min(dt_ms, m.target - (self.now_ms - dt_ms - m.started_ms))
+                self.body.advance(DRIVE_CM_PER_S * self.body.left / MOTOR_PWM_MAX * max(0.0, elapsed) / 1000.0)
+            if self.now_ms - m.started_ms >= m.target:
+                self.body.left = self.body.right = 0
+                return [self._end("DONE")]
+        elif self.now_ms - m.started_ms >= m.target:  # CAL
             return [self._end("DONE")]
         return []
 
