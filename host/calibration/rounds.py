@@ -1,7 +1,7 @@
 """The calibration protocol on the robot (paper §3.4, spec §7): rounds of travel, a pass over a
-tag, the survey, and the return, driven by the robot's own controller — the motions, the down
-camera, the survey and the fix at the nest are the foraging code's, so what is measured is the
-robot that forages.
+tag, the survey, and the return, driven through the robot's body (host.robot.body.RobotBody), the
+one the CPFA forages with — the motions, the down camera, the survey and the fix at the nest are
+the foraging code's, so what is measured is the robot that forages.
 
 One round, from a fix at the nest:
 1. travel to a remembered location: the point from which the down camera lies APPROACH_CM short
@@ -33,7 +33,7 @@ from typing import Callable
 
 import numpy as np
 
-from host.robot.controller import SEARCH_STEP_CM
+from host.robot.body import SEARCH_STEP_CM, RobotBody
 from host.robot.localisation import Pose
 
 APPROACH_CM = 24.0  # the down camera's centre stops this far short of the tag
@@ -55,12 +55,14 @@ def targets_from_plan(plan) -> list[Target]:
 
 
 class Calibration:
-    def __init__(self, controller, targets: list[Target], rng: np.random.Generator,
+    """The protocol over one robot's body (host.robot.body.RobotBody); run() does the rounds."""
+
+    def __init__(self, body: RobotBody, targets: list[Target], rng: np.random.Generator,
                  sleep: Callable[[float], None], hold_s: float = 0.0,
                  witness: Callable[..., None] | None = None, out: Callable[[str], None] = lambda line: None):
         if not targets:
             raise ValueError(f"the plan has no tag at least {MIN_TARGET_CM:g} cm from the beacon")
-        self.c = controller
+        self.body = body
         self.targets = targets
         self.rng = rng
         self.sleep = sleep
@@ -71,72 +73,72 @@ class Calibration:
         self.near = [t for t in targets if math.hypot(t.x, t.y) <= NEAR_CM] or targets
 
     def _note(self, step: str, data: dict) -> None:
-        self.c._event("note", {"what": NOTE, "step": step, "round": self.rounds, **data})
+        self.body.event("note", {"what": NOTE, "step": step, "round": self.rounds, **data})
 
     def run(self, rounds: int | None = None, max_seconds: float | None = None) -> int:
         """Rounds until `rounds` or the robot's clock reaches max_seconds; returns the rounds done."""
-        c = self.c
+        b = self.body
         try:
-            c._enter("at_nest")
-            c._return()  # the first fix
-            while (rounds is None or self.rounds < rounds) and (max_seconds is None or c.elapsed < max_seconds):
+            b.enter("at_nest")
+            b.return_to_nest()  # the first fix
+            while (rounds is None or self.rounds < rounds) and (max_seconds is None or b.elapsed < max_seconds):
                 pool = self.near if self.rounds % 2 == 0 else self.targets
                 self._round(pool[int(self.rng.integers(len(pool)))])
                 self.rounds += 1
         finally:
-            c._enter("idle")
-            c._maybe_flush(force=True)
+            b.enter("idle")
+            b.flush(force=True)
         return self.rounds
 
     def _round(self, t: Target) -> None:
-        c, g = self.c, self.c.geometry
-        start = c.pose
+        b, g = self.body, self.body.geometry
+        start = b.pose
         bearing = start.bearing_to(t.x, t.y)
         back = APPROACH_CM + g.down_offset_cm
-        b = math.radians(bearing)
-        px, py = t.x - back * math.sin(b), t.y - back * math.cos(b)
+        bearing_rad = math.radians(bearing)
+        px, py = t.x - back * math.sin(bearing_rad), t.y - back * math.cos(bearing_rad)
         common = {"tag": t.tag, "start": [round(start.x, 2), round(start.y, 2)], "target": [round(px, 2), round(py, 2)]}
         self.witness("start", self.rounds)
         # 1. travel to a remembered location, around what blocks the way
-        c._enter("travel")
+        b.enter("travel")
         detours = 0
         for _ in range(4):
-            c._face(c.pose.bearing_to(px, py))
-            remaining = c.pose.distance_to(px, py)
+            b.face(b.pose.bearing_to(px, py))
+            remaining = b.pose.distance_to(px, py)
             if remaining < 1.0:
                 break
-            _, blocked = c._drive(remaining)
+            _, blocked = b.drive(remaining)
             if not blocked:
                 break
             detours += 1
-            c._avoid()
-            c._enter("travel")
+            b.avoid()
+            b.enter("travel")
         self.witness("stop", self.rounds)
-        self._note("stop", {**common, "estimate": [round(c.pose.x, 2), round(c.pose.y, 2)], "detours": detours})
-        c._maybe_flush(force=True)
+        self._note("stop", {**common, "estimate": [round(b.pose.x, 2), round(b.pose.y, 2)], "detours": detours})
+        b.flush(force=True)
         self.out(f"round {self.rounds}: stopped short of {t.tag}; mark the floor under the robot's centre "
-                 f"(robot's estimate {c.pose.x:.0f}, {c.pose.y:.0f} cm); holding {self.hold_s:g} s")
+                 f"(robot's estimate {b.pose.x:.0f}, {b.pose.y:.0f} cm); holding {self.hold_s:g} s")
         if self.hold_s > 0:
             self.sleep(self.hold_s)
         # 2. the pass over the tag
-        c._enter("search")
-        c._face(c.pose.bearing_to(t.x, t.y))
+        b.enter("search")
+        b.face(b.pose.bearing_to(t.x, t.y))
         self.witness("pass_start", self.rounds)
         reads: list[list] = []  # [payload, x, y] of each tag read, in order: the first is the find
         detected = obstructed = False
         steps = math.ceil((APPROACH_CM + PASS_BEYOND_CM) / SEARCH_STEP_CM)
         for _ in range(steps):
-            _, blocked = c._drive(SEARCH_STEP_CM)
-            c._telemetry_pose()
+            _, blocked = b.drive(SEARCH_STEP_CM)
+            b.telemetry_pose()
             if blocked:
                 obstructed = True
                 break
-            for tag in c._look_down():
+            for tag in b.look_down():
                 if tag.tag_id is None or any(r[0] == tag.payload for r in reads):
                     continue
-                x, y = c._tag_floor_position(tag)
+                x, y = b.tag_floor_position(tag)
                 reads.append([tag.payload, round(x, 2), round(y, 2)])
-                self.witness("read", self.rounds, tag=tag.payload, estimate=Pose(c.pose.x, c.pose.y, c.pose.heading))
+                self.witness("read", self.rounds, tag=tag.payload, estimate=Pose(b.pose.x, b.pose.y, b.pose.heading))
                 detected = detected or tag.payload == t.tag
             if reads:  # a find ends the pass, as it ends a search
                 break
@@ -144,12 +146,12 @@ class Calibration:
         self._note("pass", {**common, "detected": detected, "obstructed": obstructed, "reads": reads})
         # 3. the survey at the find
         if reads:
-            c._survey(_tag_key(reads[0][0]))
-            self._note("survey", {**common, "found": reads[0][0], "seen": sorted(int(k) for k in c.last_survey)})
-        c._maybe_flush(force=True)
+            seen = b.survey(_tag_key(reads[0][0]))
+            self._note("survey", {**common, "found": reads[0][0], "seen": sorted(int(k) for k in seen)})
+        b.flush(force=True)
         # 4. home, and the fix
-        c._return()
-        c._enter("at_nest")
+        b.return_to_nest()
+        b.enter("at_nest")
 
 
 def _tag_key(payload: str) -> str:
@@ -162,7 +164,7 @@ def calibrate_app(app, plan, seed: int, hold_s: float, rounds: int | None = None
                   witness: Callable[..., None] | None = None) -> int:
     """The rounds on an opened robot app (host.robot.app.RobotApp): `harvester robot
     --calibration-plan` on a real robot, and every robot of `harvester trial --virtual --calibration`."""
-    cal = Calibration(app.controller, targets_from_plan(plan),
+    cal = Calibration(app.controller.body, targets_from_plan(plan),
                       np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(3,))),
                       sleep=app.o.clock.sleep, hold_s=hold_s, witness=witness, out=app.out)
     return cal.run(rounds=rounds, max_seconds=None if minutes is None else minutes * 60.0)

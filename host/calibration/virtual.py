@@ -16,7 +16,7 @@ from pathlib import Path
 
 from harvester_common.storage import write_text_atomic
 
-from host.robot.controller import RobotGeometry
+from host.robot.body import RobotGeometry
 
 from .records import observations, operator_csv_text, read_operator_csv, table_text, write_observations
 

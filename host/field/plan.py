@@ -31,7 +31,7 @@ from sim.worlds import get_distribution, pile_offsets, place_resources
 from host.robot.tags import parse_qr_payload, qr_payload
 
 FENCE_CM = 500.0
-PLAN_RADIUS_CM = 470.0  # the fence less the robots' 6 % margin (host.robot.controller.Settings)
+PLAN_RADIUS_CM = 470.0  # the fence less the robots' 6 % margin (host.robot.body.Settings)
 CLEAR_CM = 30.0
 MAX_TAGS = 10_000
 COLUMNS = ("tag", "x_cm", "y_cm")

@@ -13,8 +13,9 @@ import math
 
 import numpy as np
 
+from host.robot.body import RobotGeometry
 from host.robot.camera import SyntheticSource
-from host.robot.controller import FIRMWARE_PARAM_KEYS, RobotGeometry
+from host.robot.controller import FIRMWARE_PARAM_KEYS
 from host.robot.virtual import RANGER_CONE_DEG, DownView, FrontView, World
 from host.robot.virtual_firmware import Body, VirtualFirmware
 

@@ -25,8 +25,9 @@ import numpy as np
 from harvester_common.errors import UserError
 from harvester_common.params import NAMES, as_vector, parameter_hash
 
+from .body import Record, RobotGeometry, Settings
 from .clock import WALL_CLOCK, Clock
-from .controller import Controller, Record, RobotGeometry, Settings, params_from_firmware
+from .controller import Controller, params_from_firmware
 from .link import Link
 from .localisation import Pose
 from .nest_client import NestClient, NestUnavailable

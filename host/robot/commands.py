@@ -384,7 +384,7 @@ def cmd_robot(args) -> int:
     import numpy as np
 
     from .app import AppOptions, RobotApp
-    from .controller import RobotGeometry
+    from .body import RobotGeometry
     from .rig import close_quietly, open_rig
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")

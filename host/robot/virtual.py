@@ -13,8 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .body import RobotGeometry
 from .camera import SyntheticSource
-from .controller import FIRMWARE_PARAM_KEYS, RobotGeometry
+from .controller import FIRMWARE_PARAM_KEYS
 from .render import (BEACON_RADIUS_CM, BeaconScene, FrontCamera, Lighting, PlacedTag, beacon_frame,
                      floor_frame, floor_texture)
 from .virtual_firmware import Body, PtyPort, VirtualFirmware

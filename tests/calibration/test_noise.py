@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from host.field.noise import DEFAULT_NOISE, NoisyBody, NoisyDownView, RobotNoise, load_noise
-from host.robot.controller import RobotGeometry
+from host.robot.body import RobotGeometry
 from host.robot.tags import make_detector
 from host.robot.virtual import DownView, World
 from host.robot.virtual_firmware import Body

@@ -64,3 +64,29 @@ def nest_server(tmp_path):
         yield server
     finally:
         server.stop()
+
+
+@pytest.fixture
+def virtual_robot():
+    """virtual_robot(world=…, seed=…, params=…) → (robot, link): the stand-in firmware on a pty
+    driving a simulated body, and the real link to it; all closed at the end."""
+    import numpy as np
+
+    from host.robot.link import Link
+    from host.robot.virtual import VirtualRobot, World
+
+    made = []
+
+    def make(world=None, seed=0, params=None, **kw):
+        rng = np.random.default_rng(seed)
+        world = world or World.scattered(rng, 150)
+        robot = VirtualRobot(world, rng, params, time_scale=200, **kw).start()
+        link = Link(robot.path, reply_timeout=1.0)
+        link.open()
+        made.append((robot, link))
+        return robot, link
+
+    yield make
+    for robot, link in made:
+        link.close()
+        robot.close()

@@ -10,8 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from host.robot import board
+from host.robot.body import MAX_DRIVE_CM
 from host.robot.command_table import COMMAND_TABLE, TableError, commands, params_keys, read_table
-from host.robot.controller import FIRMWARE_PARAM_KEYS, MAX_DRIVE_CM
+from host.robot.controller import FIRMWARE_PARAM_KEYS
 from host.robot.protocol import MAX_COMMAND_BYTES, MOTION_COMMANDS
 from host.robot.virtual_firmware import VirtualFirmware
 from harvester_common.params import NAMES

@@ -1,6 +1,7 @@
 """The CPFA controller on the virtual robot: the stand-in firmware on a pty driving a simulated
 body, rendered camera frames read by the real detectors, the real link, the real nest server."""
 
+import functools
 import math
 
 import numpy as np
@@ -9,10 +10,9 @@ import pytest
 from host.robot.beacon import BeaconDetector, virtual_calibration
 from host.robot.camera import CameraError
 from host.robot.controller import Controller
-from host.robot.link import Link
 from host.robot.nest_client import NestClient
 from host.robot.tags import make_detector
-from host.robot.virtual import VirtualRobot, World
+from host.robot.virtual import World
 
 # Searching close to the nest, returning to finds (λ_sf small: Pois(c, λ_sf) ≈ 1), laying often.
 FORAGER = dict(probability_switch_to_search=0.1, probability_return_to_nest=0.02, uninformed_search_variation=0.6,
@@ -24,23 +24,9 @@ ALLOWED = {"at_nest": {"travel", "idle"}, "travel": {"search", "avoid"}, "search
 
 
 @pytest.fixture
-def virtual(request):
-    """virtual(world=…, seed=…) → (robot, link); all closed at the end."""
-    made = []
-
-    def make(world=None, seed=0, **kw):
-        rng = np.random.default_rng(seed)
-        world = world or World.scattered(rng, 150)
-        robot = VirtualRobot(world, rng, FORAGER, time_scale=200, **kw).start()
-        link = Link(robot.path, reply_timeout=1.0)
-        link.open()
-        made.append((robot, link))
-        return robot, link
-
-    yield make
-    for robot, link in made:
-        link.close()
-        robot.close()
+def virtual(virtual_robot):
+    """virtual(world=…, seed=…) → (robot, link), the firmware carrying FORAGER (conftest)."""
+    return functools.partial(virtual_robot, params=FORAGER)
 
 
 def _controller(robot, link, params=FORAGER, seed=10, nest=None, **kw):
@@ -141,7 +127,7 @@ class BrokenCamera:
 def test_a_camera_failure_stops_the_motors_with_a_clear_error(virtual):
     robot, link = virtual(seed=2)
     ctl = _controller(robot, link)
-    ctl.down_camera = BrokenCamera()
+    ctl.body.down_camera = BrokenCamera()
     with pytest.raises(CameraError, match="stopped giving frames"):
         ctl.run(max_trips=1)
     assert robot.firmware.log[-1] == "STOP" and robot.firmware.motion is None

@@ -1,22 +1,22 @@
-"""The parts the Controller is plugged into satisfy its Protocols, method by method: a renamed
-method or a changed argument shows here rather than deep inside a run."""
+"""The parts the robot's body and the Controller are plugged into satisfy their Protocols, method by
+method: a renamed method or a changed argument shows here rather than deep inside a run."""
 
 import inspect
 
 import pytest
 
-from host.robot import controller
+from host.robot import body, controller
 from host.robot.beacon import BeaconDetector
 from host.robot.camera import DeviceCamera, ImageFolderSource, StreamCamera, SyntheticSource, VideoFileSource
 from host.robot.link import Link
 from host.robot.nest_client import NestClient
 from host.robot.tags import AprilTagDetector, OpenCVQRDetector, ZxingDetector
 
-PARTS = [(controller.RobotLink, Link), (controller.NestServer, NestClient),
-         (controller.BeaconFinder, BeaconDetector),
-         *[(controller.TagDetector, d) for d in (ZxingDetector, OpenCVQRDetector, AprilTagDetector)],
-         *[(controller.FrameSource, s) for s in (DeviceCamera, StreamCamera, VideoFileSource, ImageFolderSource,
-                                                 SyntheticSource)]]
+PARTS = [(body.RobotLink, Link), (body.NestServer, NestClient),
+         (body.BeaconFinder, BeaconDetector),
+         *[(body.TagDetector, d) for d in (ZxingDetector, OpenCVQRDetector, AprilTagDetector)],
+         *[(body.FrameSource, s) for s in (DeviceCamera, StreamCamera, VideoFileSource, ImageFolderSource,
+                                           SyntheticSource)]]
 
 
 def members(protocol) -> list[str]:
@@ -38,9 +38,9 @@ def test_every_part_takes_what_the_controller_passes(protocol, part):
                 assert given.parameters[p.name].kind in (p.kind, p.POSITIONAL_OR_KEYWORD), (part, name, p.name)
 
 
-def test_the_protocols_name_every_call_the_controller_makes():
-    source = inspect.getsource(controller.Controller)
-    for attribute, protocol in [("link", controller.RobotLink), ("nest", controller.NestServer)]:
+def test_the_protocols_name_every_call_the_body_and_the_controller_make():
+    source = inspect.getsource(body.RobotBody) + inspect.getsource(controller.Controller)
+    for attribute, protocol in [("link", body.RobotLink), ("nest", body.NestServer)]:
         called = {line.split(f"self.{attribute}.", 1)[1].split("(", 1)[0]
                   for line in source.splitlines() if f"self.{attribute}." in line}
         assert called == set(members(protocol)), attribute

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from harvester_common.errors import UserError
-from host.robot.controller import RobotGeometry
+from host.robot.body import RobotGeometry
 from host.robot.rig import close_quietly, open_rig
 
 
