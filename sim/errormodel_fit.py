@@ -38,7 +38,7 @@ from harvester_common.storage import write_text_atomic
 CELL_CM = 8.0
 POSITIONAL_COLUMNS = {
     "localisation": ("robot", "round", "tag", "distance_cm", "error_x_cm", "error_y_cm",
-                     "planned_x_cm", "planned_y_cm", "recorded_x_cm", "recorded_y_cm"),
+                     "true_x_cm", "true_y_cm", "recorded_x_cm", "recorded_y_cm"),
     "travel": ("robot", "round", "tag", "distance_cm", "error_x_cm", "error_y_cm",
                "target_x_cm", "target_y_cm", "stop_x_cm", "stop_y_cm"),
 }

@@ -2,23 +2,27 @@
 nest's `note` events of the protocol, host.calibration.rounds), the plan, and the operator's
 sheet of what only a person at the floor can see.
 
-The operator's sheet (`operator.csv`), one row per round a robot stopped:
+The operator's sheet (`operator.csv`), one row per round of a robot:
 
-    robot,round,stop_x_cm,stop_y_cm,passed_over
-    r1,0,123.5,-40,yes
+    robot,round,stop_x_cm,stop_y_cm,placed_tag,tag_centred,survey_x_cm,survey_y_cm
+    r1,0,123.5,-40,T017,yes,160,-52
 
 - stop_x_cm, stop_y_cm: where the robot's centre stood when it stopped after travelling (a mark on
   the floor under it, measured from the beacon: x east, y north), empty when not measured;
-- passed_over: yes when the down camera's strip went over the round's tag during the pass that
-  followed, no when it did not, empty when not seen.
+- placed_tag: the tag the operator set the robot down before for the detection trial, empty for
+  none; tag_centred: yes when that tag lay wholly under the down camera when the robot stopped
+  aligning, no when not, empty when not seen;
+- survey_x_cm, survey_y_cm: where the robot's centre stood during its survey, empty when none.
 
 The four CSVs (columns in sim.errormodel_fit, which reads them), one row per observation:
-localisation.csv (the first tag read in each pass, the find: the position the robot recorded
-against the plan's, d from the beacon), travel.csv (the operator's stop against the robot's target, d the distance
-from the robot's fix to the target; legs the robot reports it had to go round another robot
-are left out), resource_detection.csv (each pass the operator saw go over
-its tag: read or not), neighbour_detection.csv (each survey: every plan tag on the 8 cells
-around the found tag's cell, seen or not — the simulator's neighbourhood).
+- travel.csv: each leg with a measured stop, the mark against the robot's target; d the distance
+  from the robot's fix to the target (legs the robot reports it had to go round another robot are
+  left out: their end says more of the detour than of the dead reckoning);
+- localisation.csv: each fix at a marked stop, the robot's fix against the mark; d the mark's
+  distance from the beacon (every round: nothing is left out for a tag that was not read);
+- resource_detection.csv: each detection trial whose tag the operator saw centred: read or not;
+- neighbour_detection.csv: each survey, every plan tag in the survey's footprint (the ring its down
+  camera sweeps round the robot's centre, SURVEY_RING_CM), but the found tag: seen or not.
 """
 
 from __future__ import annotations
@@ -33,23 +37,54 @@ from sim.errormodel_fit import DETECTION_COLUMNS, POSITIONAL_COLUMNS
 from harvester_common.errors import UserError
 from harvester_common.storage import write_text_atomic
 
-from host.field.plan import CELL_CM, Plan
+from host.field.plan import Plan
+from host.robot.body import RobotGeometry
+from host.robot.tags import parse_qr_payload
 
 from .rounds import NOTE
 
-OPERATOR_COLUMNS = ("robot", "round", "stop_x_cm", "stop_y_cm", "passed_over")
-ROBOT_NAME = re.compile(r"^[A-Za-z0-9_.:-]{1,64}$")  # the nest's principal names
+OPERATOR_COLUMNS = ("robot", "round", "stop_x_cm", "stop_y_cm", "placed_tag", "tag_centred", "survey_x_cm",
+                    "survey_y_cm")
+ROBOT_NAME = re.compile(r"[A-Za-z0-9_.:-]{1,64}")  # the nest's principal names (matched whole)
 MAX_ROUND = 1_000_000
 MAX_CM = 1000.0  # twice the fence: a measurement beyond is a typing slip
 YES, NO = ("yes", "y", "1", "true"), ("no", "n", "0", "false")
 
 
+def survey_ring_cm(geometry: RobotGeometry = RobotGeometry(), width: int = 640, height: int = 480) -> tuple[float, float]:
+    """The distances from the robot's centre at which a tag passes wholly through the down camera's
+    view at some heading of a full turn (the view's centre circles at down_offset_cm)."""
+    half_h = height / 2 / geometry.down_px_per_cm - 1.5
+    return geometry.down_offset_cm - half_h, geometry.down_offset_cm + half_h
+
+
+SURVEY_RING_CM = survey_ring_cm()
+
+
 # ----------------------------------------------------------------------------- the operator's sheet
 
 
+def _point_cells(at: str, names: tuple[str, str], cells: tuple[str, str]) -> tuple[float, float] | None:
+    sx, sy = cells
+    if (sx == "") != (sy == ""):
+        raise UserError(f"{at}: give both {names[0]} and {names[1]}, or neither")
+    if not sx:
+        return None
+    values = []
+    for name, text_v in zip(names, cells):
+        try:
+            v = float(text_v)
+        except ValueError:
+            raise UserError(f"{at}: {name} must be a number of cm, got {text_v[:40]!r}") from None
+        if not math.isfinite(v) or abs(v) > MAX_CM:
+            raise UserError(f"{at}: {name} must lie within {MAX_CM:g} cm of the beacon, got {text_v[:40]!r}")
+        values.append(v)
+    return values[0], values[1]
+
+
 def parse_operator_csv(text: str, where: str = "operator.csv") -> dict[tuple[str, int], dict]:
-    """(robot, round) → {stop: (x, y) | None, passed_over: bool | None}; a one-line UserError naming
-    the line and the column for anything else."""
+    """(robot, round) → {stop, placed_tag, tag_centred, survey}; a one-line UserError naming the line
+    and the column for anything else."""
     try:
         rows = list(csv.reader(io.StringIO(text)))
     except csv.Error as exc:
@@ -64,32 +99,25 @@ def parse_operator_csv(text: str, where: str = "operator.csv") -> dict[tuple[str
         if len(row) != len(OPERATOR_COLUMNS):
             raise UserError(f"{at}: expected {len(OPERATOR_COLUMNS)} fields ({','.join(OPERATOR_COLUMNS)}), "
                             f"got {len(row)}")
-        robot, rnd, sx, sy, passed = (c.strip() for c in row)
-        if not ROBOT_NAME.match(robot):
+        robot, rnd, sx, sy, placed, centred, ux, uy = (c.strip() for c in row)
+        if not ROBOT_NAME.fullmatch(robot):
             raise UserError(f"{at}: robot must be the robot's name (letters, digits, _.:-), got {robot[:40]!r}")
         if not (rnd.isascii() and rnd.isdigit() and int(rnd) <= MAX_ROUND):
             raise UserError(f"{at}: round must be a whole number 0…{MAX_ROUND}, got {rnd[:40]!r}")
-        if (sx == "") != (sy == ""):
-            raise UserError(f"{at}: give both stop_x_cm and stop_y_cm, or neither")
-        stop = None
-        if sx:
-            values = []
-            for name, text_v in (("stop_x_cm", sx), ("stop_y_cm", sy)):
-                try:
-                    v = float(text_v)
-                except ValueError:
-                    raise UserError(f"{at}: {name} must be a number of cm, got {text_v[:40]!r}") from None
-                if not math.isfinite(v) or abs(v) > MAX_CM:
-                    raise UserError(f"{at}: {name} must lie within {MAX_CM:g} cm of the beacon, got {text_v[:40]!r}")
-                values.append(v)
-            stop = (values[0], values[1])
-        p = passed.lower()
-        if p not in YES + NO + ("",):
-            raise UserError(f"{at}: passed_over must be yes, no or empty, got {passed[:40]!r}")
+        stop = _point_cells(at, ("stop_x_cm", "stop_y_cm"), (sx, sy))
+        survey = _point_cells(at, ("survey_x_cm", "survey_y_cm"), (ux, uy))
+        if placed and parse_qr_payload(placed) is None:
+            raise UserError(f"{at}: placed_tag must be a tag's code (T000 …), got {placed[:40]!r}")
+        c = centred.lower()
+        if c not in YES + NO + ("",):
+            raise UserError(f"{at}: tag_centred must be yes, no or empty, got {centred[:40]!r}")
+        if c and not placed:
+            raise UserError(f"{at}: tag_centred needs the placed_tag it speaks of")
         key = (robot, int(rnd))
         if key in out:
             raise UserError(f"{at}: robot {robot} round {rnd} is on the sheet twice")
-        out[key] = {"stop": stop, "passed_over": None if p == "" else p in YES}
+        out[key] = {"stop": stop, "placed_tag": placed or None, "tag_centred": None if c == "" else c in YES,
+                    "survey": survey}
     return out
 
 
@@ -104,24 +132,33 @@ def read_operator_csv(path: Path) -> dict[tuple[str, int], dict]:
     return parse_operator_csv(text, str(path))
 
 
-def operator_csv_text(rows: list[tuple[str, int, tuple[float, float] | None, bool | None]]) -> str:
+def operator_csv_text(rows: list[dict]) -> str:
+    """The sheet from rows of {robot, round, stop, placed_tag, tag_centred, survey} (None: empty)."""
     out = io.StringIO()
     w = csv.writer(out, lineterminator="\n")
     w.writerow(OPERATOR_COLUMNS)
-    for robot, rnd, stop, passed in rows:
-        w.writerow([robot, rnd, "" if stop is None else f"{stop[0]:.0f}", "" if stop is None else f"{stop[1]:.0f}",
-                    "" if passed is None else ("yes" if passed else "no")])
+
+    def cm(p, i):
+        return "" if p is None else f"{p[i]:.1f}"  # to the millimetre, as a tape measure reads
+
+    for r in rows:
+        c = r.get("tag_centred")
+        w.writerow([r["robot"], r["round"], cm(r.get("stop"), 0), cm(r.get("stop"), 1), r.get("placed_tag") or "",
+                    "" if c is None else ("yes" if c else "no"), cm(r.get("survey"), 0), cm(r.get("survey"), 1)])
     return out.getvalue()
 
 
 # ----------------------------------------------------------------------------- the robots' reports
 
 
-def _point(value) -> tuple[float, float] | None:
+def as_point(value) -> tuple[float, float] | None:
     if (isinstance(value, list) and len(value) >= 2
             and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value[:2])):
         return float(value[0]), float(value[1])
     return None
+
+
+STEPS = ("stop", "fix", "detection", "survey")
 
 
 def calibration_notes(events: list[tuple[str, str, dict]]) -> dict[tuple[str, int], dict]:
@@ -132,62 +169,50 @@ def calibration_notes(events: list[tuple[str, str, dict]]) -> dict[tuple[str, in
         if kind != "note" or not isinstance(data, dict) or data.get("what") != NOTE:
             continue
         rnd, step = data.get("round"), data.get("step")
-        if isinstance(rnd, bool) or not isinstance(rnd, int) or step not in ("stop", "pass", "survey"):
+        if isinstance(rnd, bool) or not isinstance(rnd, int) or step not in STEPS:
             continue
         rounds.setdefault((robot, rnd), {})[step] = data
     return rounds
 
 
-def _neighbours(plan: Plan, tag: str) -> list[str]:
-    """The plan's tags on the 8 cells around a tag's cell (the simulator's neighbourhood)."""
-    by = plan.by_tag()
-    t = by[tag]
-    reach = 1.5 * CELL_CM
-    return [o.tag for o in plan.tags if o.tag != tag and abs(o.x_cm - t.x_cm) < reach and abs(o.y_cm - t.y_cm) < reach]
+def footprint(plan: Plan, centre: tuple[float, float], leave_out: set[str]) -> list[str]:
+    """The plan's tags in the survey's footprint round a robot's centre, but those left out."""
+    lo, hi = SURVEY_RING_CM
+    return [t.tag for t in plan.tags
+            if t.tag not in leave_out and lo <= math.hypot(t.x_cm - centre[0], t.y_cm - centre[1]) <= hi]
 
 
 def observations(events, plan: Plan, sheet: dict[tuple[str, int], dict]) -> dict[str, list[list]]:
     """The four tables' rows."""
-    from host.robot.tags import parse_qr_payload
-
     by = plan.by_tag()
     out = {k: [] for k in (*POSITIONAL_COLUMNS, *DETECTION_COLUMNS)}
     for (robot, rnd), steps in sorted(calibration_notes(events).items()):
         marks = sheet.get((robot, rnd), {})
-        stop = steps.get("stop")
-        # A leg that met another robot went round it: its end says more of the detour than of the
-        # dead reckoning the simulator's travel error stands for (its robots pass through each other).
-        if stop is not None and stop.get("tag") in by and marks.get("stop") is not None and stop.get("detours") == 0:
-            start, target = _point(stop.get("start")), _point(stop.get("target"))
+        stop, fix, mark = steps.get("stop"), steps.get("fix"), marks.get("stop")
+        tag = stop.get("tag") if stop is not None and isinstance(stop.get("tag"), str) else ""
+        if stop is not None and mark is not None and stop.get("detours") == 0:
+            start, target = as_point(stop.get("start")), as_point(stop.get("target"))
             if start is not None and target is not None:
-                sx, sy = marks["stop"]
-                out["travel"].append([robot, rnd, stop["tag"], round(math.dist(start, target), 2),
-                                      round(sx - target[0], 2), round(sy - target[1], 2),
-                                      target[0], target[1], sx, sy])
-        passed = steps.get("pass")
-        if passed is None or passed.get("tag") not in by:
-            continue
-        # The first tag read in a pass is the find: one observation per pass, as the paper's one
-        # estimate per find (the other reads of a pass share its pose error, so are not independent).
-        reads = passed.get("reads") if isinstance(passed.get("reads"), list) else []
-        first = reads[0] if reads and isinstance(reads[0], list) and len(reads[0]) == 3 else None
-        at = _point(first[1:]) if first is not None else None
-        if at is not None and isinstance(first[0], str) and first[0] in by:
-            t = by[first[0]]
-            out["localisation"].append([robot, rnd, first[0], round(math.hypot(t.x_cm, t.y_cm), 2),
-                                        round(at[0] - t.x_cm, 2), round(at[1] - t.y_cm, 2),
-                                        t.x_cm, t.y_cm, at[0], at[1]])
-        tag = passed["tag"]
-        detected = passed.get("detected") is True
-        t = by[tag]
-        if marks.get("passed_over") and not passed.get("obstructed"):
-            out["resource_detection"].append([robot, rnd, tag, round(math.hypot(t.x_cm, t.y_cm), 2), int(detected)])
-        survey = steps.get("survey")
-        if survey is not None and survey.get("found") in by and isinstance(survey.get("seen"), list):
-            found = survey["found"]
+                out["travel"].append([robot, rnd, tag, round(math.dist(start, target), 2),
+                                      round(mark[0] - target[0], 2), round(mark[1] - target[1], 2),
+                                      target[0], target[1], mark[0], mark[1]])
+        if fix is not None and fix.get("fixed") is True and mark is not None:
+            at = as_point(fix.get("estimate"))
+            if at is not None:
+                out["localisation"].append([robot, rnd, tag, round(math.hypot(*mark), 2),
+                                            round(at[0] - mark[0], 2), round(at[1] - mark[1], 2),
+                                            mark[0], mark[1], at[0], at[1]])
+        detection, placed = steps.get("detection"), marks.get("placed_tag")
+        if detection is not None and placed in by and marks.get("tag_centred") is True:
+            t = by[placed]
+            out["resource_detection"].append([robot, rnd, placed, round(math.hypot(t.x_cm, t.y_cm), 2),
+                                              int(detection.get("read") == placed)])
+        survey, centre = steps.get("survey"), marks.get("survey")
+        if survey is not None and centre is not None and isinstance(survey.get("seen"), list):
+            found = survey.get("found") if survey.get("found") in by else None
             seen = {s for s in survey["seen"] if isinstance(s, int) and not isinstance(s, bool)}
-            for other in _neighbours(plan, found):
-                out["neighbour_detection"].append([robot, rnd, found, other, int(parse_qr_payload(other) in seen)])
+            for other in footprint(plan, centre, {found} if found else set()):
+                out["neighbour_detection"].append([robot, rnd, found or "", other, int(parse_qr_payload(other) in seen)])
     return out
 
 

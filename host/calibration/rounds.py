@@ -1,28 +1,32 @@
-"""The calibration protocol on the robot (paper §3.4, spec §7): rounds of travel, a pass over a
-tag, the survey, and the return, driven through the robot's body (host.robot.body.RobotBody), the
-one the CPFA forages with — the motions, the down camera, the survey and the fix at the nest are
-the foraging code's, so what is measured is the robot that forages.
+"""The calibration protocol on the robot (paper §3.4, spec §7), driven through the robot's body
+(host.robot.body.RobotBody), the one the CPFA forages with: its motions, its search step with the
+alignment on a tag, its survey and its fix by the beacon are the foraging code's, so what is
+measured is the robot that forages.
 
 One round, from a fix at the nest:
-1. travel to a remembered location: the point from which the down camera lies APPROACH_CM short
-   of a tag of the plan (the robot's estimate of the tag, from the plan); it stops, reports its
-   estimate and holds still for `hold_s` seconds, while the operator marks where it really
-   stands (travel error);
-2. a pass over the tag, as a search walks: 8.15 cm steps, a look down after each, until a tag is
-   read (the find) or the camera is PASS_BEYOND_CM past the tag; the operator notes whether the
-   camera's strip really went over the round's tag (resource detection); the find gives the
-   position the robot records for it (localisation error);
-3. after a find, the 36 × 10° survey, reporting which tags it saw (neighbour detection);
-4. the return to the nest and its fix, which starts the next round.
+1. **travel** to a remembered location (a point APPROACH_CM short of a tag of the plan, by the
+   robot's estimate): it stops and holds still `hold_s` seconds while the operator marks where its
+   centre really stands (travel error: the mark against the target);
+2. **localisation** there, as after every search: it turns to the beacon, centres it and fixes
+   (compass and ultrasound, the beacon's size beyond the ranger's reach), and reports the fix;
+   having only turned in place since the mark, the mark is the truth (localisation error: the fix
+   against the mark, every round: nothing is left out for a tag that was not read);
+3. **resource detection**: it asks the operator to set it down facing the nearest tag, the down
+   camera PLACE_CM short of it (a tag of a pile, so the survey has neighbours to see), and holds `hold_s`; then it searches straight ahead in search steps,
+   aligning on a tag as it does when foraging, and reports what it read; the operator notes whether
+   the tag lay wholly under the camera when it stopped aligning (a detection trial);
+4. **neighbour detection**: where it was set down, the 36 × 10° survey without aligning, reporting
+   which tags it saw (but the one it read); the operator marks where the robot's centre stood (the
+   survey's footprint is the ring of floor its down camera sweeps round that point);
+5. the fix where it stands, the **return** to the nest and its fix, which starts the next round.
 
-Even rounds go to a tag within NEAR_CM of the beacon, odd ones to any tag of the plan: travel
-error grows with the distance (a 2° compass bias puts the robot 3.5 cm to the side per metre),
-and the down camera reads a strip 9.8 cm wide, so passes after long legs seldom go over their
-tag; the near rounds give the detection trials, the far ones the range of distances.
+Even rounds go to a tag within NEAR_CM of the beacon, odd ones to any tag of the plan, so the
+distances cover the floor and the near ones are many.
 
-Everything goes to the nest as `note` events (`what = "calibration"`); nothing is claimed, so
-the tags stay readable for every round. `witness` (virtual trials only) is told of each step so
-that the virtual field can write the operator's sheet from its ground truth.
+Everything goes to the nest as `note` events (`what = "calibration"`); nothing is claimed, so the
+tags stay readable for every round. `witness` is told of each step: a virtual trial's operator
+uses it to mark the floor and set the robot down from the field's ground truth; on a real robot
+the operator does both by hand while the robot holds still.
 """
 
 from __future__ import annotations
@@ -34,12 +38,13 @@ from typing import Callable
 import numpy as np
 
 from host.robot.body import SEARCH_STEP_CM, RobotBody
-from host.robot.localisation import Pose
+from host.robot.tags import parse_qr_payload
 
-APPROACH_CM = 24.0  # the down camera's centre stops this far short of the tag
-PASS_BEYOND_CM = 10.0  # and a pass ends this far past it
+APPROACH_CM = 24.0  # the travel's target: this far short of a tag
+PLACE_CM = 16.0  # a detection trial starts with the down camera's centre this far short of the tag
+DETECTION_STEPS = 5  # search steps ahead before a detection trial gives up (40 cm)
 MIN_TARGET_CM = 80.0  # targets nearer the beacon leave no room to travel
-NEAR_CM = 160.0  # every other round goes to a tag this near the beacon (see Calibration)
+NEAR_CM = 160.0  # every other round goes to a tag this near the beacon
 NOTE = "calibration"
 
 
@@ -50,18 +55,21 @@ class Target:
     y: float
 
 
-def targets_from_plan(plan) -> list[Target]:
-    return [Target(t.tag, t.x_cm, t.y_cm) for t in plan.tags if math.hypot(t.x_cm, t.y_cm) >= MIN_TARGET_CM]
+def targets_from_plan(plan, fence_cm: float | None = None) -> list[Target]:
+    """The plan's tags a round can travel to: far enough from the beacon to travel, and inside the
+    robots' fence (less its margin) when one is given."""
+    return [Target(t.tag, t.x_cm, t.y_cm) for t in plan.tags
+            if math.hypot(t.x_cm, t.y_cm) >= MIN_TARGET_CM and (fence_cm is None or math.hypot(t.x_cm, t.y_cm) <= fence_cm)]
 
 
 class Calibration:
-    """The protocol over one robot's body (host.robot.body.RobotBody); run() does the rounds."""
+    """The protocol over one robot's body; run() does the rounds."""
 
     def __init__(self, body: RobotBody, targets: list[Target], rng: np.random.Generator,
                  sleep: Callable[[float], None], hold_s: float = 0.0,
                  witness: Callable[..., None] | None = None, out: Callable[[str], None] = lambda line: None):
         if not targets:
-            raise ValueError(f"the plan has no tag at least {MIN_TARGET_CM:g} cm from the beacon")
+            raise ValueError(f"the plan has no tag at least {MIN_TARGET_CM:g} cm from the beacon within the fence")
         self.body = body
         self.targets = targets
         self.rng = rng
@@ -70,20 +78,31 @@ class Calibration:
         self.witness = witness or (lambda *a, **k: None)
         self.out = out  # a line per stop, for the operator's sheet
         self.rounds = 0
+        self.counted = 0  # rounds whose leg met nothing on the way (another robot spoils a trial: it is done again)
         self.near = [t for t in targets if math.hypot(t.x, t.y) <= NEAR_CM] or targets
 
     def _note(self, step: str, data: dict) -> None:
         self.body.event("note", {"what": NOTE, "step": step, "round": self.rounds, **data})
 
+    def _hold(self, line: str) -> None:
+        self.out(f"round {self.rounds}: {line}; holding {self.hold_s:g} s")
+        self.body.flush(force=True)
+        if self.hold_s > 0:
+            self.sleep(self.hold_s)
+
     def run(self, rounds: int | None = None, max_seconds: float | None = None) -> int:
-        """Rounds until `rounds` or the robot's clock reaches max_seconds; returns the rounds done."""
+        """Rounds until `rounds` of them had a clear leg (the paper's 20 trials a robot: a leg that had
+        to go round another robot is done again) or the robot's clock reaches max_seconds; returns
+        the rounds done."""
         b = self.body
         try:
             b.enter("at_nest")
             b.return_to_nest()  # the first fix
-            while (rounds is None or self.rounds < rounds) and (max_seconds is None or b.elapsed < max_seconds):
+            while (rounds is None or self.counted < rounds) and (max_seconds is None or b.elapsed < max_seconds):
                 pool = self.near if self.rounds % 2 == 0 else self.targets
-                self._round(pool[int(self.rng.integers(len(pool)))])
+                # a leg through the beacon would be a detour round it, not a measure of travel
+                clear = [t for t in pool if _clear_of_beacon(b.pose.x, b.pose.y, t.x, t.y)] or pool
+                self._round(clear[int(self.rng.integers(len(clear)))])
                 self.rounds += 1
         finally:
             b.enter("idle")
@@ -93,10 +112,9 @@ class Calibration:
     def _round(self, t: Target) -> None:
         b, g = self.body, self.body.geometry
         start = b.pose
-        bearing = start.bearing_to(t.x, t.y)
+        bearing = math.radians(start.bearing_to(t.x, t.y))
         back = APPROACH_CM + g.down_offset_cm
-        bearing_rad = math.radians(bearing)
-        px, py = t.x - back * math.sin(bearing_rad), t.y - back * math.cos(bearing_rad)
+        px, py = t.x - back * math.sin(bearing), t.y - back * math.cos(bearing)
         common = {"tag": t.tag, "start": [round(start.x, 2), round(start.y, 2)], "target": [round(px, 2), round(py, 2)]}
         self.witness("start", self.rounds)
         # 1. travel to a remembered location, around what blocks the way
@@ -113,58 +131,64 @@ class Calibration:
             detours += 1
             b.avoid()
             b.enter("travel")
+        self.counted += detours == 0
         self.witness("stop", self.rounds)
         self._note("stop", {**common, "estimate": [round(b.pose.x, 2), round(b.pose.y, 2)], "detours": detours})
-        b.flush(force=True)
-        self.out(f"round {self.rounds}: stopped short of {t.tag}; mark the floor under the robot's centre "
-                 f"(robot's estimate {b.pose.x:.0f}, {b.pose.y:.0f} cm); holding {self.hold_s:g} s")
-        if self.hold_s > 0:
-            self.sleep(self.hold_s)
-        # 2. the pass over the tag
+        self._hold(f"stopped short of {t.tag}; mark the floor under the robot's centre "
+                   f"(robot's estimate {b.pose.x:.0f}, {b.pose.y:.0f} cm)")
+        # 2. the fix where it stands, as after a search
+        fixed = b.localise()
+        self._note("fix", {**common, "fixed": fixed, "estimate": [round(b.pose.x, 2), round(b.pose.y, 2)],
+                           "source": b.record.fixes[-1][2] if fixed and b.record.fixes else None})
+        # 3. a detection trial: set down before a tag, a search straight ahead with the alignment
+        self._hold("set the robot down facing the nearest tag, its down camera "
+                   f"{PLACE_CM:g} cm short of it (robot's centre {PLACE_CM + g.down_offset_cm:g} cm short)")
+        self.witness("place", self.rounds)
         b.enter("search")
-        b.face(b.pose.bearing_to(t.x, t.y))
-        self.witness("pass_start", self.rounds)
-        reads: list[list] = []  # [payload, x, y] of each tag read, in order: the first is the find
-        detected = obstructed = False
-        steps = math.ceil((APPROACH_CM + PASS_BEYOND_CM) / SEARCH_STEP_CM)
-        for _ in range(steps):
+        read = None
+        aligned = False
+        for _ in range(DETECTION_STEPS):
             _, blocked = b.drive(SEARCH_STEP_CM)
-            b.telemetry_pose()
             if blocked:
-                obstructed = True
                 break
-            for tag in b.look_down():
-                if tag.tag_id is None or any(r[0] == tag.payload for r in reads):
-                    continue
-                x, y = b.tag_floor_position(tag)
-                reads.append([tag.payload, round(x, 2), round(y, 2)])
-                self.witness("read", self.rounds, tag=tag.payload, estimate=Pose(b.pose.x, b.pose.y, b.pose.heading))
-                detected = detected or tag.payload == t.tag
-            if reads:  # a find ends the pass, as it ends a search
+            look = b.search_look()
+            aligned = aligned or look.aligned
+            if look.tags:
+                read = look.tags[0]
                 break
-        self.witness("pass_end", self.rounds)
-        self._note("pass", {**common, "detected": detected, "obstructed": obstructed, "reads": reads})
-        # 3. the survey at the find
-        if reads:
-            seen = b.survey(_tag_key(reads[0][0]))
-            self._note("survey", {**common, "found": reads[0][0], "seen": sorted(int(k) for k in seen)})
+            if look.aligned:  # it aligned on a tag and could not read it: the trial is over
+                break
+        self.witness("aligned", self.rounds)
+        self._note("detection", {"aligned": aligned, "read": None if read is None else read.payload})
+        # 4. the survey where it was set down (the paper's neighbour trials: a 360° scan every
+        # 10°, without aligning), leaving out the tag it read
+        seen = b.survey("" if read is None else str(parse_qr_payload(read.payload)))
+        self.witness("survey", self.rounds, found=None if read is None else read.payload)
+        self._note("survey", {"found": None if read is None else read.payload, "seen": sorted(int(k) for k in seen)})
         b.flush(force=True)
-        # 4. home, and the fix
+        # 5. the fix where it was set down, home, and the fix there
+        b.localise()
         b.return_to_nest()
         b.enter("at_nest")
 
 
-def _tag_key(payload: str) -> str:
-    from host.robot.tags import parse_qr_payload
+BEACON_CLEAR_CM = 35.0  # the beacon's radius, a robot's, and room
 
-    return str(parse_qr_payload(payload))
+
+def _clear_of_beacon(x0: float, y0: float, x1: float, y1: float) -> bool:
+    """Whether the straight leg from (x0, y0) to (x1, y1) passes at least BEACON_CLEAR_CM from it."""
+    dx, dy = x1 - x0, y1 - y0
+    length2 = dx * dx + dy * dy
+    u = 0.0 if length2 == 0 else max(0.0, min(1.0, -(x0 * dx + y0 * dy) / length2))
+    return math.hypot(x0 + u * dx, y0 + u * dy) >= BEACON_CLEAR_CM
 
 
 def calibrate_app(app, plan, seed: int, hold_s: float, rounds: int | None = None, minutes: float | None = None,
                   witness: Callable[..., None] | None = None) -> int:
     """The rounds on an opened robot app (host.robot.app.RobotApp): `harvester robot
     --calibration-plan` on a real robot, and every robot of `harvester trial --virtual --calibration`."""
-    cal = Calibration(app.controller.body, targets_from_plan(plan),
+    body = app.controller.body
+    cal = Calibration(body, targets_from_plan(plan, body.settings.fence_cm * (1.0 - body.settings.fence_margin)),
                       np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(3,))),
                       sleep=app.o.clock.sleep, hold_s=hold_s, witness=witness, out=app.out)
     return cal.run(rounds=rounds, max_seconds=None if minutes is None else minutes * 60.0)

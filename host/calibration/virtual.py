@@ -1,12 +1,14 @@
 """The virtual field's operator: it watches each calibrating robot's true body (the ground truth
-only a virtual trial has), fills in the operator's sheet as a person with a tape measure would
-(stops to the centimetre; whether the camera's strip went over the tag), and then runs the same
-extraction a real run gets (host.calibration.records) on that sheet and the nest's records.
+only a virtual trial has), does what a person at the floor does — marks where the robot stands
+(to the centimetre, as a tape measure gives it), sets it down before a tag for a detection trial
+(by hand: a couple of cm and a few degrees off), notes whether the tag lay under its camera — and
+then runs the same extraction a real run gets (host.calibration.records) on that sheet and the
+nest's records.
 
-It also writes the ground truth's own observations (`calibration/truth/`): travel from the
-robot's true start to the exact true stop, localisation as the robot's estimated pose against
-its true pose at each read; detection as on the sheet. A fit of those is the field's truth, to
-hold the protocol's fit against.
+It also writes the ground truth's own tables (`calibration/truth/`): travel and localisation from
+the exact true positions, and for the detection rates the read probability the robot's camera
+really had at each trial (its profile at where the tag truly lay), never the robot's reports. A fit
+of those is the field's truth, to hold the protocol's fit against.
 """
 
 from __future__ import annotations
@@ -14,90 +16,128 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from harvester_common.storage import write_text_atomic
+import numpy as np
 
-from host.robot.body import RobotGeometry
+from harvester_common.storage import write_json_atomic, write_text_atomic
 
-from .records import observations, operator_csv_text, read_operator_csv, table_text, write_observations
+from .records import (SURVEY_RING_CM, as_point, calibration_notes, footprint, observations, operator_csv_text,
+                      read_operator_csv, table_text, write_observations)
+from .rounds import PLACE_CM
 
-_CAMERA = RobotGeometry()
-HALF_WIDTH_CM = 640 / 2 / _CAMERA.down_px_per_cm - 1.5  # the strip the down camera reads whole tags in
-HALF_DEPTH_CM = 480 / 2 / _CAMERA.down_px_per_cm - 1.5
+HAND_CM, HAND_DEG = 2.0, 5.0  # how far off a person sets a robot down (uniform, either way)
 
 
 class VirtualOperator:
-    def __init__(self):
-        self.seen: dict[tuple[str, int], dict] = {}  # (robot, round) → step → true (x, y, heading)
-        self.reads: dict[tuple[str, int], list] = {}  # (robot, round) → [(tag, estimate, truth)]
+    def __init__(self, plan, seed: int):
+        self.plan = plan
+        self.rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(4,)))
+        self.seen: dict[tuple[str, int], dict] = {}  # (robot, round) → step → what the operator saw
+        # a detection trial is set at a tag of a pile, so the survey after it has neighbours to see
+        self._pile_tags = [t for t in plan.tags if any(o is not t and math.hypot(o.x_cm - t.x_cm, o.y_cm - t.y_cm)
+                                                       < 1.5 * 8.0 for o in plan.tags)]
 
-    def witness(self, name: str, body):
-        def see(step: str, rnd: int, tag: str | None = None, estimate=None) -> None:
-            truth = (body.x, body.y, body.heading)
-            if step == "read":
-                self.reads.setdefault((name, rnd), []).append((tag, (estimate.x, estimate.y), truth))
-            else:
-                self.seen.setdefault((name, rnd), {})[step] = truth
+    def witness(self, name: str, robot):
+        """The callback of one robot's rounds (host.calibration.rounds.Calibration's witness)."""
+        body, view = robot.body, robot.down_view
+
+        def see(step: str, rnd: int, found: str | None = None) -> None:
+            s = self.seen.setdefault((name, rnd), {})
+            if step == "stop":
+                s["stop"] = (body.x, body.y)
+            elif step == "place":
+                s["placed_tag"] = self._place(body, robot.geometry)
+            elif step == "aligned" and s.get("placed_tag") is not None:
+                tag_id = self.plan.by_tag()[s["placed_tag"]].tag_id
+                whole = {t: (right, forward) for t, _, right, forward in view.in_patch()}
+                s["tag_centred"] = tag_id in whole
+                if tag_id in whole and hasattr(view, "read_probability"):
+                    s["p_read"] = view.read_probability(*whole[tag_id])
+                elif tag_id in whole:
+                    s["p_read"] = 1.0
+            elif step == "survey":
+                s["survey"] = (body.x, body.y)
+                s["p_survey"] = self._survey_probabilities(view, body, found)
         return see
 
-    def passed_over(self, key: tuple[str, int], tag_xy: tuple[float, float]) -> bool | None:
-        """Whether the down camera's strip went over the tag between the pass's start and end."""
-        s = self.seen.get(key, {})
-        if "pass_start" not in s or "pass_end" not in s:
-            return None
-        (x0, y0, h0), (x1, y1, h1) = s["pass_start"], s["pass_end"]
-        off = _CAMERA.down_offset_cm
-        c0 = (x0 + off * math.sin(math.radians(h0)), y0 + off * math.cos(math.radians(h0)))
-        c1 = (x1 + off * math.sin(math.radians(h1)), y1 + off * math.cos(math.radians(h1)))
-        length = math.dist(c0, c1)
-        if length < 1.0:
-            return False
-        ux, uy = (c1[0] - c0[0]) / length, (c1[1] - c0[1]) / length
-        dx, dy = tag_xy[0] - c0[0], tag_xy[1] - c0[1]
-        along, lateral = dx * ux + dy * uy, abs(dx * uy - dy * ux)
-        return lateral < HALF_WIDTH_CM and -HALF_DEPTH_CM < along < length + HALF_DEPTH_CM
+    def _place(self, body, geometry) -> str:
+        """Sets the body down facing the plan's nearest tag, its down camera PLACE_CM short of it."""
+        tags = self._pile_tags or self.plan.tags
+        t = min(tags, key=lambda t: math.hypot(t.x_cm - body.x, t.y_cm - body.y))
+        facing = math.degrees(math.atan2(t.x_cm - body.x, t.y_cm - body.y)) + self.rng.uniform(-HAND_DEG, HAND_DEG)
+        h = math.radians(facing)
+        back = PLACE_CM + geometry.down_offset_cm
+        side = self.rng.uniform(-HAND_CM, HAND_CM)
+        body.x = t.x_cm - back * math.sin(h) + side * math.cos(h)
+        body.y = t.y_cm - back * math.cos(h) - side * math.sin(h)
+        body.heading = (facing + getattr(body, "compass_error", 0.0)) % 360.0  # it faces `facing`
+        return t.tag
 
-    def sheet(self, notes: dict, plan) -> list:
-        by = plan.by_tag()
+    def _survey_probabilities(self, view, body, found: str | None) -> dict[str, float]:
+        """Each footprint tag's read probability at its best look of the survey: the survey's 36
+        looks come after turns of 10° each, ending where it began, so the operator knows where the
+        view lay at each (the tag must lie wholly in it to be read)."""
+        from host.robot.body import SURVEY_STEP_DEG, SURVEY_STEPS
+
+        centre = (body.x, body.y)
+        tags = footprint(self.plan, centre, {found} if found else set())
+        g = view.g
+        limit_w, limit_h = view.half_w - 1.5, view.half_h - 1.5
+        best = dict.fromkeys(tags, 0.0)
+        by = self.plan.by_tag()
+        for k in range(1, SURVEY_STEPS + 1):
+            h = math.radians(body.facing + k * SURVEY_STEP_DEG)
+            cx, cy = body.x + g.down_offset_cm * math.sin(h), body.y + g.down_offset_cm * math.cos(h)
+            for tag in tags:
+                t = by[tag]
+                dx, dy = t.x_cm - cx, t.y_cm - cy
+                forward, right = dx * math.sin(h) + dy * math.cos(h), dx * math.cos(h) - dy * math.sin(h)
+                if abs(right) < limit_w and abs(forward) < limit_h:
+                    p = view.read_probability(right, forward) if hasattr(view, "read_probability") else 1.0
+                    best[tag] = max(best[tag], p)
+        return best
+
+    def sheet(self) -> list[dict]:
         rows = []
-        for key in sorted(set(self.seen) & set(notes)):
-            s = self.seen[key]
-            stop = s["stop"][:2] if "stop" in s else None
-            tag = (notes[key].get("pass") or notes[key].get("stop") or {}).get("tag")
-            passed = self.passed_over(key, (by[tag].x_cm, by[tag].y_cm)) if tag in by else None
-            rows.append((key[0], key[1], stop, passed))
+        for (robot, rnd), s in sorted(self.seen.items()):
+            rows.append({"robot": robot, "round": rnd, "stop": s.get("stop"), "placed_tag": s.get("placed_tag"),
+                         "tag_centred": s.get("tag_centred") if s.get("placed_tag") else None,
+                         "survey": s.get("survey")})
         return rows
 
-    def truth_tables(self, events, plan, sheet: dict) -> dict[str, list[list]]:
-        from .records import _point, calibration_notes
-
-        tables = observations(events, plan, sheet)  # detection as on the sheet
-        by = plan.by_tag()
-        travel, localisation = [], []
+    def truth_tables(self, events) -> dict[str, list[list]]:
+        """Travel and localisation from the exact true positions (no tape-measure rounding)."""
+        tables = {"travel": [], "localisation": []}
         for key, steps in sorted(calibration_notes(events).items()):
             s = self.seen.get(key, {})
-            stop = steps.get("stop")
-            if stop is not None and "start" in s and "stop" in s and stop.get("tag") in by and stop.get("detours") == 0:
-                target = _point(stop.get("target"))
-                if target is not None:
-                    (sx, sy, _), (ex, ey, _) = s["start"], s["stop"]
-                    travel.append([key[0], key[1], stop["tag"], round(math.dist((sx, sy), target), 3),
-                                   round(ex - target[0], 3), round(ey - target[1], 3),
-                                   target[0], target[1], round(ex, 3), round(ey, 3)])
-            for tag, est, truth in self.reads.get(key, [])[:1]:  # the find, as on the sheet's side
-                if tag in by:
-                    t = by[tag]
-                    localisation.append([key[0], key[1], tag, round(math.hypot(t.x_cm, t.y_cm), 2),
-                                         round(est[0] - truth[0], 3), round(est[1] - truth[1], 3),
-                                         round(truth[0], 3), round(truth[1], 3), round(est[0], 3), round(est[1], 3)])
-        tables["travel"], tables["localisation"] = travel, localisation
+            stop, fix = steps.get("stop"), steps.get("fix")
+            tag = stop.get("tag", "") if stop is not None else ""
+            if stop is not None and "stop" in s and stop.get("detours") == 0:
+                start, target = as_point(stop.get("start")), as_point(stop.get("target"))
+                if start is not None and target is not None:
+                    ex, ey = s["stop"]
+                    tables["travel"].append([key[0], key[1], tag, round(math.dist(start, target), 3),
+                                             round(ex - target[0], 3), round(ey - target[1], 3),
+                                             target[0], target[1], round(ex, 3), round(ey, 3)])
+            if fix is not None and fix.get("fixed") is True and "stop" in s:
+                at = as_point(fix.get("estimate"))
+                if at is not None:
+                    tx, ty = s["stop"]
+                    tables["localisation"].append([key[0], key[1], tag, round(math.hypot(tx, ty), 3),
+                                                   round(at[0] - tx, 3), round(at[1] - ty, 3),
+                                                   round(tx, 3), round(ty, 3), at[0], at[1]])
         return tables
+
+    def expected_rates(self) -> dict[str, dict]:
+        """The detection rates the cameras really had: the mean read probability over the trials."""
+        trials = [s["p_read"] for s in self.seen.values() if s.get("tag_centred") and "p_read" in s]
+        neighbours = [p for s in self.seen.values() if s.get("survey") for p in s.get("p_survey", {}).values()]
+        return {"resource_detection": {"n": len(trials), "p": float(np.mean(trials)) if trials else None},
+                "neighbour_detection": {"n": len(neighbours), "p": float(np.mean(neighbours)) if neighbours else None}}
 
 
 def write_calibration(trial) -> dict:
     """The operator's sheet, the observations and the ground truth's, in TRIAL/calibration/."""
     from host.field.report import read_run
-
-    from .records import calibration_notes
 
     folder = Path(trial.out) / "calibration"
     folder.mkdir(parents=True, exist_ok=True)
@@ -106,13 +146,14 @@ def write_calibration(trial) -> dict:
     op = trial.operator
     write_text_atomic(folder / "plan.csv", trial.o.plan.csv_text())  # for `harvester calibration extract`
     sheet_path = folder / "operator.csv"
-    write_text_atomic(sheet_path, operator_csv_text(op.sheet(notes, trial.o.plan)))
+    write_text_atomic(sheet_path, operator_csv_text(op.sheet()))
     sheet = read_operator_csv(sheet_path)  # the sheet as a real operator's is read
     counts = write_observations(folder, observations(events, trial.o.plan, sheet))
-    truth = op.truth_tables(events, trial.o.plan, sheet)
+    rates = op.expected_rates()
     (folder / "truth").mkdir(exist_ok=True)
-    for kind, rows in truth.items():
+    for kind, rows in op.truth_tables(events).items():
         write_text_atomic(folder / "truth" / f"{kind}.csv", table_text(kind, rows))
-    rounds = len(notes)
-    return {"rounds": rounds, "observations": counts, "folder": str(folder),
-            "noise": trial.o.noise.to_json()}
+    write_json_atomic(folder / "truth" / "rates.json", rates)
+    return {"rounds": len(notes), "observations": counts, "folder": str(folder),
+            "profile": trial.o.profile.to_json(), "true_rates": rates,
+            "survey_ring_cm": list(SURVEY_RING_CM)}

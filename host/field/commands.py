@@ -56,6 +56,9 @@ def register(sub) -> None:
     p.add_argument("--calibration", action="store_true",
                    help="calibration rounds instead of foraging: travel to a tag of the plan, a pass over it, the "
                         "survey, the fix; writes calibration/ (the operator's sheet and the observation CSVs)")
+    p.add_argument("--calibration-rounds", type=int, default=20, metavar="N",
+                   help="with --calibration: rounds per robot with a clear leg (default 20, the paper's 20 trials "
+                        "× 6 robots = 120 per kind); the trial ends when every robot has done them, or at --minutes")
     p.add_argument("--hold-seconds", type=float, default=0.0,
                    help="with --calibration: how long a robot holds still at each stop (default 0 in a virtual "
                         "trial, whose operator measures at once)")
@@ -134,6 +137,7 @@ def cmd_trial(args) -> int:
                            faults=[Fault.parse(f, args.robots) for f in args.fault], port=args.port,
                            prediction_runs=args.prediction_runs, firmware=args.firmware, profile=profile,
                            calibration=args.calibration, hold_s=args.hold_seconds,
+                           calibration_rounds=args.calibration_rounds,
                            on_start=lambda t: print(f"nest server at {t.url}, run {t.run_name!r}; the dashboard:\n"
                                                     f"  {t.dashboard}", flush=True))
     trial = Trial(options)

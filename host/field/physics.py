@@ -2,9 +2,10 @@
 the body that drives and turns, what its compass, ranger and front camera report, what its down
 camera can read. The robot app sees only what these report.
 
-Random parts are Ornstein–Uhlenbeck processes in the distance driven (correlated over
-`correlation_cm`): a chassis' slip and a compass' disturbance change over metres, not from one
-50 ms step to the next (independent draws per step would average away).
+A drive's own errors are drawn when it begins, so a leg errs in proportion to its length and two
+legs err independently; the compass' local disturbance is an Ornstein–Uhlenbeck process in the
+distance driven (correlated over `correlation_cm`: it changes over metres of floor, not from one
+50 ms step to the next).
 """
 
 from __future__ import annotations
@@ -35,19 +36,26 @@ class _OU:
 
 class ErrorBody(Body):
     """A body whose compass reads `heading` while the chassis faces `facing`, and which drives
-    along neither exactly: the wheels cover (1 + scale + slip) of the distance asked, in the
-    direction facing + drive bias + drive noise."""
+    along neither exactly: the wheels cover (1 + scale) of the distance asked, in the direction
+    facing + drive bias, each the robot's own constant plus a part drawn afresh for every drive
+    (the timed drive's speed and the drift correction's set-point differ from one drive to the
+    next: battery, floor, where the correction settles)."""
 
     def __init__(self, *args, profile: RobotProfile = IDEAL, constants: RobotConstants | None = None,
                  rng: np.random.Generator | None = None, **kw):
         super().__init__(*args, **kw)
-        rng = rng if rng is not None else np.random.default_rng(0)
+        self.rng = rng if rng is not None else np.random.default_rng(0)
         self.profile = profile
-        self.constants = constants if constants is not None else profile.draw(rng)
-        L = profile.correlation_cm
-        self.slip = _OU(profile.wheel_slip_sd, L, rng)
-        self.drive_noise = _OU(profile.drive_noise_sd_deg, L, rng)
-        self.compass_noise = _OU(profile.compass_noise_sd_deg, L, rng)
+        self.constants = constants if constants is not None else profile.draw(self.rng)
+        self.compass_noise = _OU(profile.compass_noise_sd_deg, profile.correlation_cm, self.rng)
+        self.drive_scale = self.drive_heading = 0.0  # this drive's own parts
+        self.start_motion("DRIVE")
+
+    def start_motion(self, command: str) -> None:
+        if command in ("DRIVE", "MOTORS"):
+            p = self.profile
+            self.drive_scale = p.wheel_slip_sd * float(self.rng.normal()) if p.wheel_slip_sd > 0 else 0.0
+            self.drive_heading = p.drive_noise_sd_deg * float(self.rng.normal()) if p.drive_noise_sd_deg > 0 else 0.0
 
     @property
     def compass_error(self) -> float:
@@ -60,10 +68,9 @@ class ErrorBody(Body):
 
     def advance(self, cm: float) -> None:
         c = self.constants
-        run = abs(cm)  # backwards too: the random parts vary with the ground covered
-        self.compass_noise.step(run)
-        h = math.radians(self.facing + c.drive_bias_deg + self.drive_noise.step(run))
-        actual = cm * max(0.0, 1.0 + c.wheel_scale + self.slip.step(run))
+        self.compass_noise.step(abs(cm))  # backwards too: the disturbance varies with the ground covered
+        h = math.radians(self.facing + c.drive_bias_deg + self.drive_heading)
+        actual = cm * max(0.0, 1.0 + c.wheel_scale + self.drive_scale)
         self.x += actual * math.sin(h)
         self.y += actual * math.cos(h)
         self.farthest = max(self.farthest, math.hypot(self.x, self.y))
@@ -108,7 +115,8 @@ class ErrorDownView(DownView):
         return self.p_centre - (self.p_centre - self.p_edge) * min(1.0, edge)
 
     def legible(self, tag_id: int, right: float, forward: float, whole: bool) -> bool:
-        return self._draws.get(tag_id, 0.0) < self.read_probability(right, forward)
+        # a tag cut by the frame is never read (its code, or the quiet zone round it, is cut)
+        return whole and self._draws.get(tag_id, 1.0) < self.read_probability(right, forward)
 
 
 class ErrorFrontView(FrontView):
@@ -123,5 +131,6 @@ class ErrorFrontView(FrontView):
     def apparent_distance(self, distance_cm: float) -> float:
         if self.k <= 0:
             return distance_cm
+        # the area's error is relative (log-normal: it never turns the blob negative or huge)
         e = self.k * distance_cm / 100.0 * float(self.noise_rng.normal())
-        return distance_cm / math.sqrt(max(0.1, 1.0 + e))  # area ∝ distance⁻²
+        return distance_cm * math.exp(-e / 2.0)  # area ∝ distance⁻²

@@ -4,17 +4,18 @@ robot's app cannot see its own wheel slip; the field's bodies, rangers and camer
 
 A **profile** (a TOML file, or a named one from `host/field/profiles/`) describes a population of
 robots: every robot of a trial draws its own constants from it (its wheel scale, its drive and
-compass biases), and the random parts then vary along the way. The fields:
+compass biases), each drive draws its own part, and the compass' disturbance varies along the way.
+The fields:
 
 | field | what it is | per |
 |---|---|---|
 | `wheel_scale_mean`, `wheel_scale_sd` | the chassis covers (1 + scale) of what a timed drive asks | robot |
-| `wheel_slip_sd` | the random part of that scale | along the way |
+| `wheel_slip_sd` | a drive's own part of that scale | drive |
 | `drive_bias_mean_deg`, `drive_bias_sd_deg` | the direction the chassis drives, off where it faces | robot |
-| `drive_noise_sd_deg` | the random part of that direction (the drift correction's play) | along the way |
+| `drive_noise_sd_deg` | a drive's own part of that direction (where the drift correction settles) | drive |
 | `compass_bias_sd_deg` | an error of every compass reading, the same all trial | robot |
 | `compass_noise_sd_deg` | local magnetic disturbance of the compass | along the way |
-| `correlation_cm` | how far the random parts stay correlated (Ornstein–Uhlenbeck in cm driven) | |
+| `correlation_cm` | how far the compass' disturbance stays correlated (Ornstein–Uhlenbeck in cm driven) | |
 | `ranger_noise_sd_cm` | sd of an ultrasonic reading | reading |
 | `beacon_size_noise_per_m` | relative sd of the beacon's apparent area, per metre of range | look |
 | `read_probability_centre` | a tag centred in the down camera is legible in an encounter | encounter |

@@ -193,25 +193,35 @@ def ground_truth(truth: dict[str, list], records: dict, plan: Plan) -> dict:
     farthest = {name: round(max((math.hypot(x, y) for _, x, y in pts), default=0.0), 1)
                 for name, pts in truth.items()}
     where = plan.by_tag()
-    errors = [math.hypot(c["x"] * 100.0 - where[c["tag"]].x_cm, c["y"] * 100.0 - where[c["tag"]].y_cm)
-              for c in records["claims"] if c["tag"] in where]
+    errors = [math.hypot(x * 100.0 - where[tag].x_cm, y * 100.0 - where[tag].y_cm)
+              for _, tag, x, y in recorded_finds(records) if tag in where]
     return {"farthest_cm": farthest, "fence_cm": FENCE_CM, "inside_fence": all(v <= FENCE_CM for v in farthest.values()),
             "claim_position_error_cm": {"median": round(float(np.median(errors)), 1) if errors else None,
                                         "max": round(float(np.max(errors)), 1) if errors else None,
                                         "n": len(errors)},
-            "claim_position_error_by_distance": claim_errors_by_distance(records["claims"], where),
+            "claim_position_error_by_distance": claim_errors_by_distance(records, where),
             "unknown_tags_claimed": sorted({c["tag"] for c in records["claims"]} - set(where))}
 
 
 DISTANCE_BANDS_CM = (0.0, 100.0, 200.0, 300.0, 400.0, 500.0, math.inf)
 
 
-def claim_errors_by_distance(claims: list[dict], where: dict) -> list[dict]:
-    """Each claim's reported position against the tag's true one, by the tag's distance from the
-    beacon: n, the per-axis sd (the fit's convention, README: the virtual iAnt) and the median miss."""
+def recorded_finds(records: dict) -> list[tuple[str, str, float, float]]:
+    """(robot, tag, x m, y m) of each claim where the robot recorded the find: at the fix it takes
+    where it stands after the search (its `find` event), else where it read the tag (the claim)."""
+    fixed = {(robot, d.get("tag")): (d["x"], d["y"]) for robot, kind, d in records["events"]
+             if kind == "find" and isinstance(d, dict) and d.get("fixed") is True
+             and all(isinstance(d.get(k), (int, float)) and not isinstance(d.get(k), bool) for k in ("x", "y"))}
+    return [(c["robot"], c["tag"], *fixed.get((c["robot"], c["tag"]), (c["x"], c["y"]))) for c in records["claims"]]
+
+
+def claim_errors_by_distance(records: dict, where: dict) -> list[dict]:
+    """Each claimed tag's recorded position (recorded_finds) against its true one, by the tag's
+    distance from the beacon: n, the per-axis sd (the fit's convention, README: the virtual iAnt)
+    and the median miss."""
     rows = []
-    pairs = [(math.hypot(t.x_cm, t.y_cm), c["x"] * 100.0 - t.x_cm, c["y"] * 100.0 - t.y_cm)
-             for c in claims if (t := where.get(c["tag"])) is not None]
+    pairs = [(math.hypot(t.x_cm, t.y_cm), x * 100.0 - t.x_cm, y * 100.0 - t.y_cm)
+             for _, tag, x, y in recorded_finds(records) if (t := where.get(tag)) is not None]
     for lo, hi in zip(DISTANCE_BANDS_CM, DISTANCE_BANDS_CM[1:]):
         band = [(ex, ey) for d, ex, ey in pairs if lo <= d < hi]
         if not band:

@@ -97,6 +97,7 @@ class TrialOptions:
     # None: iant-2015 with the stand-in firmware, ideal with the emulated one (whose motion is simavr's)
     calibration: bool = False  # the calibration rounds (host.calibration) instead of foraging
     hold_s: float = 0.0  # a calibrating robot's pause at each stop (the virtual operator marks at once)
+    calibration_rounds: int | None = 20  # per robot (the paper's 20 trials); None: until `minutes`
 
     def check(self) -> None:
         if not 1 <= self.robots <= MAX_ROBOTS:
@@ -116,6 +117,8 @@ class TrialOptions:
         if self.firmware == "emulated" and not self.profile.moves_exactly:
             raise UserError(f"--robot-profile {self.profile.name}: its wheel, drive and compass errors need the "
                             "stand-in firmware (the emulated robot's motion is simavr's); use --robot-profile ideal")
+        if self.calibration_rounds is not None and not 1 <= self.calibration_rounds <= 10_000:
+            raise UserError("--calibration-rounds must be 1…10000")
         if not (math.isfinite(self.hold_s) and 0 <= self.hold_s <= 600):
             raise UserError("--hold-seconds must be 0…600")
         for f in self.faults:
@@ -151,7 +154,7 @@ class Trial:
         if options.calibration:
             from host.calibration.virtual import VirtualOperator
 
-            self.operator = VirtualOperator()
+            self.operator = VirtualOperator(options.plan, options.seed)
 
     # ------------------------------------------------------------------ the nest
 
@@ -261,8 +264,8 @@ class Trial:
         """The calibration rounds, the same code as `harvester robot --calibration-plan` on a real robot."""
         from host.calibration.rounds import calibrate_app
 
-        calibrate_app(app, self.o.plan, seed, self.o.hold_s, minutes=self.o.minutes + 10.0,
-                      witness=self.operator.witness(self.names[i], self.robots[i].body))
+        calibrate_app(app, self.o.plan, seed, self.o.hold_s, rounds=self.o.calibration_rounds, minutes=self.o.minutes,
+                      witness=self.operator.witness(self.names[i], self.robots[i]))
 
     def _write_lines(self, name: str, lines: list[str]) -> None:
         path = self.out / "robots" / name / "app.log"
@@ -292,7 +295,7 @@ class Trial:
         bar = _progress(end, self.o.progress)
         next_truth = 0.0
         try:
-            while self.clock.now < end:
+            while self.clock.now < end and not self._calibration_done():
                 due = min([end, next_truth] + [a[0] for a in actions if a[0] < end])
                 self.clock.sleep(max(0.0, due - self.clock.now))
                 now = self.clock.now
@@ -311,6 +314,11 @@ class Trial:
             if bar is not None:
                 bar.close()
         self._finish()
+
+    def _calibration_done(self) -> bool:
+        """Every calibrating robot has done its rounds: the trial ends then, not at its last minute."""
+        return (self.operator is not None and bool(self.parts)
+                and not any(part.alive for part in self.parts.values()))
 
     def _apply(self, f: Fault, phase: str) -> None:
         self.fault_log.append({"kind": f.kind, "phase": phase, "t": round(self.clock.now, 3),

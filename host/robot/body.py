@@ -23,7 +23,8 @@ import numpy as np
 from . import board
 from .camera import CameraError
 from .link import MotionLost
-from .localisation import Pose, distance_to_fence, nest_fix, turn_between
+from .localisation import Pose, distance_to_fence, nest_fix, ranger_blocked, turn_between
+from .tags import tag_candidates
 
 if TYPE_CHECKING:
     from .beacon import BeaconSighting
@@ -41,6 +42,15 @@ FENCE_CM = 500.0
 NEST_CM = 50.0  # a returning robot stops within this of the beacon
 MAX_DRIVE_CM = float(board.value("DRIVE_MAX_CM"))  # the firmware's longest DRIVE
 OBSTACLE_CLEAR_CM = 30.0
+MOTOR_PWM_MAX = int(board.value("MOTOR_PWM_MAX"))
+# Aligning on a tag (paper §3.4): at most this many moves, each a turn (when the square is this
+# many degrees off) and a drive forward or back; aligned when the square's centre is this close to
+# the view's. A square passed over (aligned on, not read) is not aligned on again within this.
+ALIGN_MOVES = 4
+ALIGN_TURN_MIN_DEG = 2.0
+ALIGNED_CM = 0.6
+PASSED_OVER_CM = 8.0
+TAG_HALF_CM = 1.2  # half a printed tag with its quiet zone
 
 
 @dataclass(frozen=True)
@@ -72,6 +82,15 @@ class Find:
     x: float
     y: float
     count: int = 1  # c, after the survey
+    queued: bool = False  # the claim waits in the outbox (the nest did not answer)
+
+
+@dataclass
+class SearchLook:
+    """What a searching robot's look down gave: the tags it read (not known before), and whether it
+    aligned on a tag's square to get them (or failed to read one it aligned on)."""
+    tags: list
+    aligned: bool
 
 
 @dataclass
@@ -195,6 +214,9 @@ class RobotBody:
         self._last_flush = -math.inf
         self._t0 = clock()
         self._down_size = (640, 480)  # of the last down-camera frame, for tag_floor_position
+        self._last_frame: np.ndarray | None = None  # and the frame itself, with what it read
+        self._last_tags: list = []
+        self._passed_over: list[tuple[float, float]] = []  # squares aligned on and not read, this search
         self._fence = settings.fence_cm * (1.0 - settings.fence_margin)
 
     # ------------------------------------------------------------------ bookkeeping
@@ -314,7 +336,9 @@ class RobotBody:
             self.link.stop()
             raise
         self._down_size = frame.shape[1], frame.shape[0]
-        return self.tags.detect(frame)
+        self._last_frame = frame
+        self._last_tags = self.tags.detect(frame)
+        return self._last_tags
 
     def look_ahead(self) -> "BeaconSighting | None":
         """The beacon as the front camera sees it now, or None (CameraError stops the motors
@@ -325,6 +349,92 @@ class RobotBody:
             self.link.stop()
             raise
         return self.beacon.detect(frame)
+
+    def back(self, cm: float) -> None:
+        """Drives straight backwards, timed (MOTORS at full reverse: the firmware's DRIVE goes only
+        forward); the pose moves back by the distance the time gives at full speed."""
+        ms = int(round(abs(cm) / SPEED_CM_S * 1000.0))
+        if ms < 1:
+            return
+        for _ in range(2):
+            try:
+                event = self.link.move("MOTORS", -MOTOR_PWM_MAX, -MOTOR_PWM_MAX, ms, timeout=ms / 1000.0 * 3 + 10)
+                break
+            except MotionLost as exc:
+                self.record.motions_lost += 1
+                self.event("error", {"what": "motion lost", "detail": str(exc)})
+        else:
+            return
+        done_ms = float(event.fields.get("ms", ms)) if event.name == "STOPPED" else ms
+        self.pose = self.pose.advanced(-min(ms, done_ms) / 1000.0 * SPEED_CM_S)
+
+    def search_look(self) -> "SearchLook":
+        """A searching robot's look down (paper §3.4): the tags it reads; when it reads none but sees
+        a tag's printed square, it aligns on it (small turns, forward and back moves to centre it
+        in the down camera, at most ALIGN_MOVES) and looks again. A square it aligned on and could
+        not read is passed over for the rest of the search (SearchLook.aligned tells)."""
+        tags = self._new_tags(self.look_down())
+        if tags:
+            return SearchLook(tags, False)
+        candidate = self._candidate()
+        if candidate is None:
+            return SearchLook([], False)
+        for _ in range(ALIGN_MOVES):
+            right, ahead = self._candidate_offset(candidate)
+            bearing = math.degrees(math.atan2(right, ahead))
+            if abs(bearing) >= ALIGN_TURN_MIN_DEG:
+                self.turn(bearing)
+            move = math.hypot(right, ahead) - self.geometry.down_offset_cm
+            if move >= 1.0:
+                self.drive(move)
+            elif move <= -1.0:
+                self.back(-move)
+            tags = self._new_tags(self.look_down())
+            if tags:
+                return SearchLook(tags, True)
+            candidate = self._candidate()
+            if candidate is None or max(map(abs, self._candidate_offset(candidate, from_centre=True))) < ALIGNED_CM:
+                break
+        under = self.pose.advanced(self.geometry.down_offset_cm)  # the floor under the camera
+        self._passed_over.append((under.x, under.y))
+        return SearchLook([], True)
+
+    def forget_passed_over(self) -> None:
+        """A new search: squares aligned on in an earlier one may be read this time."""
+        self._passed_over.clear()
+
+    def _new_tags(self, tags) -> list:
+        return [t for t in tags if t.tag_id is not None and str(t.tag_id) not in self.known_tags]
+
+    def _candidate_offset(self, c, from_centre: bool = False) -> tuple[float, float]:
+        """(cm right, cm ahead) of a candidate: from the robot's centre, or from the view's centre.
+        A square cut by the frame has its centre further out than the part in view: half a tag more."""
+        g = self.geometry
+        w, h = self._down_size
+        right = (c.center[0] - w / 2.0) / g.down_px_per_cm
+        ahead = (h / 2.0 - c.center[1]) / g.down_px_per_cm
+        if c.at_edge:
+            norm = math.hypot(right, ahead) or 1.0
+            right, ahead = right + TAG_HALF_CM * right / norm, ahead + TAG_HALF_CM * ahead / norm
+        return (right, ahead) if from_centre else (right, ahead + g.down_offset_cm)
+
+    def _candidate(self):
+        """The largest printed square of the last frame that is not a tag just read or a square
+        already passed over."""
+        if self._last_frame is None:
+            return None
+        read = [t.center for t in self._last_tags]
+        for c in tag_candidates(self._last_frame):
+            if any(math.dist(c.center, p) < 1.5 * TAG_HALF_CM * self.geometry.down_px_per_cm for p in read):
+                continue
+            right, ahead = self._candidate_offset(c)
+            h = math.radians(self.pose.heading)
+            at = (self.pose.x + ahead * math.sin(h) + right * math.cos(h),
+                  self.pose.y + ahead * math.cos(h) - right * math.sin(h))
+            if any(math.dist(at, p) < PASSED_OVER_CM for p in self._passed_over):
+                continue
+            return c
+        return None
 
     def tag_floor_position(self, tag) -> tuple[float, float]:
         """Where a tag of the last down-camera frame lies, cm from the beacon, by the pose:
@@ -398,6 +508,11 @@ class RobotBody:
             sighting = self.look_ahead() or sighting
         heading = self.link.heading()
         range_cm = self.link.range_cm()
+        if ranger_blocked(range_cm, sighting.distance_cm):
+            # Another robot stands between: the beacon's size gives the distance instead.
+            self.event("note", {"what": "ranger blocked", "range_cm": round(range_cm, 1),
+                                "beacon_cm": round(sighting.distance_cm, 1)})
+            range_cm = None
         fix = nest_fix(heading, range_cm, sighting.distance_cm, self.geometry.robot_radius_cm)
         if fix is None:
             return False

@@ -161,8 +161,26 @@ class Controller:
             b.face(b.pose.bearing_to(x, y))
             b.drive_within_fence(b.pose.distance_to(x, y))
             find = self._search(informed=True)
+        self._fix_where_it_stands(find)
         b.return_to_nest()
         return find
+
+    def _fix_where_it_stands(self, find: Find | None) -> None:
+        """After a search, with or without a find, the iAnt localises where it stands: it turns to
+        the beacon, centres it and fixes (ultrasound within 300 cm, the beacon's size beyond), and
+        a find is recorded at the fix (the iAnt-Arduino code's randomWalk: localize(), then the
+        find's report). The find's offset from the robot is the camera's, a few cm: its error
+        does not matter; the robot's own position is the fix's."""
+        b = self.body
+        before = b.pose
+        fixed = b.localise()
+        if find is None:
+            return
+        if fixed:
+            find.x += b.pose.x - before.x
+            find.y += b.pose.y - before.y
+        b.event("find", {"tag": find.tag, "count": find.count, "queued": find.queued,
+                         "x": round(find.x / 100.0, 4), "y": round(find.y / 100.0, 4), "fixed": fixed})
 
     def _travel_uninformed(self, heading: float) -> bool:
         self.body.face(heading)
@@ -173,6 +191,7 @@ class Controller:
     def _search(self, informed: bool) -> Find | None:
         b = self.body
         b.enter("search")
+        b.forget_passed_over()
         omega = self.p["uninformed_search_variation"]
         steps = 0
         while True:
@@ -194,7 +213,7 @@ class Controller:
             if blocked:
                 b.avoid()
                 b.enter("search")
-            for tag in b.look_down():
+            for tag in b.search_look().tags:
                 find = self._found(tag)
                 if find is not None:
                     return find
@@ -212,9 +231,8 @@ class Controller:
         if outcome is not None and not outcome.granted:
             b.event("note", {"what": "tag already read", "tag": tag.payload, "by": outcome.robot})
             return None  # another robot read it first: not a find, search on
-        find = Find(tag.payload, x, y)
+        find = Find(tag.payload, x, y, queued=outcome is None)
         find.count = 1 + len(b.survey(key))
-        b.event("find", {"tag": tag.payload, "count": find.count, "queued": outcome is None})
         b.record.finds.append(find)
         return find
 

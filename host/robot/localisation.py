@@ -68,6 +68,20 @@ def nest_fix(heading: float, range_cm: float | None, vision_distance_cm: float |
     return Pose(-d * math.sin(r), -d * math.cos(r), heading % 360.0), source
 
 
+RANGER_AGREES_CM, RANGER_AGREES_FRACTION = 20.0, 0.2
+
+
+def ranger_blocked(range_cm: float | None, vision_distance_cm: float | None) -> bool:
+    """Whether the ultrasound echo came from something nearer than the beacon (another robot in
+    its cone): its distance falls short of the beacon's apparent size by more than the size's
+    own error (RANGER_AGREES_CM, or RANGER_AGREES_FRACTION of the distance). Both are distances
+    to the beacon's axis from the robot's front."""
+    if range_cm is None or range_cm >= RANGER_MAX_CM or vision_distance_cm is None:
+        return False
+    d = range_cm + BEACON_RADIUS_CM
+    return vision_distance_cm - d > max(RANGER_AGREES_CM, RANGER_AGREES_FRACTION * vision_distance_cm)
+
+
 def distance_to_fence(pose: Pose, heading: float, fence_cm: float) -> float:
     """How far the robot can drive along heading before crossing the circle of radius fence_cm."""
     r = math.radians(heading)

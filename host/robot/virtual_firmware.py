@@ -74,6 +74,9 @@ class Body:
         (the firmware's world); a body with a compass error faces elsewhere."""
         return self.heading
 
+    def start_motion(self, command: str) -> None:
+        """A motion begins (a body whose error differs from one drive to the next redraws it)."""
+
     def range_cm(self) -> float:
         return RANGE_MAX_CM if self.range_fn is None else max(2.0, min(RANGE_MAX_CM, self.range_fn(self)))
 
@@ -243,6 +246,7 @@ class VirtualFirmware:
     def _start_towards(self, seq, args):
         """ALIGN (heading), TURN (degrees), DRIVE (cm), CAL (ms): the argument is the target."""
         self.motion.target = args[0]
+        self.body.start_motion(self.motion.command)
         return [self._reply(seq, "OK")]
 
     _cmd_ALIGN = _cmd_TURN = _cmd_DRIVE = _cmd_CAL = _start_towards
@@ -250,6 +254,7 @@ class VirtualFirmware:
     def _cmd_MOTORS(self, seq, args):
         self.motion.target = args[2]
         self.body.left, self.body.right = int(args[0]), int(args[1])
+        self.body.start_motion(self.motion.command)
         return [self._reply(seq, "OK")]
 
     def _cmd_STOP(self, seq, args):

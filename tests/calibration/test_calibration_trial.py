@@ -1,97 +1,82 @@
-"""The known answers of a calibration in the virtual field: its fit agrees with the field's
-ground truth within the fit's own intervals; doubling the wheel and compass noise raises the
-travel slope; halving the camera's detection probability halves the detection rate; the real
-run's extraction (nest + plan + the operator's sheet) gives exactly the virtual trial's tables."""
+"""The known answers of a calibration in the virtual field: for an ideal robot, the 2015 iAnt and a
+robot with twice its error, the protocol's fit (the robots' reports and the operator's sheet)
+recovers the field's ground truth within its own 95 % intervals — the slopes and offsets of both
+positional errors from the exact true positions, both detection rates from the read probability
+the cameras really had — and the real run's extraction gives exactly the virtual trial's tables.
+The truth never comes from the fit's own inputs."""
 
 from __future__ import annotations
 
-import math
+import json
 
+import numpy as np
 import pytest
 
-from host.field.noise import DEFAULT_NOISE
 from host.field.plan import make_plan
+from host.field.profile import load_profile
 from host.field.trial import Trial, TrialOptions
 from sim.cli import main
-from sim.errormodel_fit import KINDS, fit_folders
+from sim.errormodel_fit import KINDS, fit_folders, fit_sigma_line, read_observations
 
 pytestmark = pytest.mark.slow
-MINUTES = 30
+ROBOTS, MINUTES = 6, 16
 
 
-def _calibrate(out, noise):
-    options = TrialOptions(robots=6, plan=make_plan("powerlaw", 1), seed=1, minutes=MINUTES, out=out,
-                           progress=False, prediction_runs=1, noise=noise, calibration=True)
+def _calibrate(out, profile):
+    options = TrialOptions(robots=ROBOTS, plan=make_plan("powerlaw", 1), seed=1, minutes=MINUTES, out=out,
+                           progress=False, prediction_runs=1, profile=profile, calibration=True)
     return Trial(options).run()
 
 
-@pytest.fixture(scope="module")
-def base(tmp_path_factory):
-    out = tmp_path_factory.mktemp("cal-base")
-    return out, _calibrate(out, DEFAULT_NOISE)
+PROFILES = {"ideal": lambda: load_profile("ideal"), "iant-2015": lambda: load_profile("iant-2015"),
+            "doubled": lambda: load_profile("iant-2015").scaled(motion=2.0, sensing=2.0)}
 
 
-@pytest.fixture(scope="module")
-def noisier(tmp_path_factory):
-    """Twice the wheel and compass errors, half the camera's detection probability."""
-    out = tmp_path_factory.mktemp("cal-noisier")
-    return out, _calibrate(out, DEFAULT_NOISE.scaled(motion=2.0, detection=0.5))
+@pytest.fixture(scope="module", params=sorted(PROFILES))
+def calibrated(request, tmp_path_factory):
+    out = tmp_path_factory.mktemp(f"cal-{request.param}")
+    return request.param, out, _calibrate(out, PROFILES[request.param]())
 
 
-def _se(ci, n):
-    from scipy import stats
+def _truth_line(out, kind, axis):
+    obs = read_observations(out / "calibration" / "truth" / f"{kind}.csv", kind)
+    return fit_sigma_line(np.array([o["distance_cm"] for o in obs]), np.array([o[f"error_{axis}_cm"] for o in obs]))
 
-    return (ci[1] - ci[0]) / (2 * stats.t.ppf(0.975, n - 2))
 
-
-def test_the_protocols_fit_agrees_with_the_ground_truths_within_its_interval(base):
-    out, rec = base
+def test_the_protocols_fit_recovers_the_ground_truth_within_its_intervals(calibrated):
+    name, out, rec = calibrated
     fit = fit_folders([out])
-    truth = fit_folders([out / "calibration" / "truth"])
-    assert rec["calibration"]["rounds"] > 100
     for k, line in fit.lines.items():
-        assert line.n >= 60, k
-        assert line.slope_ci[0] <= truth.lines[k].slope <= line.slope_ci[1], k
-        assert line.offset_ci[0] <= truth.lines[k].offset <= line.offset_ci[1], k
-        assert line.p < 0.05, k  # the error grows with the distance
+        kind, axis = k.rsplit("_", 1)
+        truth = _truth_line(out, kind, axis)
+        assert line.n >= 20 and truth.n == line.n, (name, k)
+        assert line.slope_ci[0] <= truth.slope <= line.slope_ci[1], (name, k, line, truth)
+        assert line.offset_ci[0] <= truth.offset <= line.offset_ci[1], (name, k, line, truth)
+    rates = json.loads((out / "calibration" / "truth" / "rates.json").read_text())
     for k, r in fit.rates.items():
-        assert r.n >= 30, k
-        assert r.ci[0] <= truth.rates[k].rate <= r.ci[1], k
+        assert r.n >= 10 and rates[k]["n"] == r.n, (name, k)
+        assert r.ci[0] <= rates[k]["p"] <= r.ci[1], (name, k, r, rates[k])
 
 
-def _pooled_travel_line(folder):
-    """σ against d from both axes' travel errors together (x and y are each a draw of σ)."""
-    import numpy as np
-
-    from sim.errormodel_fit import fit_sigma_line, read_observations
-
-    obs = read_observations(folder / "calibration" / "travel.csv", "travel")
-    d = np.array([o["distance_cm"] for o in obs])
-    e = np.array([o["error_x_cm"] for o in obs] + [o["error_y_cm"] for o in obs])
-    return fit_sigma_line(np.r_[d, d], e)
-
-
-def test_doubling_wheel_and_compass_noise_raises_the_travel_slope(base, noisier):
-    a, b = fit_folders([base[0]]), fit_folders([noisier[0]])
-    for k in ("travel_x", "travel_y"):
-        assert b.lines[k].slope > a.lines[k].slope, k
-    la, lb = _pooled_travel_line(base[0]), _pooled_travel_line(noisier[0])
-    se = math.hypot(_se(la.slope_ci, la.n), _se(lb.slope_ci, lb.n))
-    assert lb.slope - la.slope > 2 * se, (la.slope, lb.slope, se)
+def test_error_grows_with_distance_and_with_the_profile(calibrated):
+    name, out, rec = calibrated
+    fit = fit_folders([out])
+    if name == "ideal":
+        for k, line in fit.lines.items():
+            assert abs(line.slope) < 0.01 and abs(line.offset) < 2.0, (k, line)
+        for k, r in fit.rates.items():
+            assert r.ci[1] >= 0.97, (k, r)
+    else:
+        for k in ("travel_x", "travel_y", "localisation_x", "localisation_y"):
+            assert fit.lines[k].slope_ci[0] > 0, (name, k)  # the error grows with the distance
 
 
-def test_halving_the_detection_probability_halves_the_detection_rate(base, noisier):
-    a = fit_folders([base[0]]).rates["resource_detection"]
-    b = fit_folders([noisier[0]]).rates["resource_detection"]
-    se = math.sqrt(b.rate * (1 - b.rate) / b.n + (a.rate * (1 - a.rate) / a.n) / 4)
-    assert abs(b.rate - a.rate / 2) < 2 * se, (a, b)
-    assert b.ci[0] <= a.rate / 2 <= b.ci[1]
-
-
-def test_a_real_runs_extraction_gives_the_virtual_trials_tables(base, tmp_path, capsys):
-    out, rec = base
+def test_a_real_runs_extraction_gives_the_virtual_trials_tables(calibrated, tmp_path, capsys):
+    name, out, rec = calibrated
+    if name != "iant-2015":
+        pytest.skip("one profile is enough for the extraction")
     cal = out / "calibration"
-    assert main(["calibration", "extract", "--run", "trial-1", "--db", str(out / "nest.db"), "--plan",
+    assert main(["calibration", "extract", "--run", rec["run"], "--db", str(out / "nest.db"), "--plan",
                  str(cal / "plan.csv"), "--operator", str(cal / "operator.csv"), "-o", str(tmp_path / "x")]) == 0
     for kind in KINDS:
         assert (tmp_path / "x" / f"{kind}.csv").read_text() == (cal / f"{kind}.csv").read_text(), kind
@@ -111,7 +96,8 @@ def test_the_robot_command_runs_the_same_rounds_on_its_own_robot(tmp_path, capsy
     assert main(["robot", "--virtual", "--calibration-plan", str(tmp_path / "plan" / "plan.csv"), "--trips", "1",
                  "--speed", "20", "--hold-seconds", "0", "--seed", "1", "--db", str(tmp_path / "nest.db")]) == 0
     out = capsys.readouterr().out
-    assert "round 0: stopped short of T" in out and "done: 1 calibration rounds" in out
+    assert "round 0: stopped short of T" in out and "set the robot down facing the nearest tag" in out
+    assert "done: 1 calibration rounds" in out
     from host.calibration.records import calibration_notes
     from host.field.report import read_run
     import sqlite3
@@ -119,4 +105,4 @@ def test_the_robot_command_runs_the_same_rounds_on_its_own_robot(tmp_path, capsy
     with sqlite3.connect(tmp_path / "nest.db") as conn:
         run = conn.execute("SELECT name FROM runs").fetchone()[0]
     notes = calibration_notes(read_run(tmp_path / "nest.db", run)["events"])
-    assert list(notes) == [("virtual-1", 0)] and {"stop", "pass"} <= set(notes[("virtual-1", 0)])
+    assert list(notes) == [("virtual-1", 0)] and {"stop", "fix", "detection"} <= set(notes[("virtual-1", 0)])

@@ -25,6 +25,7 @@ from host.robot.virtual_firmware import Body, VirtualFirmware
 def _drive(body, legs, cm=100.0):
     for heading in legs:
         body.heading = heading
+        body.start_motion("DRIVE")
         for _ in range(int(cm / 0.815)):
             body.advance(0.815)  # 50 ms steps of the stand-in at 16.3 cm/s
     return body.x, body.y
@@ -64,10 +65,9 @@ def test_each_robot_draws_its_own_constants_with_the_profiles_spread():
 
 
 def test_dead_reckoning_error_grows_with_the_distance_driven():
-    """Many robots each drive one straight leg: the miss's sd is proportional to the leg (static
-    per-robot parts and random parts correlated over far more than the leg)."""
-    profile = RobotProfile(wheel_scale_sd=0.1, wheel_slip_sd=0.05, drive_bias_sd_deg=4.0, drive_noise_sd_deg=3.0,
-                           correlation_cm=100_000.0)
+    """Many robots each drive one straight leg: the miss's sd is proportional to the leg (the
+    robot's own constants and the drive's own part both scale with it)."""
+    profile = RobotProfile(wheel_scale_sd=0.1, wheel_slip_sd=0.05, drive_bias_sd_deg=4.0, drive_noise_sd_deg=3.0)
     for cm in (100.0, 300.0):
         ends = np.array([_drive(ErrorBody(profile=profile, rng=np.random.default_rng(i)), [0.0], cm)
                          for i in range(400)])
@@ -77,6 +77,21 @@ def test_dead_reckoning_error_grows_with_the_distance_driven():
         driven = int(cm / 0.815) * 0.815
         assert along == pytest.approx(driven * math.hypot(0.1, 0.05), rel=tol + 0.02)
         assert across == pytest.approx(driven * math.radians(5.0), rel=tol + 0.02)
+
+
+def test_two_drives_of_one_robot_err_independently_beyond_its_constants():
+    """The drive's own part is drawn afresh for each drive: two legs of one robot differ by it."""
+    profile = RobotProfile(wheel_slip_sd=0.1)
+    diffs = []
+    for i in range(300):
+        body = ErrorBody(profile=profile, rng=np.random.default_rng(i))
+        first = _drive(body, [0.0], 100.0)[1]
+        body.x = body.y = 0.0
+        second = _drive(body, [0.0], 100.0)[1]
+        diffs.append(first - second)
+    driven = int(100.0 / 0.815) * 0.815
+    n = len(diffs)
+    assert np.std(diffs, ddof=1) == pytest.approx(driven * 0.1 * math.sqrt(2), rel=3 / math.sqrt(2 * (n - 1)))
 
 
 def test_the_compass_reads_off_the_chassis_and_the_cameras_see_along_the_chassis():
