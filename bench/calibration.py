@@ -1,73 +1,152 @@
-"""A calibration of 6 virtual robots: how long it takes to gather the paper's 120 observations per
-kind of positional error (target: under 10 minutes of wall time).
+"""The calibration protocol against known answers: for each robot profile, the full protocol (6
+virtual robots × 20 rounds with a clear leg: the paper's 120 measurements per kind of positional
+error) in the virtual field, its fit beside the field's ground truth and the paper's figures.
 
-    .venv/bin/python bench/calibration.py [--robots 6] [--minutes 30] [--repeats 3] [--out runs/bench-calibration]
+    .venv/bin/python bench/calibration.py [--profiles ideal iant-2015 doubled] [--seed 1] [--robots 6]
+                                          [--rounds 20] [--out runs/bench-calibration] [--readme]
 
-Each repeat is one `harvester trial --virtual --calibration` (stand-in firmware, --speed max, a
-powerlaw plan, seed = the repeat's number) in this process; it prints the wall time, the process
-CPU time, the observations of each kind, and whether localisation and travel reached 120. The
-median wall time over the repeats is the figure to compare with the target; the load average is
-printed beside it, since the machine may be shared.
+For each profile it prints, per quantity: the protocol's fit with its 95 % interval and n (what a
+lab measures: the robots' reports and the operator's sheet), the truth (the same fit of the exact
+true positions; for the rates, the mean read probability the cameras really had at each trial), the
+paper's figure and whether it lies in the fit's interval; then the wall and CPU time and the load
+average. `doubled` is iant-2015 with every motion and fix error twice and the read probabilities'
+shortfall twice. Per-axis σ throughout (README: the virtual iAnt). --readme writes the table into
+README.md between its calibration-bench markers.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import os
+import re
 import shutil
-import statistics
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from host.field.plan import make_plan  # noqa: E402
+from host.field.profile import load_profile  # noqa: E402
 from host.field.trial import Trial, TrialOptions  # noqa: E402
+from sim.errormodel import PAPER  # noqa: E402
+from sim.errormodel_fit import fit_folders, fit_sigma_line, read_observations  # noqa: E402
 
-TARGET_OBSERVATIONS = 120  # per kind of positional error, as the paper's 20 trials × 6 robots
-TARGET_WALL_S = 600.0
+ROOT = Path(__file__).resolve().parents[1]
+TARGET_WALL_S = 15 * 60.0  # the full protocol on 6 robots, 2 cores
+PAPER_CM = {"localisation": (PAPER.localisation_x[0], PAPER.localisation_x[1] * 8.0),
+            "travel": (PAPER.travel_x[0], None)}  # the paper's travel intercept is not legible
+PAPER_RATE = {"resource_detection": PAPER.resource_detection, "neighbour_detection": PAPER.neighbour_detection}
+
+
+def profile_named(name: str):
+    if name == "doubled":
+        return load_profile("iant-2015").scaled(motion=2.0, sensing=2.0)
+    return load_profile(name)
+
+
+def truth_line(folder: Path, kind: str, axis: str):
+    obs = read_observations(folder / "calibration" / "truth" / f"{kind}.csv", kind)
+    return fit_sigma_line(np.array([o["distance_cm"] for o in obs]), np.array([o[f"error_{axis}_cm"] for o in obs]))
+
+
+def calibrate(name: str, seed: int, robots: int, rounds: int, out: Path) -> dict:
+    shutil.rmtree(out, ignore_errors=True)
+    load0, cpu0, wall0 = os.getloadavg()[0], time.process_time(), time.monotonic()
+    rec = Trial(TrialOptions(robots=robots, plan=make_plan("powerlaw", seed), seed=seed, minutes=240.0, out=out,
+                             progress=sys.stderr.isatty(), prediction_runs=1, profile=profile_named(name),
+                             calibration=True, calibration_rounds=rounds)).run()
+    wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
+    fit = fit_folders([out])
+    rates = json.loads((out / "calibration" / "truth" / "rates.json").read_text())
+    rows = []
+    for key, line in fit.lines.items():
+        kind, axis = key.rsplit("_", 1)
+        truth = truth_line(out, kind, axis)
+        paper_slope, paper_offset = PAPER_CM[kind]
+        rows.append({"field": key, "n": line.n, "slope": line.slope, "slope_ci": line.slope_ci, "offset": line.offset,
+                     "offset_ci": line.offset_ci, "truth_slope": truth.slope, "truth_offset": truth.offset,
+                     "paper_slope": paper_slope, "paper_offset": paper_offset})
+    for key, r in fit.rates.items():
+        rows.append({"field": key, "n": r.n, "rate": r.rate, "ci": r.ci, "truth_rate": rates[key]["p"],
+                     "paper_rate": PAPER_RATE[key]})
+    return {"profile": name, "seed": seed, "rows": rows, "wall_s": wall, "cpu_s": cpu,
+            "rounds": rec["calibration"]["rounds"], "load": (load0 + os.getloadavg()[0]) / 2,
+            "minutes": rec.get("ticks_minutes")}
+
+
+def _inside(v, ci) -> str:
+    return "yes" if v is not None and ci[0] <= v <= ci[1] else "no"
+
+
+def table(results: list[dict]) -> str:
+    out = ["| profile | quantity | n | fitted (95 % CI) | truth | truth in CI | paper | paper in CI |",
+           "|---|---|---|---|---|---|---|---|"]
+    for res in results:
+        for r in res["rows"]:
+            if "slope" in r:
+                fitted = (f"slope {r['slope']:.3f} [{r['slope_ci'][0]:.3f}, {r['slope_ci'][1]:.3f}]; "
+                          f"offset {r['offset']:+.1f} [{r['offset_ci'][0]:+.1f}, {r['offset_ci'][1]:+.1f}] cm")
+                truth = f"{r['truth_slope']:.3f}; {r['truth_offset']:+.1f} cm"
+                inside = f"{_inside(r['truth_slope'], r['slope_ci'])}; {_inside(r['truth_offset'], r['offset_ci'])}"
+                paper = f"{r['paper_slope']:.2f}; " + ("not legible" if r["paper_offset"] is None
+                                                         else f"{r['paper_offset']:+.0f} cm")
+                paper_in = _inside(r["paper_slope"], r["slope_ci"]) + "; " + (
+                    "–" if r["paper_offset"] is None else _inside(r["paper_offset"], r["offset_ci"]))
+            else:
+                fitted = f"{r['rate']:.3f} [{r['ci'][0]:.3f}, {r['ci'][1]:.3f}]"
+                truth, inside = f"{r['truth_rate']:.3f}", _inside(r["truth_rate"], r["ci"])
+                paper, paper_in = f"{r['paper_rate']:.2f}", _inside(r["paper_rate"], r["ci"])
+            out.append(f"| `{res['profile']}` | `{r['field']}` | {r['n']} | {fitted} | {truth} | {inside} | "
+                       f"{paper} | {paper_in} |")
+    out.append("")
+    out.append("| profile | seed | rounds | wall (s) | CPU (s) | load average |")
+    out.append("|---|---|---|---|---|---|")
+    for res in results:
+        out.append(f"| `{res['profile']}` | {res['seed']} | {res['rounds']} | {res['wall_s']:.0f} | "
+                   f"{res['cpu_s']:.0f} | {res['load']:.1f} |")
+    return "\n".join(out)
+
+
+def write_readme(text: str) -> None:
+    readme = ROOT / "README.md"
+    body = readme.read_text()
+    new, n = re.subn(r"(<!-- calibration-bench:begin -->\n).*?(\n<!-- calibration-bench:end -->)",
+                     lambda m: m.group(1) + text + m.group(2), body, flags=re.S)
+    if n != 1:
+        raise SystemExit("README.md has no calibration-bench markers")
+    tmp = readme.with_suffix(".md.tmp")
+    tmp.write_text(new)
+    tmp.replace(readme)
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--profiles", nargs="+", default=["ideal", "iant-2015", "doubled"])
+    ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--robots", type=int, default=6)
-    ap.add_argument("--minutes", type=float, default=30.0)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=20)
     ap.add_argument("--out", type=Path, default=Path("runs/bench-calibration"))
+    ap.add_argument("--readme", action="store_true")
     args = ap.parse_args()
     logging.basicConfig(level=logging.CRITICAL)
-    rows = []
-    for seed in range(1, args.repeats + 1):
-        out = args.out / f"calibration-{args.robots}-{seed}"
-        shutil.rmtree(out, ignore_errors=True)
-        load0 = os.getloadavg()[0]
-        cpu0 = time.process_time()
-        wall0 = time.monotonic()
-        trial = Trial(TrialOptions(robots=args.robots, plan=make_plan("powerlaw", seed), seed=seed,
-                                   minutes=args.minutes, out=out, progress=sys.stderr.isatty(), prediction_runs=1,
-                                   calibration=True))
-        rec = trial.run()
-        wall = time.monotonic() - wall0  # the whole calibration: the trial, its report and its CSVs
-        obs = rec["calibration"]["observations"]
-        row = {"seed": seed, "wall_s": wall, "cpu_s": time.process_time() - cpu0, "rounds": rec["calibration"]["rounds"],
-               **obs, "load": (load0 + os.getloadavg()[0]) / 2}
-        row["enough"] = min(obs["localisation"], obs["travel"]) >= TARGET_OBSERVATIONS
-        rows.append(row)
-        print(f"seed {seed}: {wall:.0f} s wall, {row['cpu_s']:.0f} s CPU, {row['rounds']} rounds; "
-              + ", ".join(f"{k} {v}" for k, v in obs.items())
-              + f"; ≥{TARGET_OBSERVATIONS} positional: {row['enough']}; load average {row['load']:.1f}", flush=True)
-    median = statistics.median(r["wall_s"] for r in rows)
+    results = []
+    for name in args.profiles:
+        res = calibrate(name, args.seed, args.robots, args.rounds, args.out / f"{name}-{args.seed}")
+        results.append(res)
+        print(f"{name}: {res['rounds']} rounds, {res['wall_s']:.0f} s wall, {res['cpu_s']:.0f} s CPU, "
+              f"load average {res['load']:.1f}", flush=True)
+    text = table(results)
     print()
-    print("| seed | wall (s) | CPU (s) | rounds | localisation | travel | resource detection | neighbour detection "
-          "| ≥ 120 positional | load average |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['seed']} | {r['wall_s']:.0f} | {r['cpu_s']:.0f} | {r['rounds']} | {r['localisation']} | "
-              f"{r['travel']} | {r['resource_detection']} | {r['neighbour_detection']} | "
-              f"{'yes' if r['enough'] else 'no'} | {r['load']:.1f} |")
-    print(f"\nmedian wall time over {len(rows)} calibration(s) of {args.robots} robots × {args.minutes:g} simulated "
-          f"minutes: {median:.0f} s (target < {TARGET_WALL_S:.0f} s: {'met' if median < TARGET_WALL_S else 'NOT met'})")
+    print(text)
+    slow = [r for r in results if r["wall_s"] > TARGET_WALL_S]
+    print(f"\nfull protocol under {TARGET_WALL_S / 60:.0f} minutes of wall time: "
+          + ("met" if not slow else "NOT met for " + ", ".join(r["profile"] for r in slow)))
+    if args.readme:
+        write_readme(text)
     return 0
 
 

@@ -18,8 +18,9 @@ The four CSVs (columns in sim.errormodel_fit, which reads them), one row per obs
 - travel.csv: each leg with a measured stop, the mark against the robot's target; d the distance
   from the robot's fix to the target (legs the robot reports it had to go round another robot are
   left out: their end says more of the detour than of the dead reckoning);
-- localisation.csv: each fix at a marked stop, the robot's fix against the mark; d the mark's
-  distance from the beacon (every round: nothing is left out for a tag that was not read);
+- localisation.csv: each fix at a marked stop within the fence, the robot's fix against the mark;
+  d the mark's distance from the beacon (every round: nothing is left out for a tag that was not
+  read; a stop beyond the fence, where travel error took the robot, is no place a find lies);
 - resource_detection.csv: each detection trial whose tag the operator saw centred: read or not;
 - neighbour_detection.csv: each survey, every plan tag in the survey's footprint (the ring its down
   camera sweeps round the robot's centre, SURVEY_RING_CM), but the found tag: seen or not.
@@ -37,7 +38,7 @@ from sim.errormodel_fit import DETECTION_COLUMNS, POSITIONAL_COLUMNS
 from harvester_common.errors import UserError
 from harvester_common.storage import write_text_atomic
 
-from host.field.plan import Plan
+from host.field.plan import FENCE_CM, Plan
 from host.robot.body import RobotGeometry
 from host.robot.tags import parse_qr_payload
 
@@ -196,7 +197,8 @@ def observations(events, plan: Plan, sheet: dict[tuple[str, int], dict]) -> dict
                 out["travel"].append([robot, rnd, tag, round(math.dist(start, target), 2),
                                       round(mark[0] - target[0], 2), round(mark[1] - target[1], 2),
                                       target[0], target[1], mark[0], mark[1]])
-        if fix is not None and fix.get("fixed") is True and mark is not None:
+        # The paper's finds lay within the fence: a stop beyond it (travel error) is no find's place.
+        if fix is not None and fix.get("fixed") is True and mark is not None and math.hypot(*mark) <= FENCE_CM:
             at = as_point(fix.get("estimate"))
             if at is not None:
                 out["localisation"].append([robot, rnd, tag, round(math.hypot(*mark), 2),

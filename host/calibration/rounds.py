@@ -20,8 +20,8 @@ One round, from a fix at the nest:
    survey's footprint is the ring of floor its down camera sweeps round that point);
 5. the fix where it stands, the **return** to the nest and its fix, which starts the next round.
 
-Even rounds go to a tag within NEAR_CM of the beacon, odd ones to any tag of the plan, so the
-distances cover the floor and the near ones are many.
+Even rounds go to a tag within NEAR_CM of the beacon, odd ones to any tag of the plan inside the
+fence, so the distances cover the floor; a leg is at least MIN_LEG_CM and passes clear of the beacon.
 
 Everything goes to the nest as `note` events (`what = "calibration"`); nothing is claimed, so the
 tags stay readable for every round. `witness` is told of each step: a virtual trial's operator
@@ -44,7 +44,8 @@ APPROACH_CM = 24.0  # the travel's target: this far short of a tag
 PLACE_CM = 16.0  # a detection trial starts with the down camera's centre this far short of the tag
 DETECTION_STEPS = 5  # search steps ahead before a detection trial gives up (40 cm)
 MIN_TARGET_CM = 80.0  # targets nearer the beacon leave no room to travel
-NEAR_CM = 160.0  # every other round goes to a tag this near the beacon
+NEAR_CM = 250.0  # every other round goes to a tag this near the beacon
+MIN_LEG_CM = 80.0  # a leg shorter than this measures the fix it starts from more than the travel
 NOTE = "calibration"
 
 
@@ -101,7 +102,8 @@ class Calibration:
             while (rounds is None or self.counted < rounds) and (max_seconds is None or b.elapsed < max_seconds):
                 pool = self.near if self.rounds % 2 == 0 else self.targets
                 # a leg through the beacon would be a detour round it, not a measure of travel
-                clear = [t for t in pool if _clear_of_beacon(b.pose.x, b.pose.y, t.x, t.y)] or pool
+                clear = [t for t in pool if _clear_of_beacon(b.pose.x, b.pose.y, t.x, t.y)
+                         and b.pose.distance_to(t.x, t.y) >= MIN_LEG_CM] or pool
                 self._round(clear[int(self.rng.integers(len(clear)))])
                 self.rounds += 1
         finally:

@@ -22,6 +22,8 @@ from harvester_common.storage import write_json_atomic, write_text_atomic
 
 from .records import (SURVEY_RING_CM, as_point, calibration_notes, footprint, observations, operator_csv_text,
                       read_operator_csv, table_text, write_observations)
+from host.field.plan import FENCE_CM
+
 from .rounds import PLACE_CM
 
 HAND_CM, HAND_DEG = 2.0, 5.0  # how far off a person sets a robot down (uniform, either way)
@@ -48,12 +50,9 @@ class VirtualOperator:
                 s["placed_tag"] = self._place(body, robot.geometry)
             elif step == "aligned" and s.get("placed_tag") is not None:
                 tag_id = self.plan.by_tag()[s["placed_tag"]].tag_id
-                whole = {t: (right, forward) for t, _, right, forward in view.in_patch()}
-                s["tag_centred"] = tag_id in whole
-                if tag_id in whole and hasattr(view, "read_probability"):
-                    s["p_read"] = view.read_probability(*whole[tag_id])
-                elif tag_id in whole:
-                    s["p_read"] = 1.0
+                s["tag_centred"] = tag_id in {t for t, *_ in view.in_patch()}
+                if s["tag_centred"]:  # the trial read it if its encounter's draw fell below its best look's
+                    s["p_read"] = view.encounter_best(tag_id) if hasattr(view, "encounter_best") else 1.0
             elif step == "survey":
                 s["survey"] = (body.x, body.y)
                 s["p_survey"] = self._survey_probabilities(view, body, found)
@@ -118,7 +117,7 @@ class VirtualOperator:
                     tables["travel"].append([key[0], key[1], tag, round(math.dist(start, target), 3),
                                              round(ex - target[0], 3), round(ey - target[1], 3),
                                              target[0], target[1], round(ex, 3), round(ey, 3)])
-            if fix is not None and fix.get("fixed") is True and "stop" in s:
+            if fix is not None and fix.get("fixed") is True and "stop" in s and math.hypot(*s["stop"]) <= FENCE_CM:
                 at = as_point(fix.get("estimate"))
                 if at is not None:
                     tx, ty = s["stop"]

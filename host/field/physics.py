@@ -103,12 +103,23 @@ class ErrorDownView(DownView):
         self.p_centre, self.p_edge = profile.read_probability_centre, profile.read_probability_edge
         self.noise_rng = noise_rng
         self._draws: dict[int, float] = {}  # the tags in view at the last frame: their encounter's u
-        self._frame: set[int] = set()
+        self._best: dict[int, float] = {}  # and the best read probability of their encounter so far
 
     def render(self) -> np.ndarray:
-        now = {tag_id for tag_id, *_ in self.visible()}
+        visible = list(self.visible())
+        now = {tag_id for tag_id, *_ in visible}
         self._draws = {t: self._draws[t] if t in self._draws else float(self.noise_rng.uniform()) for t in sorted(now)}
+        best = {t: self._best.get(t, 0.0) for t in now}
+        for tag_id, _, right, forward, whole in visible:
+            if whole:
+                best[tag_id] = max(best[tag_id], self.read_probability(right, forward))
+        self._best = best
         return super().render()
+
+    def encounter_best(self, tag_id: int) -> float:
+        """The best read probability any look of the tag's present encounter had (the ground truth of
+        a detection trial: the tag was read if its draw fell below it); 0 when it is not in view."""
+        return self._best.get(tag_id, 0.0)
 
     def read_probability(self, right: float, forward: float) -> float:
         edge = max(abs(right) / (self.half_w - 1.5), abs(forward) / (self.half_h - 1.5))

@@ -39,6 +39,9 @@ TRUTH_EVERY_S = 1.0  # how often the ground truth (true poses) is sampled
 PREDICTION_RUNS = 100
 FAULT_KINDS = ("kill-app", "kill-nest", "unplug", "hide-beacon")
 MAX_ROBOTS = 64
+# The positions a robot reports are its estimates, which err by metres far out (README: the virtual
+# iAnt): the run takes them on three times the floor, not only on the 10 m square the tags lie on.
+RUN_ARENA = {"width_m": 30.0, "height_m": 30.0}
 
 
 @dataclass(frozen=True)
@@ -174,7 +177,7 @@ class Trial:
             conditions = self.strategy.conditions
             store.start_run(conn, self.epoch, name=self.run_name, started_by="trial",
                             distribution=_run_distribution(self.o.plan.distribution),
-                            parameters=as_dict(self.strategy.vector), seed=self.o.seed,
+                            parameters=as_dict(self.strategy.vector), seed=self.o.seed, arena=RUN_ARENA,
                             notes=f"harvester trial --virtual: {self.o.robots} robots, {self.o.minutes:g} min; "
                                   f"strategy {self.strategy.hash} evolved for "
                                   f"{conditions.get('distribution', '?')}, {conditions.get('robots', '?')} robots")
