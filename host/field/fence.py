@@ -1,6 +1,6 @@
 """The fence in a virtual trial's ground truth: every crossing of it, as an episode.
 
-A robot keeps its 5 m fence on its own dead-reckoning estimate (host.robot.controller: 6 % of
+A robot keeps its 5 m fence on its own dead-reckoning estimate (host.robot.body: 6 % of
 the fence held back as a margin), so its true position can lie beyond the fence while the estimate
 lies within it. The watch is a step of the trial's world (host.field.clock.SimClock.add_world): after
 every quantum of the clock (50 ms at most) it reads each robot's true distance from the beacon,
@@ -17,7 +17,7 @@ import bisect
 import math
 from dataclasses import asdict, dataclass, replace
 
-from host.robot.controller import FENCE_CM
+from host.robot.body import FENCE_CM
 
 TICK_S = 0.5  # the nest's run-clock tick
 

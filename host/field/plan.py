@@ -34,7 +34,7 @@ from harvester_common.storage import write_text_atomic
 from sim import rng as simrng
 from sim.worlds import CELL_CM, STANDARD, get_distribution, pile_offsets, place_resources
 
-from host.robot.controller import FENCE_CM, Settings
+from host.robot.body import FENCE_CM, Settings
 from host.robot.tags import parse_qr_payload, qr_payload
 
 PLAN_RADIUS_CM = FENCE_CM * (1.0 - Settings.fence_margin)  # 470: the fence less the robots' 6 % margin
@@ -43,6 +43,9 @@ PLAN_RADIUS_CM = FENCE_CM * (1.0 - Settings.fence_margin)  # 470: the fence less
 # (host.field.world.BODY_RADIUS_CM). Inside that ring a robot's ranger sees the beacon within
 # its 30 cm obstacle range, so the robots seldom look at that floor anyway.
 CLEAR_CM = 62.0
+# The floor `field plan` laid before it took the simulator's arena: within PLAN_RADIUS_CM of the
+# beacon, this clear of it. The calibration's benchmark and known answers were drawn on it.
+FENCED_CLEAR_CM = 30.0
 FLOOR_HALF_CM = STANDARD / 2 * CELL_CM  # 500: a tag lies on the 10 m square floor round the beacon
 MAX_TAGS = 10_000
 COLUMNS = ("tag", "x_cm", "y_cm")
@@ -117,6 +120,12 @@ def make_plan(distribution: str, seed: int, radius_cm: float | None = None, clea
     if radius_cm is None:
         return _arena_plan(dist, int(seed), clear_cm)
     return _disc_plan(dist, int(seed), radius_cm, clear_cm)
+
+
+def fenced_plan(distribution: str, seed: int) -> Plan:
+    """The older floor within the fence (PLAN_RADIUS_CM, FENCED_CLEAR_CM): the plans `field plan
+    --radius-cm 470 --clear-cm 30` makes, and made by default before; the calibration's."""
+    return make_plan(distribution, seed, radius_cm=PLAN_RADIUS_CM, clear_cm=FENCED_CLEAR_CM)
 
 
 def _check_tags(dist) -> None:

@@ -28,7 +28,7 @@ from sim.strategy import Strategy, load_strategy
 
 from .clock import Killed, SimClock
 from .fence import FenceWatch
-from .noise import DEFAULT_NOISE, RobotNoise
+from .profile import DEFAULT_PROFILE, IDEAL, RobotProfile, load_profile
 from .plan import Plan
 from .world import Field, FieldRobot
 
@@ -40,6 +40,9 @@ TRUTH_EVERY_S = 1.0  # how often the ground truth (true poses) is sampled
 PREDICTION_RUNS = 100
 FAULT_KINDS = ("kill-app", "kill-nest", "unplug", "hide-beacon")
 MAX_ROBOTS = 64
+# The positions a robot reports are its estimates, which err by metres far out (README: the virtual
+# iAnt): the run takes them on three times the floor, not only on the 10 m square the tags lie on.
+RUN_ARENA = {"width_m": 30.0, "height_m": 30.0}
 
 
 @dataclass(frozen=True)
@@ -94,9 +97,11 @@ class TrialOptions:
     port: int = 0  # the nest server's loopback port (0: any free one)
     on_start: object = None  # callable(trial) once the nest serves (tests, the dashboard)
     firmware: str = "standin"  # or "emulated": the real Uno image in simavr, one harness per robot
-    noise: RobotNoise = DEFAULT_NOISE  # the virtual robots' wheels, compass and camera (host.field.noise)
+    profile: RobotProfile | None = None  # the virtual robots' physical error (host.field.profile);
+    # None: iant-2015 with the stand-in firmware, ideal with the emulated one (whose motion is simavr's)
     calibration: bool = False  # the calibration rounds (host.calibration) instead of foraging
     hold_s: float = 0.0  # a calibrating robot's pause at each stop (the virtual operator marks at once)
+    calibration_rounds: int | None = 20  # per robot (the paper's 20 trials); None: until `minutes`
 
     def check(self) -> None:
         if not 1 <= self.robots <= MAX_ROBOTS:
@@ -111,8 +116,13 @@ class TrialOptions:
             raise UserError(f"--firmware {self.firmware!r}: standin or emulated")
         if self.calibration and self.faults:
             raise UserError("--calibration takes no --fault: a restarted robot would number its rounds again")
-        if self.firmware == "emulated" and self.noise != DEFAULT_NOISE:
-            raise UserError("--robot-noise needs the stand-in firmware (the emulated robot's motion is simavr's)")
+        if self.profile is None:
+            self.profile = load_profile(DEFAULT_PROFILE) if self.firmware == "standin" else IDEAL
+        if self.firmware == "emulated" and not self.profile.moves_exactly:
+            raise UserError(f"--robot-profile {self.profile.name}: its wheel, drive and compass errors need the "
+                            "stand-in firmware (the emulated robot's motion is simavr's); use --robot-profile ideal")
+        if self.calibration_rounds is not None and not 1 <= self.calibration_rounds <= 10_000:
+            raise UserError("--calibration-rounds must be 1…10000")
         if not (math.isfinite(self.hold_s) and 0 <= self.hold_s <= 600):
             raise UserError("--hold-seconds must be 0…600")
         for f in self.faults:
@@ -149,7 +159,7 @@ class Trial:
         if options.calibration:
             from host.calibration.virtual import VirtualOperator
 
-            self.operator = VirtualOperator()
+            self.operator = VirtualOperator(options.plan, options.seed)
 
     # ------------------------------------------------------------------ the nest
 
@@ -169,7 +179,7 @@ class Trial:
             conditions = self.strategy.conditions
             store.start_run(conn, self.epoch, name=self.run_name, started_by="trial",
                             distribution=_run_distribution(self.o.plan.distribution),
-                            parameters=as_dict(self.strategy.vector), seed=self.o.seed,
+                            parameters=as_dict(self.strategy.vector), seed=self.o.seed, arena=RUN_ARENA,
                             notes=f"harvester trial --virtual: {self.o.robots} robots, {self.o.minutes:g} min; "
                                   f"strategy {self.strategy.hash} evolved for "
                                   f"{conditions.get('distribution', '?')}, {conditions.get('robots', '?')} robots")
@@ -205,7 +215,7 @@ class Trial:
             noise_rng = np.random.default_rng(np.random.SeedSequence(self.o.seed, spawn_key=(2, i)))
             # the stand-in's banner carries the header's hash, as the flashed firmware's does
             robot = FieldRobot(name, self.field, self.clock, rng, params, self.strategy.header_hash, start,
-                               noise=self.o.noise, noise_rng=noise_rng, standin=self.o.firmware == "standin")
+                               profile=self.o.profile, noise_rng=noise_rng, standin=self.o.firmware == "standin")
             self.robots.append(robot)
         if self.o.firmware == "emulated":
             from .emulated import EmulatedField, build
@@ -259,8 +269,8 @@ class Trial:
         """The calibration rounds, the same code as `harvester robot --calibration-plan` on a real robot."""
         from host.calibration.rounds import calibrate_app
 
-        calibrate_app(app, self.o.plan, seed, self.o.hold_s, minutes=self.o.minutes + 10.0,
-                      witness=self.operator.witness(self.names[i], self.robots[i].body))
+        calibrate_app(app, self.o.plan, seed, self.o.hold_s, rounds=self.o.calibration_rounds, minutes=self.o.minutes,
+                      witness=self.operator.witness(self.names[i], self.robots[i]))
 
     def _write_lines(self, name: str, lines: list[str]) -> None:
         path = self.out / "robots" / name / "app.log"
@@ -290,7 +300,7 @@ class Trial:
         bar = _progress(end, self.o.progress)
         next_truth = 0.0
         try:
-            while self.clock.now < end:
+            while self.clock.now < end and not self._calibration_done():
                 due = min([end, next_truth] + [a[0] for a in actions if a[0] < end])
                 self.clock.sleep(max(0.0, due - self.clock.now))
                 now = self.clock.now
@@ -309,6 +319,11 @@ class Trial:
             if bar is not None:
                 bar.close()
         self._finish()
+
+    def _calibration_done(self) -> bool:
+        """Every calibrating robot has done its rounds: the trial ends then, not at its last minute."""
+        return (self.operator is not None and bool(self.parts)
+                and not any(part.alive for part in self.parts.values()))
 
     def _apply(self, f: Fault, phase: str) -> None:
         self.fault_log.append({"kind": f.kind, "phase": phase, "t": round(self.clock.now, 3),

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import pytest
 
 from host.field.fence import FenceWatch, with_estimates
-from host.field.noise import RobotNoise
+from host.field.profile import IDEAL, RobotProfile
 from host.field.plan import make_plan
 from host.field.trial import Trial, TrialOptions
 
@@ -64,14 +64,14 @@ FAR = {"probability_switch_to_search": 0.004, "probability_return_to_nest": 0.01
        "rate_laying_pheromone": 0.0, "rate_pheromone_decay": 0.05}
 
 
-def _trial(tmp_path, name, noise: RobotNoise):
+def _trial(tmp_path, name, profile: RobotProfile):
     """Two robots with a strategy that travels far before it searches (p_s 0.004: about 20 m a
     leg), so every leg ends at the fence, for 6 simulated minutes."""
     strategy = tmp_path / "far.json"
     strategy.write_text(json.dumps({"parameters": FAR, "conditions": {"distribution": "random", "robots": 2}}))
     out = tmp_path / name
     trial = Trial(TrialOptions(robots=2, plan=make_plan("random", 3), seed=3, minutes=6.0, out=out,
-                               strategy_path=strategy, noise=noise, progress=False, prediction_runs=3))
+                               strategy_path=strategy, profile=profile, progress=False, prediction_runs=3))
     rec = trial.run()
     assert rec == json.loads((out / "trial.json").read_text())
     return trial, rec, (out / "report.md").read_text()
@@ -79,10 +79,11 @@ def _trial(tmp_path, name, noise: RobotNoise):
 
 @pytest.mark.slow
 def test_a_drifting_robot_crosses_the_fence_while_its_estimate_keeps_within_it(tmp_path):
-    """Wheels that cover 15 % more than they report: a leg to the fence by dead reckoning (470 cm
-    less the distance from the last fix) ends beyond it. Every crossing is listed with a true
-    distance beyond the fence and an estimate within it; with exact wheels and compass, none."""
-    trial, rec, report = _trial(tmp_path, "drift", RobotNoise(wheel_scale_error=0.15, compass_bias_deg=0.0))
+    """Wheels that cover 15 % more than a drive asks (every robot, nothing else in error): a leg to
+    the fence by dead reckoning (470 cm less the distance from the last fix) ends beyond it. Every
+    crossing is listed with a true distance beyond the fence and an estimate within it; with the
+    ideal profile (no error of any kind), none."""
+    trial, rec, report = _trial(tmp_path, "drift", RobotProfile(wheel_scale_mean=0.15, name="drift"))
     truth = rec["ground_truth"]
     crossings = truth["fence_crossings"]
     assert len(crossings) >= 2 and truth["fence_crossing_count"] == len(crossings)
@@ -99,7 +100,7 @@ def test_a_drifting_robot_crosses_the_fence_while_its_estimate_keeps_within_it(t
     for name, t in beyond:
         assert any(c["robot"] == name and c["start_s"] <= t + 1e-6 and (c["end_s"] is None or t < c["end_s"])
                    for c in crossings), (name, t)
-    _, exact, report = _trial(tmp_path, "exact", RobotNoise(wheel_scale_error=0.0, compass_bias_deg=0.0))
+    _, exact, report = _trial(tmp_path, "exact", IDEAL)
     assert exact["ground_truth"]["fence_crossings"] == [] and exact["ground_truth"]["inside_fence"]
     assert max(exact["ground_truth"]["farthest_cm"].values()) > 450.0  # it did go to its fence
     assert "No robot crossed the fence" in report
