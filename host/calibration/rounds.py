@@ -4,8 +4,8 @@ alignment on a tag, its survey and its fix by the beacon are the foraging code's
 measured is the robot that forages.
 
 One round, from a fix at the nest:
-1. **travel** to a remembered location (a point APPROACH_CM short of a tag of the plan, by the
-   robot's estimate): it stops and holds still `hold_s` seconds while the operator marks where its
+1. **travel** to a remembered location (a point of the floor drawn at random, uniform over its
+   area: every bearing and distance alike): it stops and holds still `hold_s` seconds while the operator marks where its
    centre really stands (travel error: the mark against the target);
 2. **localisation** there, as after every search: it turns to the beacon, centres it and fixes
    (compass and ultrasound, the beacon's size beyond the ranger's reach), and reports the fix;
@@ -20,8 +20,9 @@ One round, from a fix at the nest:
    survey's footprint is the ring of floor its down camera sweeps round that point);
 5. the fix where it stands, the **return** to the nest and its fix, which starts the next round.
 
-Even rounds go to a tag within NEAR_CM of the beacon, odd ones to any tag of the plan inside the
-fence, so the distances cover the floor; a leg is at least MIN_LEG_CM and passes clear of the beacon.
+Even rounds go to a point within NEAR_CM of the beacon, odd ones to any point inside the fence (less
+its margin), so the distances cover the floor; a leg is at least MIN_LEG_CM and passes clear of the
+beacon.
 
 Everything goes to the nest as `note` events (`what = "calibration"`); nothing is claimed, so the
 tags stay readable for every round. `witness` is told of each step: a virtual trial's operator
@@ -40,7 +41,6 @@ import numpy as np
 from host.robot.body import SEARCH_STEP_CM, RobotBody
 from host.robot.tags import parse_qr_payload
 
-APPROACH_CM = 24.0  # the travel's target: this far short of a tag
 PLACE_CM = 16.0  # a detection trial starts with the down camera's centre this far short of the tag
 DETECTION_STEPS = 5  # search steps ahead before a detection trial gives up (40 cm)
 MIN_TARGET_CM = 80.0  # targets nearer the beacon leave no room to travel
@@ -51,28 +51,34 @@ NOTE = "calibration"
 
 @dataclass(frozen=True)
 class Target:
-    tag: str  # the payload, T000 …
-    x: float  # planned position, cm from the beacon
+    """A remembered location: a point of the floor, cm from the beacon."""
+    x: float
     y: float
 
 
-def targets_from_plan(plan, fence_cm: float | None = None) -> list[Target]:
-    """The plan's tags a round can travel to: far enough from the beacon to travel, and inside the
-    robots' fence (less its margin) when one is given."""
-    return [Target(t.tag, t.x_cm, t.y_cm) for t in plan.tags
-            if math.hypot(t.x_cm, t.y_cm) >= MIN_TARGET_CM and (fence_cm is None or math.hypot(t.x_cm, t.y_cm) <= fence_cm)]
+def draw_target(rng: np.random.Generator, start, outer_cm: float) -> Target:
+    """A point uniform over the floor's area between MIN_TARGET_CM and outer_cm from the beacon, at
+    least MIN_LEG_CM from the start and with a leg clear of the beacon (drawn again until so): every
+    bearing and distance alike, so no pile of the plan weighs on the lines."""
+    for _ in range(1000):
+        r = math.sqrt(rng.uniform(MIN_TARGET_CM ** 2, outer_cm ** 2))
+        a = rng.uniform(0.0, 2.0 * math.pi)
+        t = Target(r * math.sin(a), r * math.cos(a))
+        if math.hypot(t.x - start.x, t.y - start.y) >= MIN_LEG_CM and _clear_of_beacon(start.x, start.y, t.x, t.y):
+            return t
+    return t  # (never reached on a floor wider than a leg)
 
 
 class Calibration:
     """The protocol over one robot's body; run() does the rounds."""
 
-    def __init__(self, body: RobotBody, targets: list[Target], rng: np.random.Generator,
-                 sleep: Callable[[float], None], hold_s: float = 0.0,
-                 witness: Callable[..., None] | None = None, out: Callable[[str], None] = lambda line: None):
-        if not targets:
-            raise ValueError(f"the plan has no tag at least {MIN_TARGET_CM:g} cm from the beacon within the fence")
+    def __init__(self, body: RobotBody, rng: np.random.Generator, sleep: Callable[[float], None],
+                 hold_s: float = 0.0, witness: Callable[..., None] | None = None,
+                 out: Callable[[str], None] = lambda line: None):
         self.body = body
-        self.targets = targets
+        self.far_cm = body.settings.fence_cm * (1.0 - body.settings.fence_margin)  # inside the fence
+        if self.far_cm <= NEAR_CM:
+            raise ValueError(f"the fence ({body.settings.fence_cm:g} cm) leaves no room for the rounds")
         self.rng = rng
         self.sleep = sleep
         self.hold_s = hold_s
@@ -80,7 +86,6 @@ class Calibration:
         self.out = out  # a line per stop, for the operator's sheet
         self.rounds = 0
         self.counted = 0  # rounds whose leg met nothing on the way (another robot spoils a trial: it is done again)
-        self.near = [t for t in targets if math.hypot(t.x, t.y) <= NEAR_CM] or targets
 
     def _note(self, step: str, data: dict) -> None:
         self.body.event("note", {"what": NOTE, "step": step, "round": self.rounds, **data})
@@ -100,11 +105,7 @@ class Calibration:
             b.enter("at_nest")
             b.return_to_nest()  # the first fix
             while (rounds is None or self.counted < rounds) and (max_seconds is None or b.elapsed < max_seconds):
-                pool = self.near if self.rounds % 2 == 0 else self.targets
-                # a leg through the beacon would be a detour round it, not a measure of travel
-                clear = [t for t in pool if _clear_of_beacon(b.pose.x, b.pose.y, t.x, t.y)
-                         and b.pose.distance_to(t.x, t.y) >= MIN_LEG_CM] or pool
-                self._round(clear[int(self.rng.integers(len(clear)))])
+                self._round(draw_target(self.rng, b.pose, NEAR_CM if self.rounds % 2 == 0 else self.far_cm))
                 self.rounds += 1
         finally:
             b.enter("idle")
@@ -114,10 +115,8 @@ class Calibration:
     def _round(self, t: Target) -> None:
         b, g = self.body, self.body.geometry
         start = b.pose
-        bearing = math.radians(start.bearing_to(t.x, t.y))
-        back = APPROACH_CM + g.down_offset_cm
-        px, py = t.x - back * math.sin(bearing), t.y - back * math.cos(bearing)
-        common = {"tag": t.tag, "start": [round(start.x, 2), round(start.y, 2)], "target": [round(px, 2), round(py, 2)]}
+        px, py = t.x, t.y
+        common = {"start": [round(start.x, 2), round(start.y, 2)], "target": [round(px, 2), round(py, 2)]}
         self.witness("start", self.rounds)
         # 1. travel to a remembered location, around what blocks the way
         b.enter("travel")
@@ -136,7 +135,7 @@ class Calibration:
         self.counted += detours == 0
         self.witness("stop", self.rounds)
         self._note("stop", {**common, "estimate": [round(b.pose.x, 2), round(b.pose.y, 2)], "detours": detours})
-        self._hold(f"stopped short of {t.tag}; mark the floor under the robot's centre "
+        self._hold(f"stopped at its target ({px:.0f}, {py:.0f} cm); mark the floor under the robot's centre "
                    f"(robot's estimate {b.pose.x:.0f}, {b.pose.y:.0f} cm)")
         # 2. the fix where it stands, as after a search
         fixed = b.localise()
@@ -190,7 +189,8 @@ def calibrate_app(app, plan, seed: int, hold_s: float, rounds: int | None = None
     """The rounds on an opened robot app (host.robot.app.RobotApp): `harvester robot
     --calibration-plan` on a real robot, and every robot of `harvester trial --virtual --calibration`."""
     body = app.controller.body
-    cal = Calibration(body, targets_from_plan(plan, body.settings.fence_cm * (1.0 - body.settings.fence_margin)),
-                      np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(3,))),
+    if not plan.tags:
+        raise ValueError("the calibration plan has no tags for the detection trials")
+    cal = Calibration(body, np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(3,))),
                       sleep=app.o.clock.sleep, hold_s=hold_s, witness=witness, out=app.out)
     return cal.run(rounds=rounds, max_seconds=None if minutes is None else minutes * 60.0)

@@ -96,7 +96,7 @@ def test_the_robot_command_runs_the_same_rounds_on_its_own_robot(tmp_path, capsy
     assert main(["robot", "--virtual", "--calibration-plan", str(tmp_path / "plan" / "plan.csv"), "--trips", "1",
                  "--speed", "20", "--hold-seconds", "0", "--seed", "1", "--db", str(tmp_path / "nest.db")]) == 0
     out = capsys.readouterr().out
-    assert "round 0: stopped short of T" in out and "set the robot down facing the nearest tag" in out
+    assert "round 0: stopped at its target" in out and "set the robot down facing the nearest tag" in out
     assert "done: 1 calibration rounds" in out
     from host.calibration.records import calibration_notes
     from host.field.report import read_run

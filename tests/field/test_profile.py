@@ -122,7 +122,7 @@ def _view_with_tag_at(forward_cm: float, right_cm: float, seed: int, profile: Ro
     return ErrorDownView(world, body, g, np.random.default_rng(seed), profile, np.random.default_rng(10_000 + seed))
 
 
-@pytest.mark.parametrize("forward, expected", [(0.0, 0.6), (3.3, 0.2)])
+@pytest.mark.parametrize("forward, expected", [(0.0, 0.6), (3.2, 0.6 - 0.4 * 3.2 / 3.3)])
 def test_the_down_camera_reads_by_where_the_tag_lies(forward, expected):
     """At the centre a look reads with the centre's probability, at the edge of the whole-tag view
     with the edge's; one draw per encounter, so a second look agrees."""
