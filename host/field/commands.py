@@ -144,12 +144,15 @@ def cmd_trial(args) -> int:
     print(f"{trial.wall_seconds:.1f} s of wall time; report: {out / 'report.md'}")
     if rec["errors"]:
         print("robot apps that ended with an error: " + "; ".join(rec["errors"]))
+    if rec.get("lost"):
+        print("incomplete: records that never reached the nest: "
+              + ", ".join(f"{kind} {n}" for kind, n in rec["lost"].items()) + f" (trial.json: lost)")
     if "calibration" in rec:
         cal = rec["calibration"]
         print(f"calibration: {cal['rounds']} rounds; observations: "
               + ", ".join(f"{k} {n}" for k, n in cal["observations"].items())
               + f"; next: harvester errormodel fit {out} -o robot.toml")
-    return 0
+    return 1 if rec.get("lost") else 0
 
 
 def cmd_trial_report(args) -> int:
@@ -170,13 +173,21 @@ def cmd_trial_report(args) -> int:
         vector = as_vector(run["parameters"])
     else:
         raise UserError(f"run {args.run!r} carries no strategy: give --strategy for the simulator's prediction")
+    if not records["stopped"]:
+        raise UserError(f"run {args.run!r} has not been stopped, so it has no length yet: stop it first "
+                        f"(harvester nest stop-run --db {args.db} {args.run})")
     distribution = args.distribution or run["distribution"]
     plan.distribution = distribution
+    sim_distribution = distribution
+    if args.distribution is not None:
+        from sim.worlds import get_distribution
+
+        sim_distribution = get_distribution(args.distribution)  # a broken file is refused, not ignored
     minutes = round(records["ticks"] * 0.5 / 60.0, 3)
     robots = max(1, len(records["robots"]))
-    prediction = predict(vector, distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs) \
+    prediction = predict(vector, sim_distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs) \
         if minutes > 0 else None
-    on_plan = predict(vector, distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs,
+    on_plan = predict(vector, sim_distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs,
                       on_plan=True) if minutes > 0 else None
     rec = write_report(args.out, records, plan, prediction,
                        {"robots": robots, "minutes": minutes, "distribution": distribution, "seed": run["seed"],

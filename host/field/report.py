@@ -110,10 +110,11 @@ def predict(strategy_vector, distribution: str | None, plan: Plan, robots: int, 
     from sim.worlds import BUILTIN
 
     ticks = max(1, int(round(minutes * 60.0 / TICK_S)))
-    points = np.unique(np.linspace(ticks / CURVE_POINTS, ticks, CURVE_POINTS).round().astype(int))
+    points = np.unique(np.linspace(ticks / CURVE_POINTS, ticks, CURVE_POINTS).round().astype(int).clip(1, None))
     vector = np.asarray(strategy_vector, dtype=np.float64)
-    if not on_plan and distribution in BUILTIN and BUILTIN[distribution].width == 125:
-        dist, layouts = BUILTIN[distribution], "fresh layouts of the distribution"
+    dist = distribution if not isinstance(distribution, str) else BUILTIN.get(distribution)  # a loaded file's
+    if not on_plan and dist is not None and dist.width == 125:
+        layouts = "fresh layouts of the distribution"
         curve = []
         for t in points:
             counts, _ = engine.evaluate_strategy(vector, engine.WorldConfig(dist, robots, IANT, ticks=int(t)),
@@ -338,6 +339,9 @@ def report_markdown(rec: dict, virtual: bool) -> str:
             lines += [f"| simulator on this plan's own layout | {op['mean']:.1f} ± {op['sd']:.1f} (sd, {op['runs']} runs) |",
                       f"| ratio collected / predicted on the plan | {rec['ratio_on_plan']} |"]
     lines += [f"| pheromones laid | {rec['pheromones_laid']} |", ""]
+    if rec.get("lost"):
+        lines += ["**Incomplete:** records that never reached the nest (left in the robots' outboxes, or refused): "
+                  + ", ".join(f"{n} {kind}{'s' if n != 1 else ''}" for kind, n in rec["lost"].items()) + ".", ""]
     lines += ["![the trial](trial.png)", "", "![resources collected over time](collection.png)", ""]
     lines += ["## Per robot", "",
               "| robot | tags claimed | finds | trips | pheromones laid | localisation failures | "
@@ -413,6 +417,7 @@ def write_trial_outputs(trial) -> dict:
              "wall_seconds": None if trial.wall_seconds is None else round(trial.wall_seconds, 2),
              "strategy_conditions": trial.strategy.conditions, "faults": trial.fault_log,
              "restarts": dict(zip(trial.names, trial.restarts)), "errors": trial.errors,
+             "lost": trial.lost or {}, "complete": not trial.lost,
              "dashboard": trial.dashboard if trial.server is not None else None}
     return write_report(o.out, records, o.plan, prediction, extra, truth=trial.truth, db_path=trial.db_path,
                         on_plan=on_plan)

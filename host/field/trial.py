@@ -39,6 +39,8 @@ TRUTH_EVERY_S = 1.0  # how often the ground truth (true poses) is sampled
 PREDICTION_RUNS = 100
 FAULT_KINDS = ("kill-app", "kill-nest", "unplug", "hide-beacon")
 MAX_ROBOTS = 64
+MIN_TRIAL_S = 30.0  # the shortest trial: the report's clock counts whole 0.5 s ticks, a robot's first trip takes ~10 s
+DRAIN_TRIES = 3  # flushes of a robot's outbox at the trial's end before what is left counts as lost
 
 
 @dataclass(frozen=True)
@@ -77,6 +79,28 @@ class Fault:
         if not needs_robot and self.robot is not None:
             raise UserError(f"fault {self.kind}: concerns no single robot")
 
+    @property
+    def target(self) -> tuple:
+        """What the fault takes away: a robot (its app or its cable), the nest, the beacon."""
+        return ("robot", self.robot) if self.kind in ("kill-app", "unplug") else (self.kind,)
+
+    def overlaps(self, other: "Fault") -> bool:
+        return self.target == other.target and self.at < other.at + other.duration and other.at < self.at + self.duration
+
+    def describe(self) -> str:
+        return f"{self.kind}@{self.at:g}+{self.duration:g}" + ("" if self.robot is None else f":{self.robot + 1}")
+
+
+def check_faults(faults: list[Fault]) -> None:
+    """Two faults on one thing at once (two nest outages, an app killed while its cable is out)
+    have no single meaning: the second begin or end would act on a state the first changed."""
+    for i, a in enumerate(faults):
+        for b in faults[i + 1:]:
+            if a.overlaps(b):
+                raise UserError(f"--fault {a.describe()} and --fault {b.describe()} overlap in time on the same "
+                                f"{'robot' if a.target[0] == 'robot' else a.target[0].split('-')[-1]}: "
+                                "give them one after the other")
+
 
 @dataclass
 class TrialOptions:
@@ -100,12 +124,14 @@ class TrialOptions:
     def check(self) -> None:
         if not 1 <= self.robots <= MAX_ROBOTS:
             raise UserError(f"--robots must be 1…{MAX_ROBOTS}, got {self.robots}")
-        if not (math.isfinite(self.minutes) and 0 < self.minutes <= 24 * 60):
-            raise UserError("--minutes must be more than 0 and at most a day (1440)")
+        if not (math.isfinite(self.minutes) and MIN_TRIAL_S / 60.0 <= self.minutes <= 24 * 60):
+            raise UserError(f"--minutes must be {MIN_TRIAL_S / 60.0:g}…1440 (half a minute to a day)")
         if self.speed is not None and not (math.isfinite(self.speed) and self.speed > 0):
             raise UserError("--speed must be a positive number or max")
         if not 0 <= self.seed < 2**63:
             raise UserError("--seed must be a non-negative integer")
+        if not 0 <= self.port <= 65535:
+            raise UserError(f"--port must be 0 (any free one) or 1…65535, got {self.port}")
         if self.firmware not in ("standin", "emulated"):
             raise UserError(f"--firmware {self.firmware!r}: standin or emulated")
         if self.calibration and self.faults:
@@ -118,6 +144,10 @@ class TrialOptions:
             f.check(self.robots)
             if self.firmware == "emulated" and f.kind == "unplug":
                 raise UserError("fault unplug: needs the stand-in firmware (the emulator's pty cannot be pulled)")
+        for f in self.faults:
+            if f.at >= self.minutes * 60.0:
+                raise UserError(f"--fault {f.describe()}: begins at or after the trial's end ({self.minutes * 60.0:g} s)")
+        check_faults(self.faults)
 
 
 class Trial:
@@ -142,6 +172,7 @@ class Trial:
         self.epoch = float(int(time.time()))  # whole seconds: run-clock ticks come out the same at any epoch
         self.run_name = f"trial-{options.seed}"
         self.wall_seconds = None
+        self.lost: dict[str, int] | None = None  # records that never reached the nest, by kind (set at the end)
         self.emulated = None
         self.operator = None
         if options.calibration:
@@ -343,11 +374,22 @@ class Trial:
         return Pose(0.0, 0.0, 0.0) if row is None else Pose(row[0] * 100.0, row[1] * 100.0, row[2])
 
     def _finish(self) -> None:
-        """The end: the nest stops the run (claims after it are refused), then the apps stop."""
+        """The end, as an operator ends a real trial: faults still on are ended (a nest that is
+        down comes back), the apps stop, every robot's outbox is delivered, and only then does the
+        nest stop the run (claims after it are refused). What an outbox still holds then, or the
+        nest refused, is counted as lost (self.lost)."""
         from host.nest import db, store
 
+        for f in self._open_faults():
+            self._end_at_finish(f)
         if self.server is None or self.server._server is None:
-            self._start_server()  # a nest still down at the end comes back to stop its run
+            self._start_server()
+        apps = [p for p in self.parts.values() if p.alive]
+        for part in apps:
+            self.clock.kill(part)
+        while any(p.alive for p in apps):  # each dies at its next turn (its last pose queued, flushed)
+            self.clock.sleep(0.0)
+        self.lost = self._drain_outboxes()
         conn = db.connect(self.db_path, create=False)
         try:
             conn.execute("BEGIN IMMEDIATE")
@@ -355,14 +397,78 @@ class Trial:
             conn.execute("COMMIT")
         finally:
             conn.close()
-        for part in self.parts.values():
-            if part.alive:
-                self.clock.kill(part)
+
+    def _open_faults(self) -> list[Fault]:
+        """Faults begun and not yet ended, in the order they began."""
+        begun = [(e["kind"], e["robot"]) for e in self.fault_log if e["phase"] == "begin"]
+        ended = [(e["kind"], e["robot"]) for e in self.fault_log if e["phase"] == "end"]
+        out = []
+        for f in sorted(self.o.faults, key=lambda f: f.at):
+            key = (f.kind, None if f.robot is None else self.names[f.robot])
+            if key in begun:
+                begun.remove(key)
+                if key in ended:
+                    ended.remove(key)
+                else:
+                    out.append(f)
+        return out
+
+    def _end_at_finish(self, f: Fault) -> None:
+        """A fault that would outlast the trial ends with it: the nest restarts, the cable goes back
+        in, the beacon is lit; a killed app is not restarted (its outbox is delivered for it)."""
+        self.fault_log.append({"kind": f.kind, "phase": "end", "t": round(self.clock.now, 3),
+                               "robot": None if f.robot is None else self.names[f.robot], "at_trial_end": True})
+        if f.kind == "kill-nest":
+            self._start_server()
+        elif f.kind == "unplug":
+            self.robots[f.robot].port.replug()
+        elif f.kind == "hide-beacon":
+            self.field.beacon_lit = True
+
+    def _drain_outboxes(self) -> dict:
+        """Delivers what each robot's outbox still holds (what its app would send at its next
+        start); returns the records lost, by kind: those still queued and those the nest refused."""
+        from host.robot.nest_client import NestClient
+
+        lost: dict[str, int] = {}
+        for name in self.names:
+            path = self.out / "robots" / name / "outbox.sqlite"
+            if not path.exists():
+                continue
+            client = NestClient(self.url, self.tokens[name], path, robot=name, clock=self.clock.monotonic)
+            try:
+                for _ in range(DRAIN_TRIES):
+                    client.flush(force=True)
+                    if not len(client.outbox):
+                        break
+                for kind, n in client.outbox.counts().items():
+                    lost[kind] = lost.get(kind, 0) + n
+                for r in client.outbox.set_aside():
+                    if r["kind"] == "claim" and r["status"] == 409 and r["answer"].get("granted") is False:
+                        continue  # another robot read the tag first: an answer, not a loss
+                    lost[r["kind"]] = lost.get(r["kind"], 0) + 1
+            finally:
+                client.close()
+        return dict(sorted(lost.items()))
 
     # ------------------------------------------------------------------ running it
 
+    def _check_port(self) -> None:
+        """A busy --port is refused before anything is written (the server would fail after nest.db)."""
+        import socket
+
+        if not self.o.port:
+            return
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", self.o.port))
+            except OSError as exc:
+                raise UserError(f"--port {self.o.port}: cannot serve the nest there ({exc.strerror or exc})") from None
+
     def run(self) -> dict:
         from .report import write_trial_outputs
+
+        self._check_port()
 
         try:
             self.out.mkdir(parents=True, exist_ok=True)
@@ -372,7 +478,12 @@ class Trial:
         except OSError as exc:
             raise UserError(f"--out {self.out}: cannot write there ({exc.strerror or exc})") from None
         self._prepare_nest()
-        self._start_server()
+        try:
+            self._start_server()
+        except RuntimeError as exc:  # the port was taken after the check: nothing of this trial is kept
+            for suffix in ("", "-wal", "-shm"):
+                Path(f"{self.db_path}{suffix}").unlink(missing_ok=True)
+            raise UserError(f"--port {self.o.port or 'any'}: {exc}") from None
         wall0 = time.monotonic()
         try:
             if self.o.on_start is not None:

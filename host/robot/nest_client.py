@@ -172,6 +172,11 @@ class Outbox:
         with self._lock:
             return self._db.execute("SELECT COUNT(*) FROM outbox").fetchone()[0]
 
+    def counts(self) -> dict[str, int]:
+        """Records still queued, by kind."""
+        with self._lock:
+            return dict(self._db.execute("SELECT kind, COUNT(*) FROM outbox GROUP BY kind ORDER BY kind").fetchall())
+
     def set_aside(self) -> list[dict]:
         """Records refused for good: by the server (4xx) or before sending (status 0)."""
         return [r for r in self.settled() if r["status"] == 0 or r["status"] >= 400]
