@@ -65,7 +65,7 @@ def parse_operator_csv(text: str, where: str = "operator.csv") -> dict[tuple[str
             raise UserError(f"{at}: expected {len(OPERATOR_COLUMNS)} fields ({','.join(OPERATOR_COLUMNS)}), "
                             f"got {len(row)}")
         robot, rnd, sx, sy, passed = (c.strip() for c in row)
-        if not ROBOT_NAME.match(robot):
+        if not ROBOT_NAME.fullmatch(robot):
             raise UserError(f"{at}: robot must be the robot's name (letters, digits, _.:-), got {robot[:40]!r}")
         if not (rnd.isascii() and rnd.isdigit() and int(rnd) <= MAX_ROUND):
             raise UserError(f"{at}: round must be a whole number 0…{MAX_ROUND}, got {rnd[:40]!r}")

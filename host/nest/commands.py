@@ -175,6 +175,7 @@ def settle_memory() -> None:
 
 def cmd_add(args) -> int:
     from . import principals
+    principals.check_name(args.name)  # before the database file is made
     conn = open_db(args.db)
     conn.execute("BEGIN IMMEDIATE")
     try:

@@ -32,7 +32,7 @@ class TelemetryFastPath:
     async def __call__(self, scope, receive, send):
         match = None
         if scope["type"] == "http" and scope["method"] == "POST":
-            match = PATH.match(scope["path"])
+            match = PATH.fullmatch(scope["path"])
         if match is None:
             return await self.app(scope, receive, send)
         nest = self.fastapi_app.state.nest

@@ -72,6 +72,12 @@ class Strict(BaseModel):
         return data
 
 
+class StrictTypes(Strict):
+    """What robots write: a JSON number where a number is due (not "0", nor true read as 1),
+    a whole number where one is due (a float 1.0 for a seq is refused too)."""
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
 class NewPrincipal(Strict):
     name: Name
 
@@ -107,14 +113,14 @@ class NewRun(Strict):
         return v
 
 
-class Claim(Strict):
+class Claim(StrictTypes):
     tag: TagId
     request_id: RequestId
     x: Metres
     y: Metres
 
 
-class NewPheromone(Strict):
+class NewPheromone(StrictTypes):
     x: Metres
     y: Metres
     count: int = Field(ge=1, le=255, description="c: 1 + the neighbouring tags seen at the find")
@@ -125,7 +131,7 @@ class Empty(Strict):
     pass
 
 
-class Pose(Strict):
+class Pose(StrictTypes):
     seq: Seq
     t: float | None = Field(None, allow_inf_nan=False, description="the robot's own clock, seconds")
     x: Metres
@@ -139,7 +145,7 @@ class Pose(Strict):
         return 0.0 if v == 360 else v  # a rounded 359.999 is still north
 
 
-class Event(Strict):
+class Event(StrictTypes):
     seq: Seq
     t: float | None = Field(None, allow_inf_nan=False)
     kind: Literal[EVENT_KINDS]  # type: ignore[valid-type]
@@ -154,7 +160,7 @@ class Event(Strict):
         return v
 
 
-class Telemetry(Strict):
+class Telemetry(StrictTypes):
     poses: list[Pose] = Field(default_factory=list, max_length=MAX_RECORDS)
     events: list[Event] = Field(default_factory=list, max_length=MAX_RECORDS)
 

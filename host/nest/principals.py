@@ -32,7 +32,7 @@ def token_hash(token: str) -> str:
 
 
 def check_name(name: str, what: str = "name") -> str:
-    if not isinstance(name, str) or not _NAME.match(name):
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
         raise UserError(f"{what} {name!r} is not valid: use 1-64 letters, digits, '_', '.' or '-', "
                         f"starting with a letter or digit")
     return name

@@ -29,9 +29,9 @@ def parse_header(text: str) -> dict[str, int | float | str]:
         if not m:
             continue
         name, value = m.groups()
-        if _INTEGER.match(value):
+        if _INTEGER.fullmatch(value):
             facts[name] = int(value.rstrip("uUlL"), 0)
-        elif _FLOAT.match(value):
+        elif _FLOAT.fullmatch(value):
             facts[name] = float(value.rstrip("fF"))
         elif value.startswith('"'):
             facts[name] = line.split('"', 2)[1]

@@ -68,7 +68,7 @@ class Arg:
 
     def parse(self, text: str) -> tuple[float | None, str | None]:
         """(value, None), or (None, the error name the firmware replies)."""
-        if not NUMBER.match(text) or len(text) > MAX_NUMBER_CHARS or (self.integer and "." in text):
+        if not NUMBER.fullmatch(text) or len(text) > MAX_NUMBER_CHARS or (self.integer and "." in text):
             return None, "BAD_ARGUMENT"
         v = float(text)
         if v < self.lo or v > self.hi or (not self.hi_inclusive and v >= self.hi):
@@ -113,13 +113,45 @@ class Command:
             values.append(v)
         return values, None
 
+    def reply_problem(self, words) -> str | None:
+        """Why an OK reply's values are not what the table says this command replies, or None."""
+        return fields_problem(self.reply, words)
+
+    def event_problem(self, event: str, words) -> str | None:
+        """The same for its !DONE or !STOPPED event (words after SEQ CMD)."""
+        return fields_problem(self.done_fields if event == "DONE" else self.stopped_fields, words)
+
     @property
     def reads_compass_now(self) -> bool:
         return self.compass and not self.motion
 
 
+def fields_problem(fields: tuple[Field, ...], words) -> str | None:
+    """Checks values against their table forms: positional ones in order, KEY=VALUE ones by key
+    (an optional one may be absent; a key the table does not name is left for a newer firmware).
+    A NaN, an infinity or an exponent where the table says DEG never reaches the app."""
+    from .protocol import _fields  # a quoted value may hold spaces: the protocol's own reading
+
+    words = list(words)
+    positional = [f for f in fields if f.key is None]
+    keyed = [f for f in fields if f.key is not None]
+    if len(words) < len(positional):
+        return f"{len(positional)} value(s) expected, {len(words)} given"
+    for f, w in zip(positional, words):
+        if not f.matches(w):
+            return f"{w[:20]!r} is not of the form {f.kind}"
+    given = _fields(words[len(positional):])
+    for f in keyed:
+        if f.key not in given:
+            if not f.optional:
+                return f"{f.key}= is missing"
+        elif not f.matches(given[f.key]):
+            return f"{f.key}={given[f.key][:20]!r} is not of the form {f.kind}"
+    return None
+
+
 def _bound(text: str, row: str) -> float:
-    m = _BOUND.match(text.strip())
+    m = _BOUND.fullmatch(text.strip())
     if not m:
         raise TableError(f"{row}: bound {text!r} is neither a number nor a board.h macro")
     sign, body = m.groups()
@@ -133,7 +165,7 @@ def _bound(text: str, row: str) -> float:
 def _args(text: str, row: str) -> tuple[Arg, ...]:
     out = []
     for spec in filter(None, (s.strip() for s in text.split(";"))):
-        m = _ARG.match(spec)
+        m = _ARG.fullmatch(spec)
         if not m:
             raise TableError(f"{row}: argument {spec!r} is not 'NAME integer|decimal [LO,HI]' or '[LO,HI)'")
         name, kind, lo, hi, close = m.groups()
@@ -147,7 +179,7 @@ def _args(text: str, row: str) -> tuple[Arg, ...]:
 def _fields(text: str, row: str, keys: tuple[str, ...]) -> tuple[Field, ...]:
     out = []
     for word in text.split():
-        m = _FIELD.match(word)
+        m = _FIELD.fullmatch(word)
         if not m or m.group(3) not in FIELD_FORMS:
             raise TableError(f"{row}: field {word!r} is not KEY=TYPE, KEY?=TYPE or TYPE "
                              f"(TYPE one of {', '.join(FIELD_FORMS)})")
@@ -191,11 +223,11 @@ def read_table(path: Path = COMMAND_TABLE, params_keys: dict[str, str] | None = 
         if None in row or any(v is None for v in row.values()):
             raise TableError(f"{where}: expected {len(rows[0]) if rows else 8} columns")
         name = row["name"]
-        if not _NAME.match(name) or name in table:
+        if not _NAME.fullmatch(name) or name in table:
             raise TableError(f"{where}: command name {name!r} is not an upper-case word, or appears twice")
         motion = _yes_no(row["motion"], "motion", where)
         reasons = tuple(row["stop_reasons"].split())
-        if any(not _REASON.match(r) for r in reasons) or (motion != bool(reasons)):
+        if any(not _REASON.fullmatch(r) for r in reasons) or (motion != bool(reasons)):
             raise TableError(f"{where}: a motion, and only a motion, lists the reasons it can stop")
         table[name] = Command(name, _args(row["args"], where), motion, _yes_no(row["compass"], "compass", where),
                               _fields(row["reply"], where, keys), _fields(row["done_fields"], where, keys),

@@ -299,6 +299,10 @@ class Link:
                 continue
             if not item.ok:
                 raise FirmwareError(command, item.error_code, item.error_name or error_name(item.error_code))
+            problem = _reply_problem(command, item)
+            if problem is not None:  # values the protocol table does not allow: as garbled, asked again
+                self.stats["bad_frames"] += 1
+                raise LinkTimeout(f"{command}: a reply outside the protocol table ({problem}): {item.raw[:80]!r}")
             return item
 
     def move(self, command: str, *args, timeout: float = 30.0) -> Event:
@@ -359,9 +363,16 @@ class Link:
         raise LinkTimeout(f"{command}: not finished within {timeout:g} s; motors stopped")
 
     def _take_motion_end(self, seqs: set[int]) -> Event | None:
-        """The DONE/STOPPED event of one of seqs, if it has come (possibly during a PING)."""
-        for event in self.events:
+        """The DONE/STOPPED event of one of seqs, if it has come (possibly during a PING); one
+        whose values the protocol table does not allow is dropped as a bad frame."""
+        for event in list(self.events):
             if event.name in ("DONE", "STOPPED") and event.seq in seqs:
+                problem = _event_problem(event)
+                if problem is not None:
+                    self.events.remove(event)
+                    self.stats["bad_frames"] += 1
+                    log.debug("dropped %s: %s", event.raw, problem)
+                    continue
                 self.events.remove(event)
                 return event
         return None
@@ -388,3 +399,17 @@ class Link:
 
     def params(self) -> dict:
         return self.request("PARAMS").fields
+
+
+def _reply_problem(command: str, reply: Reply) -> str | None:
+    from .command_table import commands
+
+    spec = commands().get(command)
+    return None if spec is None else spec.reply_problem(reply.words)
+
+
+def _event_problem(event: Event) -> str | None:
+    from .command_table import commands
+
+    spec = commands().get(event.command or "")
+    return None if spec is None else spec.event_problem(event.name, event.words[2:])

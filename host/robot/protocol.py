@@ -25,7 +25,7 @@ SEQ_MODULUS = 65536
 MOTION_COMMANDS = motion_commands()
 ERROR_TABLE = Path(__file__).resolve().parents[2] / "firmware" / "protocol" / "error_codes.csv"
 
-_TAIL = re.compile(rb"\*([0-9A-Fa-f]{2})$")
+_TAIL = re.compile(rb"\*([0-9A-Fa-f]{2})\Z")
 
 class FrameError(ValueError):
     """A line from the firmware that is not a valid frame (bad checksum, bad form)."""
@@ -66,7 +66,7 @@ def format_arg(value) -> str:
             text = "0"
     else:
         text = str(value)
-    if not NUMBER.match(text) or len(text) > MAX_NUMBER_CHARS:
+    if not NUMBER.fullmatch(text) or len(text) > MAX_NUMBER_CHARS:
         raise ValueError(f"argument {value!r} is not a number the firmware reads (≤ 9 characters, no exponent)")
     return text
 
@@ -152,6 +152,8 @@ def parse_line(line: bytes) -> Reply | Event | None:
         return None
     if len(line) > MAX_LINE_BYTES:
         raise FrameError(f"a line of {len(line)} bytes, longer than any frame ({MAX_LINE_BYTES}): {line[:40]!r}…")
+    if any(b < 0x20 or b > 0x7E for b in line):  # NUL, other controls, 8-bit: never in a frame
+        raise FrameError(f"a control or non-ASCII byte in {line[:60]!r}")
     m = _TAIL.search(line)
     if not m:
         raise FrameError(f"no *HH checksum at the end of {line!r}")

@@ -36,14 +36,14 @@ OBSTACLE_CM = float(board.value("OBSTACLE_CM"))
 RANGE_MAX_CM = float(board.value("RANGE_MAX_CM"))
 HEARTBEAT_DEFAULT_MS = int(board.value("HEARTBEAT_DEFAULT_MS"))
 TURN_DEG_PER_S = 90.0  # the stand-in's own turning model (the firmware's is a controller)
-_TAIL = re.compile(rb"\*([0-9A-Fa-f]{2})$")
+_TAIL = re.compile(rb"\*([0-9A-Fa-f]{2})\Z")
 _SEQ = re.compile(r"^[0-9]{1,5}$")
 
 
 def _seq(text: str) -> int | None:
     """The firmware's rule (lib/protocol/frame.cpp): 1 to 5 digits, leading zeros allowed
     (`>007` is 7), at most 65535."""
-    return int(text) if _SEQ.match(text) and int(text) <= 65535 else None
+    return int(text) if _SEQ.fullmatch(text) and int(text) <= 65535 else None
 
 
 def wrap_deg(a: float) -> float:
