@@ -28,7 +28,7 @@ from harvester_common.storage import write_text_atomic
 from sim import rng as simrng
 from sim.worlds import get_distribution, pile_offsets, place_resources
 
-from host.robot.tags import parse_qr_payload, qr_payload
+from host.robot.tags import parse_qr_payload, qr_number, qr_payload
 
 FENCE_CM = 500.0
 PLAN_RADIUS_CM = 470.0  # the fence less the robots' 6 % margin (host.robot.controller.Settings)
@@ -135,6 +135,10 @@ def load_plan(path: Path) -> Plan:
         if len(row) != 3:
             raise UserError(f"{path}:{line}: expected 3 fields (tag,x_cm,y_cm), got {len(row)}")
         tag = row[0].strip()
+        number = qr_number(tag)
+        if number is not None and tag != qr_payload(number):
+            raise UserError(f"{path}:{line}: tag id {tag} is another spelling of {qr_payload(number)}: a tag is "
+                            "written T and its number in at least three digits, with no extra leading zero")
         if parse_qr_payload(tag) is None:
             raise UserError(f"{path}:{line}: unknown tag id {tag[:40]!r} (harvester tags are T followed by "
                             "at least three digits, T000 …)")

@@ -64,7 +64,15 @@ def parse_qr_payload(payload: str) -> int | None:
     """The id of a harvester QR tag, or None when the payload follows another scheme.
 
     Payloads are untrusted (anyone can print a QR code): anything but ``T`` and 3 to 9 ASCII
-    digits, of any length or content, not even a str, is foreign."""
+    digits, of any length or content, not even a str, is foreign. So is any spelling of a
+    number but its one canonical form, qr_payload(id) (T001, never T0001): one tag, one text,
+    so that a plan, a claim and the nest's read-once rule cannot count one tag twice."""
+    tag_id = qr_number(payload)
+    return tag_id if tag_id is not None and payload == qr_payload(tag_id) else None
+
+
+def qr_number(payload) -> int | None:
+    """The number a ``T`` + 3…9 digits payload spells, canonical or not (T0001 → 1); None otherwise."""
     if not isinstance(payload, str) or len(payload) > 1 + MAX_ID_DIGITS:
         return None
     m = _QR_PAYLOAD.fullmatch(payload)

@@ -103,3 +103,23 @@ def test_any_plan_text_is_read_or_refused_never_crashes(tmp_path_factory, text):
     assert isinstance(plan, Plan) and len(plan) >= 1
     assert all(math.hypot(t.x_cm, t.y_cm) <= FENCE_CM for t in plan.tags)
     assert len({t.tag for t in plan.tags}) == len(plan)
+
+
+@pytest.mark.parametrize("rows, message", [
+    ("T001,0,100\nT0001,8,8\n", "T0001 is another spelling of T001"),
+    ("T0001,0,100\n", "T0001 is another spelling of T001"),
+    ("T0000,0,100\n", "another spelling of T000"),
+])
+def test_a_tag_has_one_spelling(tmp_path, rows, message):
+    path = tmp_path / "plan.csv"
+    path.write_text("tag,x_cm,y_cm\n" + rows)
+    with pytest.raises(UserError, match=message):
+        load_plan(path)
+
+
+def test_every_tag_of_a_made_plan_is_in_its_canonical_spelling():
+    from host.robot.tags import parse_qr_payload, qr_payload
+
+    plan = make_plan("powerlaw", 3)
+    assert all(t.tag == qr_payload(parse_qr_payload(t.tag)) for t in plan.tags)
+    assert len({t.tag for t in plan.tags}) == len({parse_qr_payload(t.tag) for t in plan.tags}) == len(plan)

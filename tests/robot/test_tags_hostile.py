@@ -7,8 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from harvester_common.errors import UserError
-
-from host.robot.tags import MAX_TAG_ID, parse_qr_payload, qr_payload
+from host.robot.tags import MAX_TAG_ID, parse_qr_payload, qr_number, qr_payload
 from host.robot.tagsheet import parse_ids
 
 
@@ -56,3 +55,16 @@ def test_tag_sheet_ids_are_bounded():
     with pytest.raises(UserError, match="write them as"):
         parse_ids("\u0661-\u0663")
     assert parse_ids("0-2,7") == [0, 1, 2, 7]
+
+
+@pytest.mark.parametrize("alias, canonical", [("T0001", "T001"), ("T00012", "T012"), ("T0123", "T123"),
+                                              ("T000000000", "T000")])
+def test_a_leading_zero_alias_is_foreign(alias, canonical):
+    assert parse_qr_payload(alias) is None and parse_qr_payload(canonical) is not None
+    assert qr_number(alias) == qr_number(canonical)
+
+
+@given(st.from_regex(r"\AT[0-9]{3,9}\Z"))
+def test_an_accepted_payload_is_the_canonical_spelling_of_its_number(payload):
+    tag_id = parse_qr_payload(payload)
+    assert (tag_id is not None) == (payload == qr_payload(int(payload[1:])))
