@@ -19,8 +19,15 @@ from . import __version__
 COMMAND_MODULES = ("sim.commands", "sim.compare", "sim.sweep", "sim.errormodel_fit", "sim.experiments.commands", "host.cli")
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse's parser, whose usage errors are one line (the usage itself is in --help)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="harvester",
         description="Ant-inspired robot swarms: evolve CPFA strategies, run experiments, "
                     "flash robots and run the swarm.")
@@ -52,12 +59,21 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
+    from harvester_common.bounds import check_args, check_text
+
+    argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
+    try:
+        check_text(argv)
+    except UserError as exc:
+        print(f"harvester: error: {exc}", file=sys.stderr)
+        return 2
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
     try:
+        check_args(args)  # every count, size and seed in its documented range, before the command runs
         return int(args.func(args) or 0)
     except Exception as exc:  # noqa: BLE001  (anything else is raised again as it was)
         error = as_user_error(exc)

@@ -154,6 +154,10 @@ def cmd_evolve(args) -> int:
         if args.layouts:
             settings["shared_layouts"] = args.layouts == "shared"
         cfg = ga.GAConfig(**settings)
+        from harvester_common.bounds import check_work
+
+        check_work(f"evolve ({cfg.population} swarms × {cfg.evaluations} layouts × {cfg.generations} generations)",
+                   cfg.population * cfg.evaluations * (cfg.generations + 1) * world.robots * world.ticks)
     with open_executor(args.workers, args.dask_scheduler, args.dask_local) as executor:
         strategy = evolution.run(cfg, world, args.out, executor, resume=args.resume, force=args.force)
     print(f"best fitness {strategy.fitness:g} (hash {strategy.hash}); wrote {args.out}/strategy.json, "
@@ -220,6 +224,9 @@ def cmd_evaluate(args) -> int:
         raise UserError("--runs must be at least 1")
     s = load_strategy(args.strategy)
     world = world_from_args(args, _strategy_defaults(s))  # the strategy's own conditions, as render
+    from harvester_common.bounds import check_work
+
+    check_work(f"evaluate ({args.runs} runs)", args.runs * world.robots * world.ticks)
     with open_executor(args.workers, args.dask_scheduler, args.dask_local) as executor, \
             bar(args.runs, "evaluate") as progress:
         counts, stats = evaluate_strategy(s.vector, world, args.runs, args.seed, executor, progress.update)

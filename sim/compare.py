@@ -283,6 +283,10 @@ def cmd_compare(args) -> int:
     defaults = _strategy_defaults(load_strategy(Path(first_file))) if first_file else {}
     world = world_from_args(args, defaults)
     entries = [make_entry(s, world) for s in args.strategies]
+    from harvester_common.bounds import check_work
+
+    check_work(f"compare ({len(entries)} strategies × {args.runs} runs)",
+               len(entries) * args.runs * world.robots * world.ticks)
     with open_executor(args.workers, args.dask_scheduler, args.dask_local) as executor, \
             bar(args.runs * len(entries), "compare") as progress:
         c = compare(entries, args.runs, args.seed, executor, progress.update)

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from harvester_common.bounds import MAX_SWEEP_POINTS, check_work
 from harvester_common.errors import UserError
 from harvester_common.params import BY_NAME, NAMES, parameter_hash
 
@@ -118,6 +119,8 @@ def parse_axis(text: str, sample: bool = False) -> Axis:
             raise UserError(f"--set {name}: the count {parts[2]!r} is not a whole number") from None
         if n < 1:
             raise UserError(f"--set {name}: empty range {spec} (count {n})")
+        if n > MAX_SWEEP_POINTS:
+            raise UserError(f"--set {name}: {n} values, more than a sweep holds ({MAX_SWEEP_POINTS})")
         if low > high:
             raise UserError(f"--set {name}: empty range {spec} (the start is above the end)")
         values = np.linspace(low, high, n).tolist() if n > 1 else [low]
@@ -187,15 +190,17 @@ def make_plan(base, axes: list[Axis], fixed: dict, runs: int, seed: int, sample:
     if sample is None:
         if any(a.low is not None for a in axes):
             raise UserError("a range start:stop without a count needs --sample N")
+        size = math.prod(len(a.values) for a in axes)  # counted before the grid is built
+        if size > MAX_SWEEP_POINTS:
+            raise UserError(f"the grid has {size} points, more than a sweep holds ({MAX_SWEEP_POINTS}): "
+                            "use --sample N or fewer values")
         grid = [{}]
         for a in axes:
             grid = [{**g, a.name: v} for g in grid for v in a.values]
-        if len(grid) > 1_000_000:
-            raise UserError(f"the grid has {len(grid)} points: use --sample N or fewer values")
         plan.points = grid
     else:
-        if sample < 1:
-            raise UserError("--sample must be at least 1")
+        if not 1 <= sample <= MAX_SWEEP_POINTS:
+            raise UserError(f"--sample must be 1…{MAX_SWEEP_POINTS}")
         g = np.random.Generator(np.random.PCG64(seeds(seed, *KEY_SWEEP_SAMPLE)))
         points = []
         for _ in range(sample):
@@ -210,8 +215,11 @@ def make_plan(base, axes: list[Axis], fixed: dict, runs: int, seed: int, sample:
                     p[a.name] = a.values[int(g.integers(0, len(a.values)))]
             points.append(p)
         plan.points = points
+    work = 0
     for i in range(len(plan.points)):  # refuses a bad world (a file, a size) before anything runs
-        world_of(plan.settings(i))
+        world = world_of(plan.settings(i))
+        work += runs * world.robots * world.ticks
+    check_work(f"the sweep ({len(plan.points)} points × {runs} runs)", work)
     return plan
 
 

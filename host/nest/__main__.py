@@ -20,6 +20,9 @@ def main(argv: list[str] | None = None) -> int:
     register(sub, prog="python -m host.nest")
     args = parser.parse_args(["nest", *(sys.argv[1:] if argv is None else argv)])
     try:
+        from harvester_common.bounds import check_args
+
+        check_args(args)  # the same ranges as `harvester nest …`
         return int(args.func(args) or 0)
     except (UserError, OSError, sqlite3.DatabaseError, RecursionError) as exc:
         print(f"nest {args.nest_command}: error: {as_user_error(exc)}", file=sys.stderr)
