@@ -32,6 +32,7 @@ class Bound:
     lo: float
     hi: float
     unit: str = ""
+    what: str = ""  # what a value out of range is not, for the message
 
     def text(self) -> str:
         return f"{_show(self.lo)}…{_show(self.hi)}" + (f" {self.unit}" if self.unit else "")
@@ -60,7 +61,7 @@ BOUNDS: dict[str, Bound] = {
     "sample": Bound(1, MAX_SWEEP_POINTS),
     "frames": Bound(2, 1000),
     "trips": Bound(1, 1_000_000),
-    "port": Bound(0, 65535),
+    "port": Bound(0, 65535, what="a TCP port"),
     "max_body": Bound(1024, 2**31 - 1, "bytes"),
     "max_connections": Bound(16, 1_000_000),
     "threshold": Bound(0, 255, "grey levels"),
@@ -106,8 +107,10 @@ def check_value(dest: str, value) -> None:
         raise UserError(f"{name} must be a finite number, got {value}")
     bound = BOUNDS.get(dest)
     if bound is not None and not bound.lo <= value <= bound.hi:
-        raise UserError(f"{name} {_show(value)} is out of range: at least {_show(bound.lo)} and at most "
-                        f"{_show(bound.hi)}" + (f" {bound.unit}" if bound.unit else ""))
+        why = f" (not {bound.what})" if bound.what else ""
+        unit = f" {bound.unit}" if bound.unit else ""
+        raise UserError(f"{name} {_show(value)} is out of range{why}: at least {_show(bound.lo)} and at most "
+                        f"{_show(bound.hi)}{unit}")
 
 
 def check_args(args) -> None:

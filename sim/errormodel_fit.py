@@ -26,6 +26,7 @@ import csv
 import io
 import math
 import re
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,6 +53,7 @@ MIN_DETECTION = 10
 MAX_DISTANCE_CM = 2000.0
 MAX_ERROR_CM = 2000.0
 SQRT_PI_2 = math.sqrt(math.pi / 2.0)
+FIGURE_POINTS = 5000  # observations drawn as points in the figure; the fit and the bins use all
 
 
 # ----------------------------------------------------------------------------- reading
@@ -81,23 +83,67 @@ def _number(text: str, where: str, column: str, lo: float, hi: float) -> float:
 
 def read_observations(path: Path, kind: str) -> list[dict]:
     """One CSV of a kind, checked column by column; rows as dicts of the numbers the fit needs."""
+    columns = read_columns(path, kind)
+    names = list(columns)
+    return [dict(zip(names, values)) for values in zip(*(columns[n].tolist() for n in names))]
+
+
+def read_columns(path: Path, kind: str) -> dict[str, np.ndarray]:
+    """The numbers the fit needs of one CSV, as arrays (distance_cm, error_x_cm, error_y_cm; or
+    detected), every value checked. A million rows take seconds: the values are converted and
+    checked a column at a time, and only a file with a bad value is read again row by row, to
+    name its line."""
     columns = {**POSITIONAL_COLUMNS, **DETECTION_COLUMNS}[kind]
+    wanted = ("distance_cm", "error_x_cm", "error_y_cm") if kind in POSITIONAL_COLUMNS else ("detected",)
+    empty = {n: np.zeros(0, dtype=bool if n == "detected" else float) for n in wanted}
     try:
         text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
-        return []
+        return empty
     except (OSError, UnicodeDecodeError) as exc:
         raise UserError(f"{path}: cannot read ({exc})") from None
+    index = [columns.index(n) for n in wanted]
+    cells: list[list[str]] = [[] for _ in wanted]
     try:
-        rows = list(csv.reader(io.StringIO(text)))
+        rows = csv.reader(io.StringIO(text))
+        header = next(rows, None)
+        if header is None:
+            return empty
+        if tuple(h.strip() for h in header) != columns:
+            raise UserError(f"{path}: the columns must be {','.join(columns)}")
+        width = len(columns)
+        for row in rows:
+            if len(row) != width:
+                if not row or all(not c.strip() for c in row):
+                    continue
+                return _read_checked(path, kind, text)  # names the line with the wrong field count
+            for out, i in zip(cells, index):
+                out.append(row[i])
     except csv.Error as exc:
         raise UserError(f"{path}: not a CSV ({exc})") from None
-    if not rows:
-        return []
-    header = tuple(h.strip() for h in rows[0])
-    if header != columns:
-        raise UserError(f"{path}: the columns must be {','.join(columns)}")
-    out = []
+    out = {}
+    try:
+        for name, values in zip(wanted, cells):
+            if name == "detected":
+                a = np.char.strip(np.array(values, dtype=str)) if values else np.zeros(0, dtype=str)
+                if not np.isin(a, ("0", "1")).all():
+                    raise ValueError
+                out[name] = a == "1"
+            else:
+                a = np.array([float(v) for v in values], dtype=float)
+                lo, hi = (0.0, MAX_DISTANCE_CM) if name == "distance_cm" else (-MAX_ERROR_CM, MAX_ERROR_CM)
+                if not (np.isfinite(a) & (a >= lo) & (a <= hi)).all():
+                    raise ValueError
+                out[name] = a
+    except ValueError:
+        return _read_checked(path, kind, text)
+    return out
+
+
+def _read_checked(path: Path, kind: str, text: str) -> dict[str, np.ndarray]:
+    """Row by row, for the message that names the first bad line (read_columns found one)."""
+    columns = {**POSITIONAL_COLUMNS, **DETECTION_COLUMNS}[kind]
+    rows = list(csv.reader(io.StringIO(text)))
     for line, row in enumerate(rows[1:], start=2):
         if not row or all(not c.strip() for c in row):
             continue
@@ -106,14 +152,12 @@ def read_observations(path: Path, kind: str) -> list[dict]:
             raise UserError(f"{where}: expected {len(columns)} fields, got {len(row)}")
         cells = dict(zip(columns, (c.strip() for c in row)))
         if kind in POSITIONAL_COLUMNS:
-            out.append({"distance_cm": _number(cells["distance_cm"], where, "distance_cm", 0.0, MAX_DISTANCE_CM),
-                        "error_x_cm": _number(cells["error_x_cm"], where, "error_x_cm", -MAX_ERROR_CM, MAX_ERROR_CM),
-                        "error_y_cm": _number(cells["error_y_cm"], where, "error_y_cm", -MAX_ERROR_CM, MAX_ERROR_CM)})
-        else:
-            if cells["detected"] not in ("0", "1"):
-                raise UserError(f"{where}: detected must be 1 or 0, got {cells['detected'][:40]!r}")
-            out.append({"detected": cells["detected"] == "1"})
-    return out
+            _number(cells["distance_cm"], where, "distance_cm", 0.0, MAX_DISTANCE_CM)
+            _number(cells["error_x_cm"], where, "error_x_cm", -MAX_ERROR_CM, MAX_ERROR_CM)
+            _number(cells["error_y_cm"], where, "error_y_cm", -MAX_ERROR_CM, MAX_ERROR_CM)
+        elif cells["detected"] not in ("0", "1"):
+            raise UserError(f"{where}: detected must be 1 or 0, got {cells['detected'][:40]!r}")
+    raise UserError(f"{path}: a value cannot be read")  # not reached: read_columns saw a bad one
 
 
 # ----------------------------------------------------------------------------- fitting
@@ -147,6 +191,11 @@ def fit_sigma_line(distance_cm: np.ndarray, error_cm: np.ndarray) -> LineFit:
     n = len(d)
     if n < 3 or np.ptp(d) == 0:
         raise ValueError("a line needs at least 3 observations at more than one distance")
+    if np.ptp(s) == 0:
+        # Every |error| the same (a robot that never erred: all zero): the line is exact, its
+        # intervals have no width, and no slope is evidenced (linregress gives NaN for all three).
+        v = float(s[0])
+        return LineFit(n, 0.0, v, (0.0, 0.0), (v, v), 1.0, 1.0)
     r = stats.linregress(d, s)
     t = stats.t.ppf(0.975, n - 2)
     return LineFit(n, float(r.slope), float(r.intercept),
@@ -167,7 +216,7 @@ def fit_rate(detected: np.ndarray) -> RateFit:
 class Fit:
     lines: dict[str, LineFit]  # localisation_x, localisation_y, travel_x, travel_y
     rates: dict[str, RateFit]  # resource_detection, neighbour_detection
-    observations: dict[str, list[dict]]
+    observations: dict[str, dict[str, np.ndarray]]  # per kind, its columns (read_columns)
     sources: list[str]
 
     def model(self, name: str) -> ErrorModel:
@@ -177,31 +226,48 @@ class Fit:
 
 
 def fit_folders(paths: list[Path]) -> Fit:
-    observations: dict[str, list[dict]] = {k: [] for k in KINDS}
+    parts: dict[str, list[dict[str, np.ndarray]]] = {k: [] for k in KINDS}
     sources = []
     for path in paths:
         folder = observation_folder(path)
         sources.append(str(path))
         for kind in KINDS:
-            observations[kind] += read_observations(folder / f"{kind}.csv", kind)
+            parts[kind].append(read_columns(folder / f"{kind}.csv", kind))
+    observations = {k: {n: np.concatenate([p[n] for p in ps]) for n in ps[0]} for k, ps in parts.items()}
     lines, rates = {}, {}
     for kind in POSITIONAL_COLUMNS:
         obs = observations[kind]
-        if len(obs) < MIN_POSITIONAL:
-            raise UserError(f"{kind}: {len(obs)} observation(s) in {', '.join(sources)}; the fit needs at least "
+        d = obs["distance_cm"]
+        if len(d) < MIN_POSITIONAL:
+            raise UserError(f"{kind}: {len(d)} observation(s) in {', '.join(sources)}; the fit needs at least "
                             f"{MIN_POSITIONAL} (the paper used 120): run a longer calibration")
-        d = np.array([o["distance_cm"] for o in obs])
         if np.ptp(d) == 0:
             raise UserError(f"{kind}: every observation lies at the same distance; the fit needs several")
         for axis in ("x", "y"):
-            lines[f"{kind}_{axis}"] = fit_sigma_line(d, np.array([o[f"error_{axis}_cm"] for o in obs]))
+            line = fit_sigma_line(d, obs[f"error_{axis}_cm"])
+            if line.slope_ci[1] < 0:
+                raise UserError(f"{kind}_{axis}: σ falls with distance (slope {line.slope:.4g}, 95 % interval "
+                                f"[{line.slope_ci[0]:.4g}, {line.slope_ci[1]:.4g}]): an error that shrinks as the "
+                                "robot goes further is not a robot's; check the observations' distances")
+            lines[f"{kind}_{axis}"] = line
     for kind in DETECTION_COLUMNS:
-        obs = observations[kind]
-        if len(obs) < MIN_DETECTION:
-            raise UserError(f"{kind}: {len(obs)} observation(s) in {', '.join(sources)}; the fit needs at least "
-                            f"{MIN_DETECTION} (the paper used 60): run a longer calibration")
-        rates[kind] = fit_rate(np.array([o["detected"] for o in obs]))
+        detected = observations[kind]["detected"]
+        if len(detected) < MIN_DETECTION:
+            raise UserError(f"{kind}: {len(detected)} observation(s) in {', '.join(sources)}; the fit needs at "
+                            f"least {MIN_DETECTION} (the paper used 60): run a longer calibration")
+        rates[kind] = fit_rate(detected)
+    for name, line in lines.items():
+        values = (line.slope, line.offset, *line.slope_ci, *line.offset_ci, line.r2, line.p)
+        if not all(math.isfinite(v) for v in values):
+            raise UserError(f"{name}: the fit gives no finite statistics from these observations")
     return Fit(lines, rates, observations, sources)
+
+
+def warnings(fit: Fit) -> list[str]:
+    """What the fit accepts but a reader should know: a negative slope within its interval of 0."""
+    return [f"{k}: the fitted slope is negative ({v.slope:.4g}, 95 % interval [{v.slope_ci[0]:.4g}, "
+            f"{v.slope_ci[1]:.4g}]), so σ is taken as falling with distance; the interval holds 0"
+            for k, v in fit.lines.items() if v.slope < 0]
 
 
 # ----------------------------------------------------------------------------- writing
@@ -227,7 +293,8 @@ def toml_text(fit: Fit, name: str) -> str:
             'sigma_method = "OLS of |error| * sqrt(pi/2) on distance (scipy.stats.linregress), per axis"',
             'rate_interval = "Wilson score, 95 % (scipy.stats.binomtest)"',
             'units = "cm (slopes are unitless; the model above holds offsets in cells)"',
-            "sources = [" + ", ".join('"' + re.sub(r'["\\\x00-\x1f]', "_", s) + '"' for s in fit.sources) + "]"]
+            "sources = [" + ", ".join('"' + re.sub(r'["\\\x00-\x1f]', "_", s) + '"' for s in fit.sources) + "]",
+            "warnings = [" + ", ".join('"' + re.sub(r'["\\\x00-\x1f]', "_", w) + '"' for w in warnings(fit)) + "]"]
     for k, v in fit.lines.items():
         out += ["", f"[fit.{k}]", f"n = {v.n}", f"slope = {_f(v.slope)}",
                 f"slope_ci95 = [{_f(v.slope_ci[0])}, {_f(v.slope_ci[1])}]", f"offset_cm = {_f(v.offset)}",
@@ -246,15 +313,21 @@ def draw_fit(fit: Fit, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), gridspec_kw={"width_ratios": [1, 1, 0.7]})
+    pick = np.random.default_rng(0)  # which observations are drawn as points: the same each time
     paper = {"localisation": (PAPER.localisation_x[0], PAPER.localisation_x[1] * CELL_CM, "0.12·d − 16 cm"),
              "travel": (PAPER.travel_x[0], PAPER.travel_x[1] * CELL_CM, "0.37·d cm")}
     for ax, kind in zip(axes, POSITIONAL_COLUMNS):
         obs = fit.observations[kind]
-        d = np.array([o["distance_cm"] for o in obs])
+        d = obs["distance_cm"]
         dd = np.linspace(0, max(d.max(), 100.0), 50)
+        # Drawing a million points takes minutes and shows no more than a few thousand do.
+        shown = np.sort(pick.choice(len(d), FIGURE_POINTS, replace=False)) if len(d) > FIGURE_POINTS else slice(None)
         for axis, colour in (("x", "tab:blue"), ("y", "tab:orange")):
-            s = np.abs([o[f"error_{axis}_cm"] for o in obs]) * SQRT_PI_2
-            ax.scatter(d, s, s=7, alpha=0.35, color=colour, label=f"|error {axis}|·√(π/2)")
+            err = obs[f"error_{axis}_cm"]
+            s = np.abs(err) * SQRT_PI_2
+            ax.scatter(d[shown], s[shown], s=7, alpha=0.35, color=colour,
+                       label=f"|error {axis}|·√(π/2)" + (f" ({FIGURE_POINTS} of {len(d)} drawn)"
+                                                          if len(d) > FIGURE_POINTS else ""))
             line = fit.lines[f"{kind}_{axis}"]
             ax.plot(dd, np.maximum(0, line.slope * dd + line.offset), color=colour, lw=2,
                     label=f"fit σ{axis} = {line.slope:.3f}·d {line.offset:+.1f} cm (R² {line.r2:.2f}, n {line.n})")
@@ -263,7 +336,7 @@ def draw_fit(fit: Fit, path: Path) -> None:
             for lo, hi in zip(edges[:-1], edges[1:]):
                 sel = (d >= lo) & (d <= hi)
                 if sel.sum() >= 3:
-                    e = np.array([o[f"error_{axis}_cm"] for o in obs])[sel]
+                    e = err[sel]
                     mids.append(d[sel].mean())
                     sds.append(math.sqrt(np.mean(e ** 2)))
             ax.plot(mids, sds, "D", color=colour, mec="k", ms=6, label=f"binned rms error {axis}")
@@ -341,6 +414,8 @@ def cmd_fit(args) -> int:
     if out.suffix.lower() != ".toml":
         raise UserError(f"-o {out}: the model file is TOML (.toml)")
     figure = Path(args.figure) if args.figure else out.with_suffix(".png")
+    if figure.resolve() == out.resolve():
+        raise UserError(f"--figure {figure}: the same file as the model (-o): give the figure its own .png")
     for target in (out, figure):
         if target.is_dir():
             raise UserError(f"{target}: is a folder")
@@ -358,5 +433,7 @@ def cmd_fit(args) -> int:
     draw_fit(fit, figure)
     write_text_atomic(out, text)
     print(summary(fit, name))
+    for w in warnings(fit):
+        print(f"warning: {w}", file=sys.stderr)
     print(f"wrote {out} and {figure}")
     return 0

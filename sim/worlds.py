@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from harvester_common.bounds import MAX_GRID_CELLS
 from harvester_common.errors import UserError
 
 from . import rng
@@ -122,8 +123,9 @@ def distribution_from_dict(data: dict, source: str = "distribution") -> Distribu
         height = _positive_int(data["height"], "height", source, 3)
     else:
         raise UserError(f"{source}: missing field 'grid' (or 'width' and 'height')")
-    if width > 20000 or height > 20000:
-        raise UserError(f"{source}: field 'grid' is too large (at most 20000 cells a side)")
+    if width > 20000 or height > 20000 or width * height > MAX_GRID_CELLS:
+        raise UserError(f"{source}: field 'grid' is too large (at most 20000 cells a side and "
+                        f"{MAX_GRID_CELLS} cells in all: 4096 × 4096)")
     raw = data.get("piles")
     if not isinstance(raw, list) or not raw:
         raise UserError(f"{source}: missing field 'piles': a non-empty list of {{size, count}}")

@@ -73,21 +73,38 @@ def register(sub) -> None:
     r.set_defaults(func=cmd_trial_report)
 
 
+MAX_PLAN_SIDE = 512  # cells (8 cm) a side of a plan's distribution: the fence spans 125, the standard arena
+
+
+def _make_plan(distribution: str, seed: int, **kwargs):
+    """make_plan, for a distribution whose grid a field can hold: placing piles works on the whole
+    grid, and a 20000 × 20000 one took 3 GB and minutes for a floor of 125 × 125 cells."""
+    from sim.worlds import get_distribution
+
+    from .plan import make_plan
+
+    dist = get_distribution(distribution)
+    if max(dist.width, dist.height) > MAX_PLAN_SIDE:
+        raise UserError(f"{dist.name}: a grid of {dist.width} × {dist.height} cells is larger than a field plan "
+                        f"takes ({MAX_PLAN_SIDE} a side; the 5 m fence spans 125 cells of 8 cm)")
+    return make_plan(distribution, seed, **kwargs)
+
+
 def _plan_for(args):
-    from .plan import load_plan, make_plan
+    from .plan import load_plan
 
     if args.plan is not None:
         plan = load_plan(args.plan)
         return plan
-    return make_plan(args.distribution or "clustered", args.seed)
+    return _make_plan(args.distribution or "clustered", args.seed)
 
 
 def cmd_field_plan(args) -> int:
-    from .plan import make_plan, write_plan
+    from .plan import write_plan
 
     if not math.isfinite(args.radius_cm):
         raise UserError("--radius-cm must be a number")
-    plan = make_plan(args.distribution, args.seed, radius_cm=args.radius_cm)
+    plan = _make_plan(args.distribution, args.seed, radius_cm=args.radius_cm)
     files = write_plan(plan, args.out)
     print(f"{len(plan)} tags of {plan.distribution} (seed {args.seed}) within {args.radius_cm:g} cm of the beacon:")
     for f in files:

@@ -388,7 +388,9 @@ class Trial:
         for part in apps:
             self.clock.kill(part)
         while any(p.alive for p in apps):  # each dies at its next turn (its last pose queued, flushed)
-            self.clock.sleep(0.0)
+            # a moment, not 0: a restarted app joined after the conductor, which would otherwise
+            # win every tie at this instant
+            self.clock.sleep(0.01)
         self.lost = self._drain_outboxes()
         conn = db.connect(self.db_path, create=False)
         try:
