@@ -136,3 +136,23 @@ def check_work(what: str, robot_ticks: float) -> None:
     if robot_ticks > MAX_ROBOT_TICKS:
         raise UserError(f"{what} is {robot_ticks:.3g} robot-ticks of simulation, more than a day of this machine "
                         f"allows ({MAX_ROBOT_TICKS:.0e}): ask for fewer runs, robots or ticks")
+
+
+def check_port_free(port: int, host: str = "127.0.0.1") -> None:
+    """A TCP port a command will listen on must be free: refused in one line before anything is
+    written (a server that cannot bind fails later, after its database or folder is made)."""
+    import socket
+
+    if not port:
+        return  # 0: any free port
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except (socket.gaierror, UnicodeError) as exc:
+        raise UserError(f"--host {host!r}: not an address to listen on ({exc})") from None
+    family, kind, proto, _, address = infos[0]
+    with socket.socket(family, kind, proto) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server does: a TIME_WAIT port is free
+        try:
+            s.bind(address)
+        except OSError as exc:
+            raise UserError(f"--port {port}: cannot listen on {host}:{port} ({exc.strerror or exc})") from None

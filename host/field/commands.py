@@ -129,6 +129,9 @@ def cmd_trial(args) -> int:
 
     if getattr(args, "trial_command", None):
         return args.func(args)
+    from harvester_common.bounds import check_port_free
+
+    check_port_free(args.port)
     if not args.virtual:
         raise UserError("give --virtual for a virtual trial; a real trial runs with `harvester nest serve` and each "
                         "robot's `harvester robot` (README: a real trial step by step), then `harvester trial report`")

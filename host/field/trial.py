@@ -455,22 +455,12 @@ class Trial:
 
     # ------------------------------------------------------------------ running it
 
-    def _check_port(self) -> None:
-        """A busy --port is refused before anything is written (the server would fail after nest.db)."""
-        import socket
-
-        if not self.o.port:
-            return
-        with socket.socket() as s:
-            try:
-                s.bind(("127.0.0.1", self.o.port))
-            except OSError as exc:
-                raise UserError(f"--port {self.o.port}: cannot serve the nest there ({exc.strerror or exc})") from None
-
     def run(self) -> dict:
         from .report import write_trial_outputs
 
-        self._check_port()
+        from harvester_common.bounds import check_port_free
+
+        check_port_free(self.o.port)  # a busy --port before anything is written
 
         try:
             self.out.mkdir(parents=True, exist_ok=True)

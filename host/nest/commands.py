@@ -103,23 +103,6 @@ def open_db(path: Path, create: bool = True):
     return db.connect(path, create=create)
 
 
-def _check_port_free(host: str, port: int) -> None:
-    """A busy port is one line before the database is touched (uvicorn would log and exit 1)."""
-    import socket
-
-    try:
-        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
-    except (socket.gaierror, UnicodeError) as exc:
-        raise UserError(f"--host {host!r}: not an address to listen on ({exc})") from None
-    family, kind, proto, _, address = infos[0]
-    with socket.socket(family, kind, proto) as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as uvicorn does: a TIME_WAIT port is free
-        try:
-            s.bind(address)
-        except OSError as exc:
-            raise UserError(f"--port {port}: cannot listen on {host}:{port} ({exc.strerror or exc})") from None
-
-
 def cmd_serve(args) -> int:
     if not 0 < args.port < 65536:
         raise UserError(f"--port {args.port} is not a TCP port")
@@ -141,7 +124,9 @@ def cmd_serve(args) -> int:
         raise UserError("--request-timeout must be between 0.1 and 3600 seconds")
     if args.max_connections < 16:
         raise UserError("--max-connections must be at least 16")
-    _check_port_free(args.host, args.port)
+    from harvester_common.bounds import check_port_free
+
+    check_port_free(args.port, args.host)  # a busy port is one line before the database is touched
     try:
         import uvicorn
 

@@ -103,8 +103,8 @@ def test_faults_one_after_the_other_or_on_different_robots_are_taken():
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--port", "-1"], "--port must be"),
-    (["--port", "99999"], "--port must be"),
+    (["--port", "-1"], "--port -1 is out of range"),
+    (["--port", "99999"], "--port 99999 is out of range"),
     (["--minutes", "0.05"], "--minutes must be"),
     (["--fault", "kill-nest@60+5"], "begins at or after the trial's end"),
 ])
@@ -123,7 +123,7 @@ def test_a_busy_port_is_refused_before_anything_is_written(tmp_path, capsys):
         port = s.getsockname()[1]
         assert main(["trial", "--virtual", "--minutes", "1", "--port", str(port), "--out", str(tmp_path / "t")]) == 2
     err = capsys.readouterr().err
-    assert f"--port {port}: cannot serve the nest there" in err and err.count("\n") == 1
+    assert f"--port {port}: cannot listen on 127.0.0.1:{port}" in err and err.count("\n") == 1
     assert not (tmp_path / "t").exists()
 
 
