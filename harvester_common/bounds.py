@@ -66,11 +66,8 @@ BOUNDS: dict[str, Bound] = {
     "max_connections": Bound(16, 1_000_000),
     "threshold": Bound(0, 255, "grey levels"),
     "baud": Bound(300, 4_000_000),
-    # floats
-    "crossover_rate": Bound(0.0, 1.0),
-    "mutation_rate": Bound(0.0, 1.0),
-    "mutation_sd": Bound(0.0, 100.0),
-    "neighbour_detection": Bound(0.0, 1.0),
+    # floats (the GA's rates and the error model's probabilities are checked where they are read,
+    # naming the setting: here they need only be finite)
     "minutes": Bound(0.0, 24 * 60.0, "minutes"),
     "hold_seconds": Bound(0.0, 600.0, "s"),
     "speed": Bound(1e-6, 1e9),
