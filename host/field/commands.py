@@ -77,21 +77,38 @@ def register(sub) -> None:
     r.set_defaults(func=cmd_trial_report)
 
 
+MAX_PLAN_SIDE = 512  # cells (8 cm) a side of a plan's distribution: the fence spans 125, the standard arena
+
+
+def _make_plan(distribution: str, seed: int, **kwargs):
+    """make_plan, for a distribution whose grid a field can hold: placing piles works on the whole
+    grid, and a 20000 × 20000 one took 3 GB and minutes for a floor of 125 × 125 cells."""
+    from sim.worlds import get_distribution
+
+    from .plan import make_plan
+
+    dist = get_distribution(distribution)
+    if max(dist.width, dist.height) > MAX_PLAN_SIDE:
+        raise UserError(f"{dist.name}: a grid of {dist.width} × {dist.height} cells is larger than a field plan "
+                        f"takes ({MAX_PLAN_SIDE} a side; the 5 m fence spans 125 cells of 8 cm)")
+    return make_plan(distribution, seed, **kwargs)
+
+
 def _plan_for(args):
-    from .plan import load_plan, make_plan
+    from .plan import load_plan
 
     if args.plan is not None:
         plan = load_plan(args.plan)
         return plan
-    return make_plan(args.distribution or "clustered", args.seed)
+    return _make_plan(args.distribution or "clustered", args.seed)
 
 
 def cmd_field_plan(args) -> int:
-    from .plan import make_plan, write_plan
+    from .plan import write_plan
 
     if not math.isfinite(args.radius_cm):
         raise UserError("--radius-cm must be a number")
-    plan = make_plan(args.distribution, args.seed, radius_cm=args.radius_cm)
+    plan = _make_plan(args.distribution, args.seed, radius_cm=args.radius_cm)
     files = write_plan(plan, args.out)
     print(f"{len(plan)} tags of {plan.distribution} (seed {args.seed}) within {args.radius_cm:g} cm of the beacon:")
     for f in files:
@@ -116,6 +133,9 @@ def cmd_trial(args) -> int:
 
     if getattr(args, "trial_command", None):
         return args.func(args)
+    from harvester_common.bounds import check_port_free
+
+    check_port_free(args.port)
     if not args.virtual:
         raise UserError("give --virtual for a virtual trial; a real trial runs with `harvester nest serve` and each "
                         "robot's `harvester robot` (README: a real trial step by step), then `harvester trial report`")
@@ -149,12 +169,15 @@ def cmd_trial(args) -> int:
     print(f"{trial.wall_seconds:.1f} s of wall time; report: {out / 'report.md'}")
     if rec["errors"]:
         print("robot apps that ended with an error: " + "; ".join(rec["errors"]))
+    if rec.get("lost"):
+        print("incomplete: records that never reached the nest: "
+              + ", ".join(f"{kind} {n}" for kind, n in rec["lost"].items()) + f" (trial.json: lost)")
     if "calibration" in rec:
         cal = rec["calibration"]
         print(f"calibration: {cal['rounds']} rounds; observations: "
               + ", ".join(f"{k} {n}" for k, n in cal["observations"].items())
               + f"; next: harvester errormodel fit {out} -o robot.toml")
-    return 0
+    return 1 if rec.get("lost") else 0
 
 
 def cmd_trial_report(args) -> int:
@@ -175,13 +198,21 @@ def cmd_trial_report(args) -> int:
         vector = as_vector(run["parameters"])
     else:
         raise UserError(f"run {args.run!r} carries no strategy: give --strategy for the simulator's prediction")
+    if not records["stopped"]:
+        raise UserError(f"run {args.run!r} has not been stopped, so it has no length yet: stop it first "
+                        f"(harvester nest stop-run --db {args.db} {args.run})")
     distribution = args.distribution or run["distribution"]
     plan.distribution = distribution
+    sim_distribution = distribution
+    if args.distribution is not None:
+        from sim.worlds import get_distribution
+
+        sim_distribution = get_distribution(args.distribution)  # a broken file is refused, not ignored
     minutes = round(records["ticks"] * 0.5 / 60.0, 3)
     robots = max(1, len(records["robots"]))
-    prediction = predict(vector, distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs) \
+    prediction = predict(vector, sim_distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs) \
         if minutes > 0 else None
-    on_plan = predict(vector, distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs,
+    on_plan = predict(vector, sim_distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs,
                       on_plan=True) if minutes > 0 else None
     rec = write_report(args.out, records, plan, prediction,
                        {"robots": robots, "minutes": minutes, "distribution": distribution, "seed": run["seed"],

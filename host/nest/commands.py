@@ -124,6 +124,9 @@ def cmd_serve(args) -> int:
         raise UserError("--request-timeout must be between 0.1 and 3600 seconds")
     if args.max_connections < 16:
         raise UserError("--max-connections must be at least 16")
+    from harvester_common.bounds import check_port_free
+
+    check_port_free(args.port, args.host)  # a busy port is one line before the database is touched
     try:
         import uvicorn
 
@@ -175,6 +178,7 @@ def settle_memory() -> None:
 
 def cmd_add(args) -> int:
     from . import principals
+    principals.check_name(args.name)  # before the database file is made
     conn = open_db(args.db)
     conn.execute("BEGIN IMMEDIATE")
     try:
