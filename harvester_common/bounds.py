@@ -61,6 +61,7 @@ BOUNDS: dict[str, Bound] = {
     "sample": Bound(1, MAX_SWEEP_POINTS),
     "frames": Bound(2, 1000),
     "trips": Bound(1, 1_000_000),
+    "calibration_rounds": Bound(1, 10_000),
     "port": Bound(0, 65535, what="a TCP port"),
     "max_body": Bound(1024, 2**31 - 1, "bytes"),
     "max_connections": Bound(16, 1_000_000),
