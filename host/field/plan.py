@@ -35,7 +35,7 @@ from sim import rng as simrng
 from sim.worlds import CELL_CM, STANDARD, get_distribution, pile_offsets, place_resources
 
 from host.robot.body import FENCE_CM, Settings
-from host.robot.tags import parse_qr_payload, qr_payload
+from host.robot.tags import parse_qr_payload, qr_number, qr_payload
 
 PLAN_RADIUS_CM = FENCE_CM * (1.0 - Settings.fence_margin)  # 470: the fence less the robots' 6 % margin
 # Nothing is laid within this of the beacon: its cylinder (8.9 cm), and the ring the robots are
@@ -280,6 +280,10 @@ def load_plan(path: Path) -> Plan:
         if len(row) != 3:
             raise UserError(f"{path}:{line}: expected 3 fields (tag,x_cm,y_cm), got {len(row)}")
         tag = row[0].strip()
+        number = qr_number(tag)
+        if number is not None and tag != qr_payload(number):
+            raise UserError(f"{path}:{line}: tag id {tag} is another spelling of {qr_payload(number)}: a tag is "
+                            "written T and its number in at least three digits, with no extra leading zero")
         if parse_qr_payload(tag) is None:
             raise UserError(f"{path}:{line}: unknown tag id {tag[:40]!r} (harvester tags are T followed by "
                             "at least three digits, T000 …)")
