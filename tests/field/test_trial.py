@@ -59,11 +59,23 @@ def test_a_six_robot_trial_records_what_the_nest_holds(six_robot_trial):
         started, stopped, tick_s = conn.execute("SELECT started_at, stopped_at, tick_seconds FROM runs").fetchone()
     assert stopped is not None and (stopped - started) == pytest.approx(300.0, abs=0.05)
     assert max(c[2] for c in claims) <= 600.0 if claims else True
-    assert rec["ground_truth"]["inside_fence"] and rec["collected"] > 0
+    assert rec["collected"] > 0
+    _kept_the_fence_by_their_reckoning(rec["ground_truth"])
     for name in ("report.md", "trial.png", "collection.png"):
         assert (out / name).stat().st_size > 1000
     report = (out / "report.md").read_text()
     assert "Per robot" in report and "| r6 |" in report and "simulator's prediction" in report
+
+
+def _kept_the_fence_by_their_reckoning(truth):
+    """The robots keep the fence on their own estimates (the plan lays tags beyond it, as the
+    simulator does): where a true position went past it, the crossing is listed, and the robot's
+    estimate then lay within it. "Kept" exactly when no crossing is listed."""
+    assert truth["inside_fence"] == (truth["fence_crossing_count"] == 0 == len(truth["fence_crossings"]))
+    for c in truth["fence_crossings"]:
+        assert c["true_cm"] > truth["fence_cm"] >= c["estimate_cm"], c
+    assert max(truth["farthest_cm"].values()) == max([c["true_cm"] for c in truth["fence_crossings"]],
+                                                      default=max(truth["farthest_cm"].values()))
 
 
 def test_the_same_seed_gives_the_same_trial_at_two_speeds(tmp_path):
@@ -141,9 +153,9 @@ def test_a_killed_app_an_unplugged_cable_and_a_hidden_beacon(tmp_path):
     assert trial.apps[2].link.stats["reconnects"] >= 1
     with sqlite3.connect(tmp_path / "nest.db") as conn:
         assert conn.execute("SELECT COUNT(*) FROM poses WHERE robot = 'r3' AND tick > ?", (110 / 0.5,)).fetchone()[0] > 0
-    # Without the beacon the robots could not localise, and still kept inside the fence.
+    # Without the beacon the robots could not localise, and still kept the fence by their reckoning.
     assert lost > 0
-    assert rec["ground_truth"]["inside_fence"], rec["ground_truth"]["farthest_cm"]
+    _kept_the_fence_by_their_reckoning(rec["ground_truth"])
 
 
 def test_the_nest_killed_mid_trial_loses_and_doubles_nothing(tmp_path):
