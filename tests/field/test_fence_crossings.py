@@ -86,6 +86,10 @@ def test_a_drifting_robot_crosses_the_fence_while_its_estimate_keeps_within_it(t
     trial, rec, report = _trial(tmp_path, "drift", RobotProfile(wheel_scale_mean=0.15, name="drift"))
     truth = rec["ground_truth"]
     crossings = truth["fence_crossings"]
+    # the plan's tags beyond the fence, and a prediction that keeps the same fence
+    assert rec["tags_beyond_fence"] == make_plan("random", 3).beyond() > 0 and rec["fence_cm"] == 500.0
+    assert rec["sim_prediction"]["fence_cm"] == rec["sim_prediction_on_plan"]["fence_cm"] == 500.0
+    assert f"| the plan's tags beyond the robots' fence (500 cm) | {rec['tags_beyond_fence']} |" in report
     assert len(crossings) >= 2 and truth["fence_crossing_count"] == len(crossings)
     assert not truth["inside_fence"] and "CROSSED" in report
     for c in crossings:
