@@ -8,7 +8,8 @@ error) in the virtual field, its fit beside the field's ground truth and the pap
 For each profile it prints, per quantity: the protocol's fit with its 95 % interval and n (what a
 lab measures: the robots' reports and the operator's sheet), the truth (the same fit of the exact
 true positions; for the rates, the mean read probability the cameras really had at each trial), the
-paper's figure and whether it lies in the fit's interval; then the wall and CPU time and the load
+paper's figure and whether it lies in the fit's interval (judged on both axes pooled, since the
+paper gives one figure per kind); then the wall and CPU time and the load
 average. `doubled` is iant-2015 with every motion and fix error twice and the read probabilities'
 shortfall twice. Per-axis σ throughout (README: the virtual iAnt). --readme writes the table into
 README.md between its calibration-bench markers.
@@ -70,9 +71,21 @@ def calibrate(name: str, seed: int, robots: int, rounds: int, out: Path) -> dict
         rows.append({"field": key, "n": line.n, "slope": line.slope, "slope_ci": line.slope_ci, "offset": line.offset,
                      "offset_ci": line.offset_ci, "truth_slope": truth.slope, "truth_offset": truth.offset,
                      "paper_slope": paper_slope, "paper_offset": paper_offset})
+    for kind in PAPER_CM:  # both axes pooled: the paper gives one figure per kind (per axis, README)
+        obs = fit.observations[kind]
+        d = np.array([o["distance_cm"] for o in obs])
+        line = fit_sigma_line(np.r_[d, d], np.r_[[o["error_x_cm"] for o in obs], [o["error_y_cm"] for o in obs]])
+        tobs = read_observations(out / "calibration" / "truth" / f"{kind}.csv", kind)
+        td = np.array([o["distance_cm"] for o in tobs])
+        truth = fit_sigma_line(np.r_[td, td], np.r_[[o["error_x_cm"] for o in tobs], [o["error_y_cm"] for o in tobs]])
+        paper_slope, paper_offset = PAPER_CM[kind]
+        rows.append({"field": f"{kind} (x, y pooled)", "n": line.n, "slope": line.slope, "slope_ci": line.slope_ci,
+                     "offset": line.offset, "offset_ci": line.offset_ci, "truth_slope": truth.slope,
+                     "truth_offset": truth.offset, "paper_slope": paper_slope, "paper_offset": paper_offset,
+                     "paper_judged": True})
     for key, r in fit.rates.items():
         rows.append({"field": key, "n": r.n, "rate": r.rate, "ci": r.ci, "truth_rate": rates[key]["p"],
-                     "paper_rate": PAPER_RATE[key]})
+                     "paper_rate": PAPER_RATE[key], "paper_judged": True})
     return {"profile": name, "seed": seed, "rows": rows, "wall_s": wall, "cpu_s": cpu,
             "rounds": rec["calibration"]["rounds"], "load": (load0 + os.getloadavg()[0]) / 2,
             "minutes": rec.get("ticks_minutes")}
@@ -94,8 +107,9 @@ def table(results: list[dict]) -> str:
                 inside = f"{_inside(r['truth_slope'], r['slope_ci'])}; {_inside(r['truth_offset'], r['offset_ci'])}"
                 paper = f"{r['paper_slope']:.2f}; " + ("not legible" if r["paper_offset"] is None
                                                          else f"{r['paper_offset']:+.0f} cm")
-                paper_in = _inside(r["paper_slope"], r["slope_ci"]) + "; " + (
+                paper_in = (_inside(r["paper_slope"], r["slope_ci"]) + "; " + (
                     "–" if r["paper_offset"] is None else _inside(r["paper_offset"], r["offset_ci"]))
+                    if r.get("paper_judged") else "(pooled below)")
             else:
                 fitted = f"{r['rate']:.3f} [{r['ci'][0]:.3f}, {r['ci'][1]:.3f}]"
                 truth, inside = f"{r['truth_rate']:.3f}", _inside(r["truth_rate"], r["ci"])

@@ -48,15 +48,15 @@ PROFILES_DIR = Path(__file__).with_name("profiles")
 DEFAULT_PROFILE = "iant-2015"
 _MAX_FILE_BYTES = 64 * 1024
 
-# Bounds keep a profile physical: a robot that drives backwards or a compass off by more than a
-# quarter turn is a broken robot, not an error-prone one.
+# Bounds keep a profile physical: a compass off by more than a quarter turn is a broken robot, not
+# an error-prone one. A drive's scale is floored at 0 (a wheel does not run backwards by error).
 BOUNDS = {
     "wheel_scale_mean": (-0.5, 0.5),
-    "wheel_scale_sd": (0.0, 0.5),
-    "wheel_slip_sd": (0.0, 0.5),
+    "wheel_scale_sd": (0.0, 1.0),
+    "wheel_slip_sd": (0.0, 1.0),
     "drive_bias_mean_deg": (-45.0, 45.0),
-    "drive_bias_sd_deg": (0.0, 45.0),
-    "drive_noise_sd_deg": (0.0, 45.0),
+    "drive_bias_sd_deg": (0.0, 90.0),
+    "drive_noise_sd_deg": (0.0, 90.0),
     "compass_bias_sd_deg": (0.0, 45.0),
     "compass_noise_sd_deg": (0.0, 45.0),
     "correlation_cm": (1.0, 100_000.0),

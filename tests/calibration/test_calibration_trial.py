@@ -19,11 +19,11 @@ from sim.cli import main
 from sim.errormodel_fit import KINDS, fit_folders, fit_sigma_line, read_observations
 
 pytestmark = pytest.mark.slow
-ROBOTS, MINUTES = 6, 16
+ROBOTS, ROUNDS = 6, 8
 
 
 def _calibrate(out, profile):
-    options = TrialOptions(robots=ROBOTS, plan=make_plan("powerlaw", 1), seed=1, minutes=MINUTES, out=out,
+    options = TrialOptions(robots=ROBOTS, plan=make_plan("powerlaw", 1), seed=1, minutes=120, out=out, calibration_rounds=ROUNDS,
                            progress=False, prediction_runs=1, profile=profile, calibration=True)
     return Trial(options).run()
 
@@ -54,7 +54,8 @@ def test_the_protocols_fit_recovers_the_ground_truth_within_its_intervals(calibr
         assert line.offset_ci[0] <= truth.offset <= line.offset_ci[1], (name, k, line, truth)
     rates = json.loads((out / "calibration" / "truth" / "rates.json").read_text())
     for k, r in fit.rates.items():
-        assert r.n >= 10 and rates[k]["n"] == r.n, (name, k)
+        # (a tag on the footprint's edge may fall either side between the exact position and the mark)
+        assert r.n >= 10 and abs(rates[k]["n"] - r.n) <= 0.1 * r.n, (name, k)
         assert r.ci[0] <= rates[k]["p"] <= r.ci[1], (name, k, r, rates[k])
 
 
@@ -62,13 +63,19 @@ def test_error_grows_with_distance_and_with_the_profile(calibrated):
     name, out, rec = calibrated
     fit = fit_folders([out])
     if name == "ideal":
-        for k, line in fit.lines.items():
-            assert abs(line.slope) < 0.01 and abs(line.offset) < 2.0, (k, line)
+        for k in ("travel_x", "travel_y"):  # an exact drive: only the millimetres of the marks
+            assert abs(fit.lines[k].slope) < 0.01 and abs(fit.lines[k].offset) < 2.0, (k, fit.lines[k])
+        for k in ("localisation_x", "localisation_y"):  # the camera's pixels only, beyond the ranger's reach
+            line = fit.lines[k]
+            assert line.slope * 400.0 + line.offset < 12.0, (k, line)
         for k, r in fit.rates.items():
             assert r.ci[1] >= 0.97, (k, r)
     else:
-        for k in ("travel_x", "travel_y", "localisation_x", "localisation_y"):
-            assert fit.lines[k].slope_ci[0] > 0, (name, k)  # the error grows with the distance
+        for kind in ("travel", "localisation"):  # the error grows with the distance (both axes pooled)
+            obs = read_observations(out / "calibration" / f"{kind}.csv", kind)
+            d = np.array([o["distance_cm"] for o in obs])
+            line = fit_sigma_line(np.r_[d, d], np.r_[[o["error_x_cm"] for o in obs], [o["error_y_cm"] for o in obs]])
+            assert line.slope_ci[0] > 0 and line.p < 0.01, (name, kind, line)
 
 
 def test_a_real_runs_extraction_gives_the_virtual_trials_tables(calibrated, tmp_path, capsys):
