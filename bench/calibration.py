@@ -9,7 +9,8 @@ For each profile it prints, per quantity: the protocol's fit with its 95 % inter
 lab measures: the robots' reports and the operator's sheet), the truth (the same fit of the exact
 true positions; for the rates, the mean read probability the cameras really had at each trial), the
 paper's figure and whether it lies in the fit's interval (judged on both axes pooled, since the
-paper gives one figure per kind); then the wall and CPU time and the load
+paper gives one figure per kind). The travel line also has the slope the profile sets for one
+drive by its formula, a known answer independent of the protocol; then the wall and CPU time and the load
 average. `doubled` is iant-2015 with every motion and fix error twice and the read probabilities'
 shortfall twice. Per-axis σ throughout (README: the virtual iAnt). --readme writes the table into
 README.md between its calibration-bench markers.
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import re
 import shutil
@@ -54,6 +56,23 @@ def truth_line(folder: Path, kind: str, axis: str):
     return fit_sigma_line(np.array([o["distance_cm"] for o in obs]), np.array([o[f"error_{axis}_cm"] for o in obs]))
 
 
+def configured_travel_slope(profile) -> float:
+    """The per-axis σ/d of one drive that the profile sets, by its formula: the radial part is the
+    scale's (robot and drive), the tangential the heading's (drive bias and noise, the compass' error
+    the robot faced the target by), for small angles; independent of the protocol and its fit."""
+    radial = math.hypot(profile.wheel_scale_sd, profile.wheel_slip_sd)
+    heading = math.radians(math.sqrt(profile.drive_bias_sd_deg ** 2 + profile.drive_noise_sd_deg ** 2
+                                     + profile.compass_bias_sd_deg ** 2 + profile.compass_noise_sd_deg ** 2))
+    return math.sqrt((radial ** 2 + heading ** 2 + profile.wheel_scale_mean ** 2) / 2.0)
+
+
+def pooled_line(folder: Path, kind: str):
+    """σ against d from both axes' errors together (each is a draw of the per-axis σ)."""
+    obs = read_observations(folder / f"{kind}.csv", kind)
+    d = np.array([o["distance_cm"] for o in obs])
+    return fit_sigma_line(np.r_[d, d], np.r_[[o["error_x_cm"] for o in obs], [o["error_y_cm"] for o in obs]])
+
+
 def calibrate(name: str, seed: int, robots: int, rounds: int, out: Path) -> dict:
     shutil.rmtree(out, ignore_errors=True)
     load0, cpu0, wall0 = os.getloadavg()[0], time.process_time(), time.monotonic()
@@ -72,14 +91,14 @@ def calibrate(name: str, seed: int, robots: int, rounds: int, out: Path) -> dict
                      "offset_ci": line.offset_ci, "truth_slope": truth.slope, "truth_offset": truth.offset,
                      "paper_slope": paper_slope, "paper_offset": paper_offset})
     for kind in PAPER_CM:  # both axes pooled: the paper gives one figure per kind (per axis, README)
-        obs = fit.observations[kind]
-        d = np.array([o["distance_cm"] for o in obs])
-        line = fit_sigma_line(np.r_[d, d], np.r_[[o["error_x_cm"] for o in obs], [o["error_y_cm"] for o in obs]])
-        tobs = read_observations(out / "calibration" / "truth" / f"{kind}.csv", kind)
-        td = np.array([o["distance_cm"] for o in tobs])
-        truth = fit_sigma_line(np.r_[td, td], np.r_[[o["error_x_cm"] for o in tobs], [o["error_y_cm"] for o in tobs]])
+        line, truth = pooled_line(out / "calibration", kind), pooled_line(out / "calibration" / "truth", kind)
         paper_slope, paper_offset = PAPER_CM[kind]
+        if kind == "travel":
+            configured = configured_travel_slope(profile_named(name))
+        else:
+            configured = None
         rows.append({"field": f"{kind} (x, y pooled)", "n": line.n, "slope": line.slope, "slope_ci": line.slope_ci,
+                     "configured_slope": configured,
                      "offset": line.offset, "offset_ci": line.offset_ci, "truth_slope": truth.slope,
                      "truth_offset": truth.offset, "paper_slope": paper_slope, "paper_offset": paper_offset,
                      "paper_judged": True})
@@ -105,6 +124,9 @@ def table(results: list[dict]) -> str:
                           f"offset {r['offset']:+.1f} [{r['offset_ci'][0]:+.1f}, {r['offset_ci'][1]:+.1f}] cm")
                 truth = f"{r['truth_slope']:.3f}; {r['truth_offset']:+.1f} cm"
                 inside = f"{_inside(r['truth_slope'], r['slope_ci'])}; {_inside(r['truth_offset'], r['offset_ci'])}"
+                if r.get("configured_slope") is not None:
+                    truth += f" (the profile's own drive: {r['configured_slope']:.3f})"
+                    inside += f" ({_inside(r['configured_slope'], r['slope_ci'])})"
                 paper = f"{r['paper_slope']:.2f}; " + ("not legible" if r["paper_offset"] is None
                                                          else f"{r['paper_offset']:+.0f} cm")
                 paper_in = (_inside(r["paper_slope"], r["slope_ci"]) + "; " + (

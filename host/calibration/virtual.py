@@ -22,7 +22,7 @@ from harvester_common.storage import write_json_atomic, write_text_atomic
 
 from .records import (SURVEY_RING_CM, as_point, calibration_notes, footprint, observations, operator_csv_text,
                       read_operator_csv, table_text, write_observations)
-from host.field.plan import FENCE_CM
+from host.field.plan import CELL_CM, FENCE_CM
 
 from .rounds import PLACE_CM
 
@@ -36,7 +36,7 @@ class VirtualOperator:
         self.seen: dict[tuple[str, int], dict] = {}  # (robot, round) → step → what the operator saw
         # a detection trial is set at a tag of a pile, so the survey after it has neighbours to see
         self._pile_tags = [t for t in plan.tags if any(o is not t and math.hypot(o.x_cm - t.x_cm, o.y_cm - t.y_cm)
-                                                       < 1.5 * 8.0 for o in plan.tags)]
+                                                       < 1.5 * CELL_CM for o in plan.tags)]
 
     def witness(self, name: str, robot):
         """The callback of one robot's rounds (host.calibration.rounds.Calibration's witness)."""
