@@ -209,3 +209,18 @@ def test_any_table_gives_a_profile_or_a_one_line_error(data):
     else:
         for k, v in data.items():
             assert getattr(profile, k) == v
+
+
+def test_the_readme_shows_iant_2015_as_its_file_holds_it(repo_root):
+    import re
+    import tomllib
+
+    text = (repo_root / "README.md").read_text()
+    block = text.split("# host/field/profiles/iant-2015.toml", 1)[1].split("```", 1)[0]
+    shown = tomllib.loads("\n".join(re.sub(r"\s+#.*$", "", line) for line in block.splitlines()[1:]))
+    profile = load_profile("iant-2015")
+    assert shown and all(getattr(profile, k) == v for k, v in shown.items()), shown
+    from host.field.profile import PROFILES_DIR
+
+    in_file = tomllib.loads((PROFILES_DIR / "iant-2015.toml").read_text())
+    assert set(shown) == set(in_file) - {"name", "description", "wheel_scale_mean"}  # (a mean of 0, the default)
