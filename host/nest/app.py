@@ -26,7 +26,7 @@ from starlette.concurrency import run_in_threadpool
 
 from sim import __version__
 
-from . import db, principals
+from . import arrival, db, principals
 from .errors import NestError, unavailable
 from .fastpath import TelemetryFastPath
 from .limits import DEFAULT_MAX_BODY, BodySizeLimit
@@ -158,6 +158,9 @@ class NestApp:
         self._asgi = BodySizeLimit(TelemetryFastPath(api, api), max_body=max_body)
 
     async def __call__(self, scope, receive, send):
+        nest = getattr(self.api.state, "nest", None)
+        if scope["type"] == "http" and nest is not None:
+            arrival.stamp(scope, nest.clock())
         await self._asgi(scope, receive, send)
 
     @property

@@ -112,6 +112,12 @@ MIGRATIONS: tuple[str, ...] = (
     CREATE INDEX poses_by_run ON poses (run_id, id);
     CREATE INDEX claims_by_run ON claims (run_id, id);
     """,
+    # 3: records made before a run's stop are taken after it (a robot's age_s). A tag granted
+    # after the stop is the run's until a claim made earlier arrives (store.claim_tag); one
+    # granted while the run ran is final. Rows from before: granted while it ran.
+    """
+    ALTER TABLE claims ADD COLUMN granted_after_stop INTEGER NOT NULL DEFAULT 0;
+    """,
 )
 
 SCHEMA_VERSION = len(MIGRATIONS)

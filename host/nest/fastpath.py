@@ -16,7 +16,7 @@ import sqlite3
 
 from pydantic import ValidationError
 
-from . import store
+from . import arrival, store
 from .access import API, robot_self_refusal
 from .errors import NestError, unavailable
 from .models import Telemetry
@@ -48,12 +48,12 @@ class TelemetryFastPath:
             except ValidationError:
                 batch = None
             if batch is not None:
-                run, robot = match[1], match[2]
+                run, robot, came = match[1], match[2], arrival.arrived(scope)
                 poses = [p.model_dump() for p in batch.poses]
                 events = [e.model_dump() for e in batch.events]
                 try:
                     answer = await nest.write(
-                        lambda conn, now: store.add_telemetry(conn, now, run, robot, poses, events))
+                        lambda conn, now: store.add_telemetry(conn, now, run, robot, poses, events, came))
                     status = 200
                 except NestError as exc:
                     answer, status = exc.body(), exc.status

@@ -20,6 +20,13 @@ RequestId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_.:-]{1,64}$",
 TagId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_.:-]{1,64}$", description="the QR code's text")]
 Metres = Annotated[float, Field(allow_inf_nan=False, ge=-1e4, le=1e4)]
 Seq = Annotated[int, Field(ge=0, le=2**62)]
+MAX_AGE_S = 366 * 86400.0  # older than any run: a robot's clock gone wrong, not a late record
+Age = Annotated[float, Field(
+    allow_inf_nan=False, ge=0, le=MAX_AGE_S,
+    description="seconds the record waited on the robot before this request, by the robot's own clock "
+                "(its outbox). The nest takes it as made at its arrival minus this age: made at or before "
+                "the run's stop, it is stored even after the stop; made after it, or before the run began, "
+                "it is refused (409). Absent or null: made on arrival")]
 
 STATES = ("at_nest", "travel", "search", "survey", "return", "avoid", "idle")
 EVENT_KINDS = ("find", "deliver", "pheromone_laid", "pheromone_followed", "site_fidelity",
@@ -118,6 +125,7 @@ class Claim(StrictTypes):
     request_id: RequestId
     x: Metres
     y: Metres
+    age_s: Age | None = None
 
 
 class NewPheromone(StrictTypes):
@@ -125,6 +133,7 @@ class NewPheromone(StrictTypes):
     y: Metres
     count: int = Field(ge=1, le=255, description="c: 1 + the neighbouring tags seen at the find")
     request_id: RequestId
+    age_s: Age | None = None
 
 
 class Empty(Strict):
@@ -138,6 +147,7 @@ class Pose(StrictTypes):
     y: Metres
     heading_deg: float = Field(ge=0, le=360, allow_inf_nan=False, description="compass, 0 = north; 360 is 0")
     state: Literal[STATES]  # type: ignore[valid-type]
+    age_s: Age | None = None
 
     @field_validator("heading_deg")
     @classmethod
@@ -150,6 +160,7 @@ class Event(StrictTypes):
     t: float | None = Field(None, allow_inf_nan=False)
     kind: Literal[EVENT_KINDS]  # type: ignore[valid-type]
     data: dict = Field(default_factory=dict)
+    age_s: Age | None = None
 
     @field_validator("data")
     @classmethod
@@ -216,7 +227,7 @@ class ClaimAnswer(BaseModel):
     tag: str
     granted: bool
     robot: str = Field(description="who read the tag (this robot when granted)")
-    tick: float = Field(description="when it was read")
+    tick: float = Field(description="when it was read (made, for a claim sent with age_s)")
 
 
 class ClaimRefusal(ClaimAnswer):
@@ -247,6 +258,8 @@ class RejectedRecord(BaseModel):
     kind: Literal["pose", "event"]
     index: int = Field(description="its place in the batch's list")
     seq: int
+    status: int = Field(422, description="422: outside the arena; 409: made after the run's stop or before "
+                                         "its start")
     detail: str
 
 
@@ -257,7 +270,8 @@ class TelemetryAnswer(BaseModel):
     events_duplicate: int
     tick: float
     rejected: list[RejectedRecord] = Field(
-        default_factory=list, description="records not stored (a pose outside the arena); the rest are")
+        default_factory=list, description="records not stored (a pose outside the arena, a record made after the "
+                                              "run's stop); the rest are")
 
 
 class ClaimedTag(BaseModel):

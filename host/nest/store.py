@@ -2,9 +2,11 @@
 
 Every function takes a connection and the current time (unix seconds) as arguments, so the
 web app, the operator commands and the tests share one implementation and the tests can drive
-the run clock. Write functions are called inside a transaction (host.nest.writer); they refuse
-with NestError, which rolls back their own savepoint. Every value from a request reaches SQL
-as a bound parameter.
+the run clock. A robot's record is taken as made at its arrival less its `age_s` (the seconds
+it waited in the robot's outbox): the run keeps what was made between its start and its stop,
+whenever it arrives, and its ticks are the ticks the records were made at. Write functions
+are called inside a transaction (host.nest.writer); they refuse with NestError, which rolls
+back their own savepoint. Every value from a request reaches SQL as a bound parameter.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 import sqlite3
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -23,6 +26,10 @@ from .principals import iso
 
 DEFAULT_ARENA = {"width_m": 10.0, "height_m": 10.0}  # the standard arena, nest at the centre
 DEFAULT_TICK_SECONDS = 0.5
+# A record made at the run's start comes out a hair before it: unix seconds near 2e9 are floats
+# good to 2e-7 s, and robots floor their ages to the microsecond. Nothing as small is a real
+# record of before.
+START_SLACK_S = 0.01
 
 
 # ---- runs -------------------------------------------------------------------------------
@@ -54,6 +61,25 @@ class Run:
             return 0.0  # a row written before start-run checked its input: still listable
         return max(0.0, (end - self.started_at) / self.tick_seconds)
 
+    def after_stop(self, made: "Made") -> bool:
+        return self.stopped_at is not None and (not made.stamped or made.at > self.stopped_at)
+
+    def refusal(self, made: "Made") -> str | None:
+        """Why a record made then is not this run's, or None. Only the stop and the start bound
+        it, not its arrival: a record the robot made before the stop and could deliver only after
+        it (a Wi-Fi gap at the end) still belongs."""
+        if self.after_stop(made):
+            return f"run {self.name!r} is stopped" + (
+                f": this was made {made.at - self.stopped_at:.3f} s after its stop" if made.stamped else "")
+        if made.at < self.started_at - START_SLACK_S:
+            return f"run {self.name!r} began {self.started_at - made.at:.3f} s after this was made"
+        return None
+
+    def check_made(self, made: "Made") -> None:
+        why = self.refusal(made)
+        if why is not None:
+            raise NestError(409, why)
+
     def check_inside(self, x: float, y: float, where: str) -> None:
         hw, hh = self.arena["width_m"] / 2, self.arena["height_m"] / 2
         if not (-hw <= x <= hw and -hh <= y <= hh):
@@ -82,6 +108,22 @@ def get_run(conn: sqlite3.Connection, name: str) -> Run:
     if row is None:
         raise NestError(404, f"no run named {name!r}")
     return Run(row)
+
+
+@dataclass(frozen=True)
+class Made:
+    """When a robot made a record, on the nest's clock: the request's arrival (host.nest.arrival;
+    the write's own time when not known) less the `age_s` the robot sent (≥ 0, the models check:
+    an age cannot put a record in the future). A record without an age is made at the write,
+    and a write after the stop is after it whatever the clock reads."""
+    at: float
+    stamped: bool
+
+    @classmethod
+    def of(cls, now: float, age_s: float | None, arrived: float | None = None) -> "Made":
+        if age_s is None:
+            return cls(now, False)
+        return cls((now if arrived is None else min(arrived, now)) - age_s, True)
 
 
 def running_run(conn: sqlite3.Connection, name: str) -> Run:
@@ -143,11 +185,20 @@ def stop_run(conn, now: float, name: str) -> Run:
 # ---- tags are read once -------------------------------------------------------------------
 
 def claim_tag(conn, now: float, run_name: str, robot: str, tag: str, request_id: str,
-              x: float, y: float) -> tuple[int, dict]:
+              x: float, y: float, age_s: float | None = None,
+              arrived: float | None = None) -> tuple[int, dict]:
     """(200, answer) for the robot that gets the tag, (409, refusal) for every later claim.
 
     The answer to each (robot, request_id) is stored, so a retry gets it again, even after the
     run stopped; a refusal is an answer too, not an error, so it is committed.
+
+    A claim made (read) after the run's stop is refused; one made before is judged whenever it
+    arrives. While the run runs, the first claim to arrive gets the tag for good: the robot acts
+    on the answer (it carries the tag home, another searches on). After the stop no robot acts
+    on an answer, and every claim still to come was made before the stop, so the tag goes to the
+    one made first: a tag granted after the stop passes to a claim made earlier that arrives
+    later (the first one's retries then get 409). What the run records then does not depend on
+    which robot's outbox reached the nest first.
     """
     run = get_run(conn, run_name)
     prev = conn.execute(
@@ -157,17 +208,24 @@ def claim_tag(conn, now: float, run_name: str, robot: str, tag: str, request_id:
         if prev["tag"] != tag:
             raise NestError(409, f"request id {request_id!r} was used for tag {prev['tag']!r}")
         return claim_answer(conn, prev["claim_id"], bool(prev["granted"]))
-    if not run.running:
-        raise NestError(409, f"run {run_name!r} is stopped")
+    made = Made.of(now, age_s, arrived)
+    run.check_made(made)
     run.check_inside(x, y, "claim")
-    tick = run.tick(now)
-    winner = conn.execute("SELECT id FROM claims WHERE run_id = ? AND tag = ?",
+    tick = run.tick(made.at)
+    late = not run.running
+    winner = conn.execute("SELECT id, tick, granted_after_stop FROM claims WHERE run_id = ? AND tag = ?",
                           (run.id, tag)).fetchone()
     if winner is None:
         claim_id = conn.execute(
-            "INSERT INTO claims (run_id, tag, robot, request_id, x, y, tick) VALUES (?, ?, ?, ?, ?, ?, ?)",
-            (run.id, tag, robot, request_id, x, y, tick)).lastrowid
+            "INSERT INTO claims (run_id, tag, robot, request_id, x, y, tick, granted_after_stop)"
+            " VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            (run.id, tag, robot, request_id, x, y, tick, int(late))).lastrowid
         granted = True
+    elif late and winner["granted_after_stop"] and tick < winner["tick"]:
+        claim_id, granted = winner["id"], True  # read before the one granted after the stop
+        conn.execute("UPDATE claim_requests SET granted = 0 WHERE claim_id = ?", (claim_id,))
+        conn.execute("UPDATE claims SET robot = ?, request_id = ?, x = ?, y = ?, tick = ? WHERE id = ?",
+                     (robot, request_id, x, y, tick, claim_id))
     else:
         claim_id, granted = winner["id"], False
     conn.execute("INSERT INTO claim_requests (run_id, robot, request_id, tag, claim_id, granted, tick)"
@@ -194,7 +252,9 @@ def waypoint_json(row, run: Run, tick: float, strength: float | None = None) -> 
 
 
 def lay_pheromone(conn, now: float, run_name: str, robot: str, x: float, y: float, count: int,
-                  request_id: str) -> dict:
+                  request_id: str, age_s: float | None = None, arrived: float | None = None) -> dict:
+    """Lays a waypoint at the tick it was made (a late one has decayed since, as it would have
+    at the nest); one made after the run's stop is refused."""
     run = get_run(conn, run_name)
     prev = conn.execute("SELECT * FROM pheromones WHERE run_id = ? AND robot = ? AND request_id = ?",
                         (run.id, robot, request_id)).fetchone()
@@ -202,15 +262,14 @@ def lay_pheromone(conn, now: float, run_name: str, robot: str, x: float, y: floa
         if (prev["x"], prev["y"], prev["count"]) != (x, y, count):
             raise NestError(409, f"request id {request_id!r} was used for another waypoint")
         return waypoint_json(prev, run, prev["laid_tick"])  # the same answer as the first time
-    if not run.running:
-        raise NestError(409, f"run {run_name!r} is stopped")
+    made = Made.of(now, age_s, arrived)
+    run.check_made(made)
     run.check_inside(x, y, "pheromone")
-    tick = run.tick(now)
     pid = conn.execute("INSERT INTO pheromones (run_id, robot, request_id, x, y, count, laid_tick)"
                        " VALUES (?, ?, ?, ?, ?, ?, ?)",
-                       (run.id, robot, request_id, x, y, count, tick)).lastrowid
+                       (run.id, robot, request_id, x, y, count, run.tick(made.at))).lastrowid
     row = conn.execute("SELECT * FROM pheromones WHERE id = ?", (pid,)).fetchone()
-    return waypoint_json(row, run, tick)
+    return waypoint_json(row, run, run.tick(now))
 
 
 def live_pheromones(conn, run: Run, tick: float) -> list[tuple[sqlite3.Row, float]]:
@@ -258,38 +317,49 @@ def choose_pheromone(conn, now: float, run_name: str, robot: str) -> dict:
 # ---- telemetry ----------------------------------------------------------------------------
 
 def add_telemetry(conn, now: float, run_name: str, robot: str, poses: list[dict],
-                  events: list[dict]) -> dict:
+                  events: list[dict], arrived: float | None = None) -> dict:
     """Stores a batch; a record whose seq is already stored (a retry) is counted as duplicate.
-    A pose outside the run's arena is not stored and is named in `rejected`: one bad record
-    does not cost the batch's good ones."""
-    run = running_run(conn, run_name)
-    rejected, inside = [], []
-    for i, p in enumerate(poses):
-        try:
-            run.check_inside(p["x"], p["y"], f"poses[{i}]")
-        except NestError as exc:
-            rejected.append({"kind": "pose", "index": i, "seq": p["seq"], "detail": exc.detail})
-        else:
-            inside.append(p)
-    poses = inside
-    tick = run.tick(now)
+    A record the run cannot take is not stored and is named in `rejected`: a pose outside the
+    run's arena (422), a record made after the run's stop or before its start (409); one bad
+    record does not cost the batch's good ones. A batch to a stopped run with nothing made
+    before the stop is refused whole (409), as every write to a stopped run once was."""
+    run = get_run(conn, run_name)
+    rejected = []
+    kept: dict[str, list[tuple[dict, float]]] = {"pose": [], "event": []}
+    made_before_stop = False
+    for kind, records in (("pose", poses), ("event", events)):
+        for i, r in enumerate(records):
+            made = Made.of(now, r.get("age_s"), arrived)
+            made_before_stop = made_before_stop or not run.after_stop(made)
+            why, status = run.refusal(made), 409
+            if why is None and kind == "pose":
+                try:
+                    run.check_inside(r["x"], r["y"], f"poses[{i}]")
+                except NestError as exc:
+                    why, status = exc.detail, exc.status
+            if why is None:
+                kept[kind].append((r, run.tick(made.at)))
+            else:
+                rejected.append({"kind": kind, "index": i, "seq": r["seq"], "status": status, "detail": why})
+    if not run.running and not made_before_stop:
+        raise NestError(409, f"run {run_name!r} is stopped")
     before = conn.total_changes
     conn.executemany(
         "INSERT OR IGNORE INTO poses (run_id, robot, seq, t, tick, x, y, heading_deg, state)"
         " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
         [(run.id, robot, p["seq"], p.get("t"), tick, p["x"], p["y"], p["heading_deg"], p["state"])
-         for p in poses])
+         for p, tick in kept["pose"]])
     poses_stored = conn.total_changes - before
     before = conn.total_changes
     conn.executemany(
         "INSERT OR IGNORE INTO events (run_id, robot, seq, t, tick, kind, data)"
         " VALUES (?, ?, ?, ?, ?, ?, ?)",
         [(run.id, robot, e["seq"], e.get("t"), tick, e["kind"], json.dumps(e.get("data") or {}))
-         for e in events])
+         for e, tick in kept["event"]])
     events_stored = conn.total_changes - before
-    return {"poses_stored": poses_stored, "poses_duplicate": len(poses) - poses_stored,
-            "events_stored": events_stored, "events_duplicate": len(events) - events_stored,
-            "tick": round(tick, 4), "rejected": rejected}
+    return {"poses_stored": poses_stored, "poses_duplicate": len(kept["pose"]) - poses_stored,
+            "events_stored": events_stored, "events_duplicate": len(kept["event"]) - events_stored,
+            "tick": round(run.tick(now), 4), "rejected": rejected}
 
 
 # ---- views for the dashboard ------------------------------------------------------------------

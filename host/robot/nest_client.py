@@ -19,6 +19,17 @@ A telemetry batch the server refuses whole is sent again record by record, so on
 is set aside; the server itself stores the good records of a batch and names the ones it
 refused (the `rejected` list of its answer), which are set aside too.
 
+Every record is stamped with the time it was made, on the client's clock (a monotonic one: the
+robot's, or a virtual field's simulated clock), and goes out with its age: the seconds it has
+waited (`age_s`). The nest takes it as made that long before it arrived, so what was made before
+a run's stop is kept even when a Wi-Fi gap delays it past the stop; what was made after is
+refused (409) and set aside. An age needs no clock shared with the nest, only one that counts
+seconds. Across a reboot the monotonic clock starts again from zero, so an age computed then
+comes out too short, never too long: a record can be judged later than it was made (and
+refused at a stop), never earlier; an age that comes out negative is sent as 0 (made now). A
+record queued while the robot knew no run goes without an age: it joins the run current at
+its delivery, which may have begun after it was made.
+
 Set-aside records go to the `settled` table of the outbox file, with the status (0: refused
 before sending) and the server's answer; inspect them with
 `sqlite3 OUTBOX "SELECT kind, status, body, answer FROM settled WHERE status >= 400 OR status = 0"`
@@ -29,6 +40,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import sqlite3
 import threading
 import time
@@ -86,7 +98,8 @@ CREATE TABLE IF NOT EXISTS outbox (
     kind TEXT NOT NULL,           -- claim | pheromone | pose | event
     run TEXT,                     -- the run it belongs to (NULL: the current one at delivery)
     body TEXT NOT NULL,
-    queued_at REAL NOT NULL
+    queued_at REAL NOT NULL,
+    made_at REAL                  -- the client's clock when it was made (NULL: an older outbox's)
 );
 CREATE TABLE IF NOT EXISTS counters (name TEXT PRIMARY KEY, value INTEGER NOT NULL);
 CREATE TABLE IF NOT EXISTS settled (
@@ -109,6 +122,9 @@ class Outbox:
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=FULL")
             self._db.executescript(_SCHEMA)
+            columns = [r[1] for r in self._db.execute("PRAGMA table_info(outbox)")]
+            if "made_at" not in columns:  # written by a version that did not stamp its records
+                self._db.execute("ALTER TABLE outbox ADD COLUMN made_at REAL")
         except sqlite3.DatabaseError as exc:
             raise UserError(f"{self.path}: cannot use it as the robot's outbox ({exc})") from None
 
@@ -124,8 +140,9 @@ class Outbox:
             self._db.execute("COMMIT")
             return value
 
-    def put(self, kind: str, run: str | None, body: dict) -> int | None:
-        """Queues a record the server's models accept; sets any other aside (logged) and returns None."""
+    def put(self, kind: str, run: str | None, body: dict, made_at: float | None = None) -> int | None:
+        """Queues a record the server's models accept, made at `made_at` on the client's clock
+        (None: unknown, sent as made on arrival); sets any other aside (logged) and returns None."""
         why = invalid(kind, body)
         if why is not None:
             log.error("a %s was not queued, it could never be delivered (%s); set aside in %s",
@@ -133,8 +150,8 @@ class Outbox:
             self.set_aside_unsent(kind, run, body, why)
             return None
         with self._lock:
-            cur = self._db.execute("INSERT INTO outbox (kind, run, body, queued_at) VALUES (?, ?, ?, ?)",
-                                   (kind, run, json.dumps(body, allow_nan=False), time.time()))
+            cur = self._db.execute("INSERT INTO outbox (kind, run, body, queued_at, made_at) VALUES (?, ?, ?, ?, ?)",
+                                   (kind, run, json.dumps(body, allow_nan=False), time.time(), made_at))
             return cur.lastrowid
 
     def set_aside_unsent(self, kind: str, run: str | None, body, why: str, ids: list[int] = ()) -> None:
@@ -149,10 +166,12 @@ class Outbox:
                 self._db.execute("DELETE FROM outbox WHERE id = ?", (i,))
             self._db.execute("COMMIT")
 
-    def head(self, limit: int) -> list[tuple[int, str, str | None, dict]]:
+    def head(self, limit: int) -> list[tuple[int, str, str | None, dict, float | None]]:
+        """The oldest records: (id, kind, run, body, made_at)."""
         with self._lock:
-            rows = self._db.execute("SELECT id, kind, run, body FROM outbox ORDER BY id LIMIT ?", (limit,)).fetchall()
-        return [(i, k, r, json.loads(b)) for i, k, r, b in rows]
+            rows = self._db.execute("SELECT id, kind, run, body, made_at FROM outbox ORDER BY id LIMIT ?",
+                                    (limit,)).fetchall()
+        return [(i, k, r, json.loads(b), m) for i, k, r, b, m in rows]
 
     def settle(self, ids: list[int], status: int, answer: dict) -> None:
         """Removes delivered records, keeping the server's answer (a claim's outcome, a refusal)."""
@@ -252,25 +271,26 @@ class NestClient:
     def claim(self, tag: str, x_m: float, y_m: float) -> ClaimResult | None:
         """Reports a tag read at (x, y) m; the outcome if the server answered now, else None (queued)."""
         self.outbox.put("claim", self.run, {"tag": str(tag), "request_id": self._request_id(),
-                                            "x": round(x_m, 4), "y": round(y_m, 4)})
+                                            "x": round(x_m, 4), "y": round(y_m, 4)}, self._clock())
         before = len(self.claims)
         self.flush()
         return self.claims[-1] if len(self.claims) > before and self.claims[-1].tag == str(tag) else None
 
     def lay_pheromone(self, x_m: float, y_m: float, count: int) -> None:
         self.outbox.put("pheromone", self.run, {"x": round(x_m, 4), "y": round(y_m, 4), "count": int(count),
-                                                "request_id": self._request_id()})
+                                                "request_id": self._request_id()}, self._clock())
         self.flush()
 
     def pose(self, t: float, x_m: float, y_m: float, heading_deg: float, state: str) -> None:
         """Queues a pose; poses go out with the next flush (batched)."""
         self.outbox.put("pose", self.run, {"seq": self.outbox.next_counter("pose"), "t": round(t, 3),
                                            "x": round(x_m, 4), "y": round(y_m, 4),
-                                           "heading_deg": round(heading_deg % 360.0, 2), "state": state})
+                                           "heading_deg": round(heading_deg % 360.0, 2), "state": state},
+                        self._clock())
 
     def event(self, t: float, kind: str, data: dict | None = None) -> None:
         self.outbox.put("event", self.run, {"seq": self.outbox.next_counter("event"), "t": round(t, 3),
-                                            "kind": kind, "data": data or {}})
+                                            "kind": kind, "data": data or {}}, self._clock())
 
     def pheromone_choice(self) -> dict | None:
         """A waypoint chosen by the server (∝ strength), or None; NestUnavailable when unreachable."""
@@ -308,18 +328,18 @@ class NestClient:
                 if not head:
                     self._backoff, self._next_try = 0.0, -float("inf")
                     return sent
-                first_id, kind, run, body = head[0]
+                first_id, kind, queued_run, body, made = head[0]
                 why = invalid(kind, body)
                 if why is not None:  # queued by an older version, say: never sendable
                     log.error("a queued %s can never be delivered (%s): set aside", kind, why)
-                    self.outbox.set_aside_unsent(kind, run, body, why, [first_id])
+                    self.outbox.set_aside_unsent(kind, queued_run, body, why, [first_id])
                     continue
-                run = self._run_for(run)
+                run = self._run_for(queued_run)
                 base = f"/runs/{run}/robots/{self.robot}"
                 if kind in ("pose", "event"):
                     # Consecutive telemetry of one run goes in one batch, still in order.
-                    batch = [(i, k, b) for i, k, r, b in _prefix(head, lambda k, r: k in ("pose", "event") and
-                                                                  (r or run) == run)]
+                    batch = [(i, k, self._stamped(b, m, r)) for i, k, r, b, m in _prefix(
+                        head, lambda k, r: k in ("pose", "event") and (r or run) == run)]
                     batch = [item for item in batch if invalid(item[1], item[2]) is None] or batch[:1]
                     if first_id <= self._one_by_one_until:
                         batch = batch[:1]
@@ -334,7 +354,7 @@ class NestClient:
                     sent += len(batch)
                     continue
                 path = base + ("/claims" if kind == "claim" else "/pheromones")
-                r = self._call("POST", path, body)
+                r = self._call("POST", path, self._stamped(body, made, queued_run))
                 if kind == "claim" and r.status_code in (200, 409):
                     a = r.json()
                     self.claims.append(ClaimResult(a.get("tag", body["tag"]), bool(a.get("granted")),
@@ -347,6 +367,18 @@ class NestClient:
             log.info("nest unreachable, %d record(s) wait in the outbox (next try in %.0f s): %s",
                      len(self.outbox), self._backoff, exc)
             return sent
+
+    def _stamped(self, body: dict, made: float | None, queued_run: str | None) -> dict:
+        """The body as sent: with its age now, floored to the microsecond (never made older than
+        it is). Without one when the outbox does not know when it was made, or when it was queued
+        while the robot knew no run: such a record goes to the run current at its delivery,
+        which may have begun after it was made, and is taken as made on arrival (as before ages)."""
+        from host.nest.models import MAX_AGE_S
+
+        if made is None or queued_run is None:
+            return body
+        age = max(0.0, self._clock() - made)
+        return {**body, "age_s": min(MAX_AGE_S, math.floor(age * 1e6) / 1e6)}
 
     def _settle_telemetry(self, batch: list[tuple[int, str, dict]], r: httpx.Response) -> None:
         """Settles a delivered batch; the records the server names in `rejected` are set aside."""
@@ -364,7 +396,8 @@ class NestClient:
         for i, item in refused.items():
             log.error("the nest refused a %s (seq %s): %s; kept in the settled log",
                       item["kind"], item["seq"], item.get("detail"))
-            self.outbox.settle([i], 422, item)
+            status = item.get("status")
+            self.outbox.settle([i], status if isinstance(status, int) and status >= 400 else 422, item)
         self._settle([i for i, _, _ in batch if i not in refused], r, "telemetry")
 
     def _settle(self, ids: list[int], r: httpx.Response, what: str) -> None:

@@ -16,7 +16,7 @@ def test_health_needs_no_token_and_reports_the_schema(client):
     r = client.get("/api/v1/health")
     assert r.status_code == 200
     from host.nest import db
-    assert r.json()["status"] == "ok" and r.json()["schema_version"] == db.SCHEMA_VERSION == 2
+    assert r.json()["status"] == "ok" and r.json()["schema_version"] == db.SCHEMA_VERSION == 3
 
 
 @pytest.mark.parametrize("headers", [{}, {"Authorization": "Bearer nope"}, {"Authorization": "Basic eDp5"}])

@@ -1,5 +1,7 @@
 """The nest client against the real nest server app on loopback, through outages."""
 
+import time
+
 import httpx
 import pytest
 
@@ -32,6 +34,9 @@ def test_an_outage_queues_everything_on_disk_and_delivers_it_in_order(nest_serve
     nest_server.stop()  # the outage
     tags = ["T001", "T002", "T003"]
     for i, tag in enumerate(tags):
+        # reads some time apart, as a robot's are: a tick comes from a record's age, good to a
+        # request's travel time, which on a loaded machine reaches tens of milliseconds
+        time.sleep(0.25)
         client.pose(1.0 + i, 0.1 * i, 0.2, 90.0, "search")
         assert client.claim(tag, 0.1 * i, 0.2) is None  # queued, not answered
         client.event(1.0 + i, "find", {"tag": tag, "count": 1})

@@ -7,7 +7,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, Request
 from fastapi.responses import JSONResponse
 
-from .. import store
+from .. import arrival, store
 from ..access import API, nest, refusals, robot_self
 from ..models import (Claim, ClaimAnswer, ClaimRefusal, Empty, NewPheromone, PheromoneChoice, Telemetry,
                       TelemetryAnswer, Waypoint)
@@ -20,12 +20,14 @@ router = APIRouter(prefix=API + "/runs/{run}/robots/{robot}")
 @router.post("/claims", tags=["robot"], response_model=ClaimAnswer,
              responses={**refusals(401, 403, 404, 413),
                         409: {"model": ClaimRefusal, "description": "the tag was already read (or the "
-                              "run is stopped, or the request id was used for another tag)"}})
+                              "claim was made after the run's stop or before its start, or the request id "
+                              "was used for another tag)"}})
 async def claim(run: RunName, robot: str, body: Claim, request: Request,
                 who: Principal = Depends(robot_self)):
+    came = arrival.arrived(request.scope)
     status, answer = await nest(request).write(
         lambda conn, now: store.claim_tag(conn, now, run, robot, body.tag, body.request_id,
-                                          body.x, body.y))
+                                          body.x, body.y, body.age_s, came))
     return JSONResponse(answer, status_code=status)
 
 
@@ -33,9 +35,10 @@ async def claim(run: RunName, robot: str, body: Claim, request: Request,
              response_model=Waypoint, responses=refusals(401, 403, 404, 409, 413))
 async def lay_pheromone(run: RunName, robot: str, body: NewPheromone, request: Request,
                         who: Principal = Depends(robot_self)):
+    came = arrival.arrived(request.scope)
     return await nest(request).write(
         lambda conn, now: store.lay_pheromone(conn, now, run, robot, body.x, body.y, body.count,
-                                              body.request_id))
+                                              body.request_id, body.age_s, came))
 
 
 @router.post("/pheromone-choice", tags=["robot"],
@@ -52,5 +55,6 @@ async def telemetry(run: RunName, robot: str, body: Telemetry, request: Request,
                     who: Principal = Depends(robot_self)):
     poses = [p.model_dump() for p in body.poses]
     events = [e.model_dump() for e in body.events]
+    came = arrival.arrived(request.scope)
     return await nest(request).write(
-        lambda conn, now: store.add_telemetry(conn, now, run, robot, poses, events))
+        lambda conn, now: store.add_telemetry(conn, now, run, robot, poses, events, came))
