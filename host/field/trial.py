@@ -391,7 +391,7 @@ class Trial:
     def _finish(self) -> None:
         """The end, as an operator ends a real trial: faults still on are ended (a nest that is
         down comes back), the apps stop, every robot's outbox is delivered, and only then does the
-        nest stop the run (claims after it are refused). What an outbox still holds then, or the
+        nest stop the run (records made after it are refused). What an outbox still holds then, or the
         nest refused, is counted as lost (self.lost)."""
         from host.nest import db, store
 

@@ -35,7 +35,7 @@ START_SLACK_S = 0.01
 # ---- runs -------------------------------------------------------------------------------
 
 class Run:
-    """A run's row, with its clock: tick = (now − started_at) / tick_seconds, frozen at stop."""
+    """A run's row, with its clock: tick = (now − started_at) / tick_seconds, frozen at the stop."""
 
     def __init__(self, row: sqlite3.Row):
         self.id = row["id"]
@@ -55,7 +55,8 @@ class Run:
         return self.stopped_at is None
 
     def tick(self, now: float) -> float:
-        end = now if self.stopped_at is None else self.stopped_at
+        """The run clock at `now` (unix seconds): a time before the stop keeps its own tick."""
+        end = now if self.stopped_at is None else min(now, self.stopped_at)
         if not (isinstance(self.tick_seconds, (int, float)) and self.tick_seconds > 0
                 and math.isfinite(self.tick_seconds)):
             return 0.0  # a row written before start-run checked its input: still listable

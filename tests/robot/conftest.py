@@ -15,9 +15,10 @@ def qr_photos() -> Path:
 
 class NestServer:
     """The real nest app (host/nest) served by uvicorn on a loopback port in this process;
-    stop() and start() again on the same port make an outage the client sees as one."""
+    stop() and start() again on the same port make an outage the client sees as one. clock:
+    the nest's (unix seconds; the wall clock by default)."""
 
-    def __init__(self, db_path: Path):
+    def __init__(self, db_path: Path, clock=None):
         from host.nest import db, principals
         from host.nest.inprocess import InProcessServer
 
@@ -29,7 +30,7 @@ class NestServer:
         self.robots = {name: principals.add(conn, name, "robot") for name in ("r1", "r2")}
         conn.execute("COMMIT")
         conn.close()
-        self._http = InProcessServer(db_path)
+        self._http = InProcessServer(db_path, clock=clock)
         self.port = self._http.port
         self.url = self._http.url
 
@@ -62,6 +63,21 @@ def nest_server(tmp_path):
     server = NestServer(tmp_path / "nest.db").start()
     try:
         yield server
+    finally:
+        server.stop()
+
+
+TIMED_EPOCH = 1_800_000_000.0
+
+
+@pytest.fixture
+def timed_nest(tmp_path):
+    """(server, now): the nest on a clock the test moves, now[0] seconds after TIMED_EPOCH (a
+    robot's client given clock=lambda: now[0] then counts the same seconds)."""
+    now = [0.0]
+    server = NestServer(tmp_path / "nest.db", clock=lambda: TIMED_EPOCH + now[0]).start()
+    try:
+        yield server, now
     finally:
         server.stop()
 
