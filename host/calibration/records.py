@@ -48,7 +48,7 @@ OPERATOR_COLUMNS = ("robot", "round", "stop_x_cm", "stop_y_cm", "placed_tag", "t
                     "survey_y_cm")
 ROBOT_NAME = re.compile(r"[A-Za-z0-9_.:-]{1,64}")  # the nest's principal names (matched whole)
 MAX_ROUND = 1_000_000
-MAX_CM = 1000.0  # twice the fence: a measurement beyond is a typing slip
+MAX_CM = 1500.0  # half the trial run's 30 m: travel error takes a robot far past the fence; beyond is a typing slip
 YES, NO = ("yes", "y", "1", "true"), ("no", "n", "0", "false")
 
 

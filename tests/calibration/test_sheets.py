@@ -27,7 +27,7 @@ def test_any_operator_sheet_is_read_or_refused_in_one_line(rows):
     for (robot, rnd), marks in sheet.items():
         assert isinstance(rnd, int) and rnd >= 0
         for point in (marks["stop"], marks["survey"]):
-            assert point is None or all(abs(v) <= 1000 for v in point)
+            assert point is None or all(abs(v) <= 1500 for v in point)
         assert marks["tag_centred"] in (True, False, None)
         assert marks["tag_centred"] is None or marks["placed_tag"] is not None
 
@@ -65,8 +65,8 @@ def test_the_virtual_operators_sheet_round_trips(rows):
     (HEADER + "r1,-1,10,20,,,,\n", "round must be a whole number"),
     (HEADER + "r1,0,10,,,,,\n", "give both"),
     (HEADER + "r1,0,10,abc,,,,\n", "stop_y_cm must be a number"),
-    (HEADER + "r1,0,10,5000,,,,\n", "within 1000 cm"),
-    (HEADER + "r1,0,10,nan,,,,\n", "within 1000 cm"),
+    (HEADER + "r1,0,10,5000,,,,\n", "within 1500 cm"),
+    (HEADER + "r1,0,10,nan,,,,\n", "within 1500 cm"),
     (HEADER + "r1,0,10,10,T001,maybe,,\n", "tag_centred must be yes, no or empty"),
     (HEADER + "r1,0,10,10,,yes,,\n", "tag_centred needs the placed_tag"),
     (HEADER + "r1,0,10,10,X1,yes,,\n", "placed_tag must be a tag's code"),
