@@ -20,13 +20,16 @@ import io
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import stats as _scipy
 
 from harvester_common.errors import UserError
 
-from .engine import Switches, WorldConfig, evaluate_strategy
+# scipy.stats and the engine (numba) are imported in the functions that use them: the
+# command's parser is built without them (harvester --help).
+if TYPE_CHECKING:
+    from .engine import WorldConfig
 
 
 @dataclass(frozen=True)
@@ -81,6 +84,8 @@ def mean_ci(values, level: float = 0.95) -> tuple[float, float, float, float]:
     if x.size < 2:
         return m, math.nan, math.nan, math.nan
     sd = float(x.std(ddof=1))
+    from scipy import stats as _scipy  # heavy: imported when the command runs
+
     half = float(_scipy.t.ppf(0.5 + level / 2, x.size - 1)) * sd / math.sqrt(x.size)
     return m, sd, m - half, m + half
 
@@ -102,6 +107,8 @@ def paired_difference(b, a, label: str = "b", reference: str = "a") -> PairedDif
             return PairedDifference(label, reference, n, 0.0, 0.0, 0.0, 0.0, n - 1, 1.0, 0.0)
         inf = math.copysign(math.inf, mean)
         return PairedDifference(label, reference, n, mean, mean, mean, inf, n - 1, 0.0, inf)
+    from scipy import stats as _scipy  # heavy: imported when the command runs
+
     res = _scipy.ttest_rel(b, a)
     return PairedDifference(label, reference, n, mean, low, high, float(res.statistic), n - 1,
                             float(res.pvalue), mean / sd)
@@ -110,6 +117,7 @@ def paired_difference(b, a, label: str = "b", reference: str = "a") -> PairedDif
 def make_entry(name_or_path, world: WorldConfig) -> Entry:
     """A strategy file or a baseline name; a baseline that switches information off gets it off."""
     from .baselines import resolve_strategy
+    from .engine import Switches  # heavy (numba): imported when the command runs
 
     label, s, information = resolve_strategy(name_or_path)
     if information == "off":
@@ -119,6 +127,8 @@ def make_entry(name_or_path, world: WorldConfig) -> Entry:
 
 def compare(entries: list[Entry], runs: int, seed: int, executor=None, progress=None) -> Comparison:
     """Every entry for `runs` hours on the same layouts and seeds; the first is the reference."""
+    from .engine import evaluate_strategy  # heavy (numba): imported when the command runs
+
     if len(entries) < 2:
         raise UserError("compare needs at least two strategies")
     if runs < 2:

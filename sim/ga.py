@@ -24,8 +24,6 @@ from harvester_common.errors import UserError
 from harvester_common.params import BY_NAME, LOWER, NAMES, parameter_hash, sample_population
 from harvester_common.storage import write_json_atomic
 
-from .rng import KEY_GA, seeds
-
 CHECKPOINT_FORMAT = 1
 
 
@@ -101,6 +99,8 @@ def _rng(state: dict) -> np.random.Generator:
 
 
 def initial_state(cfg: GAConfig) -> GAState:
+    from .rng import KEY_GA, seeds  # heavy (numba): imported when the GA runs, not with the experiment's parser
+
     g = np.random.Generator(np.random.PCG64(seeds(cfg.seed, KEY_GA)))
     pop = np.clip(sample_population(g, cfg.population), LOWER, upper_bounds(cfg))
     return GAState(0, pop, g.bit_generator.state)

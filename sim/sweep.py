@@ -23,6 +23,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,7 +32,11 @@ from harvester_common.errors import UserError
 from harvester_common.params import BY_NAME, NAMES, parameter_hash
 
 from . import __version__
-from .engine import KEY_BEHAVIOUR, KEY_EVALUATE, KEY_LAYOUT, Switches, WorldConfig, make_batch, run_chunk, seeds
+
+# The engine and the seeds (numba) are imported in the functions that use them: the command's
+# parser is built without them (harvester --help).
+if TYPE_CHECKING:
+    from .engine import WorldConfig
 
 PLAN_FORMAT = 1
 # The seed path of a random sample's draws (the evaluate keys use (3, 1|2, run)).
@@ -201,6 +206,8 @@ def make_plan(base, axes: list[Axis], fixed: dict, runs: int, seed: int, sample:
     else:
         if not 1 <= sample <= MAX_SWEEP_POINTS:
             raise UserError(f"--sample must be 1…{MAX_SWEEP_POINTS}")
+        from .rng import seeds  # heavy (numba): imported when the command runs
+
         g = np.random.Generator(np.random.PCG64(seeds(seed, *KEY_SWEEP_SAMPLE)))
         points = []
         for _ in range(sample):
@@ -224,6 +231,7 @@ def make_plan(base, axes: list[Axis], fixed: dict, runs: int, seed: int, sample:
 
 
 def world_of(settings: dict) -> WorldConfig:
+    from .engine import Switches, WorldConfig  # heavy (numba): imported when the command runs
     from .errormodel import get_error_model
     from .worlds import get_distribution
 
@@ -258,6 +266,8 @@ def _read_point(out: Path, i: int, runs: int):
 
 
 def _jobs(plan: Plan, i: int):
+    from .engine import KEY_BEHAVIOUR, KEY_EVALUATE, KEY_LAYOUT, make_batch, seeds  # heavy (numba)
+
     settings = plan.settings(i)
     world = world_of(settings)
     vector = vector_of(settings)
@@ -273,6 +283,8 @@ def run(plan: Plan, out: Path, executor=None, resume: bool = False, force: bool 
     figure. stop_after: return after that many points of this call (used to test resuming).
     Returns the CSV's path, or None when stopped early."""
     from harvester_common.storage import write_json_atomic
+
+    from .engine import run_chunk  # heavy (numba): imported when the command runs
 
     out = Path(out)
     if out.exists() and not out.is_dir():

@@ -25,9 +25,6 @@ import numpy as np
 
 from harvester_common.errors import UserError
 from harvester_common.storage import write_text_atomic
-from sim import rng as simrng
-from sim.worlds import get_distribution, pile_offsets, place_resources
-
 from host.robot.tags import parse_qr_payload, qr_number, qr_payload
 
 FENCE_CM = 500.0
@@ -77,6 +74,9 @@ class Plan:
 
 
 def make_plan(distribution: str, seed: int, radius_cm: float = PLAN_RADIUS_CM, clear_cm: float = CLEAR_CM) -> Plan:
+    from sim import rng as simrng  # heavy (numba): imported when a plan is made, not when one is read
+    from sim.worlds import get_distribution, pile_offsets, place_resources
+
     dist = get_distribution(distribution)
     if not (0 < clear_cm < radius_cm <= FENCE_CM):
         raise UserError(f"the plan's radius must lie between the beacon's clearance ({clear_cm:g} cm) and the "

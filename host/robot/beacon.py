@@ -19,7 +19,6 @@ from dataclasses import asdict, dataclass
 from functools import lru_cache
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from harvester_common.errors import UserError
@@ -99,6 +98,8 @@ class BeaconDetector:
         self.min_area_px = min_area_px
 
     def bright_mask(self, image: np.ndarray) -> np.ndarray:
+        import cv2  # heavy: imported when an image is handled
+
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         _, mask = cv2.threshold(gray, self.threshold - 1, 255, cv2.THRESH_BINARY)
         if self.mask_below is not None:
@@ -108,6 +109,8 @@ class BeaconDetector:
     def detect(self, image: np.ndarray) -> BeaconSighting | None:
         if image is None or not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.size == 0:
             raise ValueError("not an image")
+        import cv2  # heavy: imported when an image is handled
+
         h, w = image.shape[:2]
         mask = self.bright_mask(image)
         n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)

@@ -8,10 +8,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
-import cv2
 import numpy as np
 
 from harvester_common.errors import UserError
+
+# OpenCV is imported where a source opens or reads: CameraError is importable without it.
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 
@@ -24,6 +25,8 @@ class DeviceCamera:
     """A camera by its OpenCV device index (e.g. 0 for /dev/video0)."""
 
     def __init__(self, index: int, width: int | None = 640, height: int | None = 480):
+        import cv2  # heavy: imported when an image is handled
+
         self.name = f"camera {index}"
         self._cap = cv2.VideoCapture(index)
         if not self._cap.isOpened():
@@ -55,12 +58,16 @@ class StreamCamera:
     with OpenCV's FFmpeg backend. A stream that drops is opened again once before giving up."""
 
     def __init__(self, url: str, open_timeout_ms: int = 5000, read_timeout_ms: int = 5000):
+        import cv2  # heavy: imported when an image is handled
+
         self.url = url
         self.name = f"stream {_redacted(url)}"
         self._params = [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, open_timeout_ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC, read_timeout_ms]
         self._cap = self._open()
 
     def _open(self):
+        import cv2  # heavy: imported when an image is handled
+
         cap = cv2.VideoCapture(self.url, cv2.CAP_FFMPEG, self._params)
         if not cap.isOpened():
             cap.release()
@@ -100,6 +107,8 @@ class VideoFileSource:
     """Frames of a video file, in order; loop=True starts again at the end."""
 
     def __init__(self, path: Path, loop: bool = False):
+        import cv2  # heavy: imported when an image is handled
+
         self.path = Path(path)
         self.name = str(self.path)
         self.loop = loop
@@ -111,6 +120,8 @@ class VideoFileSource:
         self._frames = 0
 
     def read(self) -> np.ndarray:
+        import cv2  # heavy: imported when an image is handled
+
         ok, frame = self._cap.read()
         if (not ok or frame is None) and self.loop and self._frames:
             self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
@@ -139,6 +150,8 @@ class ImageFolderSource:
         self._next = 0
 
     def read(self) -> np.ndarray:
+        import cv2  # heavy: imported when an image is handled
+
         if self._next >= len(self.files):
             if not self.loop:
                 raise CameraError(f"{self.folder}: no more images after {len(self.files)}")

@@ -21,8 +21,6 @@ import logging
 from collections import Counter, deque
 from dataclasses import dataclass
 
-import serial
-
 from harvester_common.errors import UserError
 
 try:  # a port that vanishes mid-call can fail inside termios, which is not an OSError
@@ -39,7 +37,8 @@ log = logging.getLogger(__name__)
 BAUDRATE = 115200
 MAX_LINE = 512  # longer runs of bytes without a newline are noise
 MAX_READ_BLOCK_S = 0.5  # a read never blocks longer, so a closed or vanished port is noticed
-PORT_ERRORS = (serial.SerialException, OSError, _TermiosError)
+# serial.SerialException is an OSError: pyserial itself is imported only where a port is used.
+PORT_ERRORS = (OSError, _TermiosError)
 
 
 class LinkError(UserError):
@@ -134,6 +133,8 @@ class Link:
         self.close()
 
     def _open_port(self) -> None:
+        import serial  # heavy: imported when a port is opened
+
         self.close()
         try:
             self._serial = serial.serial_for_url(self.port, baudrate=self.baudrate, timeout=0.02,
@@ -208,6 +209,8 @@ class Link:
 
     def _write(self, data: bytes) -> None:
         if self._serial is None:
+            import serial  # heavy: imported when a port is opened
+
             raise serial.SerialException("port is closed")
         self._serial.write(data)
         self._serial.flush()
@@ -237,6 +240,8 @@ class Link:
             if remaining <= 0:
                 return None
             if self._serial is None:
+                import serial  # heavy: imported when a port is opened
+
                 raise serial.SerialException("port is closed")
             # Block until the next byte or the deadline (not in 20 ms slices): one wake-up per
             # line on a robot, and on a virtual field's clock one hand-over instead of many.

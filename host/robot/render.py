@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
 from .tags import tag_image, tag_matrix
@@ -45,6 +44,8 @@ class Lighting:
 
 def floor_texture(rng: np.random.Generator, width: int = 640, height: int = 480) -> np.ndarray:
     """Concrete-like grey floor: blotches of a few tens of pixels plus fine grain."""
+    import cv2  # heavy: imported when an image is handled
+
     coarse = rng.normal(0.0, 1.0, (height // 32 + 2, width // 32 + 2)).astype(np.float32)
     blotch = cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC)
     grain = rng.normal(0.0, 1.0, (height, width)).astype(np.float32)
@@ -66,6 +67,8 @@ def floor_frame(tags: list[PlacedTag], rng: np.random.Generator, width: int = 64
                 lighting: Lighting = Lighting(), texture: np.ndarray | None = None) -> np.ndarray:
     """A BGR frame of the floor seen from above with the given tags printed on white paper
     (texture: a floor_texture to reuse, as a robot moving over one floor does)."""
+    import cv2  # heavy: imported when an image is handled
+
     img = floor_texture(rng, width, height) if texture is None else texture.astype(np.float32, copy=True)
     for t in tags:
         modules = tag_matrix(t.tag_id, t.family).shape[0]
@@ -95,6 +98,8 @@ def floor_frame(tags: list[PlacedTag], rng: np.random.Generator, width: int = 64
 
 
 def _expose(img: np.ndarray, rng: np.random.Generator, lighting: Lighting) -> np.ndarray:
+    import cv2  # heavy: imported when an image is handled
+
     h, w = img.shape
     if lighting.gradient:
         a = math.radians(lighting.gradient_angle_deg)
@@ -145,6 +150,8 @@ class BeaconScene:
 
 def beacon_frame(scene: BeaconScene, rng: np.random.Generator, camera: FrontCamera = FrontCamera()) -> np.ndarray:
     """A BGR frame of the lit beacon in a dim room, ray-cast through the camera."""
+    import cv2  # heavy: imported when an image is handled
+
     w, h, f = camera.width, camera.height, camera.focal_px
     cy = h / 2.0
     # Room: a wall brightening upwards above the horizon, a darker floor below it.

@@ -17,10 +17,12 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from harvester_common.errors import UserError
+
+# OpenCV is imported in the functions that handle images: the id scheme and the command line's
+# choices (DETECTORS, FAMILIES) are read without it.
 
 QR_PREFIX = "T"
 # ASCII digits only (\d would take any Unicode digit, so "T١٢٣" would read as 123), and a
@@ -87,6 +89,8 @@ def tag_matrix(tag_id: int, family: str = "qr") -> np.ndarray:
         code = zxingcpp.create_barcode(qr_payload(tag_id), zxingcpp.BarcodeFormat.QRCode, ec_level="H")
         return np.ascontiguousarray(np.asarray(code.to_image(scale=1, add_quiet_zones=False)), dtype=np.uint8)
     if family == "apriltag":
+        import cv2  # heavy: imported when an image is handled
+
         if not 0 <= tag_id < APRILTAG_IDS:
             raise ValueError(f"AprilTag 36h11 ids are 0..{APRILTAG_IDS - 1}, got {tag_id}")
         # 36h11 is 6×6 data bits in a black border: 8 modules across (the white margin is the
@@ -97,6 +101,8 @@ def tag_matrix(tag_id: int, family: str = "qr") -> np.ndarray:
 
 def tag_image(tag_id: int, family: str = "qr", module_px: int = 8, quiet_modules: int = 2) -> np.ndarray:
     """The tag as printed: modules scaled to module_px pixels inside a white quiet zone."""
+    import cv2  # heavy: imported when an image is handled
+
     m = tag_matrix(tag_id, family)
     big = cv2.resize(m, (m.shape[1] * module_px, m.shape[0] * module_px), interpolation=cv2.INTER_NEAREST)
     q = quiet_modules * module_px
@@ -104,10 +110,14 @@ def tag_image(tag_id: int, family: str = "qr", module_px: int = 8, quiet_modules
 
 
 def _apriltag_dictionary():
+    import cv2  # heavy: imported when an image is handled
+
     return cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
 
 
 def _gray(image: np.ndarray) -> np.ndarray:
+    import cv2  # heavy: imported when an image is handled
+
     if image is None or not isinstance(image, np.ndarray) or image.size == 0:
         raise ValueError("not an image")
     if image.ndim == 2:
@@ -149,9 +159,13 @@ class OpenCVQRDetector:
     family = "qr"
 
     def __init__(self):
+        import cv2  # heavy: imported when an image is handled
+
         self._detector = cv2.QRCodeDetector()
 
     def detect(self, image: np.ndarray) -> list[Tag]:
+        import cv2  # loaded by __init__ already
+
         try:
             ok, texts, points, _ = self._detector.detectAndDecodeMulti(_gray(image))
         except cv2.error:  # OpenCV raises on some degenerate candidate quadrilaterals
@@ -168,6 +182,8 @@ class AprilTagDetector:
     family = "apriltag"
 
     def __init__(self):
+        import cv2  # heavy: imported when an image is handled
+
         params = cv2.aruco.DetectorParameters()
         # Subpixel corners make the reported centre steadier; the cost is small.
         params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
@@ -212,6 +228,8 @@ def tag_candidates(image: np.ndarray, threshold: int = CANDIDATE_THRESHOLD,
                    min_area_px: int = CANDIDATE_MIN_AREA_PX) -> list[Candidate]:
     """The bright paper squares in a down-camera frame, largest first. The iAnt centres a tag in
     its down camera before it reads it (paper §3.4); this is what it centres on."""
+    import cv2  # heavy: imported when an image is handled
+
     gray = _gray(image)
     h, w = gray.shape
     mask = (gray >= threshold).astype(np.uint8)
