@@ -374,7 +374,7 @@ def test_plot_redraws_every_figure_from_the_records(done, tmp_path):
 # --- bad input ----------------------------------------------------------------------------
 
 @pytest.mark.parametrize("args, message", [
-    (["error-tolerance", "--repeats", "0"], "repeats must be a positive integer"),
+    (["error-tolerance", "--repeats", "0"], "--repeats 0 is out of range"),
     (["scalability", "--sizes", "1,x"], "comma-separated whole numbers"),
     (["scalability", "--sizes", "1,3", "--reference-size", "6"], "reference swarm size 6"),
     (["flexibility", "--distributions", "clustered,nowhere"], "unknown distribution 'nowhere'"),
