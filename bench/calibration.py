@@ -32,7 +32,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from host.field.plan import make_plan  # noqa: E402
+from host.field.plan import fenced_plan  # noqa: E402
 from host.field.profile import load_profile  # noqa: E402
 from host.field.trial import Trial, TrialOptions  # noqa: E402
 from sim.errormodel import PAPER  # noqa: E402
@@ -76,7 +76,7 @@ def pooled_line(folder: Path, kind: str):
 def calibrate(name: str, seed: int, robots: int, rounds: int, out: Path) -> dict:
     shutil.rmtree(out, ignore_errors=True)
     load0, cpu0, wall0 = os.getloadavg()[0], time.process_time(), time.monotonic()
-    rec = Trial(TrialOptions(robots=robots, plan=make_plan("powerlaw", seed), seed=seed, minutes=240.0, out=out,
+    rec = Trial(TrialOptions(robots=robots, plan=fenced_plan("powerlaw", seed), seed=seed, minutes=240.0, out=out,
                              progress=sys.stderr.isatty(), prediction_runs=1, profile=profile_named(name),
                              calibration=True, calibration_rounds=rounds)).run()
     wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0

@@ -73,6 +73,10 @@ BOUNDS: dict[str, Bound] = {
     "hold_seconds": Bound(0.0, 600.0, "s"),
     "speed": Bound(1e-6, 1e9),
     "radius_cm": Bound(0.0, 10_000.0, "cm"),
+    "clear_cm": Bound(0.1, 500.0, "cm"),
+    # the simulator's fence: from a cell and a half (every neighbour of the nest inside) to far
+    # beyond the large arena's corners (15,000 cm), where it changes nothing
+    "fence_cm": Bound(12.0, 1_000_000.0, "cm"),
     "size_mm": Bound(1.0, 1000.0, "mm"),
     "hfov": Bound(1.0, 179.0, "°"),
     "bearing": Bound(-360.0, 360.0, "°"),

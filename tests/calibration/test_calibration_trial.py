@@ -12,7 +12,7 @@ import json
 import numpy as np
 import pytest
 
-from host.field.plan import make_plan
+from host.field.plan import fenced_plan
 from host.field.profile import load_profile
 from host.field.trial import Trial, TrialOptions
 from sim.cli import main
@@ -23,7 +23,8 @@ ROBOTS, ROUNDS = 6, 8
 
 
 def _calibrate(out, profile):
-    options = TrialOptions(robots=ROBOTS, plan=make_plan("powerlaw", 1), seed=1, minutes=120, out=out, calibration_rounds=ROUNDS,
+    options = TrialOptions(robots=ROBOTS, plan=fenced_plan("powerlaw", 1), seed=1, minutes=120, out=out,
+                           calibration_rounds=ROUNDS,
                            progress=False, prediction_runs=1, profile=profile, calibration=True)
     return Trial(options).run()
 
