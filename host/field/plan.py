@@ -31,8 +31,6 @@ import numpy as np
 
 from harvester_common.errors import UserError
 from harvester_common.storage import write_text_atomic
-from sim import rng as simrng
-from sim.worlds import CELL_CM, STANDARD, get_distribution, pile_offsets, place_resources
 
 from host.robot.body import FENCE_CM, Settings
 from host.robot.tags import parse_qr_payload, qr_number, qr_payload
@@ -46,7 +44,10 @@ CLEAR_CM = 62.0
 # The floor `field plan` laid before it took the simulator's arena: within PLAN_RADIUS_CM of the
 # beacon, this clear of it. The calibration's benchmark and known answers were drawn on it.
 FENCED_CLEAR_CM = 30.0
-FLOOR_HALF_CM = STANDARD / 2 * CELL_CM  # 500: a tag lies on the 10 m square floor round the beacon
+# The simulator's cell and standard arena (sim.worlds.CELL_CM, STANDARD; not imported at the top:
+# sim.worlds loads numba, and reading a plan must not; tests/field/test_plan.py holds them equal).
+CELL_CM = 8.0
+FLOOR_HALF_CM = 125 / 2 * CELL_CM  # 500: a tag lies on the 10 m square floor round the beacon
 MAX_TAGS = 10_000
 COLUMNS = ("tag", "x_cm", "y_cm")
 
@@ -114,6 +115,8 @@ class Plan:
 def make_plan(distribution: str, seed: int, radius_cm: float | None = None, clear_cm: float = CLEAR_CM) -> Plan:
     """The tags of a distribution, placed by the simulator's own generator from seed: on the
     simulator's whole arena (radius_cm None, the default), or only within radius_cm of the beacon."""
+    from sim.worlds import get_distribution  # heavy (numba): imported when a plan is made, not when one is read
+
     dist = get_distribution(distribution)
     if not (math.isfinite(clear_cm) and 0 < clear_cm):
         raise UserError(f"the beacon's clearance must be a positive number of cm, got {clear_cm:g}")
@@ -138,6 +141,8 @@ def _placed_pile(grid, nx, ny, size, off_x, off_y, state) -> list[tuple[int, int
     generator's state; its cells (None: no room). The generator's state runs on from call to
     call, so piles placed one at a time lie where a single call puts them."""
     before = grid == 1
+    from sim.worlds import place_resources  # heavy (numba): imported when a plan is made
+
     if place_resources(grid, nx, ny, np.array([size], dtype=np.int64), off_x, off_y, state) < 0:
         return None
     return [(int(i), int(j)) for i, j in np.argwhere((grid == 1) & ~before)]
@@ -164,6 +169,9 @@ def _arena_plan(dist, seed: int, clear_cm: float) -> Plan:
     _check_tags(dist)
     grid = np.zeros((dist.width, dist.height), dtype=np.uint8)
     sizes = dist.pile_sizes()
+    from sim import rng as simrng  # heavy (numba): imported when a plan is made
+    from sim.worlds import pile_offsets
+
     off_x, off_y = pile_offsets(int(sizes.max()))
     state = simrng.seed_words(np.random.SeedSequence(seed))
     piles = []
@@ -231,6 +239,9 @@ def _disc_plan(dist, seed: int, radius_cm: float, clear_cm: float) -> Plan:
     _check_tags(dist)
     grid = np.where(floor, 0, 2).astype(np.uint8)  # 2: off the robots' floor, taken before placement
     sizes = dist.pile_sizes()
+    from sim import rng as simrng  # heavy (numba): imported when a plan is made
+    from sim.worlds import pile_offsets
+
     off_x, off_y = pile_offsets(int(sizes.max()))
     state = simrng.seed_words(np.random.SeedSequence(seed))
     piles = []
