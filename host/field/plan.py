@@ -136,6 +136,15 @@ def _check_tags(dist) -> None:
         raise UserError(f"{dist.name}: {dist.resources} tags is more than a plan holds ({MAX_TAGS})")
 
 
+def _placement(sizes, seed: int):
+    """The pile shapes' offsets and the generator's state from seed: what place_resources runs on."""
+    from sim import rng as simrng  # heavy (numba): imported when a plan is made
+    from sim.worlds import pile_offsets
+
+    off_x, off_y = pile_offsets(int(sizes.max()))
+    return off_x, off_y, simrng.seed_words(np.random.SeedSequence(seed))
+
+
 def _placed_pile(grid, nx, ny, size, off_x, off_y, state) -> list[tuple[int, int]] | None:
     """One pile placed by the simulator's rule (sim.worlds.place_resources) on grid, continuing the
     generator's state; its cells (None: no room). The generator's state runs on from call to
@@ -169,11 +178,7 @@ def _arena_plan(dist, seed: int, clear_cm: float) -> Plan:
     _check_tags(dist)
     grid = np.zeros((dist.width, dist.height), dtype=np.uint8)
     sizes = dist.pile_sizes()
-    from sim import rng as simrng  # heavy (numba): imported when a plan is made
-    from sim.worlds import pile_offsets
-
-    off_x, off_y = pile_offsets(int(sizes.max()))
-    state = simrng.seed_words(np.random.SeedSequence(seed))
+    off_x, off_y, state = _placement(sizes, seed)
     piles = []
     for size in sizes:
         cells = _placed_pile(grid, nx, ny, int(size), off_x, off_y, state)
@@ -239,11 +244,7 @@ def _disc_plan(dist, seed: int, radius_cm: float, clear_cm: float) -> Plan:
     _check_tags(dist)
     grid = np.where(floor, 0, 2).astype(np.uint8)  # 2: off the robots' floor, taken before placement
     sizes = dist.pile_sizes()
-    from sim import rng as simrng  # heavy (numba): imported when a plan is made
-    from sim.worlds import pile_offsets
-
-    off_x, off_y = pile_offsets(int(sizes.max()))
-    state = simrng.seed_words(np.random.SeedSequence(seed))
+    off_x, off_y, state = _placement(sizes, seed)
     piles = []
     for size in sizes:
         cells = _placed_pile(grid, nx, ny, int(size), off_x, off_y, state)
