@@ -114,7 +114,7 @@ class ErrorDownView(DownView):
             if whole:
                 best[tag_id] = max(best[tag_id], self.read_probability(right, forward))
         self._best = best
-        return super().render()
+        return super().render(visible)  # this frame's tags, found once
 
     def encounter_best(self, tag_id: int) -> float:
         """The best read probability any look of the tag's present encounter had (the ground truth of

@@ -145,6 +145,19 @@ def _placement(sizes, seed: int):
     return off_x, off_y, simrng.seed_words(np.random.SeedSequence(seed))
 
 
+def _place_piles(grid, nx, ny, sizes, seed: int, failure: str) -> list[list[tuple[int, int]]]:
+    """Every pile by the simulator's rule, one at a time on grid (so which cells make each pile is
+    known); UserError(failure) when one does not fit."""
+    off_x, off_y, state = _placement(sizes, seed)
+    piles = []
+    for size in sizes:
+        cells = _placed_pile(grid, nx, ny, int(size), off_x, off_y, state)
+        if cells is None:
+            raise UserError(failure)
+        piles.append(cells)
+    return piles
+
+
 def _placed_pile(grid, nx, ny, size, off_x, off_y, state) -> list[tuple[int, int]] | None:
     """One pile placed by the simulator's rule (sim.worlds.place_resources) on grid, continuing the
     generator's state; its cells (None: no room). The generator's state runs on from call to
@@ -178,13 +191,8 @@ def _arena_plan(dist, seed: int, clear_cm: float) -> Plan:
     _check_tags(dist)
     grid = np.zeros((dist.width, dist.height), dtype=np.uint8)
     sizes = dist.pile_sizes()
-    off_x, off_y, state = _placement(sizes, seed)
-    piles = []
-    for size in sizes:
-        cells = _placed_pile(grid, nx, ny, int(size), off_x, off_y, state)
-        if cells is None:
-            raise UserError(f"{dist.name}: could not place every pile without overlap; make the piles fewer")
-        piles.append(cells)
+    piles = _place_piles(grid, nx, ny, sizes, seed,
+                         f"{dist.name}: could not place every pile without overlap; make the piles fewer")
     # That is make_layout(dist, seed). Now the piles in the beacon's clearance, largest first.
     near = [k for k, cells in enumerate(piles) if (_distances_cm(dist, cells) < clear_cm).any()]
     xs, ys = np.mgrid[0:dist.width, 0:dist.height]
@@ -244,14 +252,9 @@ def _disc_plan(dist, seed: int, radius_cm: float, clear_cm: float) -> Plan:
     _check_tags(dist)
     grid = np.where(floor, 0, 2).astype(np.uint8)  # 2: off the robots' floor, taken before placement
     sizes = dist.pile_sizes()
-    off_x, off_y, state = _placement(sizes, seed)
-    piles = []
-    for size in sizes:
-        cells = _placed_pile(grid, nx, ny, int(size), off_x, off_y, state)
-        if cells is None:
-            raise UserError(f"{dist.name}: could not place every pile within {radius_cm:g} cm of the beacon "
-                            "without touching; make the piles fewer or smaller")
-        piles.append(cells)
+    piles = _place_piles(grid, nx, ny, sizes, seed,
+                         f"{dist.name}: could not place every pile within {radius_cm:g} cm of the beacon "
+                         "without touching; make the piles fewer or smaller")
     plan = _plan_of(dist, seed, piles)
     plan.radius_cm, plan.clear_cm = float(radius_cm), float(clear_cm)
     return plan

@@ -119,12 +119,14 @@ class DownView:
         """Whether this look could read the tag (a camera with read errors overrides it)."""
         return True
 
-    def render(self) -> np.ndarray:
+    def render(self, visible: list | None = None) -> np.ndarray:
+        """The frame; `visible` is this frame's visible() when the caller has it already."""
         b, g = self.body, self.g
+        visible = self.visible() if visible is None else visible
         placed = [PlacedTag(tag_id, (self.width / 2 + right * g.down_px_per_cm, self.height / 2 - forward * g.down_px_per_cm),
                             TAG_CM * g.down_px_per_cm, angle - b.facing,
                             legible=self.legible(tag_id, right, forward, whole))
-                  for tag_id, angle, right, forward, whole in self.visible()]
+                  for tag_id, angle, right, forward, whole in visible]
         self._n += 1
         texture = self.textures[self._n % len(self.textures)]
         return floor_frame(placed, self.rng, self.width, self.height,
