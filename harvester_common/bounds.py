@@ -25,6 +25,9 @@ MAX_TICKS = 7200 * 24 * 7  # a simulated week of 0.5 s ticks per run
 MAX_ROBOT_TICKS = 8 * 10**12
 MAX_SWEEP_POINTS = 100_000  # a sweep's grid or sample: its points and their results are held in memory
 MAX_GRID_CELLS = 4096 * 4096  # a distribution's grid: 16 M cells, the 'large' arena (250²) 268 times over
+# A batch of virtual field trials: a week of 2 cores at the shortest trials (half a minute, about
+# 10 s each); an hour-long trial takes a minute or more.
+MAX_TRIALS = 10_000
 
 
 @dataclass(frozen=True)
@@ -55,6 +58,7 @@ BOUNDS: dict[str, Bound] = {
     "tournament_size": Bound(1, 100_000),
     "elitism": Bound(0, 100_000),
     "repeats": Bound(1, 10_000),
+    "repeat": Bound(1, MAX_TRIALS, "trials"),
     "reference_size": Bound(1, MAX_ROBOTS),
     "workers": Bound(1, 1024),
     "dask_local": Bound(1, 1024),

@@ -46,11 +46,29 @@ def register(sub) -> None:
     where = p.add_mutually_exclusive_group()
     where.add_argument("--plan", type=Path, help="plan.csv from harvester field plan")
     where.add_argument("--distribution", help="clustered, powerlaw, random or a file: a plan is made with --seed")
-    p.add_argument("--seed", type=int, default=1, help="the trial's seed (the layout, every robot's draws) (default 1)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="the trial's seed (the layout, every robot's draws) (default 1); with --repeat the first seed")
+    many = p.add_mutually_exclusive_group()
+    many.add_argument("--seeds", metavar="A:B[,C…]",
+                      help="a batch: one trial per seed, A:B (both included), single seeds or a comma-separated mix "
+                           "(1:10, 1:5,9), each in its own folder OUT/seed-S, all in the table OUT/trials.csv; run "
+                           "again with the same options, it skips the trials that finished")
+    many.add_argument("--repeat", type=int, metavar="N",
+                      help="a batch of N trials on the seeds --seed … --seed + N − 1 (as --seeds)")
+    ex = p.add_mutually_exclusive_group()
+    ex.add_argument("--workers", type=int, default=None,
+                    help="with --seeds or --repeat: trials at once on this machine, each in its own process "
+                         "(default: all cores)")
+    ex.add_argument("--dask-scheduler", metavar="ADDR",
+                    help="with --seeds or --repeat: run the trials on a running Dask cluster, tcp://HOST:PORT "
+                         "(--out a folder every worker sees at the same path)")
+    ex.add_argument("--dask-local", type=int, metavar="K",
+                    help="with --seeds or --repeat: start a local Dask cluster of K workers for the trials")
     p.add_argument("--minutes", type=float, default=60.0, help="simulated minutes (default 60, as the paper's trials)")
     p.add_argument("--speed", default="max", help="simulated seconds per wall second, or max (default max); "
                                                   "the result is the same at any speed")
-    p.add_argument("--out", type=Path, help="the trial's folder (default runs/trial-SEED)")
+    p.add_argument("--out", type=Path, help="the trial's folder (default runs/trial-SEED); a batch's folder "
+                                             "(required with --seeds or --repeat)")
     p.add_argument("--strategy", type=Path, help="strategy.json the robots' firmware carries and the run runs "
                                                  "(default firmware/default_strategy.json)")
     p.add_argument("--firmware", choices=("standin", "emulated"), default="standin",
@@ -92,32 +110,40 @@ def register(sub) -> None:
 MAX_PLAN_SIDE = 512  # cells (8 cm) a side of a plan's distribution: the fence spans 125, the standard arena
 
 
-def _make_plan(distribution: str, seed: int, **kwargs):
-    """make_plan, for a distribution whose grid a field can hold: placing piles works on the whole
+def check_distribution(distribution: str):
+    """The distribution, if a field plan can hold its grid: placing piles works on the whole
     grid, and a 20000 × 20000 one took 3 GB and minutes for a floor of 125 × 125 cells."""
     from sim.worlds import get_distribution
-
-    from .plan import make_plan
 
     dist = get_distribution(distribution)
     if max(dist.width, dist.height) > MAX_PLAN_SIDE:
         raise UserError(f"{dist.name}: a grid of {dist.width} × {dist.height} cells is larger than a field plan "
                         f"takes ({MAX_PLAN_SIDE} a side; the 5 m fence spans 125 cells of 8 cm)")
+    return dist
+
+
+def _make_plan(distribution: str, seed: int, **kwargs):
+    from .plan import make_plan
+
+    check_distribution(distribution)
     return make_plan(distribution, seed, **kwargs)
 
 
-def _plan_for(args):
+def plan_for(plan_path, distribution: str | None, seed: int, calibration: bool = False):
+    """A trial's floor: the plan file, or the distribution's plan made from the trial's seed."""
     from .plan import FENCED_CLEAR_CM, PLAN_RADIUS_CM, load_plan
 
-    if args.plan is not None:
-        plan = load_plan(args.plan)
-        return plan
-    if getattr(args, "calibration", False):
+    if plan_path is not None:
+        return load_plan(plan_path)
+    if calibration:
         # the calibration rounds' floor (their targets lie within the fence in any case), on which
         # its benchmark and known answers were drawn (plan.fenced_plan)
-        return _make_plan(args.distribution or "clustered", args.seed, radius_cm=PLAN_RADIUS_CM,
-                          clear_cm=FENCED_CLEAR_CM)
-    return _make_plan(args.distribution or "clustered", args.seed)
+        return _make_plan(distribution or "clustered", seed, radius_cm=PLAN_RADIUS_CM, clear_cm=FENCED_CLEAR_CM)
+    return _make_plan(distribution or "clustered", seed)
+
+
+def _plan_for(args):
+    return plan_for(args.plan, args.distribution, args.seed, getattr(args, "calibration", False))
 
 
 def cmd_field_plan(args) -> int:
@@ -156,6 +182,12 @@ def cmd_trial(args) -> int:
 
     if getattr(args, "trial_command", None):
         return args.func(args)
+    if args.seeds is not None or args.repeat is not None:
+        return cmd_trial_batch(args)
+    if args.workers is not None or args.dask_scheduler is not None or args.dask_local is not None:
+        raise UserError("--workers, --dask-scheduler and --dask-local go with a batch (--seeds or --repeat)")
+    if args.seed is None:
+        args.seed = 1
     from harvester_common.bounds import check_port_free
 
     check_port_free(args.port)
@@ -201,6 +233,48 @@ def cmd_trial(args) -> int:
               + ", ".join(f"{k} {n}" for k, n in cal["observations"].items())
               + f"; next: harvester errormodel fit {out} -o robot.toml")
     return 1 if rec.get("lost") else 0
+
+
+def batch_specs(args) -> list:
+    """The trials of `trial --virtual --seeds …` (or --repeat), one TrialSpec per seed."""
+    from .batch import TrialSpec, parse_seeds, repeat_seeds
+
+    if not args.virtual:
+        raise UserError("give --virtual: a batch runs virtual trials")
+    if args.seeds is not None and args.seed is not None:
+        raise UserError("--seeds names every seed: leave out --seed (or give --seed S --repeat N)")
+    if args.port:
+        raise UserError("--port: each trial of a batch takes a free port of its own; leave --port out")
+    if args.out is None:
+        raise UserError("a batch needs --out: the folder its trials and its table go to")
+    seeds = parse_seeds(args.seeds) if args.seeds is not None else repeat_seeds(
+        1 if args.seed is None else args.seed, args.repeat)
+    if args.hold_seconds and not args.calibration:
+        raise UserError("--hold-seconds goes with --calibration")
+    speed = _speed(args.speed)
+    return [TrialSpec(seed=s, robots=args.robots, minutes=args.minutes, distribution=args.distribution,
+                      plan=None if args.plan is None else str(args.plan),
+                      strategy=None if args.strategy is None else str(args.strategy),
+                      robot_profile=args.robot_profile, firmware=args.firmware, speed=speed,
+                      prediction_runs=args.prediction_runs, faults=tuple(args.fault), calibration=args.calibration,
+                      calibration_rounds=args.calibration_rounds, hold_seconds=args.hold_seconds) for s in seeds]
+
+
+def cmd_trial_batch(args) -> int:
+    from sim.executors import open_executor
+    from sim.progress import bar
+
+    from .batch import check_specs, run_batch, summary
+
+    specs = batch_specs(args)
+    check_specs(specs)  # every problem in one line before a folder or a cluster is made
+    with open_executor(args.workers, args.dask_scheduler, args.dask_local) as executor, \
+            bar(len(specs), "trials", unit="trial") as progress:
+        rows = run_batch(specs, args.out, executor, progress=progress.update, uniform=True)
+    extra = " (trials.parquet beside it)" if (args.out / "trials.parquet").exists() else ""
+    print(summary(rows))
+    print(f"table: {args.out / 'trials.csv'}{extra}")
+    return 0 if all(r["status"] == "ok" for r in rows) else 1
 
 
 def cmd_trial_report(args) -> int:
