@@ -33,6 +33,7 @@ import csv
 import hashlib
 import io
 import json
+import math
 import os
 import re
 import shutil
@@ -147,10 +148,10 @@ class TrialSpec:
         def absolute(p):
             return None if p is None else str(Path(p).expanduser().resolve())
 
-        dist = self.distribution
+        dist = None if self.distribution is None else os.fspath(self.distribution)
         if dist is not None and dist not in BUILTIN:
             dist = absolute(dist)
-        profile = self.robot_profile
+        profile = None if self.robot_profile is None else os.fspath(self.robot_profile)
         if profile is not None and (profile.endswith(".toml") or "/" in profile):
             profile = absolute(profile)
         return replace(self, distribution=dist, plan=absolute(self.plan), strategy=absolute(self.strategy),
@@ -166,6 +167,32 @@ class TrialSpec:
         d = dict(d)
         d["faults"] = tuple(d.get("faults") or ())
         return cls(**d)
+
+    def check_types(self) -> None:
+        """A spec made in Python holds values of the types the command line gives."""
+        def bad(what):
+            raise UserError(f"{self.folder}: {what}")
+
+        for name in ("seed", "robots", "prediction_runs", "calibration_rounds"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool):
+                bad(f"{name} must be an integer, got {v!r}")
+        for name in ("minutes", "hold_seconds") + (("speed",) if self.speed is not None else ()):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+                bad(f"{name} must be a finite number, got {v!r}")
+        for name in ("distribution", "plan", "strategy", "robot_profile"):
+            v = getattr(self, name)
+            if v is not None and not isinstance(v, (str, os.PathLike)):
+                bad(f"{name} must be text or a path, got {v!r}")
+        if self.name is not None and not isinstance(self.name, str):
+            bad(f"name must be text, got {self.name!r}")
+        if self.distribution is not None and self.plan is not None:
+            bad("give a distribution or a plan, not both")
+        if not isinstance(self.faults, (tuple, list)) or not all(isinstance(f, str) for f in self.faults):
+            bad("faults must be a list of texts such as 'kill-app@120+30:2'")
+        if not isinstance(self.calibration, bool):
+            bad("calibration must be True or False")
 
     def options(self, out: Path, plan=None):
         """The trial's TrialOptions (the plan made here unless given), checked."""
@@ -302,6 +329,11 @@ def finished(out: Path, spec: TrialSpec, ident: dict) -> dict | None:
     if saved is None or rec is None or unit is None:
         raise UserError(f"{folder}: not a finished trial (spec.json, trial.json or unit.json is missing); "
                         "remove the folder to run that trial again")
+    try:
+        before = TrialSpec.from_json(saved["spec"])
+    except (KeyError, TypeError) as exc:
+        raise UserError(f"{folder / 'spec.json'}: damaged ({exc}); remove its folder to run that trial again") \
+            from None
     diff = _difference(saved.get("identity") or {}, ident)
     if diff is None:  # the record itself says the same (seed, robots, minutes, strategy, firmware)
         for key, value in (("seed", ident["seed"]), ("robots", ident["robots"]), ("minutes", ident["minutes"]),
@@ -312,7 +344,7 @@ def finished(out: Path, spec: TrialSpec, ident: dict) -> dict | None:
     if diff is not None:
         raise UserError(f"{folder}: a finished trial run with {diff}: give the same options to resume the "
                         "batch, or another --out")
-    return row(TrialSpec.from_json(saved["spec"]), rec, unit, resumed=True)
+    return row(before, rec, unit, resumed=True)
 
 
 def row(spec: TrialSpec, rec: dict | None, unit: dict, resumed: bool = False) -> dict:
@@ -492,6 +524,9 @@ def check_specs(specs: list[TrialSpec]) -> tuple[list[TrialSpec], list[dict]]:
     resolved, identities = [], []
     cache: dict = {}
     for spec in specs:
+        if not isinstance(spec, TrialSpec):
+            raise UserError(f"a batch's trials are TrialSpec, not {type(spec).__name__}")
+        spec.check_types()
         if not NAME_RE.fullmatch(spec.folder):
             raise UserError(f"trial name {spec.folder[:60]!r}: letters, digits, '.', '_' and '-', not first '.'")
         if spec.folder in names:

@@ -290,3 +290,42 @@ def test_a_huge_range_is_refused_before_it_is_built():
         parse_seeds(f"0:{MAX_SEED}")
     with pytest.raises(UserError, match="characters"):
         parse_seeds(",".join(str(k) for k in range(5000)))
+
+
+@pytest.mark.slow
+def test_a_trial_that_fails_is_a_row_that_says_why_and_is_run_again_later(tmp_path):
+    from host.field.plan import make_plan
+
+    plan = tmp_path / "plan.csv"
+    plan.write_text(make_plan("clustered", 4).csv_text())
+    specs = [TrialSpec(seed=s, robots=1, minutes=0.5, prediction_runs=2, plan=str(plan)) for s in (1, 2)]
+    out = tmp_path / "b"
+    # the plan is checked before anything runs, then taken away after the first trial
+    rows = run_batch(specs, out, on_row=lambda r: plan.unlink(missing_ok=True))
+    assert [r["status"] for r in rows] == ["ok", "failed"]
+    assert "no such plan file" in rows[1]["error"] and rows[1]["collected"] is None
+    assert rows[1]["strategy"] == rows[0]["strategy"] and rows[1]["robot_profile"] == "iant-2015"
+    assert (out / "seed-1" / "trial.json").exists() and not (out / "seed-2").exists()
+    assert json.loads((out / ".partial" / "seed-2" / "unit.json").read_text())["status"] == "failed"
+    assert [r["status"] for r in _table(out)] == ["ok", "failed"]
+    with pytest.raises(UserError, match="no such plan file"):  # a re-run checks the plan first
+        run_batch(specs, out)
+    plan.write_text(make_plan("clustered", 4).csv_text())
+    rows = run_batch(specs, out)  # the failed trial afresh, the finished one kept
+    assert [(r["status"], r["resumed"]) for r in rows] == [("ok", True), ("ok", False)]
+    assert not (out / ".partial").exists()
+
+
+def test_a_spec_made_in_python_is_checked_in_one_line(tmp_path):
+    for spec, words in ((TrialSpec(seed="1"), "seed must be an integer"),
+                        (TrialSpec(seed=1, robots=2.5), "robots must be an integer"),
+                        (TrialSpec(seed=1, minutes=float("nan")), "minutes must be a finite number"),
+                        (TrialSpec(seed=1, distribution="clustered", plan="p.csv"), "not both"),
+                        (TrialSpec(seed=1, faults="kill-app@1+1:1"), "faults must be a list"),
+                        (TrialSpec(seed=1, name="../up"), "trial name"),
+                        (TrialSpec(seed=-1), "the seed must be")):
+        with pytest.raises(UserError, match=words):
+            run_batch([spec], tmp_path / "b")
+    with pytest.raises(UserError, match="named seed-1"):
+        run_batch([TrialSpec(seed=1), TrialSpec(seed=1)], tmp_path / "b")
+    assert not (tmp_path / "b").exists()
