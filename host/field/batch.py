@@ -403,6 +403,7 @@ def as_frame(rows: list[dict]):
 
 _RUNNING: set[subprocess.Popen] = set()  # the trial processes this process started, to stop on Ctrl-C
 _RUNNING_LOCK = threading.Lock()
+_STOPPING = threading.Event()  # set by an interrupted batch: no unit of it starts a trial after that
 
 
 def run_unit(spec_json: dict, ident: dict, out: str) -> dict:
@@ -435,9 +436,12 @@ def run_unit(spec_json: dict, ident: dict, out: str) -> dict:
         env["CI"] = "true"  # no progress bar inside a trial: the batch has its own
         t0 = time.monotonic()
         with (partial / "console.log").open("wb") as log:
-            proc = subprocess.Popen([sys.executable, "-m", "host.field.batch", str(partial)], stdin=subprocess.PIPE,
-                                    stdout=log, stderr=subprocess.STDOUT, env=env, cwd=str(partial), pass_fds=(lock,))
             with _RUNNING_LOCK:
+                if _STOPPING.is_set():
+                    raise RuntimeError("the batch was interrupted")
+                proc = subprocess.Popen([sys.executable, "-m", "host.field.batch", str(partial)],
+                                        stdin=subprocess.PIPE, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                        cwd=str(partial), pass_fds=(lock,))
                 _RUNNING.add(proc)
             try:
                 code = proc.wait()
@@ -555,6 +559,7 @@ def run_batch(specs: list[TrialSpec], out: Path, executor=None, progress=None, u
     from concurrent.futures import as_completed
 
     specs, identities = check_specs(specs)
+    _STOPPING.clear()
     conditions = None
     if uniform:
         common = [{k: v for k, v in ident.items() if k != "seed"} for ident in identities]
@@ -615,6 +620,7 @@ def run_batch(specs: list[TrialSpec], out: Path, executor=None, progress=None, u
 def _stop_running() -> None:
     """Ends the trial processes started here (an interrupted batch: their folders stay partial)."""
     with _RUNNING_LOCK:
+        _STOPPING.set()
         procs = list(_RUNNING)
     for p in procs:
         with contextlib.suppress(OSError):
