@@ -47,6 +47,9 @@ def _common(p: argparse.ArgumentParser, study: str) -> None:
                           "(population 20, generations 22, evaluations 4, repeats 3)")
     p.add_argument("--resume", action="store_true",
                    help="continue the experiment in --out, skipping finished units (keeps its settings)")
+    p.add_argument("--render", action="store_true",
+                   help="rewrite report.md and the figures of the finished experiment in --out from its records "
+                        "(records/*.jsonl or .jsonl.gz, so also a packed folder without units/), running nothing")
     g = p.add_argument_group("GA and measurement (override the preset)")
     g.add_argument("--repeats", type=int, help="independent evolutions per condition (paper 10)")
     g.add_argument("--population", type=int, help="swarms per generation (paper 100)")
@@ -131,13 +134,28 @@ def _describe_executor(executor, args) -> str:
     return f"{workers} local thread{'s' if workers != 1 else ''}"
 
 
+def render_experiment(study: str, out: Path, preset: str | None = None, overrides: dict | None = None) -> Path:
+    """Rewrites report.md and the figures of a finished experiment from its records alone (they
+    may be gzip-packed, the units/ left out): nothing runs and no session is added."""
+    from . import records, report
+
+    out = Path(out)
+    if preset is not None or overrides:
+        raise UserError("--render takes no preset or setting: it renders the experiment's own")
+    data = report.read_experiment(out)
+    if data["study"] != study:
+        raise UserError(f"{out} holds a {data['study']} experiment, not {study}")
+    plan = report.STUDIES[study].plan(report.settings_of(data, out))
+    return report.write_report(out, data, plan, records.load(out))
+
+
 def run_experiment(study: str, out: Path, preset: str | None = None, overrides: dict | None = None,
                    resume: bool = False, executor=None, executor_label: str = "in-process",
                    stop_after: int | None = None, log=print) -> Path | None:
     """Plans, runs (skipping finished units), gathers the records and writes the report.
     Returns report.md, or None when stopped early by stop_after (used to test resuming)."""
     from . import inputs, records, report
-    from .units import RunSummary, check_plan, run_units
+    from .units import RunSummary, check_plan, run_units, unit_seconds
 
     out = Path(out)
     overrides = dict(overrides or {})
@@ -189,6 +207,8 @@ def run_experiment(study: str, out: Path, preset: str | None = None, overrides: 
     if len(summary.ran) + len(summary.skipped) < len(plan):
         return None
     recs = records.gather(out, plan)
+    data["unit_seconds"] = unit_seconds(out, plan)  # so a packed copy (no units/) still reports them
+    report.write_experiment(out, data)
     return report.write_report(out, data, plan, recs)
 
 
@@ -196,6 +216,12 @@ def cmd_experiment(args) -> int:
     from ..executors import open_executor
 
     overrides = overrides_from_args(args)
+    if args.render:
+        if args.resume:
+            raise UserError("--render and --resume exclude each other: --render runs nothing")
+        path = render_experiment(args.study, args.out, args.preset, overrides)
+        print(f"wrote {path} (figures beside it) from its records")
+        return 0
     with open_executor(args.workers, args.dask_scheduler, args.dask_local) as executor:
         path = run_experiment(args.study, args.out, args.preset, overrides, args.resume, executor,
                               _describe_executor(executor, args))

@@ -7,12 +7,10 @@ import math
 from pathlib import Path
 
 import matplotlib.pyplot as plt
-import numpy as np
 
-from ..decisions import poisson_cdf
 from ..pictures import save_figure
 from ..worlds import get_distribution
-from . import figures, tables
+from . import figures, pheromone_findings, tables
 from .records import Records
 from .settings import COMMON, Settings
 from . import paper
@@ -160,22 +158,19 @@ def claims(recs: Records, s: Settings, names: list[str]) -> str:
     lines = [t_com, "", f"Mean ± sd over the {s.repeats} strategies of each condition (each strategy's value "
              f"over its {s.runs} hours), all measured in a world with the `{err}` error.", ""]
     verdicts = []
-    if "clustered" in names:
-        ref = ("clustered", NO_ERROR)
-        share = {g: summary(com[g]["pheromone_share"]).mean for g in groups}
-        others = [g for g in groups if g != ref]
-        top = all(share[ref] > share[g] for g in others)
-        vs_err = t_test(com[ref]["pheromone_share"], com[("clustered", err)]["pheromone_share"])
-        rivals = [g for g in others if g[1] == NO_ERROR]
-        vs_dist = [t_test(com[ref]["pheromone_share"], com[g]["pheromone_share"]) for g in rivals]
-        ok = top and vs_err.p < 0.05 and vs_err.t > 0 and all(t.p < 0.05 and t.t > 0 for t in vs_dist)
-        verdicts.append([
-            "1. more communication when sensed information is reliable and resources are highly clustered",
-            f"share of trips following a pheromone: clustered without error {fmt(share[ref], 3)}, the highest "
-            f"of the {len(groups)} conditions: {'yes' if top else 'no'}; against clustered with error "
-            f"{fmt(share[('clustered', err)], 3)} ({fmt_t(vs_err)})"
-            + "".join(f"; against {g[0]} without error {fmt(share[g], 3)} ({fmt_t(t)})" for g, t in zip(rivals, vs_dist)),
-            paper.verdict(ok)])
+    fig7 = pheromone_findings.verdicts(recs.strategies, names, err, s.seed)
+    if fig7:
+        (text_a, ok_a), (text_b, ok_b) = fig7["a"], fig7["b"]
+        ok = None if ok_a is None or ok_b is None else ok_a and ok_b
+        verdicts += [
+            ["1. increased communication when sensed information is reliable and resources are highly clustered",
+             "Fig. 7 (clustered resources), which the paper's text reads as: sensor error selects pheromones "
+             "\"laid under more conditions and that last longer\"",
+             "Fig. 7a and 7b, the next two rows: holds when both hold", paper.verdict(ok)],
+            [f"1, Fig. 7a: evolved with error, more likely to lay a pheromone at c ≤ {pheromone_findings.LOW_C}",
+             "Fig. 7a: Pois(c, λ_lp) against c", text_a, paper.verdict(ok_a)],
+            ["1, Fig. 7b: evolved with error, pheromones decay about 3.3 times slower", "Fig. 7b: λ_pd",
+             text_b, paper.verdict(ok_b)]]
     if "powerlaw" in names and "clustered" in names:
         parts, ok = [], True
         for e in errors(s):
@@ -187,6 +182,8 @@ def claims(recs: Records, s: Settings, names: list[str]) -> str:
                          f"share power law vs clustered {fmt(ph, 3)} vs {fmt(summary(cl['pheromone_share']).mean, 3)} "
                          f"({fmt_t(t)})")
         verdicts.append(["2. less communication and more individual memory when cluster sizes vary (power law)",
+                         "no figure in the paper's text (spec §8 restates none); this report's proxy: the shares "
+                         "of trips by site fidelity and by pheromone (the simulator's counters, table above)",
                          "; ".join(parts), paper.verdict(ok)])
     best = best_rows(recs, names, err)
     tol = [f"{r['distribution']} {fmt_percent(r['tolerance'])} ({fmt_t(r['test'])})" for r in best]
@@ -196,13 +193,33 @@ def claims(recs: Records, s: Settings, names: list[str]) -> str:
     if "clustered" in by:
         ok = ("clustered" in sig and ("powerlaw" not in by or by["powerlaw"]["tolerance"] > 0)
               and "random" not in sig)
+    verdicts.append(["3. greater dispersal with increasing swarm size",
+                     "the scalability study (its report: Spearman's ρ of p_s and of the distances of searches and "
+                     "finds from the nest against swarm size)", "not in this study", paper.verdict(None)])
     verdicts.append(["error-tolerant strategies evolve: tolerance > 0 on clustered (p < 0.05) and on power law "
                      "(the paper's own p = 0.07), not significant on random",
+                     "Fig. 6a (simulation, t(198)); Fig. 6b, the physical iAnts, is not simulated here",
                      "the best strategies: " + "; ".join(tol), paper.verdict(ok)])
-    lines.append(tables.markdown(["claim", "statistic (measured)", "verdict"], verdicts))
-    lines += ["", "A claim holds when every comparison named goes the claimed way with p < 0.05 (Welch over "
-              "the strategies for claims 1–2, Student over the best strategies' hours for tolerance, where "
-              "power law need only be positive since the paper's own test there gives p = 0.07)."]
+    lines.append(tables.markdown(["claim", "stands for it", "statistic (measured)", "verdict"], verdicts))
+    lines += ["", f"A claim holds when every comparison named goes the claimed way with p < 0.05: Fig. 7a by "
+              f"Welch's t over the strategies at each c ≤ {pheromone_findings.LOW_C}, Fig. 7b by the Mann–Whitney "
+              "test of λ_pd (both in the Fig. 7 section above), claim 2 by Welch over the strategies, tolerance by "
+              "Student over the best strategies' hours (where power law need only be positive, since the paper's "
+              "own test there gives p = 0.07)."]
+    if fig7 and ("clustered", err) in com:
+        share = {e: summary(com[("clustered", e)]["pheromone_share"]).mean for e in errors(s)}
+        laid = {e: summary(com[("clustered", e)]["laid_per_find"]).mean for e in errors(s)}
+        lines += ["", "**Claim 1 and Fig. 7.** Read word for word, \"when sensed information is reliable\" would have "
+                  "the strategies evolved without error communicate more. Fig. 7, the evidence the paper gives on "
+                  "communication under sensing error, runs the other way: the error-adapted strategies lay "
+                  "pheromones under more conditions and keep them longer, which the paper reads as compensation (a "
+                  "few detected neighbours, at 43 % neighbour detection, imply more resources actually present; "
+                  "robots with error need longer to use a waypoint). The verdict above is on Fig. 7's two findings, "
+                  "the paper's own statistics. The simulator's counters go Fig. 7's way too: on clustered resources "
+                  f"the share of trips following a pheromone is {fmt(share[NO_ERROR], 3)} evolved without error "
+                  f"and {fmt(share[err], 3)} with, and pheromones laid per find {fmt(laid[NO_ERROR], 3)} and "
+                  f"{fmt(laid[err], 3)} (table above). The \"highly clustered\" half has no figure in the paper's text "
+                  "as restated; the Fig. 7 section shows the laying probability and λ_pd of every distribution."]
     return "\n".join(lines)
 
 
@@ -301,6 +318,7 @@ def sections(recs: Records, s: Settings) -> list[tuple[str, str]]:
             ("Error tolerance across the evolutions", t_tol + "\n\n" + note),
             ("Efficiency in a world with error, across the evolutions", t_eff),
             ("The paper's other numbers", paper_checks(recs, s, names)),
+            (pheromone_findings.TITLE, pheromone_findings.section(recs.strategies, names, err, s.seed, s.repeats)),
             ("The abstract's claims", claims(recs, s, names)),
             ("Evolved parameters (mean ± sd over repeats)", t_par)]
 
@@ -332,41 +350,8 @@ def draw(recs: Records, s: Settings, out: Path) -> list[tuple[Path, str]]:
                                         "Evolved parameters: mean over repeats, 95 % CI of the mean (clipped at 0)"),
                  "Evolved parameters (mean over repeats and the 95 % confidence interval of the mean, clipped "
                  "at 0 where a parameter cannot be negative)"))
-    made.append((pheromone_figure(recs, names, out / "pheromones.png", errors(s)),
-                 "Pois(c, λ_lp), the probability of laying a pheromone, against c, and λ_pd"))
+    made.append((pheromone_findings.figure(recs.strategies, names, out / "pheromones.png", err, s.seed),
+                 "The paper's Fig. 7 on these strategies: Pois(c, λ_lp), the probability of laying a pheromone, "
+                 "against c (each strategy and the mean with its 95 % CI), and each strategy's λ_pd, evolved "
+                 "without and with error"))
     return made
-
-
-def pheromone_figure(recs: Records, names: list[str], path: Path, kinds: tuple[str, str] = (NO_ERROR, "iant")) -> Path:
-    cs = np.arange(1, 10)  # c = 1 + the neighbours detected (0–8)
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.2))
-    for k, d in enumerate(names):
-        colour = figures.COLOURS[k % len(figures.COLOURS)]
-        for e, style in zip(kinds, ("--", "-")):
-            lams = [r["rate_laying_pheromone"] for r in recs.strategies
-                    if r["distribution"] == d and r["error"] == e]
-            if not lams:
-                continue
-            # the mean over repeats of each strategy's curve (not the curve of the mean rate)
-            curves = np.array([[poisson_cdf(float(c), float(lam)) for c in cs] for lam in lams])
-            ax.plot(cs, curves.mean(axis=0), style, marker="o", ms=3, color=colour,
-                    label=f"{d}, {'no error' if e == NO_ERROR else 'error'}")
-    ax.set_xlabel("c: resources sensed at the find (1 + neighbours detected)")
-    ax.set_ylabel("Pois(c, λ_lp): probability of laying a pheromone")
-    ax.set_ylim(-0.02, 1.02)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    series = []
-    for e in kinds:
-        means, cis = [], []
-        for d in names:
-            vals = [r["rate_pheromone_decay"] for r in recs.strategies if r["distribution"] == d and r["error"] == e]
-            means.append(summary(vals).mean)
-            cis.append(ci95(vals))
-        series.append((label(e), means, cis))
-    figures.ci_bars(bx, names, series, "λ_pd (1/tick)", floor=0.0)
-    bx.set_title("rate of pheromone decay: mean, 95 % CI (clipped at 0)", fontsize=10)
-    bx.legend(fontsize=8)
-    fig.tight_layout()
-    save_figure(fig, path)
-    return path

@@ -105,7 +105,8 @@ def write_report(root: Path, data: dict, plan: list, recs: records.Records) -> P
     evaluations = [u for u in plan if isinstance(u, Evaluation)]
     ga_hours = s.population * s.generations * s.evaluations
     eval_hours = sum(u.runs for u in evaluations)
-    compute = unit_seconds(root, plan)
+    # the units' own clocks; a packed folder (no units/) keeps them in experiment.json
+    compute = unit_seconds(root, plan) if (root / "units").is_dir() else data.get("unit_seconds")
     paper = PRESETS["paper"].to_json()
     # from the Settings, so a setting added later (e.g. turn) shows its default for older runs
     used = {k: v for k, v in s.to_json().items() if k in study.USES}
@@ -127,9 +128,13 @@ def write_report(root: Path, data: dict, plan: list, recs: records.Records) -> P
     lines.append(f"- {len(evolutions)} evolutions of {s.population} swarms × {s.generations} generations × "
                  f"{s.evaluations} hours ({ga_hours:,} simulated hours each) and {len(evaluations)} "
                  f"measurements of a final strategy ({eval_hours:,} simulated hours in all)")
-    per_evo = compute["evolution"] / len(evolutions) if evolutions else 0.0
-    lines.append(f"- compute time recorded by the units: evolutions {_hours(compute['evolution'])} "
-                 f"(mean {_hours(per_evo)} each), measurements {_hours(compute['evaluation'])}")
+    if compute is None:
+        lines.append("- compute time recorded by the units: not in this folder (its units/ are left out and "
+                     "experiment.json does not keep their times)")
+    else:
+        per_evo = compute["evolution"] / len(evolutions) if evolutions else 0.0
+        lines.append(f"- compute time recorded by the units: evolutions {_hours(compute['evolution'])} "
+                     f"(mean {_hours(per_evo)} each), measurements {_hours(compute['evaluation'])}")
     sessions = data.get("sessions", [])
     total_wall = sum(x["seconds"] for x in sessions)
     lines.append(f"- wall time of the command: {_hours(total_wall)} in {len(sessions)} session(s), on "

@@ -100,3 +100,74 @@ def fmt_t(t: TTest) -> str:
         return "n/a"
     df = f"{t.df:.0f}" if not t.welch else f"{t.df:.1f}"
     return f"t({df}) = {t.t:.2f}, p = {fmt_p(t.p)}"
+
+
+@dataclass(frozen=True)
+class RankTest:
+    u: float  # Mann–Whitney U of a: the pairs (x in a, y in b) with x > y, ties counting 1/2
+    p: float  # two-sided
+    n_a: int
+    n_b: int
+    method: str  # "exact" or "asymptotic" (normal, with the tie correction)
+
+
+def mann_whitney(a, b) -> RankTest:
+    """Two-sided Mann–Whitney U test of a against b (scipy's `mannwhitneyu`): exact without ties
+    for samples of up to 50, otherwise the normal approximation with the tie correction. A rank
+    test, for a few strategies' parameters that are skewed or sit at their floor of 0."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.size < 1 or b.size < 1:
+        return RankTest(math.nan, math.nan, int(a.size), int(b.size), "none")
+    both = np.concatenate([a, b])
+    ties = np.unique(both).size < both.size
+    method = "exact" if not ties and max(a.size, b.size) <= 50 else "asymptotic"
+    if np.all(both == both[0]):  # every value equal: no evidence either way (scipy gives nan)
+        return RankTest(a.size * b.size / 2, 1.0, int(a.size), int(b.size), method)
+    r = _scipy.mannwhitneyu(a, b, alternative="two-sided", method=method)
+    return RankTest(float(r.statistic), float(r.pvalue), int(a.size), int(b.size), method)
+
+
+def fmt_u(r: RankTest) -> str:
+    if not math.isfinite(r.u):
+        return "n/a"
+    return f"U = {r.u:g} of {r.n_a * r.n_b}, p = {fmt_p(r.p)}"
+
+
+BOOTSTRAP_RESAMPLES = 10_000
+
+
+def bootstrap_means(a, b, combine, seed: int, resamples: int = BOOTSTRAP_RESAMPLES,
+                    level: float = 0.95) -> tuple[float, float, float]:
+    """combine(mean(a), mean(b)) and its percentile bootstrap interval: each sample resampled
+    with replacement on its own (two independent groups, e.g. the strategies of two conditions),
+    `resamples` times from numpy's generator seeded with `seed`. The quantiles are order
+    statistics (no interpolation), so an infinite ratio in a tail (a resampled denominator of
+    only zeros) gives an infinite bound rather than nan; resamples where combine is undefined
+    (nan, e.g. 0/0) are left out. (nan, nan, nan) for an empty sample."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.size == 0 or b.size == 0:
+        return math.nan, math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    ma = a[rng.integers(0, a.size, size=(resamples, a.size))].mean(axis=1)
+    mb = b[rng.integers(0, b.size, size=(resamples, b.size))].mean(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        point = float(combine(np.float64(a.mean()), np.float64(b.mean())))
+        values = np.asarray(combine(ma, mb), dtype=np.float64)
+    values = values[~np.isnan(values)]
+    if values.size == 0:
+        return point, math.nan, math.nan
+    tail = (1.0 - level) / 2.0
+    low, high = np.quantile(values, [tail, 1.0 - tail], method="inverted_cdf")
+    return point, float(low), float(high)
+
+
+def ratio_of_means(a, b, seed: int, resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float, float]:
+    """mean(a)/mean(b) with its 95 % percentile bootstrap interval (see bootstrap_means)."""
+    return bootstrap_means(a, b, lambda x, y: x / y, seed, resamples)
+
+
+def difference_of_means(a, b, seed: int, resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float, float]:
+    """mean(a) − mean(b) with its 95 % percentile bootstrap interval (see bootstrap_means)."""
+    return bootstrap_means(a, b, lambda x, y: x - y, seed, resamples)
