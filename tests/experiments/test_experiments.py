@@ -64,7 +64,8 @@ def jsonl(path: Path) -> list[dict]:
 EXPECTED = {
     "error-tolerance": (["Error tolerance: the best strategy of each condition (the paper's statistic)",
                          "Error tolerance across the evolutions", "Efficiency in a world with error",
-                         "The paper's other numbers", "The abstract's claims", "Evolved parameters"],
+                         "The paper's other numbers", "The paper's Fig. 7: laying and decay of pheromones",
+                         "The abstract's claims", "Evolved parameters"],
                         ["fitness_curves.png", "efficiency.png", "parameters.png", "pheromones.png"]),
     "flexibility": (["Flexibility E2/E1: the best strategies (the paper's statistic)",
                      "Flexibility E2/E1 across the evolutions", "Efficiency across the evolutions",
