@@ -16,7 +16,8 @@ import pytest
 
 from sim.cli import build_parser
 
-HEAVY = ("numba", "scipy", "cv2", "matplotlib", "uvicorn", "httpx", "fastapi", "zxingcpp", "serial")
+HEAVY = ("numba", "scipy", "cv2", "matplotlib", "uvicorn", "httpx", "fastapi", "zxingcpp", "serial", "foxglove",
+         "mcap")
 
 PROBE = """
 import json, sys

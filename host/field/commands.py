@@ -75,7 +75,7 @@ def register(sub) -> None:
                    help="with --calibration: how long a robot holds still at each stop (default 0 in a virtual "
                         "trial, whose operator measures at once)")
     p.set_defaults(func=cmd_trial)
-    tsub = p.add_subparsers(dest="trial_command", metavar="report")
+    tsub = p.add_subparsers(dest="trial_command", metavar="report|export")
     r = tsub.add_parser("report", help="the report of a run from the nest's database (a real trial)")
     r.add_argument("--run", required=True, help="the run's name")
     r.add_argument("--db", type=Path, required=True, help="the nest's database file")
@@ -87,6 +87,20 @@ def register(sub) -> None:
                                           "(default: the run's; otherwise the plan's own layout)")
     r.add_argument("--prediction-runs", type=int, default=100)
     r.set_defaults(func=cmd_trial_report)
+    e = tsub.add_parser("export", help="a virtual trial's folder as one MCAP file, for Foxglove (README: the trial "
+                                       "in Foxglove)",
+                        description="Writes the trial's record (the nest's nest.db, with the folder's plan.csv, "
+                                    "truth.csv and trial.json) as one MCAP file of Foxglove's well-known schemas: each "
+                                    "robot's estimated and true pose, the tags read and unread, the pheromone "
+                                    "waypoints, the beacon and the fence, claims, events and faults as log messages. "
+                                    "Times are the run clock (simulated seconds) from the run's start. A real run: "
+                                    "harvester nest export RUN --format mcap.")
+    e.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="the trial's folder (trial --virtual --out)")
+    e.add_argument("--format", choices=("mcap",), default="mcap", help="the file's format (default mcap)")
+    e.add_argument("-o", "--output", type=Path, help="the file to write (default RUN_DIR/trial.mcap)")
+    e.add_argument("--plan", type=Path, help="plan.csv for the tags (default RUN_DIR/plan.csv, when there)")
+    e.add_argument("--run", help="the nest's run (default: trial.json's, else the database's only run)")
+    e.set_defaults(func=cmd_trial_export)
 
 
 MAX_PLAN_SIDE = 512  # cells (8 cm) a side of a plan's distribution: the fence spans 125, the standard arena
@@ -242,3 +256,33 @@ def cmd_trial_report(args) -> int:
                         "firmware": "real"}, on_plan=on_plan)
     print(f"{rec['collected']} tags collected by {robots} robots in {minutes:g} min; report: {args.out / 'report.md'}")
     return 0
+
+
+def cmd_trial_export(args) -> int:
+    from host.nest.scene import export_mcap
+
+    from .record import plan_tags, read_trial, read_truth
+
+    folder = args.run_dir
+    if not folder.is_dir():
+        raise UserError(f"{folder}: no such trial folder")
+    db = folder / "nest.db"
+    if not db.is_file():
+        raise UserError(f"{folder}: holds no nest.db, so it is not a virtual trial's folder (a real run: "
+                        "harvester nest export RUN --format mcap)")
+    trial = read_trial(folder / "trial.json") if (folder / "trial.json").exists() else None
+    plan = args.plan or (folder / "plan.csv" if (folder / "plan.csv").exists() else None)
+    truth = read_truth(folder / "truth.csv") if (folder / "truth.csv").exists() else None
+    out = args.output or folder / "trial.mcap"
+    result = export_mcap(db, out, args.run or (trial.run if trial else None), plan_tags(plan) if plan else None,
+                         truth, trial.faults if trial else None, source="virtual trial")
+    print_export(result)
+    return 0
+
+
+def print_export(result: dict) -> None:
+    n = sum(result["messages"].values())
+    print(f"wrote {result['path']}: run {result['run']!r}, {n} messages on {len(result['messages'])} topics "
+          f"(times: the run's start plus {result['clock']} seconds)")
+    for topic, count in result["messages"].items():
+        print(f"  {topic:28} {count}")

@@ -177,6 +177,7 @@ class Trial:
         self.restarts = [0] * options.robots
         self.errors: list[str] = []
         self.truth: dict[str, list[tuple[float, float, float]]] = {n: [] for n in self.names}
+        self.truth_facing: dict[str, list[float]] = {n: [] for n in self.names}  # where each truth sample faced
         self.fence: FenceWatch | None = None  # every crossing of the fence, from the true poses
         self.fault_log: list[dict] = []
         self.server = None
@@ -339,6 +340,8 @@ class Trial:
                     for name, robot in zip(self.names, self.robots):
                         b = robot.body
                         self.truth[name].append((round(now, 3), round(b.x, 2), round(b.y, 2)))
+                        # the chassis's true bearing (the compass reads `heading`, off it by its error)
+                        self.truth_facing[name].append(round(b.facing, 2))
                     next_truth += TRUTH_EVERY_S
                 while actions and actions[0][0] <= now and actions[0][0] < end:
                     _, _, fault, phase = actions.pop(0)
@@ -472,6 +475,16 @@ class Trial:
 
     # ------------------------------------------------------------------ running it
 
+    def _write_floor_and_truth(self) -> None:
+        """What only the trial knows, beside its nest.db: the floor it ran on (plan.csv) and the
+        robots' true poses (truth.csv), so the folder alone replays the trial (trial export)."""
+        from .plan import write_plan
+        from .record import write_truth
+
+        write_plan(self.o.plan, self.out, pdfs=False)
+        write_truth(self.out / "truth.csv", self.truth, self.truth_facing)
+
+
     def run(self) -> dict:
         from .report import write_trial_outputs
 
@@ -515,6 +528,7 @@ class Trial:
                 self.emulated.close()
             if self.server is not None:
                 self.server.stop()
+        self._write_floor_and_truth()
         rec = write_trial_outputs(self)
         if self.operator is not None:
             from host.calibration.virtual import write_calibration

@@ -86,11 +86,18 @@ def register(sub: argparse._SubParsersAction, prog: str | None = None) -> None:
     p.add_argument("name")
     p.set_defaults(func=cmd_stop_run)
 
-    p = with_db(nsub.add_parser("export", help="write a run's full log as CSV and JSON lines"))
+    p = with_db(nsub.add_parser("export", help="write a run's full log as CSV and JSON lines, or as one MCAP file "
+                                               "for Foxglove (--format mcap)"))
     p.add_argument("run", help="the run's name")
-    p.add_argument("-o", "--output", type=Path, help="output directory (default runs/nest-export/RUN)")
+    p.add_argument("--format", choices=("csv", "mcap"), default="csv",
+                   help="csv: a folder of CSV, JSON lines and the trace (default); mcap: one MCAP file of Foxglove's "
+                        "well-known schemas (README: the trial in Foxglove)")
+    p.add_argument("-o", "--output", type=Path, help="output directory (default runs/nest-export/RUN); with --format "
+                                                     "mcap the file (default runs/nest-export/RUN.mcap)")
     p.add_argument("--png", action="store_true",
                    help="also draw the run with the simulator's picture of an hour (run.png)")
+    p.add_argument("--plan", type=Path, help="with --format mcap: the plan.csv the tags were laid from, so the file "
+                                             "shows the unread tags too (without it: the tags read, where read)")
     p.set_defaults(func=cmd_export)
 
     p = nsub.add_parser("openapi", help="write the API's OpenAPI schema (JSON)")
@@ -303,6 +310,10 @@ def cmd_stop_run(args) -> int:
 
 
 def cmd_export(args) -> int:
+    if args.format == "mcap":
+        return cmd_export_mcap(args)
+    if args.plan is not None:
+        raise UserError("--plan goes with --format mcap")
     from .export import export_run
     out = args.output or Path("runs/nest-export") / args.run
     written = export_run(open_db(args.db, create=False), args.run, out)
@@ -312,6 +323,19 @@ def cmd_export(args) -> int:
         written.append(out / "run.png")
     for path in written:
         print(f"wrote {path}")
+    return 0
+
+
+def cmd_export_mcap(args) -> int:
+    if args.png:
+        raise UserError("--png goes with --format csv")
+    from host.field.commands import print_export
+    from host.field.record import plan_tags
+
+    from .scene import export_mcap
+    tags = plan_tags(args.plan) if args.plan is not None else None
+    out = args.output or Path("runs/nest-export") / f"{args.run}.mcap"
+    print_export(export_mcap(args.db, out, args.run, tags, source="nest"))
     return 0
 
 

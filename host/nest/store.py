@@ -49,6 +49,7 @@ class Run:
         self.notes = row["notes"]
         self.started_at = row["started_at"]
         self.stopped_at = row["stopped_at"]
+        self.started_by = row["started_by"]  # "trial": a virtual trial's, whose run clock is simulated
 
     @property
     def running(self) -> bool:
