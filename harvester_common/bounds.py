@@ -63,6 +63,7 @@ BOUNDS: dict[str, Bound] = {
     "trips": Bound(1, 1_000_000),
     "calibration_rounds": Bound(1, 10_000),
     "port": Bound(0, 65535, what="a TCP port"),
+    "foxglove": Bound(1, 65535, what="a TCP port"),
     "max_body": Bound(1024, 2**31 - 1, "bytes"),
     "max_connections": Bound(16, 1_000_000),
     "threshold": Bound(0, 255, "grey levels"),
@@ -140,7 +141,7 @@ def check_work(what: str, robot_ticks: float) -> None:
                         f"allows ({MAX_ROBOT_TICKS:.0e}): ask for fewer runs, robots or ticks")
 
 
-def check_port_free(port: int, host: str = "127.0.0.1") -> None:
+def check_port_free(port: int, host: str = "127.0.0.1", option: str = "--port", host_option: str = "--host") -> None:
     """A TCP port a command will listen on must be free: refused in one line before anything is
     written (a server that cannot bind fails later, after its database or folder is made)."""
     import socket
@@ -150,11 +151,11 @@ def check_port_free(port: int, host: str = "127.0.0.1") -> None:
     try:
         infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
     except (socket.gaierror, UnicodeError) as exc:
-        raise UserError(f"--host {host!r}: not an address to listen on ({exc})") from None
+        raise UserError(f"{host_option} {host!r}: not an address to listen on ({exc})") from None
     family, kind, proto, _, address = infos[0]
     with socket.socket(family, kind, proto) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server does: a TIME_WAIT port is free
         try:
             s.bind(address)
         except OSError as exc:
-            raise UserError(f"--port {port}: cannot listen on {host}:{port} ({exc.strerror or exc})") from None
+            raise UserError(f"{option} {port}: cannot listen on {host}:{port} ({exc.strerror or exc})") from None

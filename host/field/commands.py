@@ -74,6 +74,12 @@ def register(sub) -> None:
     p.add_argument("--hold-seconds", type=float, default=0.0,
                    help="with --calibration: how long a robot holds still at each stop (default 0 in a virtual "
                         "trial, whose operator measures at once)")
+    p.add_argument("--foxglove", type=int, metavar="PORT",
+                   help="stream the trial live on a Foxglove WebSocket at this port, the same topics as trial export "
+                        "(open it in Foxglove: Open connection, Foxglove WebSocket, ws://127.0.0.1:PORT)")
+    p.add_argument("--foxglove-host", default="127.0.0.1", metavar="ADDRESS",
+                   help="with --foxglove: the address to listen on (default 127.0.0.1, loopback only; 0.0.0.0 "
+                        "shows the trial to the whole network)")
     p.set_defaults(func=cmd_trial)
     tsub = p.add_subparsers(dest="trial_command", metavar="report|export")
     r = tsub.add_parser("report", help="the report of a run from the nest's database (a real trial)")
@@ -173,6 +179,10 @@ def cmd_trial(args) -> int:
     from harvester_common.bounds import check_port_free
 
     check_port_free(args.port)
+    if args.foxglove is not None:
+        check_port_free(args.foxglove, args.foxglove_host, "--foxglove", "--foxglove-host")
+    elif args.foxglove_host != "127.0.0.1":
+        raise UserError("--foxglove-host goes with --foxglove PORT")
     if not args.virtual:
         raise UserError("give --virtual for a virtual trial; a real trial runs with `harvester nest serve` and each "
                         "robot's `harvester robot` (README: a real trial step by step), then `harvester trial report`")
@@ -194,9 +204,8 @@ def cmd_trial(args) -> int:
                            faults=[Fault.parse(f, args.robots) for f in args.fault], port=args.port,
                            prediction_runs=args.prediction_runs, firmware=args.firmware, profile=profile,
                            calibration=args.calibration, hold_s=args.hold_seconds,
-                           calibration_rounds=args.calibration_rounds,
-                           on_start=lambda t: print(f"nest server at {t.url}, run {t.run_name!r}; the dashboard:\n"
-                                                    f"  {t.dashboard}", flush=True))
+                           calibration_rounds=args.calibration_rounds, foxglove=args.foxglove,
+                           foxglove_host=args.foxglove_host, on_start=_started)
     trial = Trial(options)
     rec = trial.run()
     pred = rec["sim_prediction"]
@@ -215,6 +224,12 @@ def cmd_trial(args) -> int:
               + ", ".join(f"{k} {n}" for k, n in cal["observations"].items())
               + f"; next: harvester errormodel fit {out} -o robot.toml")
     return 1 if rec.get("lost") else 0
+
+
+def _started(t) -> None:
+    print(f"nest server at {t.url}, run {t.run_name!r}; the dashboard:\n  {t.dashboard}", flush=True)
+    if t.live is not None:
+        print(f"Foxglove: {t.live.url} (Foxglove: Open connection, Foxglove WebSocket)", flush=True)
 
 
 def cmd_trial_report(args) -> int:

@@ -90,7 +90,12 @@ def plan_tags(path: Path) -> list[tuple[str, float, float]]:
     """A plan.csv's tags as (name, x m, y m): the floor's tags in the nest's frame."""
     from .plan import load_plan
 
-    return [(t.tag, t.x_cm / 100.0, t.y_cm / 100.0) for t in load_plan(path).tags]
+    return plan_tags_of(load_plan(path))
+
+
+def plan_tags_of(plan) -> list[tuple[str, float, float]]:
+    """A Plan's tags as (name, x m, y m)."""
+    return [(t.tag, t.x_cm / 100.0, t.y_cm / 100.0) for t in plan.tags]
 
 
 @dataclass(frozen=True)

@@ -126,6 +126,8 @@ class TrialOptions:
     calibration: bool = False  # the calibration rounds (host.calibration) instead of foraging
     hold_s: float = 0.0  # a calibrating robot's pause at each stop (the virtual operator marks at once)
     calibration_rounds: int | None = 20  # per robot (the paper's 20 trials); None: until `minutes`
+    foxglove: int | None = None  # a port: stream the trial live on a Foxglove WebSocket (host.field.live)
+    foxglove_host: str = "127.0.0.1"  # loopback only, unless asked
 
     def check(self) -> None:
         if not 1 <= self.robots <= MAX_ROBOTS:
@@ -151,6 +153,8 @@ class TrialOptions:
             raise UserError("--calibration-rounds must be 1…10000")
         if not (math.isfinite(self.hold_s) and 0 <= self.hold_s <= 600):
             raise UserError("--hold-seconds must be 0…600")
+        if self.foxglove is not None and not 1 <= self.foxglove <= 65535:
+            raise UserError(f"--foxglove must be a TCP port 1…65535, got {self.foxglove}")
         for f in self.faults:
             f.check(self.robots)
             if self.firmware == "emulated" and f.kind == "unplug":
@@ -188,6 +192,7 @@ class Trial:
         self.lost: dict[str, int] | None = None  # records that never reached the nest, by kind (set at the end)
         self.emulated = None
         self.operator = None
+        self.live = None  # the live Foxglove view (--foxglove), once the nest serves
         if options.calibration:
             from host.calibration.virtual import VirtualOperator
 
@@ -343,6 +348,7 @@ class Trial:
                         # the chassis's true bearing (the compass reads `heading`, off it by its error)
                         self.truth_facing[name].append(round(b.facing, 2))
                     next_truth += TRUTH_EVERY_S
+                    self._stream(now)
                 while actions and actions[0][0] <= now and actions[0][0] < end:
                     _, _, fault, phase = actions.pop(0)
                     self._apply(fault, phase)
@@ -353,6 +359,11 @@ class Trial:
             if bar is not None:
                 bar.close()
         self._finish()
+        self._stream(self.clock.now)  # the records delivered at the end
+
+    def _stream(self, now: float) -> None:
+        if self.live is not None:
+            self.live.step(now, self.truth, self.truth_facing, self.fault_log)
 
     def _calibration_done(self) -> bool:
         """Every calibrating robot has done its rounds: the trial ends then, not at its last minute."""
@@ -484,10 +495,7 @@ class Trial:
         write_plan(self.o.plan, self.out, pdfs=False)
         write_truth(self.out / "truth.csv", self.truth, self.truth_facing)
 
-
     def run(self) -> dict:
-        from .report import write_trial_outputs
-
         from harvester_common.bounds import check_port_free
 
         check_port_free(self.o.port)  # a busy --port before anything is written
@@ -506,8 +514,23 @@ class Trial:
             for suffix in ("", "-wal", "-shm"):
                 Path(f"{self.db_path}{suffix}").unlink(missing_ok=True)
             raise UserError(f"--port {self.o.port or 'any'}: {exc}") from None
+        try:
+            return self._run_and_record()
+        finally:
+            if self.live is not None:  # open until the outputs are written: the last messages reach the viewers
+                self.live.close()
+
+    def _run_and_record(self) -> dict:
+        from .report import write_trial_outputs
+
         wall0 = time.monotonic()
         try:
+            if self.o.foxglove is not None:
+                from .live import LiveView
+                from .record import plan_tags_of
+
+                self.live = LiveView(self.o.foxglove, self.o.foxglove_host, self.db_path, self.run_name,
+                                     self.names, plan_tags_of(self.o.plan))
             if self.o.on_start is not None:
                 self.o.on_start(self)
             self._make_robots()

@@ -39,17 +39,18 @@ FENCE_M = 5.0  # host.robot.body.FENCE_CM
 FLOOR_HALF_M = 5.0  # host.field.plan.FLOOR_HALF_CM: the 10 m square the tags lie on
 FENCE_SEGMENTS = 120
 
-TOPICS = {
-    "/field": "foxglove.SceneUpdate: the beacon, the robots' fence and the floor, once at the start",
-    "/tags": "foxglove.SceneUpdate: every tag of the plan unread at the start; each claim turns its tag read",
-    "/pheromones": "foxglove.SceneUpdate: each waypoint as laid, living until it decays below the nest's floor",
-    "/robots/NAME/pose": "foxglove.PoseInFrame: the robot's estimated pose, as it reported it",
-    "/robots/NAME/true_pose": "foxglove.PoseInFrame: the robot's true pose (virtual trials; once a second)",
-    "/tf": "foxglove.FrameTransform: nest → NAME (estimated) and nest → NAME/true (virtual trials)",
-    "/claims": "foxglove.Log: each tag the nest granted, with the robot and where it read it",
-    "/events": "foxglove.Log: each robot event (trip decisions, finds, pheromones laid, errors)",
-    "/pheromone_choices": "foxglove.Log: each draw of a waypoint to follow",
-    "/faults": "foxglove.Log: each fault's begin and end (virtual trials)",
+# topic → (its Foxglove schema, what it holds); NAME: each robot's name
+TOPICS: dict[str, tuple[str, str]] = {
+    "/field": ("SceneUpdate", "the beacon, the robots' fence and the floor, once at the start"),
+    "/tags": ("SceneUpdate", "every tag of the plan unread at the start; each claim turns its tag read"),
+    "/pheromones": ("SceneUpdate", "each waypoint as laid, living until it decays below the nest's floor"),
+    "/robots/NAME/pose": ("PoseInFrame", "the robot's estimated pose, as it reported it"),
+    "/robots/NAME/true_pose": ("PoseInFrame", "the robot's true pose (virtual trials; once a second)"),
+    "/tf": ("FrameTransform", "nest → NAME (estimated) and nest → NAME/true (virtual trials)"),
+    "/claims": ("Log", "each tag the nest granted, with the robot and where it read it"),
+    "/events": ("Log", "each robot event (trip decisions, finds, pheromones laid, errors)"),
+    "/pheromone_choices": ("Log", "each draw of a waypoint to follow"),
+    "/faults": ("Log", "each fault's begin and end (virtual trials)"),
 }
 
 GREY = (0.8, 0.8, 0.8, 1.0)
@@ -101,13 +102,25 @@ class Scene:
         r, g, b, a = rgba
         return self.m.Color(r=r, g=g, b=b, a=a)
 
-    def _send(self, topic: str, kind: str, message, ns: int) -> None:
-        """Logs `message` (a foxglove.KIND) on `topic` at unix ns; counts it."""
+    def _channel(self, topic: str, kind: str):
         c = self._channels.get(topic)
         if c is None:
             c = self._channels[topic] = getattr(self.ch, f"{kind}Channel")(topic, context=self.context)
-        c.log(message, log_time=ns)
+        return c
+
+    def _send(self, topic: str, kind: str, message, ns: int) -> None:
+        """Logs `message` (a foxglove.KIND) on `topic` at unix ns; counts it."""
+        self._channel(topic, kind).log(message, log_time=ns)
         self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def advertise(self, robots: list[str], truth: bool = True) -> None:
+        """Opens every topic now, before its first message: a live viewer subscribes to a topic
+        when it is advertised, and would miss the message that opened it."""
+        for topic, (kind, _) in TOPICS.items():
+            if topic.endswith("/true_pose") and not truth:
+                continue
+            for name in robots if "NAME" in topic else [None]:
+                self._channel(topic.replace("NAME", name) if name else topic, kind)
 
     def _log(self, topic: str, ns: int, level: str, name: str, message: str) -> None:
         self._send(topic, "Log", self.m.Log(timestamp=self._stamp(ns), level=getattr(self.m.LogLevel, level),
@@ -273,7 +286,8 @@ def export_mcap(db_path: Path, out: Path, run_name: str | None = None,
                             "started_at_unix_s": repr(run.started_at), "tick_seconds": repr(run.tick_seconds),
                             "clock": f"started_at plus {clock_of(run)} seconds of the run clock",
                             "frame": f"{FRAME}: metres from the beacon, x east, y north, z up",
-                            "topics": json.dumps(TOPICS, ensure_ascii=False)})
+                            "topics": json.dumps({t: f"foxglove.{k}: {what}" for t, (k, what) in TOPICS.items()},
+                                                 ensure_ascii=False)})
                     finally:
                         writer.close()
             except OSError as exc:

@@ -318,3 +318,135 @@ def test_truth_csv_is_what_the_trial_sampled(trial):
     # set down on the 50 cm ring facing out: r1 north of the beacon facing north, r2 south facing south
     assert [(float(r["x_cm"]), float(r["y_cm"]), float(r["facing_deg"])) for r in rows[:2]] == \
         [(0.0, 50.0, 0.0), (0.0, -50.0, 180.0)]
+
+
+# ----------------------------------------------------------------------------- live: trial --foxglove PORT
+
+def _free_port():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _non_loopback_address():
+    """This machine's address on its network (no packet is sent), or None when it has none."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect(("10.255.255.255", 1))
+            address = s.getsockname()[0]
+        except OSError:
+            return None
+    return None if address.startswith("127.") else address
+
+
+class LiveClient:
+    """A Foxglove WebSocket client (protocol foxglove.sdk.v1) that subscribes to every channel
+    advertised and keeps each message's (topic, log time, payload)."""
+
+    def __init__(self, url):
+        import threading
+
+        self.url, self.got, self.errors = url, [], []
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.ready = threading.Event()
+        self.thread.start()
+
+    def _run(self):
+        import struct
+
+        from websockets.sync.client import connect
+
+        subs, channels = {}, {}
+        try:
+            with connect(self.url, subprotocols=["foxglove.sdk.v1"], open_timeout=30) as ws:
+                while not self.stop.is_set():
+                    try:
+                        m = ws.recv(timeout=0.2)
+                    except TimeoutError:
+                        continue
+                    if isinstance(m, str):
+                        j = json.loads(m)
+                        if j["op"] == "advertise":
+                            new = []
+                            for c in j["channels"]:
+                                channels[c["id"]] = c
+                                subs[len(subs) + 1] = c
+                                new.append({"id": len(subs), "channelId": c["id"]})
+                            ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                            self.ready.set()
+                        elif j["op"] == "status" and j.get("level", 0) >= 2:
+                            self.errors.append(j.get("message"))
+                    else:
+                        _, sid, log_time = struct.unpack_from("<BIQ", m)
+                        self.got.append((subs[sid]["topic"], subs[sid]["schemaName"], log_time))
+        except Exception as exc:  # the server's stop closes the connection: only an early end is an error
+            if not self.stop.is_set():
+                self.errors.append(repr(exc))
+
+    def close(self):
+        self.stop.set()
+        self.thread.join(timeout=30)
+
+
+def test_a_live_trial_streams_the_same_record(tmp_path):
+    port = _free_port()
+    clients = []
+
+    def started(t):
+        assert t.live.url == f"ws://127.0.0.1:{port}"
+        clients.append(LiveClient(t.live.url))
+        assert clients[0].ready.wait(30)  # subscribed to every topic before the robots start
+        address = _non_loopback_address()
+        if address is not None:  # loopback only: the network does not reach it
+            import socket
+
+            with pytest.raises(OSError), socket.create_connection((address, port), timeout=5):
+                pass
+
+    out = tmp_path / "live"
+    Trial(TrialOptions(robots=2, plan=make_plan("clustered", 2), seed=2, minutes=1, out=out, progress=False,
+                       prediction_runs=5, speed=20.0, foxglove=port, faults=[Fault.parse("hide-beacon@30+10", 2)],
+                       on_start=started)).run()
+    client = clients[0]
+    client.close()
+    assert client.errors == []
+    db = out / "nest.db"
+    started_at, tick_s = run_row(db)
+    got = defaultdict(list)
+    for topic, schema, log_time in client.got:
+        got[topic].append(log_time)
+    # every record reached the viewer, stamped as in the file
+    for robot in ("r1", "r2"):
+        ticks = [t for t, in nest(db, f"SELECT tick FROM poses WHERE robot = '{robot}' ORDER BY tick, id")]
+        assert sorted(got[f"/robots/{robot}/pose"]) == pytest.approx(
+            [at_ns(started_at, t * tick_s) for t in ticks], abs=NS_TOLERANCE)
+        truth = [p.t_s for p in read_truth(out / "truth.csv") if p.robot == robot]
+        assert got[f"/robots/{robot}/true_pose"] == pytest.approx([at_ns(started_at, t) for t in truth],
+                                                                  abs=NS_TOLERANCE)
+    for topic, table in (("/claims", "claims"), ("/events", "events"), ("/pheromones", "pheromones"),
+                         ("/pheromone_choices", "pheromone_choices")):
+        assert len(got[topic]) == nest(db, f"SELECT COUNT(*) FROM {table}")[0][0], topic
+    assert len(got["/faults"]) == 2
+    # the field and the tags again every 5 simulated seconds, for a viewer that connects late
+    assert len(got["/field"]) == 13 and len(got["/tags"]) == 13 + len(got["/claims"])
+    assert {schema for _, schema, _ in client.got} == FOXGLOVE_SCHEMAS
+
+
+def test_foxglove_options_are_checked_first(tmp_path, capsys):
+    out = tmp_path / "t"
+    assert main(["trial", "--virtual", "--foxglove-host", "0.0.0.0", "--out", str(out)]) == 2
+    assert "--foxglove-host goes with --foxglove PORT" in _one_line_error(capsys)
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        busy = s.getsockname()[1]
+        assert main(["trial", "--virtual", "--foxglove", str(busy), "--out", str(out)]) == 2
+        assert f"--foxglove {busy}: cannot listen" in _one_line_error(capsys)
+    assert not out.exists()
