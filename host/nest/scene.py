@@ -113,12 +113,10 @@ class Scene:
         self._channel(topic, kind).log(message, log_time=ns)
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
-    def advertise(self, robots: list[str], truth: bool = True) -> None:
+    def advertise(self, robots: list[str]) -> None:
         """Opens every topic now, before its first message: a live viewer subscribes to a topic
         when it is advertised, and would miss the message that opened it."""
         for topic, (kind, _) in TOPICS.items():
-            if topic.endswith("/true_pose") and not truth:
-                continue
             for name in robots if "NAME" in topic else [None]:
                 self._channel(topic.replace("NAME", name) if name else topic, kind)
 

@@ -170,6 +170,12 @@ def test_times_are_the_run_clock_from_the_runs_start(trial, exported):
     assert "simulated" in meta["clock"]
 
 
+def test_the_same_record_gives_the_same_file(trial, exported, tmp_path):
+    again = tmp_path / "again.mcap"
+    assert main(["trial", "export", str(trial), "-o", str(again)]) == 0
+    assert again.read_bytes() == (trial / "trial.mcap").read_bytes()
+
+
 def test_the_tags_read_and_unread_and_the_waypoints(trial, exported):
     db = trial / "nest.db"
     started, tick_s = run_row(db)
