@@ -365,6 +365,7 @@ class LiveClient:
     def _run(self):
         import struct
 
+        from websockets.exceptions import ConnectionClosed
         from websockets.sync.client import connect
 
         subs, channels = {}, {}
@@ -390,9 +391,10 @@ class LiveClient:
                     else:
                         _, sid, log_time = struct.unpack_from("<BIQ", m)
                         self.got.append((subs[sid]["topic"], subs[sid]["schemaName"], log_time))
-        except Exception as exc:  # the server's stop closes the connection: only an early end is an error
-            if not self.stop.is_set():
-                self.errors.append(repr(exc))
+        except ConnectionClosed:  # the trial's end stops the server (an early end: the counts fall short)
+            pass
+        except Exception as exc:
+            self.errors.append(repr(exc))
 
     def close(self):
         self.stop.set()
