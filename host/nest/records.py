@@ -7,6 +7,7 @@ and can read it while the server writes (WAL mode). Every query of the record is
 
 from __future__ import annotations
 
+import os
 import sqlite3
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -26,7 +27,8 @@ def open_readonly(path: Path | str) -> sqlite3.Connection:
     if not path.is_file():
         raise UserError(f"{path}: no such nest database")
     try:
-        conn = sqlite3.connect(f"file:{quote(str(path.resolve()))}?mode=ro", uri=True,
+        # the path's own bytes, percent-encoded: any file name, UTF-8 or not, opens as itself
+        conn = sqlite3.connect(f"file:{quote(os.fsencode(path.resolve()))}?mode=ro", uri=True,
                                isolation_level=None, check_same_thread=False, timeout=30.0)
         conn.row_factory = sqlite3.Row
         conn.execute("PRAGMA busy_timeout=30000")

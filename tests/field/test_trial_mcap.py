@@ -11,6 +11,8 @@ import math
 import sqlite3
 from collections import Counter, defaultdict
 
+import mcap.reader as mcap_reader
+import mcap_protobuf.decoder as mcap_protobuf
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -22,8 +24,7 @@ from host.field.trial import Fault, Trial, TrialOptions
 from sim.cli import main
 from sim.decisions import PHEROMONE_FLOOR
 
-mcap_reader = pytest.importorskip("mcap.reader")
-mcap_protobuf = pytest.importorskip("mcap_protobuf.decoder")
+pytestmark = pytest.mark.slow  # most run a virtual trial
 
 FOXGLOVE_SCHEMAS = {"foxglove.SceneUpdate", "foxglove.PoseInFrame", "foxglove.FrameTransform", "foxglove.Log"}
 NS_TOLERANCE = 1_000  # float seconds to integer ns: a microsecond is far above a double's error at 1e9 s

@@ -93,3 +93,15 @@ def test_what_is_not_a_nest_database_is_one_line(tmp_path):
     with pytest.raises(UserError, match="no poses, events, claims, pheromones, pheromone_choices table"):
         records.open_readonly(other)
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith("missing")] == []  # nothing made
+
+
+def test_a_file_name_with_uri_characters_opens_as_itself(tmp_path):
+    folder = tmp_path / "run?mode=rw#1 %20"
+    folder.mkdir()
+    path = folder / "nest.db"
+    _nest(path)
+    (tmp_path / "run").mkdir()  # where a name cut at '?' would point
+    ro = records.open_readonly(path)
+    assert records.run(ro).name == "t1"
+    with pytest.raises(sqlite3.OperationalError, match="readonly"):  # '?mode=rw' in the name changed nothing
+        ro.execute("DELETE FROM runs")
