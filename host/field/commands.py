@@ -274,7 +274,7 @@ def cmd_trial_report(args) -> int:
 
 
 def cmd_trial_export(args) -> int:
-    from host.nest.scene import export_mcap
+    from host.nest.scene import export_mcap, summary
 
     from .record import plan_tags, read_trial, read_truth
 
@@ -291,13 +291,5 @@ def cmd_trial_export(args) -> int:
     out = args.output or folder / "trial.mcap"
     result = export_mcap(db, out, args.run or (trial.run if trial else None), plan_tags(plan) if plan else None,
                          truth, trial.faults if trial else None, source="virtual trial")
-    print_export(result)
+    print(summary(result))
     return 0
-
-
-def print_export(result: dict) -> None:
-    n = sum(result["messages"].values())
-    print(f"wrote {result['path']}: run {result['run']!r}, {n} messages on {len(result['messages'])} topics "
-          f"(times: the run's start plus {result['clock']} seconds)")
-    for topic, count in result["messages"].items():
-        print(f"  {topic:28} {count}")

@@ -329,13 +329,12 @@ def cmd_export(args) -> int:
 def cmd_export_mcap(args) -> int:
     if args.png:
         raise UserError("--png goes with --format csv")
-    from host.field.commands import print_export
     from host.field.record import plan_tags
 
-    from .scene import export_mcap
+    from .scene import export_mcap, summary
     tags = plan_tags(args.plan) if args.plan is not None else None
     out = args.output or Path("runs/nest-export") / f"{args.run}.mcap"
-    print_export(export_mcap(args.db, out, args.run, tags, source="nest"))
+    print(summary(export_mcap(args.db, out, args.run, tags, source="nest")))
     return 0
 
 

@@ -295,6 +295,14 @@ def export_mcap(db_path: Path, out: Path, run_name: str | None = None,
     return {"run": run.name, "path": out, "clock": clock_of(run), "messages": dict(sorted(scene.counts.items()))}
 
 
+def summary(result: dict) -> str:
+    """What export_mcap wrote, for the terminal: the file, the clock, the messages per topic."""
+    n = sum(result["messages"].values())
+    return "\n".join([f"wrote {result['path']}: run {result['run']!r}, {n} messages on {len(result['messages'])} "
+                      f"topics (times: the run's start plus {result['clock']} seconds)"]
+                     + [f"  {topic:28} {count}" for topic, count in result["messages"].items()])
+
+
 def clock_of(run) -> str:
     """The clock a run's ticks count: a virtual trial's run (started by the trial) runs on its
     simulated clock, any other on the wall clock."""
