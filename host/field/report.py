@@ -198,11 +198,12 @@ def trial_record(records: dict, plan: Plan, prediction: dict | None, extra: dict
 def ground_truth(truth: dict[str, list], records: dict, plan: Plan, fence: FenceWatch | None = None) -> dict:
     """What only a virtual trial knows: the true farthest reach, every crossing of the fence (with
     the robot's estimate at its farthest point), and each claim's localisation error."""
-    farthest = {name: max((math.hypot(x, y) for _, x, y in pts), default=0.0) for name, pts in truth.items()}
     crossings = []
-    if fence is not None:  # seen after every quantum of the clock, between the truth's samples too
-        for name, d in fence.farthest().items():
-            farthest[name] = max(farthest.get(name, 0.0), d)
+    if fence is None:
+        farthest = {name: max((math.hypot(x, y) for _, x, y in pts), default=0.0) for name, pts in truth.items()}
+    else:  # seen exactly after every quantum of the clock, the truth's sampling instants included (the
+        # truth's coordinates are rounded, so their distance may pass the exact one by a hair)
+        farthest = dict(fence.farthest())
         crossings = [c.to_json() for c in with_estimates(fence.crossings(), records["poses"])]
     farthest = {name: round(d, 1) for name, d in farthest.items()}
     where = plan.by_tag()
