@@ -92,8 +92,14 @@ def register(sub) -> None:
     p.add_argument("--hold-seconds", type=float, default=0.0,
                    help="with --calibration: how long a robot holds still at each stop (default 0 in a virtual "
                         "trial, whose operator measures at once)")
+    p.add_argument("--foxglove", type=int, metavar="PORT",
+                   help="stream the trial live on a Foxglove WebSocket at this port, the same topics as trial export "
+                        "(open it in Foxglove: Open connection, Foxglove WebSocket, ws://127.0.0.1:PORT)")
+    p.add_argument("--foxglove-host", default="127.0.0.1", metavar="ADDRESS",
+                   help="with --foxglove: the address to listen on (default 127.0.0.1, loopback only; 0.0.0.0 "
+                        "shows the trial to the whole network)")
     p.set_defaults(func=cmd_trial)
-    tsub = p.add_subparsers(dest="trial_command", metavar="report")
+    tsub = p.add_subparsers(dest="trial_command", metavar="report|export")
     r = tsub.add_parser("report", help="the report of a run from the nest's database (a real trial)")
     r.add_argument("--run", required=True, help="the run's name")
     r.add_argument("--db", type=Path, required=True, help="the nest's database file")
@@ -105,6 +111,20 @@ def register(sub) -> None:
                                           "(default: the run's; otherwise the plan's own layout)")
     r.add_argument("--prediction-runs", type=int, default=100)
     r.set_defaults(func=cmd_trial_report)
+    e = tsub.add_parser("export", help="a virtual trial's folder as one MCAP file, for Foxglove (README: the trial "
+                                       "in Foxglove)",
+                        description="Writes the trial's record (the nest's nest.db, with the folder's plan.csv, "
+                                    "truth.csv and trial.json) as one MCAP file of Foxglove's well-known schemas: each "
+                                    "robot's estimated and true pose, the tags read and unread, the pheromone "
+                                    "waypoints, the beacon and the fence, claims, events and faults as log messages. "
+                                    "Times are the run clock (simulated seconds) from the run's start. A real run: "
+                                    "harvester nest export RUN --format mcap.")
+    e.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="the trial's folder (trial --virtual --out)")
+    e.add_argument("--format", choices=("mcap",), default="mcap", help="the file's format (default mcap)")
+    e.add_argument("-o", "--output", type=Path, help="the file to write (default RUN_DIR/trial.mcap)")
+    e.add_argument("--plan", type=Path, help="plan.csv for the tags (default RUN_DIR/plan.csv, when there)")
+    e.add_argument("--run", help="the nest's run (default: trial.json's, else the database's only run)")
+    e.set_defaults(func=cmd_trial_export)
 
 
 MAX_PLAN_SIDE = 512  # cells (8 cm) a side of a plan's distribution: the fence spans 125, the standard arena
@@ -191,6 +211,10 @@ def cmd_trial(args) -> int:
     from harvester_common.bounds import check_port_free
 
     check_port_free(args.port)
+    if args.foxglove is not None:
+        check_port_free(args.foxglove, args.foxglove_host, "--foxglove", "--foxglove-host")
+    elif args.foxglove_host != "127.0.0.1":
+        raise UserError("--foxglove-host goes with --foxglove PORT")
     if not args.virtual:
         raise UserError("give --virtual for a virtual trial; a real trial runs with `harvester nest serve` and each "
                         "robot's `harvester robot` (README: a real trial step by step), then `harvester trial report`")
@@ -212,9 +236,8 @@ def cmd_trial(args) -> int:
                            faults=[Fault.parse(f, args.robots) for f in args.fault], port=args.port,
                            prediction_runs=args.prediction_runs, firmware=args.firmware, profile=profile,
                            calibration=args.calibration, hold_s=args.hold_seconds,
-                           calibration_rounds=args.calibration_rounds,
-                           on_start=lambda t: print(f"nest server at {t.url}, run {t.run_name!r}; the dashboard:\n"
-                                                    f"  {t.dashboard}", flush=True))
+                           calibration_rounds=args.calibration_rounds, foxglove=args.foxglove,
+                           foxglove_host=args.foxglove_host, on_start=_started)
     trial = Trial(options)
     rec = trial.run()
     pred = rec["sim_prediction"]
@@ -245,6 +268,9 @@ def batch_specs(args) -> list:
         raise UserError("--seeds names every seed: leave out --seed (or give --seed S --repeat N)")
     if args.port:
         raise UserError("--port: each trial of a batch takes a free port of its own; leave --port out")
+    if args.foxglove is not None or args.foxglove_host != "127.0.0.1":
+        raise UserError("--foxglove: a batch streams none of its trials live; watch one with "
+                        "harvester trial --virtual --seed S --foxglove PORT")
     if args.out is None:
         raise UserError("a batch needs --out: the folder its trials and its table go to")
     seeds = parse_seeds(args.seeds) if args.seeds is not None else repeat_seeds(
@@ -275,6 +301,12 @@ def cmd_trial_batch(args) -> int:
     print(summary(rows))
     print(f"table: {args.out / 'trials.csv'}{extra}")
     return 0 if all(r["status"] == "ok" for r in rows) else 1
+
+
+def _started(t) -> None:
+    print(f"nest server at {t.url}, run {t.run_name!r}; the dashboard:\n  {t.dashboard}", flush=True)
+    if t.live is not None:
+        print(f"Foxglove: {t.live.url} (Foxglove: Open connection, Foxglove WebSocket)", flush=True)
 
 
 def cmd_trial_report(args) -> int:
@@ -315,4 +347,26 @@ def cmd_trial_report(args) -> int:
                        {"robots": robots, "minutes": minutes, "distribution": distribution, "seed": run["seed"],
                         "firmware": "real"}, on_plan=on_plan)
     print(f"{rec['collected']} tags collected by {robots} robots in {minutes:g} min; report: {args.out / 'report.md'}")
+    return 0
+
+
+def cmd_trial_export(args) -> int:
+    from host.nest.scene import export_mcap, summary
+
+    from .record import plan_tags, read_trial, read_truth
+
+    folder = args.run_dir
+    if not folder.is_dir():
+        raise UserError(f"{folder}: no such trial folder")
+    db = folder / "nest.db"
+    if not db.is_file():
+        raise UserError(f"{folder}: holds no nest.db, so it is not a virtual trial's folder (a real run: "
+                        "harvester nest export RUN --format mcap)")
+    trial = read_trial(folder / "trial.json") if (folder / "trial.json").exists() else None
+    plan = args.plan or (folder / "plan.csv" if (folder / "plan.csv").exists() else None)
+    truth = read_truth(folder / "truth.csv") if (folder / "truth.csv").exists() else None
+    out = args.output or folder / "trial.mcap"
+    result = export_mcap(db, out, args.run or (trial.run if trial else None), plan_tags(plan) if plan else None,
+                         truth, trial.faults if trial else None, source="virtual trial")
+    print(summary(result))
     return 0

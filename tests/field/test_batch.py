@@ -209,6 +209,7 @@ def test_a_batch_runs_on_a_dask_cluster_too(batch, tmp_path):
     (["--repeat", "0"], "--repeat 0 is out of range"),
     (["--seeds", "1:2", "--port", "8000"], "--port"),
     (["--workers", "2"], "go with a batch"),
+    (["--seeds", "1:2", "--foxglove", "8765"], "a batch streams none of its trials live"),
     (["--seeds", "1:2", "--robots", "100"], "--robots must be 1…64"),
     (["--seeds", "1:2", "--minutes", "0.1"], "--minutes must be"),
     (["--seeds", "1:2", "--fault", "kill-app@10+5:9", "--robots", "2"], "name a robot 1…2"),
