@@ -112,10 +112,47 @@ for name, robots, n in (("clustered", 6, 100), ("large", 768, 2)):
 """
 
 
+# The field's effects (sim.field_effects), this tree only: the same 100 six-robot hours with each
+# effect on and with all of them, timed in the same process as the hours without (CPU time).
+EFFECTS_TIMING = """
+import statistics, sys, time, numpy as np
+sys.path.insert(0, {root!r})
+from sim import engine
+from sim.engine import WorldConfig
+from sim.field_effects import EFFECTS, make_field_effects
+from sim.strategy import load_strategy
+from sim.worlds import BUILTIN
+v = load_strategy({root!r} + "/firmware/default_strategy.json").vector
+b = engine.make_batch(np.tile(v, (100, 1)), [engine.seeds(1, 1, i) for i in range(100)],
+                      [engine.seeds(1, 2, i) for i in range(100)])
+for name in ("none", *EFFECTS, "all"):
+    w = WorldConfig(BUILTIN["clustered"], robots=6, field_effects=make_field_effects(name))
+    engine.run_chunk(w, b.chunk(0, 1))
+    ts = []
+    for _ in range(5):
+        t = time.process_time(); c, s = engine.run_chunk(w, b); ts.append(time.process_time() - t)
+    print(name, statistics.median(ts), c.mean())
+"""
+
+
+def effects_cost(rounds: int) -> dict:
+    """CPU time of 100 six-robot clustered hours with each field effect on, and with all, against none."""
+    times: dict = {}
+    collected: dict = {}
+    for _ in range(rounds):
+        out = subprocess.run([sys.executable, "-c", EFFECTS_TIMING.format(root=str(ROOT))], capture_output=True,
+                             text=True, check=True).stdout.split("\n")
+        for line in filter(None, out):
+            name, t, mean = line.split()
+            times.setdefault(name, []).append(float(t))
+            collected[name] = float(mean)
+    return {name: (statistics.median(ts), collected[name]) for name, ts in times.items()}
+
+
 def kernel_against(ref: str, rounds: int) -> None:
     """This tree's kernel against git REF's: the same hours timed in alternating processes (so a
     change in the machine's load hits both), medians over rounds, the ratio, and whether every
-    count and statistic is identical."""
+    count and statistic is identical; then, where this tree has the field's effects, their cost."""
     with tempfile.TemporaryDirectory() as tmp:
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", ref, "sim", "firmware/default_strategy.json"],
                                  capture_output=True, check=True).stdout
@@ -137,6 +174,13 @@ def kernel_against(ref: str, rounds: int) -> None:
         same = digests[(world, "this tree")] == digests[(world, ref)] and len(digests[(world, ref)]) == 1
         what = "100 hours, 6 robots, clustered" if world == "clustered" else "2 hours, 768 robots, large arena"
         print(f"| {what} | {a:.4f} | {b:.4f} | {a / b:.3f} | {'yes' if same else 'NO'} |")
+    if (ROOT / "sim" / "field_effects.py").is_file():
+        cost = effects_cost(rounds)
+        base = cost["none"][0]
+        print("\n| field effects (100 hours, 6 robots, clustered) | median CPU s | against none | mean collected |")
+        print("|---|---|---|---|")
+        for name, (t, mean) in cost.items():
+            print(f"| {name} | {t:.4f} | {t / base:.2f} | {mean:.1f} |")
 
 
 def main() -> None:

@@ -84,19 +84,29 @@ def _resolve(s) -> tuple[str, Strategy, str | None]:
 def world(distribution: str = "clustered", robots: int = 6, error: str = "iant", information: str = "on",
           ticks: int = TICKS_PER_HOUR, neighbour_detection: float | None = None,
           site_fidelity: bool | None = None, pheromones: bool | None = None,
-          fidelity_draw_without_find: bool = False, fence_cm: float | None = None) -> WorldConfig:
+          fidelity_draw_without_find: bool = False, fence_cm: float | None = None,
+          field_effects: str = "none", field_preset: str | None = None,
+          field_reading: str | None = None) -> WorldConfig:
     """A world: a distribution (built-in name or .toml/.json file), the swarm size, an error model
     (none, iant or a file), information use (on/off; site_fidelity and pheromones switch one
-    alone), the hour's length in ticks of 0.5 s, and a circular fence of fence_cm round the nest
-    (None: none, the paper's model; 500 is the field's)."""
+    alone), the hour's length in ticks of 0.5 s, a circular fence of fence_cm round the nest
+    (None: none, the paper's model; 500 is the field's), and the field's effects (sim.field_effects:
+    "none", "all" or names joined by + or ,; their values from field_preset, default iant-2015), or
+    a field reading (a measured profile: every effect and the error model fitted from its
+    calibration, in place of `error`)."""
     if information not in ("on", "off"):
         raise UserError(f"information must be 'on' or 'off', got {information!r}")
     on = information == "on"
     switches = Switches(site_fidelity=on if site_fidelity is None else bool(site_fidelity) and on,
                         pheromones=on if pheromones is None else bool(pheromones) and on,
                         fidelity_draw_without_find=fidelity_draw_without_find)
-    return WorldConfig(get_distribution(distribution), int(robots), get_error_model(error, neighbour_detection),
-                       switches, int(ticks), fence_cm)
+    from .field_effects import field_reading as _reading, make_field_effects
+
+    if field_reading not in (None, "none"):
+        effects, model = _reading(field_reading)
+    else:
+        effects, model = make_field_effects(field_effects, field_preset), get_error_model(error, neighbour_detection)
+    return WorldConfig(get_distribution(distribution), int(robots), model, switches, int(ticks), fence_cm, effects)
 
 
 @contextlib.contextmanager
@@ -146,6 +156,8 @@ def evaluate(s, w: WorldConfig, runs: int = 100, seed: int = 1, executor=None,
     frame["information"] = w.switches.information
     frame["ticks"] = w.ticks
     frame["fence_cm"] = np.nan if w.fence_cm is None else w.fence_cm
+    frame["field_effects"] = w.field_effects.text
+    frame["field_reading"] = w.field_effects.reading or ""
     frame["seed"] = seed
     return frame
 
@@ -176,7 +188,7 @@ def sweep(s, settings: Mapping[str, Iterable], w: WorldConfig | None = None, run
           out=None, sample: int | None = None, ranges: Mapping[str, tuple] | None = None, executor=None,
           workers: int | None = None, resume: bool = False) -> pd.DataFrame:
     """A grid over `settings` ({name: values}, CPFA parameters or world settings: distribution,
-    robots, error, information, ticks, neighbour_detection) — or, with `sample=N`, N points drawn
+    robots, error, information, ticks, neighbour_detection, field_effects, field_reading) — or, with `sample=N`, N points drawn
     from those value lists and from `ranges` ({name: (low, high)}) — each point measured for `runs`
     hours on the same layouts and seeds. The world `w` gives the settings not swept (default:
     the strategy's own conditions). Writes the sweep's folder `out` (a temporary one if None;
@@ -201,9 +213,14 @@ def sweep(s, settings: Mapping[str, Iterable], w: WorldConfig | None = None, run
                             "'information' for both)")
         if w.fence_cm is not None:
             raise UserError("sweep: the fence is not a sweep setting; evaluate or compare a fenced world")
-        fixed = {"distribution": _distribution_arg(w), "robots": w.robots, "error": _error_arg(w),
+        fe = w.field_effects
+        fixed = {"distribution": _distribution_arg(w), "robots": w.robots,
+                 "error": w.error.name if fe.reading else _error_arg(w),
                  "information": info or w.switches.information, "ticks": w.ticks,
-                 "neighbour_detection": w.error.neighbour_detection}
+                 "neighbour_detection": None if fe.reading else w.error.neighbour_detection,
+                 "field_effects": "none" if fe.reading else fe.text, "field_reading": fe.reading or "none"}
+        if fe.on and not fe.reading:
+            fixed["field_preset"] = fe.preset
     plan = _sweep.make_plan((str(label), st), axes, fixed, runs, seed, sample)
     with contextlib.ExitStack() as stack:
         folder = Path(out) if out is not None else Path(stack.enter_context(tempfile.TemporaryDirectory()))

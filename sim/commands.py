@@ -46,6 +46,67 @@ def _world_options(p: argparse.ArgumentParser, defaults_from: str | None = None)
                         "theirs (500 in a field trial): an uninformed traveller stops at it and searches "
                         "there, a search step that would cross it is drawn again, a remembered or pheromone "
                         "target beyond it is travelled to only up to it (default: none, the paper's model)")
+    _field_options(p)
+
+
+# The field's effects (sim.field_effects): the options, how they give the world's field effects
+# and error model, and how a resumed run's record reads them.
+FIELD_OPTIONS = ("field_effects", "field_preset", "field_reading")
+
+
+def _field_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--field-effects", metavar="LIST", default=None,
+                   help="the field's effects, each measured in the virtual field: none (default, the paper's "
+                        "model), all, or some of congestion (robots meet near the nest, each meeting an "
+                        "avoidance), motion (the field's step time, turning, speed and survey time), "
+                        "localisation (the fix after every search and at the nest) and footprint (the survey "
+                        "counts the ring round the robot, not the found cell's neighbours), joined by , or +")
+    p.add_argument("--field-preset", metavar="NAME|FILE", default=None,
+                   help="where the field effects' values come from: a measured profile (default iant-2015: "
+                        "results/field-effects/iant-2015/measured.json) or a measured.json")
+    p.add_argument("--field-reading", metavar="PROFILE", default=None,
+                   help="the field reading: every field effect with PROFILE's measured values and the error model "
+                        "fitted from PROFILE's calibration (iant-2015; none: off); not with --error, "
+                        "--neighbour-detection, --field-effects or --field-preset")
+
+
+def field_world(args, value):
+    """(field effects, error model) from the options, value(name) giving an option or its default."""
+    from .errormodel import get_error_model
+    from .field_effects import field_reading, make_field_effects
+
+    reading = value("field_reading")
+    explicit = [f"--{k.replace('_', '-')}" for k in ("error", "neighbour_detection", "field_effects", "field_preset")
+                if getattr(args, k, None) is not None]
+    if reading not in (None, "none") and explicit:
+        if getattr(args, "field_reading", None) is not None:
+            raise UserError(f"--field-reading sets the field effects and the error model: give it without "
+                            f"{', '.join(explicit)}")
+        reading = None  # a strategy's own reading gives way to what the command line says
+    if reading not in (None, "none"):
+        return field_reading(reading)
+    return (make_field_effects(value("field_effects"), value("field_preset")),
+            get_error_model(value("error"), value("neighbour_detection")))
+
+
+def _field_resumed(world: dict, key: str):
+    """A resumed run's own field setting, as the option names it."""
+    from .field_effects import DEFAULT_PRESET
+
+    fe = world.get("field_effects") or {}
+    if key == "field_effects":
+        return fe.get("effects", "none")
+    if key == "field_preset":
+        return fe.get("preset") or DEFAULT_PRESET
+    return fe.get("reading") or "none"
+
+
+def _field_given(key: str, text):
+    from .field_effects import DEFAULT_PRESET, effects_text, parse_effects
+
+    if key == "field_effects":
+        return effects_text(parse_effects(text))
+    return text if text is not None else (DEFAULT_PRESET if key == "field_preset" else "none")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -117,7 +178,6 @@ def _executor_options(p: argparse.ArgumentParser) -> None:
 
 def world_from_args(args, defaults: dict | None = None):
     from .engine import Switches, WorldConfig
-    from .errormodel import get_error_model
     from .worlds import get_distribution
 
     defaults = {**GA_DEFAULTS, **(defaults or {})}
@@ -135,9 +195,9 @@ def world_from_args(args, defaults: dict | None = None):
     robots = value("robots")
     ticks = value("ticks")
     kwargs = {} if ticks is None else {"ticks": ticks}
-    return WorldConfig(get_distribution(value("distribution")), int(robots),
-                       get_error_model(value("error"), value("neighbour_detection")), switches,
-                       fence_cm=value("fence_cm"), **kwargs)
+    effects, error = field_world(args, value)
+    return WorldConfig(get_distribution(value("distribution")), int(robots), error, switches,
+                       fence_cm=value("fence_cm"), field_effects=effects, **kwargs)
 
 
 def cmd_evolve(args) -> int:
@@ -193,6 +253,8 @@ def _resumed_value(saved: dict, key: str):
         return None if shared is None else ("shared" if shared else "per-swarm")
     if key == "fence_cm":  # a run without a fence (or from before the setting existed) has none
         return "none" if world.get(key) is None else world[key]
+    if key in FIELD_OPTIONS:  # a run without them (or from before they existed) has none
+        return _field_resumed(world, key)
     return world.get(key)
 
 
@@ -212,11 +274,12 @@ def _check_resume_options(args, ga_keys) -> None:
     given = {k for k in ga_keys | set(GA_DEFAULTS) | {"information", "ticks", "neighbour_detection", "turn",
                                                       "fidelity_draw_without_find", "no_site_fidelity",
                                                       "no_pheromones", "no_probability_cap", "layouts",
-                                                      "fence_cm"}
+                                                      "fence_cm", *FIELD_OPTIONS}
              if getattr(args, k, None) is not None}
     for key in sorted(given):
         have = _resumed_value(saved, key)
-        if have is not None and have != getattr(args, key):
+        if have is not None and have != (_field_given(key, getattr(args, key)) if key in FIELD_OPTIONS
+                                         else getattr(args, key)):
             raise UserError(f"--{key.replace('_', '-')} {getattr(args, key)} differs from the run's "
                             f"{have!r}: a resumed run keeps its own settings")
 
@@ -246,9 +309,9 @@ def cmd_evaluate(args) -> int:
         w = csv.writer(buf)
         # tidy and self-describing: every row carries the strategy, the world and the seeds
         w.writerow(["run", *STAT_NAMES, "strategy_hash", "distribution", "robots", "error",
-                    "information", "ticks", "fence_cm", "seed"])
+                    "information", "ticks", "fence_cm", "field_effects", "field_reading", "seed"])
         conditions = [s.hash, world.distribution.name, world.robots, world.error.name,
-                      world.switches.information, world.ticks, fence_text(world), args.seed]
+                      world.switches.information, world.ticks, fence_text(world), *field_cells(world), args.seed]
         for i, row in enumerate(stats):
             w.writerow([i, *row.tolist(), *conditions])
         write_text_atomic(args.csv, buf.getvalue())
@@ -265,8 +328,13 @@ def fence_text(world) -> str:
 
 
 def fence_words(world) -> str:
-    """The fence in a printed line of conditions: nothing for none."""
-    return "" if world.fence_cm is None else f", fence {world.fence_cm:g} cm"
+    """The fence and the field's effects in a printed line of conditions: nothing for none."""
+    return ("" if world.fence_cm is None else f", fence {world.fence_cm:g} cm") + world.field_effects.describe_words()
+
+
+def field_cells(world) -> list[str]:
+    """The field's effects in a table's cells: their name (none, all, a+b) and the reading's profile."""
+    return [world.field_effects.text, world.field_effects.reading or ""]
 
 
 def cmd_header(args) -> int:
@@ -330,4 +398,7 @@ def _strategy_defaults(s) -> dict:
         out["robots"] = c["robots"]
     if c.get("error") in ("none", "iant", "paper"):
         out["error"] = c["error"]
+    for key in FIELD_OPTIONS:  # the field's effects it was evolved with, checked when the world is made
+        if isinstance(c.get(key), str):
+            out[key] = c[key]
     return out

@@ -184,17 +184,17 @@ def report(c: Comparison) -> str:
 
 def rows(c: Comparison) -> tuple[list[str], list[list]]:
     """The tidy table: one row per strategy and run, with its conditions, hash and seeds."""
-    from .commands import fence_text
+    from .commands import fence_text, field_cells
     from .kernel import STAT_NAMES
 
     header = ["strategy", "strategy_hash", "distribution", "robots", "error", "information", "ticks",
-              "fence_cm", "seed", "run", *STAT_NAMES]
+              "fence_cm", "field_effects", "field_reading", "seed", "run", *STAT_NAMES]
     out = []
     for e in c.entries:
         w = e.world
         for i, st in enumerate(c.stats[e.label]):
             out.append([e.label, e.hash, w.distribution.name, w.robots, w.error.name,
-                        w.switches.information, w.ticks, fence_text(w), c.seed, i, *st.tolist()])
+                        w.switches.information, w.ticks, fence_text(w), *field_cells(w), c.seed, i, *st.tolist()])
     return header, out
 
 

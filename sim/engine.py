@@ -21,6 +21,7 @@ from harvester_common.errors import UserError
 
 from . import kernel, rng
 from .errormodel import IANT, ErrorModel
+from .field_effects import FieldEffects
 from .rng import KEY_BEHAVIOUR, KEY_EVALUATE, KEY_GA, KEY_LAYOUT, seeds  # noqa: F401 (engine.seeds, engine.KEY_*)
 from .worlds import BUILTIN, CELL_CM, Distribution, pile_offsets
 
@@ -73,6 +74,8 @@ class WorldConfig:
     # A circular fence round the nest, its radius in cm, kept as the field's robots keep their
     # 5 m one (sim.kernel.simulate); None: no fence, the paper's model.
     fence_cm: float | None = None
+    # The field's effects (sim.field_effects): none by default, the paper's model.
+    field_effects: FieldEffects = field(default_factory=FieldEffects)
 
     def __post_init__(self):
         if not 1 <= self.robots <= 100_000:
@@ -86,6 +89,8 @@ class WorldConfig:
                 raise UserError(f"the fence's radius must be a number of cm of at least {low:g} "
                                 f"({kernel.MIN_FENCE:g} cells), got {self.fence_cm!r}")
             object.__setattr__(self, "fence_cm", float(self.fence_cm))
+        if not isinstance(self.field_effects, FieldEffects):
+            raise UserError(f"field_effects must be a FieldEffects, got {type(self.field_effects).__name__}")
 
     @property
     def fence_cells(self) -> float:
@@ -97,7 +102,9 @@ class WorldConfig:
                 "piles": [list(p) for p in self.distribution.piles], "robots": self.robots,
                 "error": self.error.name, "error_model": self.error.to_json(),
                 "switches": asdict(self.switches), "information": self.switches.information,
-                "ticks": self.ticks, "fence_cm": self.fence_cm}
+                "ticks": self.ticks, "fence_cm": self.fence_cm,
+                # only when on: a world without them is described as before they existed
+                **({"field_effects": self.field_effects.to_json()} if self.field_effects.on else {})}
 
 
 @dataclass
@@ -152,7 +159,8 @@ def run_chunk(config: WorldConfig, batch: Batch, n_stats: int = kernel.N_STATS) 
     stats = np.zeros((n, n_stats), dtype=np.int64)
     kernel.run_batch(batch.params, batch.layout_states, batch.behaviour_states, d.width, d.height,
                      nest_x, nest_y, sizes, off_x, off_y, config.robots, config.ticks,
-                     config.error.as_array(), config.switches.as_array(), counts, stats, config.fence_cells)
+                     config.error.as_array(), config.switches.as_array(), counts, stats, config.fence_cells,
+                     config.field_effects.as_array())
     if (counts < 0).any():
         raise UserError(f"{d.name}: a layout could not be placed without overlapping piles")
     return counts, stats
@@ -216,7 +224,7 @@ def trace_hour(vector, world: WorldConfig, seed: int, trace_rows: int, grid=None
     delivered, rows = kernel.simulate(np.asarray(vector, dtype=np.float64), final, nx, ny, world.robots,
                                       world.ticks, world.error.as_array(), world.switches.as_array(),
                                       rng.seed_words(seeds(seed, KEY_BEHAVIOUR, 0)), stats, trace,
-                                      world.fence_cells)
+                                      world.fence_cells, world.field_effects.as_array())
     return delivered, stats, trace[:rows], grid0, final
 
 

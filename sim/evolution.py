@@ -25,6 +25,7 @@ from harvester_common.storage import write_json_atomic, write_text_atomic
 from . import __version__, engine, ga
 from .engine import Switches, WorldConfig
 from .errormodel import ErrorModel
+from .field_effects import FieldEffects
 from .header import render_header
 from .progress import bar
 from .strategy import Strategy
@@ -44,8 +45,10 @@ def world_from_json(data: dict) -> WorldConfig:
                        tuple(em["travel_x"]), tuple(em["travel_y"]), float(em["resource_detection"]),
                        float(em["neighbour_detection"]))
     fence = data.get("fence_cm")  # absent in a run from before the setting existed: no fence
+    # absent when off, and in a run from before the settings existed
+    effects = FieldEffects.from_json(data.get("field_effects"))
     return WorldConfig(d, int(data["robots"]), error, Switches(**data["switches"]), int(data["ticks"]),
-                       None if fence is None else float(fence))
+                       None if fence is None else float(fence), effects)
 
 
 def load_config(path: Path):
@@ -61,8 +64,13 @@ def load_config(path: Path):
 
 
 def conditions(world: WorldConfig) -> dict:
-    return {"distribution": world.distribution.name, "robots": world.robots,
-            "error": world.error.name, "information": world.switches.information}
+    c = {"distribution": world.distribution.name, "robots": world.robots,
+         "error": world.error.name, "information": world.switches.information}
+    fe = world.field_effects
+    if fe.on:  # only when on: a strategy evolved without them reads as before they existed
+        c.update({"field_effects": fe.text, "field_preset": fe.preset, **({"field_reading": fe.reading}
+                                                                           if fe.reading else {})})
+    return c
 
 
 def prepare_dir(out: Path, resume: bool, force: bool) -> None:
@@ -89,9 +97,12 @@ def write_generations(out: Path, state: ga.GAState, cfg: ga.GAConfig | None = No
     else:
         c = conditions(world)
         tail = f"{c['distribution']},{c['robots']},{c['error']},{c['information']},{world.ticks},{cfg.seed}"
+        head = "generation,best,mean,best_hash,distribution,robots,error,information,ticks,seed"
+        if world.field_effects.on:  # a column only then: a run without them writes what it wrote before
+            head += ",field_effects"
+            tail += f",{world.field_effects.text}"
         hashes = [""] * (len(state.history) - len(state.best_hashes)) + list(state.best_hashes)
-        lines = ["generation,best,mean,best_hash,distribution,robots,error,information,ticks,seed"] + [
-            f"{g},{b:.6g},{m:.6g},{h},{tail}" for (g, b, m), h in zip(state.history, hashes)]
+        lines = [head] + [f"{g},{b:.6g},{m:.6g},{h},{tail}" for (g, b, m), h in zip(state.history, hashes)]
     write_text_atomic(out / "generations.csv", "\n".join(lines) + "\n")
 
 

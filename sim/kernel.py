@@ -20,6 +20,9 @@ from harvester_common.trace import (TR_DEPART, TR_FIND, TR_NEST, TR_PHEROMONE,  
                                      TR_SEARCH_START, TR_STEP, TRACE_COLUMNS)
 
 from . import rng
+from .field_effects import (FOOT_STRIDE, FX_AVOID, FX_CONGESTION, FX_DEPART, FX_FIX, FX_FOOT, FX_FOOTPRINT,
+                            FX_LOCALISATION, FX_MOTION, FX_NEST, FX_NEST_STOP, FX_OUTSIDE_RATE, FX_STEP_BASE,
+                            FX_STEP_PER_RAD, FX_SURVEY, FX_TRAVEL, FX_ZONE, FX_ZONE_RATE, N_FX)
 from .decisions import (GO_PHEROMONE, GO_SITE_FIDELITY, bound_turn, informed_sigma,
                         lays_pheromone, nest_decision, pheromone_lifetime, pheromone_strength,
                         turning_ticks, weighted_choice)
@@ -197,6 +200,94 @@ def survey(grid, x, y, p_neighbour, state):
 
 
 @njit(cache=True)
+def survey_ring(grid, x, y, fx, octant, p_neighbour, state):
+    """The survey with the field's footprint (sim.field_effects): 1 + the cells of the ring round the
+    robot's centre, behind a find reached by a step in `octant`, detected (each with p times the
+    chance that it lies in the ring)."""
+    width, height = grid.shape
+    base = FX_FOOT + octant * FOOT_STRIDE
+    seen = 0
+    for i in range(int(fx[base])):
+        xx = x + int(fx[base + 1 + 3 * i])
+        yy = y + int(fx[base + 2 + 3 * i])
+        if 0 <= xx < width and 0 <= yy < height and grid[xx, yy] != 0 and \
+                rng.uniform(state) < p_neighbour * fx[base + 3 + 3 * i]:
+            seen += 1
+    return 1 + seen
+
+
+@njit(cache=True, inline="always")
+def _ticks(carry, r, cost):
+    """Whole ticks of a cost in ticks, the fraction carried to the robot's next cost."""
+    total = carry[r] + cost
+    n = int(total)
+    carry[r] = total - n
+    return n
+
+
+@njit(cache=True)
+def poisson(state, mu):
+    """A Poisson draw of mean mu (inversion; the normal approximation above 30)."""
+    if mu > 30.0:
+        return max(0, int(round(mu + rng.normal(state, math.sqrt(mu)))))
+    u = rng.uniform(state)
+    p = math.exp(-mu)
+    c = p
+    k = 0
+    while u > c and k < 1000:
+        k += 1
+        p *= mu / k
+        c += p
+    return k
+
+
+@njit(cache=True)
+def _zone_mark(zone_delta, zone_a, zone_b, r, t, a, b, n_zone, limit):
+    """Robot r is in the nest's zone over ticks [a, b) (a ≥ t, the present tick): counted at once
+    when a is now, else from tick a; returns the count of robots in the zone now."""
+    if b > limit:
+        b = limit
+    if a > limit:
+        a = limit
+    zone_a[r] = a
+    zone_b[r] = b
+    if b > a:
+        if a <= t:
+            n_zone += 1
+        else:
+            zone_delta[a] += 1
+        zone_delta[b] -= 1
+    return n_zone
+
+
+@njit(cache=True)
+def _zone_return(zone_delta, zone_a, zone_b, r, t, n, x, y, nest_x, nest_y, zone_r, drive, at_nest, n_zone, limit):
+    """A return of n ticks from (x, y), `drive` of them driving and `at_nest` at the nest: its
+    last part lies in the zone."""
+    reach = math.hypot(x - nest_x, y - nest_y)
+    z = n
+    if reach > zone_r:
+        z = min(n, int(math.ceil(drive * zone_r / reach + at_nest)))
+    return _zone_mark(zone_delta, zone_a, zone_b, r, t, t + n - z, t + n, n_zone, limit)
+
+
+@njit(cache=True)
+def _return_cost(x, y, nest_x, nest_y, motion, localising, fx):
+    """Ticks of the way home from (x, y) with the field's motion and localisation (sim.field_effects)
+    and the ticks of it spent driving."""
+    if motion:
+        drive = math.hypot(x - nest_x, y - nest_y) / fx[FX_TRAVEL]
+        stop = fx[FX_NEST_STOP] / fx[FX_TRAVEL]
+    else:
+        drive = float(_chebyshev(x, y, nest_x, nest_y))
+        stop = fx[FX_NEST_STOP]
+    if localising:
+        drive = max(0.0, drive - stop)
+        return drive + fx[FX_FIX] + fx[FX_NEST], drive
+    return drive, drive
+
+
+@njit(cache=True)
 def prune_pheromones(ph_t, head, n_ph, t, lifetime):
     """The new start of the live waypoints: those laid more than `lifetime` ticks before t are
     gone. Waypoints are in time order and share one decay rate, so the dead form a prefix."""
@@ -235,7 +326,7 @@ def _trace(trace, n_trace, t, r, x, y, kind):
 
 
 @njit(cache=True)
-def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, stats, trace, fence=0.0):
+def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, stats, trace, fence=0.0, fx=None):
     """Runs one hour on grid (resources placed; it is consumed). Returns resources delivered.
 
     params: the 7 CPFA parameters in registry order; err: ErrorModel.as_array(); flags: the
@@ -248,6 +339,9 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     drawn again (as one that would leave the grid), and a remembered or pheromone target beyond
     it is travelled to only up to it. It draws nothing while no robot meets it, so a fence
     beyond every cell of the grid gives the hour of no fence.
+    fx: the field's effects (sim.field_effects.FieldEffects.as_array(); None or all zeros: none, the
+    paper's model): each changes only the costs and the survey it names, and with every one off
+    the hour is the hour without them, draw for draw.
     Returns (delivered, rows).
     """
     p_s = params[0]
@@ -272,6 +366,30 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     fence_sq = fence * fence
     for i in range(stats.shape[0]):
         stats[i] = 0
+    if fx is None:
+        fxa = np.zeros(N_FX)
+    else:
+        fxa = fx
+    congestion = fxa[FX_CONGESTION] != 0.0
+    motion = fxa[FX_MOTION] != 0.0
+    localising = fxa[FX_LOCALISATION] != 0.0
+    footprint = fxa[FX_FOOTPRINT] != 0.0
+    timed = motion or localising  # a cost in fractions of a tick: carried per robot
+    speed = fxa[FX_TRAVEL]
+    zone_r = fxa[FX_ZONE]
+    zone_sq = zone_r * zone_r
+    carry = np.zeros(n_robots)
+    # congestion: robots in the nest's zone now, the changes to come (by tick), robot-ticks in the
+    # zone before each tick, and per robot the zone part [a, b) and start of its present segment
+    horizon = ticks + 2 if congestion else 1
+    zone_delta = np.zeros(horizon, dtype=np.int64)
+    occupied = np.zeros(horizon, dtype=np.int64)
+    zone_a = np.zeros(n_robots, dtype=np.int64)
+    zone_b = np.zeros(n_robots, dtype=np.int64)
+    seg_start = np.zeros(n_robots, dtype=np.int64)
+    waited = np.zeros(n_robots, dtype=np.bool_)
+    n_zone = 0
+    limit = horizon - 1
 
     x = np.full(n_robots, nest_x, dtype=np.int64)
     y = np.full(n_robots, nest_y, dtype=np.int64)
@@ -300,8 +418,33 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     have_spare = False
 
     for t in range(ticks):
+        if congestion:
+            n_zone += zone_delta[t]
         for r in range(n_robots):
             while next_t[r] == t:
+                if congestion:
+                    if waited[r]:
+                        waited[r] = False
+                    else:
+                        # the meetings of the segment now ended: in the zone, with the others there;
+                        # outside it, with every other robot
+                        a = zone_a[r]
+                        b = zone_b[r]
+                        inside = (occupied[b] - occupied[a]) - (b - a)
+                        outside = (t - seg_start[r]) - (b - a)
+                        mu = fxa[FX_ZONE_RATE] * inside + fxa[FX_OUTSIDE_RATE] * outside * (n_robots - 1)
+                        if mu > 0.0:
+                            k = poisson(state, mu)
+                            if k > 0:  # it stands avoiding, then goes on with the event
+                                d = _ticks(carry, r, k * fxa[FX_AVOID])
+                                seg_start[r] = t
+                                zone_a[r] = t
+                                zone_b[r] = t
+                                if d > 0 and _within(x[r], y[r], nest_x, nest_y, zone_sq):
+                                    n_zone = _zone_mark(zone_delta, zone_a, zone_b, r, t, t, t + d, n_zone, limit)
+                                waited[r] = True
+                                next_t[r] = t + d
+                                continue
                 ev = event[r]
                 if ev == EV_FIRST_TRIP or ev == EV_AT_NEST:
                     go = -1
@@ -369,6 +512,8 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                         x[r] = ax
                         y[r] = ay
                         informed[r] = True
+                        if motion:
+                            n = _ticks(carry, r, math.hypot(ax - nest_x, ay - nest_y) / speed + fxa[FX_DEPART])
                         next_t[r] = t + n
                     else:
                         # uninformed travel toward the edge: first trip a uniform point on the
@@ -384,14 +529,29 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                             ex, ey = to_fence(ex, ey, nest_x, nest_y, fence)
                         n = _chebyshev(nest_x, nest_y, ex, ey)
                         k = rng.failures_before_success(state, p_s, log_q_switch)
-                        if k < 0 or k > n:
-                            k = n
-                        if n > 0:
-                            x[r] = nest_x + int(round(k * (ex - nest_x) / n))
-                            y[r] = nest_y + int(round(k * (ey - nest_y) / n))
+                        if motion:  # k ticks at the field's speed along the line, the turn to it first
+                            reach = math.hypot(ex - nest_x, ey - nest_y)
+                            span = reach / speed
+                            part = 1.0 if (k < 0 or k >= span) else k * speed / reach
+                            x[r] = nest_x + int(round(part * (ex - nest_x)))
+                            y[r] = nest_y + int(round(part * (ey - nest_y)))
+                            k = _ticks(carry, r, part * span + fxa[FX_DEPART])
+                        else:
+                            if k < 0 or k > n:
+                                k = n
+                            if n > 0:
+                                x[r] = nest_x + int(round(k * (ex - nest_x) / n))
+                                y[r] = nest_y + int(round(k * (ey - nest_y) / n))
                         informed[r] = False
                         next_t[r] = t + k
                     event[r] = EV_BEGIN_SEARCH
+                    if congestion:  # the leg's first part lies in the zone
+                        seg_start[r] = t
+                        reach = math.hypot(x[r] - nest_x, y[r] - nest_y)
+                        z = next_t[r] - t
+                        if reach > zone_r:
+                            z = int(math.ceil(z * zone_r / reach))
+                        n_zone = _zone_mark(zone_delta, zone_a, zone_b, r, t, t, t + z, n_zone, limit)
                     continue
 
                 if ev == EV_ARRIVE_CELL:
@@ -399,7 +559,10 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                         stats[ST_RESOURCE_VISITS] += 1
                     if grid[x[r], y[r]] != 0 and rng.uniform(state) < p_detect:
                         grid[x[r], y[r]] = 0
-                        find_c[r] = survey(grid, x[r], y[r], p_neighbour, state)
+                        if footprint:
+                            find_c[r] = survey_ring(grid, x[r], y[r], fxa, _octant(heading[r]), p_neighbour, state)
+                        else:
+                            find_c[r] = survey(grid, x[r], y[r], p_neighbour, state)
                         # the find's location as the robot records it (localisation error)
                         d = math.hypot(x[r] - nest_x, y[r] - nest_y)
                         find_x[r], find_y[r] = perturb(x[r], y[r], d, err[ERR_LOC_SLOPE_X], err[ERR_LOC_OFFSET_X],
@@ -411,10 +574,24 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                             stats[ST_FIND_DISTANCE] += int(round(d * DISTANCE_SCALE))
                         n_trace = _trace(trace, n_trace, t, r, x[r], y[r], TR_FIND)
                         event[r] = EV_SURVEY_DONE
-                        next_t[r] = t + SURVEY_TICKS
+                        next_t[r] = t + (_ticks(carry, r, fxa[FX_SURVEY]) if motion else SURVEY_TICKS)
+                        if congestion:
+                            seg_start[r] = t
+                            zone_a[r] = t
+                            zone_b[r] = t
+                            if _within(x[r], y[r], nest_x, nest_y, zone_sq):
+                                n_zone = _zone_mark(zone_delta, zone_a, zone_b, r, t, t, next_t[r], n_zone, limit)
                         continue
                 elif ev == EV_SURVEY_DONE:
-                    n = _chebyshev(x[r], y[r], nest_x, nest_y)
+                    if timed or congestion:
+                        cost, drive = _return_cost(x[r], y[r], nest_x, nest_y, motion, localising, fxa)
+                        n = _ticks(carry, r, cost) if timed else int(cost)
+                        if congestion:
+                            seg_start[r] = t
+                            n_zone = _zone_return(zone_delta, zone_a, zone_b, r, t, n, x[r], y[r], nest_x, nest_y,
+                                                  zone_r, drive, fxa[FX_NEST] if localising else 0.0, n_zone, limit)
+                    else:
+                        n = _chebyshev(x[r], y[r], nest_x, nest_y)
                     x[r] = nest_x
                     y[r] = nest_y
                     event[r] = EV_AT_NEST
@@ -432,7 +609,15 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                 if rng.uniform(state) < p_r:
                     stats[ST_GIVE_UPS] += 1
                     # at least a tick, so a robot giving up at the nest cannot loop within a tick
-                    n = max(1, _chebyshev(x[r], y[r], nest_x, nest_y))
+                    if timed or congestion:
+                        cost, drive = _return_cost(x[r], y[r], nest_x, nest_y, motion, localising, fxa)
+                        n = max(1, _ticks(carry, r, cost) if timed else int(cost))
+                        if congestion:
+                            seg_start[r] = t
+                            n_zone = _zone_return(zone_delta, zone_a, zone_b, r, t, n, x[r], y[r], nest_x, nest_y,
+                                                  zone_r, drive, fxa[FX_NEST] if localising else 0.0, n_zone, limit)
+                    else:
+                        n = max(1, _chebyshev(x[r], y[r], nest_x, nest_y))
                     x[r] = nest_x
                     y[r] = nest_y
                     event[r] = EV_AT_NEST
@@ -459,11 +644,13 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                 ny = y[r] + DY[o]
                 # a heading whose step would leave the grid, or cross the fence, is drawn again
                 # (out of line: the common step pays only this test)
+                turn = dtheta
                 if nx < 0 or nx >= width or ny < 0 or ny >= height or \
                         (fenced and not _within(nx, ny, nest_x, nest_y, fence_sq)):
                     h, o = _redraw_heading(x[r], y[r], width, height, nest_x, nest_y, fenced, fence_sq, state)
                     nx = x[r] + DX[o]
                     ny = y[r] + DY[o]
+                    turn = (h - heading[r] + math.pi) % TWO_PI - math.pi  # the turn the robot makes
                 heading[r] = h
                 x[r] = nx
                 y[r] = ny
@@ -472,16 +659,27 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                 if trace.shape[0] > 0:
                     n_trace = _trace(trace, n_trace, t, r, nx, ny, TR_STEP)
                 event[r] = EV_ARRIVE_CELL
-                next_t[r] = t + turning_ticks(dtheta) + 1
+                if motion:
+                    next_t[r] = t + _ticks(carry, r, fxa[FX_STEP_BASE] + fxa[FX_STEP_PER_RAD] * abs(turn))
+                else:
+                    next_t[r] = t + turning_ticks(dtheta) + 1
+                if congestion:
+                    seg_start[r] = t
+                    zone_a[r] = t
+                    zone_b[r] = t
+                    if _within(nx, ny, nest_x, nest_y, zone_sq):
+                        n_zone = _zone_mark(zone_delta, zone_a, zone_b, r, t, t, next_t[r], n_zone, limit)
+        if congestion:
+            occupied[t + 1] = occupied[t] + n_zone
     stats[ST_COLLECTED] = delivered
     return delivered, n_trace
 
 
 @njit(cache=True, nogil=True)
 def run_batch(params, layout_states, behaviour_states, width, height, nest_x, nest_y,
-              pile_sizes, off_x, off_y, n_robots, ticks, err, flags, counts, stats, fence=0.0):
+              pile_sizes, off_x, off_y, n_robots, ticks, err, flags, counts, stats, fence=0.0, fx=None):
     """Runs len(params) hours, each on its own layout; fills counts and stats (rows per job).
-    fence: as simulate's (0: none).
+    fence, fx: as simulate's (0, None: none).
 
     Releases the GIL, so threads run batches in parallel. A job whose layout cannot be placed
     gets count −1 (the caller turns that into an error).
@@ -496,5 +694,5 @@ def run_batch(params, layout_states, behaviour_states, width, height, nest_x, ne
             continue
         bstate = behaviour_states[j].copy()
         delivered, _ = simulate(params[j], grid, nest_x, nest_y, n_robots, ticks, err, flags,
-                                bstate, stats[j], no_trace, fence)
+                                bstate, stats[j], no_trace, fence, fx)
         counts[j] = delivered

@@ -41,10 +41,13 @@ if TYPE_CHECKING:
 PLAN_FORMAT = 1
 # The seed path of a random sample's draws (the evaluate keys use (3, 1|2, run)).
 KEY_SWEEP_SAMPLE = (3, 7)
-WORLD_SETTINGS = ("distribution", "robots", "error", "information", "ticks", "neighbour_detection")
+WORLD_SETTINGS = ("distribution", "robots", "error", "information", "ticks", "neighbour_detection",
+                  "field_effects", "field_reading")
 SETTINGS = WORLD_SETTINGS + NAMES
 INTEGER_SETTINGS = {"robots", "ticks"}
-NAMED_SETTINGS = {"distribution", "error", "information"}
+NAMED_SETTINGS = {"distribution", "error", "information", "field_effects", "field_reading"}
+# Settings a plan from before they existed lacks: their value there (sim.field_effects: none).
+LATER_SETTINGS = {"field_effects": "none", "field_reading": "none"}
 CHUNK_RUNS = 25  # runs per submitted job: small enough to spread a point over the workers
 
 
@@ -88,6 +91,14 @@ def _check_value(name: str, v):
         raise UserError(f"--set neighbour_detection: {v:g} is outside [0, 1]")
     elif name == "information" and v not in ("on", "off"):
         raise UserError(f"--set information: {v!r} is neither on nor off")
+    elif name == "field_effects":  # a+b: commas separate the values
+        from .field_effects import effects_text, parse_effects
+
+        return effects_text(parse_effects(v))
+    elif name == "field_reading" and v != "none":
+        from .field_effects import field_reading
+
+        field_reading(v)
     return v
 
 
@@ -142,8 +153,9 @@ def parse_axis(text: str, sample: bool = False) -> Axis:
         values = items if name in NAMED_SETTINGS else [_number(x, name) for x in items]
     if len(set(values)) != len(values):
         raise UserError(f"--set {name}: a value is given twice in {spec!r}")
-    for v in values:
-        _check_value(name, v)
+    values = [_check_value(name, v) for v in values]
+    if len(set(values)) != len(values):
+        raise UserError(f"--set {name}: a value is given twice in {spec!r}")
     return Axis(name, tuple(values))
 
 
@@ -190,6 +202,10 @@ def make_plan(base, axes: list[Axis], fixed: dict, runs: int, seed: int, sample:
         raise UserError("--set: a setting is given twice")
     if runs < 1:
         raise UserError("--runs must be at least 1")
+    reading = "field_reading" in names or fixed.get("field_reading", "none") != "none"
+    if reading and ({"error", "field_effects", "neighbour_detection"} & set(names)):
+        raise UserError("--set field_reading sets the error model and the field effects: sweep it without "
+                        "error, neighbour_detection or field_effects")
     plan = Plan(label, {n: float(v) for n, v in zip(NAMES, strategy.vector)},
                 {k: v for k, v in fixed.items() if k not in names}, list(axes), runs, seed, sample)
     if sample is None:
@@ -235,11 +251,18 @@ def world_of(settings: dict) -> WorldConfig:
     from .errormodel import get_error_model
     from .worlds import get_distribution
 
+    from .field_effects import field_reading, make_field_effects
+
     info = settings["information"]
     switches = Switches() if info == "on" else Switches.information_off()
-    return WorldConfig(get_distribution(settings["distribution"]), int(settings["robots"]),
-                       get_error_model(settings["error"], settings.get("neighbour_detection")),
-                       switches, int(settings["ticks"]))
+    reading = settings.get("field_reading", "none")
+    if reading != "none":  # the reading's own error model and every effect
+        effects, error = field_reading(reading)
+    else:
+        effects = make_field_effects(settings.get("field_effects", "none"), settings.get("field_preset"))
+        error = get_error_model(settings["error"], settings.get("neighbour_detection"))
+    return WorldConfig(get_distribution(settings["distribution"]), int(settings["robots"]), error,
+                       switches, int(settings["ticks"]), field_effects=effects)
 
 
 def vector_of(settings: dict) -> np.ndarray:
@@ -263,6 +286,14 @@ def _read_point(out: Path, i: int, runs: int):
     if counts.shape != (runs,) or stats.shape[0] != runs:
         return None
     return counts, stats
+
+
+def _later_settings(saved):
+    """A saved plan with the settings added since it was written, at their value then."""
+    if isinstance(saved, dict) and isinstance(saved.get("fixed"), dict):
+        swept = {a.get("name") for a in saved.get("axes", []) if isinstance(a, dict)}
+        saved = {**saved, "fixed": {**{k: v for k, v in LATER_SETTINGS.items() if k not in swept}, **saved["fixed"]}}
+    return saved
 
 
 def _jobs(plan: Plan, i: int):
@@ -297,7 +328,7 @@ def run(plan: Plan, out: Path, executor=None, resume: bool = False, force: bool 
             raise UserError(f"{out}: nothing to resume (no plan.json)") from None
         except json.JSONDecodeError as exc:
             raise UserError(f"{plan_path}: damaged ({exc})") from None
-        if saved != json.loads(json.dumps(plan.to_json())):
+        if _later_settings(saved) != json.loads(json.dumps(plan.to_json())):
             raise UserError(f"{out}: the options give another plan than the sweep's own; resume with "
                             "the same options (or only --out and --resume)")
     else:
@@ -359,7 +390,8 @@ def table(plan: Plan, out: Path) -> tuple[list[str], list[list]]:
         world = world_of(s)
         vector = vector_of(s)
         fixed = [world.distribution.name, world.robots, world.error.name, world.switches.information,
-                 world.ticks, world.error.neighbour_detection]
+                 world.ticks, world.error.neighbour_detection, world.field_effects.text,
+                 world.field_effects.reading or "none"]
         h = parameter_hash(vector)
         for r in range(plan.runs):
             rows.append([i, r, plan.seed, plan.base_label, h, *fixed, *vector.tolist(), *stats[r].tolist(),
@@ -502,9 +534,17 @@ def _base_fixed(strategy, information: str | None) -> dict:
     from .kernel import TICKS_PER_HOUR
 
     own = strategy.conditions.get("information")
-    return {"distribution": d["distribution"], "robots": int(d["robots"]), "error": d["error"],
-            "information": information or (own if own in ("on", "off") else "on"),
-            "ticks": TICKS_PER_HOUR, "neighbour_detection": None}
+    fixed = {"distribution": d["distribution"], "robots": int(d["robots"]), "error": d["error"],
+             "information": information or (own if own in ("on", "off") else "on"),
+             "ticks": TICKS_PER_HOUR, "neighbour_detection": None,
+             "field_effects": d.get("field_effects", "none"), "field_reading": d.get("field_reading", "none")}
+    from .field_effects import DEFAULT_PRESET
+
+    if d.get("field_preset") not in (None, DEFAULT_PRESET):  # a strategy evolved with another preset's values
+        fixed["field_preset"] = d["field_preset"]
+    for name in ("field_effects", "field_reading"):
+        fixed[name] = _check_value(name, fixed[name])
+    return fixed
 
 
 def plan_from_args(args) -> Plan:

@@ -61,6 +61,11 @@ def register(sub) -> None:
                         "e.g. kill-app@120+30:2 (repeatable)")
     p.add_argument("--port", type=int, default=0, help="the nest server's loopback port (default: a free one)")
     p.add_argument("--prediction-runs", type=int, default=100, help="simulated hours behind the prediction (default 100)")
+    p.add_argument("--prediction-model", default="auto", metavar="auto|paper|PROFILE",
+                   help="the prediction's model: paper (the iant error, none of the field's effects), a profile's "
+                        "field reading (every field effect and the error model fitted from its calibration: "
+                        "iant-2015), or auto (default): the robots' profile's reading where it was measured, "
+                        "else paper")
     p.add_argument("--robot-profile", metavar="NAME|FILE.toml",
                    help="the virtual robots' physical error: a named profile (ideal, iant-2015, …) or a profile "
                         "file (README: the virtual iAnt; default iant-2015 with the stand-in firmware, ideal with "
@@ -86,6 +91,9 @@ def register(sub) -> None:
     r.add_argument("--distribution", help="the plan's distribution, for the prediction on fresh layouts "
                                           "(default: the run's; otherwise the plan's own layout)")
     r.add_argument("--prediction-runs", type=int, default=100)
+    r.add_argument("--prediction-model", default="paper", metavar="paper|PROFILE",
+                   help="the prediction's model: paper (default: the iant error, none of the field's effects) or a "
+                        "profile's field reading (iant-2015)")
     r.set_defaults(func=cmd_trial_report)
 
 
@@ -178,7 +186,8 @@ def cmd_trial(args) -> int:
     options = TrialOptions(robots=args.robots, plan=plan, seed=args.seed, minutes=args.minutes, out=out,
                            speed=_speed(args.speed), strategy_path=args.strategy,
                            faults=[Fault.parse(f, args.robots) for f in args.fault], port=args.port,
-                           prediction_runs=args.prediction_runs, firmware=args.firmware, profile=profile,
+                           prediction_runs=args.prediction_runs, prediction_model=args.prediction_model,
+                           firmware=args.firmware, profile=profile,
                            calibration=args.calibration, hold_s=args.hold_seconds,
                            calibration_rounds=args.calibration_rounds,
                            on_start=lambda t: print(f"nest server at {t.url}, run {t.run_name!r}; the dashboard:\n"
@@ -188,7 +197,7 @@ def cmd_trial(args) -> int:
     pred = rec["sim_prediction"]
     print(f"{rec['collected']} tags collected by {rec['robots']} robots in {rec['minutes']:g} min "
           f"(per robot: {', '.join(f'{k} {v}' for k, v in rec['collected_per_robot'].items())}); "
-          f"the simulator predicts {pred['mean']:.1f} ± {pred['sd']:.1f}: ratio {rec['ratio']}")
+          f"the simulator predicts {pred['mean']:.1f} ± {pred['sd']:.1f} ({pred['model']}): ratio {rec['ratio']}")
     print(f"{trial.wall_seconds:.1f} s of wall time; report: {out / 'report.md'}")
     if rec["errors"]:
         print("robot apps that ended with an error: " + "; ".join(rec["errors"]))
@@ -208,7 +217,7 @@ def cmd_trial_report(args) -> int:
     from sim.strategy import load_strategy
 
     from .plan import load_plan
-    from .report import predict, read_run, write_report
+    from .report import predict, prediction_model, read_run, write_report
 
     if not 1 <= args.prediction_runs <= 10_000:
         raise UserError("--prediction-runs must be 1…10000")
@@ -233,10 +242,14 @@ def cmd_trial_report(args) -> int:
         sim_distribution = get_distribution(args.distribution)  # a broken file is refused, not ignored
     minutes = round(records["ticks"] * 0.5 / 60.0, 3)
     robots = max(1, len(records["robots"]))
-    prediction = predict(vector, sim_distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs) \
-        if minutes > 0 else None
+    if args.prediction_model == "auto":
+        raise UserError("--prediction-model auto needs the robots' profile, which a real run does not know: "
+                        "give paper or a profile")
+    prediction_model(args.prediction_model)  # an unknown model is refused before anything runs
+    prediction = predict(vector, sim_distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs,
+                         model=args.prediction_model) if minutes > 0 else None
     on_plan = predict(vector, sim_distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs,
-                      on_plan=True) if minutes > 0 else None
+                      on_plan=True, model=args.prediction_model) if minutes > 0 else None
     rec = write_report(args.out, records, plan, prediction,
                        {"robots": robots, "minutes": minutes, "distribution": distribution, "seed": run["seed"],
                         "firmware": "real"}, on_plan=on_plan)

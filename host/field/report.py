@@ -8,7 +8,9 @@ host.field.fence) and how far a robot's reported find lay from the tag's planned
 `harvester trial report` says so in the report.
 
 The simulator's prediction is `evaluate` of the same strategy, distribution and robot count
-with the `iant` error over the same minutes, in a world with the fence the trial's robots keep
+over the same minutes, with a model it names (`paper`: the `iant` error and none of the field's
+effects; a profile's field reading: every field effect and the error model fitted from that
+profile's calibration, sim.field_effects), in a world with the fence the trial's robots keep
 (500 cm round the nest: they do not go beyond it, so neither do the simulator's), on fresh layouts
 (100 hours; an hour of the simulator takes about a millisecond), and on the plan's own layout
 (also when the plan has no named distribution). The plan's tags beyond the fence count the same
@@ -32,7 +34,27 @@ from .plan import FENCE_CM, Plan
 
 CURVE_POINTS = 12
 TICK_S = 0.5
-PREDICTION_KEYS = ("mean", "sd", "runs", "error", "layouts", "fence_cm")
+PREDICTION_KEYS = ("mean", "sd", "runs", "model", "error", "field_effects", "ci95", "range95", "layouts", "fence_cm")
+PAPER_MODEL = "paper"  # the prediction's model without the field's effects: the `iant` error
+
+
+def prediction_model(name: str):
+    """(the model's name, the world's field effects, its error model) for a prediction: `paper`, or
+    a measured profile's field reading."""
+    from sim.errormodel import IANT
+    from sim.field_effects import FieldEffects, field_reading
+
+    if name == PAPER_MODEL:
+        return PAPER_MODEL, FieldEffects(), IANT
+    effects, error = field_reading(name)
+    return f"field reading {name}", effects, error
+
+
+def auto_model(profile: str | None) -> str:
+    """The prediction's model for a trial of robots of this profile: its field reading when measured."""
+    from sim.field_effects import readings
+
+    return profile if profile in readings() else PAPER_MODEL
 
 
 # ----------------------------------------------------------------------------- the nest's records
@@ -106,13 +128,17 @@ def per_robot(records: dict) -> dict[str, dict]:
 # ----------------------------------------------------------------------------- the simulator's prediction
 
 def predict(strategy_vector, distribution: str | None, plan: Plan, robots: int, minutes: float, seed: int,
-            runs: int, on_plan: bool = False, fence_cm: float | None = FENCE_CM) -> dict:
-    """The simulator's collection over the same minutes: mean, sd, and the curve over time; on fresh
-    layouts of the distribution, or (on_plan, or a plan without a named distribution) on the
-    plan's own layout; in a world with the robots' fence (fence_cm None: the paper's, without)."""
+            runs: int, on_plan: bool = False, fence_cm: float | None = FENCE_CM, model: str = PAPER_MODEL) -> dict:
+    """The simulator's collection over the same minutes: mean, sd, the mean's 95 % CI (ci95), the
+    2.5–97.5 % range of the runs (range95: where one trial is expected), and the curve over time;
+    on fresh layouts of the distribution, or (on_plan, or a plan without a named distribution) on
+    the plan's own layout; in a world with the robots' fence (fence_cm None: the paper's,
+    without); with `model` (prediction_model: paper, or a profile's field reading)."""
     from sim import engine, kernel
-    from sim.errormodel import IANT
+    from sim.compare import mean_ci
     from sim.worlds import BUILTIN
+
+    model_name, effects, error = prediction_model(model)
 
     ticks = max(1, int(round(minutes * 60.0 / TICK_S)))
     points = np.unique(np.linspace(ticks / CURVE_POINTS, ticks, CURVE_POINTS).round().astype(int).clip(1, None))
@@ -122,8 +148,9 @@ def predict(strategy_vector, distribution: str | None, plan: Plan, robots: int, 
         layouts = "fresh layouts of the distribution"
         curve = []
         for t in points:
-            counts, _ = engine.evaluate_strategy(vector, engine.WorldConfig(dist, robots, IANT, ticks=int(t),
-                                                                            fence_cm=fence_cm), runs, seed)
+            counts, _ = engine.evaluate_strategy(vector, engine.WorldConfig(dist, robots, error, ticks=int(t),
+                                                                            fence_cm=fence_cm, field_effects=effects),
+                                                 runs, seed)
             curve.append(counts)
     else:
         grid = plan_grid(plan)
@@ -132,13 +159,18 @@ def predict(strategy_vector, distribution: str | None, plan: Plan, robots: int, 
         for t in points:
             counts = []
             for k in range(runs):
-                world = engine.WorldConfig(_grid_distribution(grid), robots, IANT, ticks=int(t), fence_cm=fence_cm)
+                world = engine.WorldConfig(_grid_distribution(grid), robots, error, ticks=int(t), fence_cm=fence_cm,
+                                           field_effects=effects)
                 delivered, *_ = engine.trace_hour(vector, world, seed + k, 1, grid=grid)
                 counts.append(delivered)
             curve.append(np.asarray(counts, dtype=np.float64))
     final = np.asarray(curve[-1], dtype=np.float64)
+    _, _, low, high = mean_ci(final)
     return {"mean": round(float(final.mean()), 3), "sd": round(float(final.std(ddof=1)) if runs > 1 else 0.0, 3),
-            "runs": int(runs), "error": "iant", "layouts": layouts, "fence_cm": fence_cm, "minutes": minutes,
+            "runs": int(runs), "model": model_name, "error": error.name, "field_effects": effects.text,
+            "ci95": None if runs < 2 else [round(low, 3), round(high, 3)],
+            "range95": [round(float(v), 3) for v in np.percentile(final, [2.5, 97.5])],
+            "layouts": layouts, "fence_cm": fence_cm, "minutes": minutes,
             "curve": [{"minute": round(float(t) * TICK_S / 60.0, 3), "mean": round(float(np.mean(c)), 3),
                        "sd": round(float(np.std(c, ddof=1)) if runs > 1 else 0.0, 3)}
                       for t, c in zip(points, curve)],
@@ -378,11 +410,12 @@ def report_markdown(rec: dict, virtual: bool) -> str:
     if pred:
         fence = f", fence {pred['fence_cm']:g} cm" if pred.get("fence_cm") else ", no fence"
         lines += [f"| simulator's prediction | {pred['mean']:.1f} ± {pred['sd']:.1f} (sd, {pred['runs']} runs, "
-                  f"{pred['error']} error, {pred['layouts']}{fence}) |",
+                  f"{_model_words(pred)}, {pred['layouts']}{fence}) |",
                   f"| ratio collected / predicted | {rec['ratio'] if rec['ratio'] is not None else '–'} |"]
         op = rec.get("sim_prediction_on_plan")
         if op and op["layouts"] != pred["layouts"]:
-            lines += [f"| simulator on this plan's own layout | {op['mean']:.1f} ± {op['sd']:.1f} (sd, {op['runs']} runs) |",
+            lines += [f"| simulator on this plan's own layout | {op['mean']:.1f} ± {op['sd']:.1f} (sd, {op['runs']} runs"
+                      f"{_interval_words(op)}) |",
                       f"| ratio collected / predicted on the plan | {rec['ratio_on_plan']} |"]
     lines += [f"| pheromones laid | {rec['pheromones_laid']} |", ""]
     if rec.get("lost"):
@@ -425,6 +458,22 @@ def report_markdown(rec: dict, virtual: bool) -> str:
     lines += ["Files: `trial.json` (this record), `export/` (the nest's export: claims with time and robot, "
               "poses, events, pheromones, the log in time order), `nest.db` where the trial ran its own nest.", ""]
     return "\n".join(lines)
+
+
+def _model_words(pred: dict) -> str:
+    """The prediction's model and intervals, in the report (a record from before them: its error)."""
+    model = pred.get("model") or "paper"
+    words = f"{pred['error']} error" if model == "paper" else f"{model}: error {pred['error']}, every field effect"
+    return words + _interval_words(pred)
+
+
+def _interval_words(pred: dict) -> str:
+    parts = []
+    if pred.get("ci95"):
+        parts.append(f"mean's 95 % CI [{pred['ci95'][0]:.1f}, {pred['ci95'][1]:.1f}]")
+    if pred.get("range95"):
+        parts.append(f"95 % of runs in [{pred['range95'][0]:.0f}, {pred['range95'][1]:.0f}]")
+    return "".join(f"; {p}" for p in parts)
 
 
 def _crossings_markdown(truth: dict) -> list[str]:
@@ -481,9 +530,11 @@ def write_trial_outputs(trial) -> dict:
     records = read_run(trial.db_path, trial.run_name)
     o = trial.o
     distribution = o.plan.distribution
-    prediction = predict(trial.strategy.vector, distribution, o.plan, o.robots, o.minutes, o.seed, o.prediction_runs)
+    model = auto_model(o.profile.name) if o.prediction_model == "auto" else o.prediction_model
+    prediction = predict(trial.strategy.vector, distribution, o.plan, o.robots, o.minutes, o.seed, o.prediction_runs,
+                         model=model)
     on_plan = predict(trial.strategy.vector, distribution, o.plan, o.robots, o.minutes, o.seed, o.prediction_runs,
-                      on_plan=True)
+                      on_plan=True, model=model)
     extra = {"robots": o.robots, "minutes": o.minutes, "distribution": distribution, "seed": o.seed,
              "firmware": o.firmware, "speed": "max" if o.speed is None else o.speed,
              "robot_profile": o.profile.to_json(),

@@ -118,6 +118,9 @@ class TrialOptions:
     faults: list[Fault] = field(default_factory=list)
     progress: bool = True
     prediction_runs: int = PREDICTION_RUNS
+    # the prediction's model (host.field.report.prediction_model): auto, the profile's field reading
+    # when it was measured (else paper); paper: the `iant` error and none of the field's effects; or a profile's reading
+    prediction_model: str = "auto"
     port: int = 0  # the nest server's loopback port (0: any free one)
     on_start: object = None  # callable(trial) once the nest serves (tests, the dashboard)
     firmware: str = "standin"  # or "emulated": the real Uno image in simavr, one harness per robot
@@ -136,6 +139,10 @@ class TrialOptions:
             raise UserError("--speed must be a positive number or max")
         if not 0 <= self.seed < 2**63:
             raise UserError("--seed must be a non-negative integer")
+        if self.prediction_model not in ("auto", "paper"):
+            from sim.field_effects import field_reading
+
+            field_reading(self.prediction_model)  # a profile without a field reading is refused here
         if not 0 <= self.port <= 65535:
             raise UserError(f"--port must be 0 (any free one) or 1…65535, got {self.port}")
         if self.firmware not in ("standin", "emulated"):
