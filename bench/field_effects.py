@@ -307,8 +307,13 @@ def aggregate(trials: list[dict], zone_cm: float) -> dict:
     survey = [x for t in trials for x in t["survey_s"]]
     fix = [x for t in trials for x in t["fix_s"]]
     rets = [r for t in trials for r in t["returns"]]
-    nest = [r["s"] - r["drive_s"] - r["avoid_s"] for r in rets]
     ends = [r["end_cm"] for r in rets]
+    speed = cm / drive_s  # cm/s, of the drives nothing stopped
+    stop_cm = _mean(ends)
+    # a return's time beyond its straight drive to the stop short of the beacon (its faces, its fixes,
+    # the rounds that drove closer again), of the returns no avoidance disturbed (congestion's share)
+    clean = [r for r in rets if r["avoid_s"] == 0.0]
+    nest = [r["s"] - max(0.0, r["d0_cm"] - stop_cm) / speed for r in clean]
     ahead = [x for t in trials for x in t["find_ahead_cm"]]
     side = [x for t in trials for x in t["find_side_cm"]]
     seen = [x for t in trials for x in t["survey_seen_cm"]]
@@ -334,6 +339,7 @@ def aggregate(trials: list[dict], zone_cm: float) -> dict:
             "fix_ticks": round(_mean(fix) / tick, 4),
             "nest_ticks": round(_mean(nest) / tick, 4),
             "nest_stop_cells": round(_mean(ends) / CELL_CM, 4),
+            "beacon_avoid_ticks": round(sum(a["s"] for a in beacon) / trips / tick, 4) if trips else 0.0,
         },
         "congestion": {
             "zone_cells": round(zone_cm / CELL_CM, 4),
@@ -361,7 +367,8 @@ def aggregate(trials: list[dict], zone_cm: float) -> dict:
         "survey_s": {"n": len(survey), "mean": round(_mean(survey), 4), "ci95": _ci_mean(survey)},
         "fix_s": {"n": len(fix), "mean": round(_mean(fix), 4), "ci95": _ci_mean(fix),
                   "failed": sum(t["fix_failed"] for t in trials)},
-        "return": {"n": len(rets), "nest_s_mean": round(_mean(nest), 4), "ci95": _ci_mean(nest),
+        "return": {"n": len(rets), "undisturbed": len(clean), "nest_s_mean": round(_mean(nest), 4), "ci95": _ci_mean(nest),
+                   "s_mean": round(_mean(r["s"] for r in rets), 4), "d0_cm_mean": round(_mean(r["d0_cm"] for r in rets), 2),
                    "end_cm_mean": round(_mean(ends), 2), "failed_fixes": sum(r["failed"] for r in rets),
                    "fixes": sum(r["fixes"] for r in rets)},
         "find_ahead_cm": {"n": len(ahead), "mean": round(_mean(ahead), 3), "ci95": _ci_mean(ahead),

@@ -7,18 +7,24 @@ trials; `results/field-effects/PROFILE/measured.json` holds them, a named preset
 - `congestion`: robots take up space. The field's robots meet most near the beacon, where every
   trip begins and ends, and each meeting costs an avoidance manoeuvre (rotate until clear, drive
   30 cm). The grid keeps, in O(1) a tick, how many robots are within the nest's zone (the
-  measured radius) and, per robot, the part of its last leg, step or wait spent there; at its next
-  event it meets the others a Poisson number of times, at the field's rate per pair-tick of that
-  exposure (another for the pair-ticks outside the zone, against every other robot), and each
-  meeting delays it by the field's mean avoidance. One robot meets nobody and draws nothing: its
-  hour is the hour without congestion.
+  measured radius) and, per robot, the part of its last step, survey, return or wait spent there;
+  at its next event it meets the others a Poisson number of times, at the field's rate per
+  pair-tick of that exposure (another for the pair-ticks outside the zone, against every other
+  robot), and each meeting delays it by the field's mean avoidance. A leg out of the nest meets
+  the robots in the zone as it leaves, at the same rates, and a meeting ends it there, as a
+  field robot's leg ends (host.robot.body: drive_within_fence avoids and returns; the robot
+  searches where it stands, informed or not). One robot meets nobody and draws nothing: its hour
+  is the hour without congestion.
 - `motion`: continuous motion. A search step costs the field's base time plus its time per radian
   of the step's turn (the grid's: floor(|dθ|/(π/4 + 0.001)) + 2 ticks); straight travel goes at the
   field's speed along the Euclidean line (the grid's is one cell a tick on each axis, Chebyshev),
   each leg from the nest beginning with the field's turn to its heading; a survey takes the field's
   time (the grid's: 9 ticks).
-- `localisation`: the fix at the beacon. After every search the robot localises where it stands,
-  at the nest it localises again, and its return ends the field's distance short of the beacon.
+- `localisation`: the fix at the beacon. After every search the robot localises where it stands
+  (`fix_ticks`), its return ends the field's distance short of the beacon (`nest_stop_cells`), and
+  at the nest it localises again, with the rounds that drive closer (`nest_ticks`: a return's time
+  beyond its straight drive, of the returns nothing disturbed) and its meetings with the beacon
+  itself, which a robot alone has too (`beacon_avoid_ticks` a trip).
 - `footprint`: the survey's footprint. The down camera looks `camera_ahead_cells` ahead of the
   robot's centre, so at a find the robot stands that far behind the tag (give or take where in the
   view the tag lay), and the survey (a full turn in place) counts the cells of the ring its camera
@@ -30,7 +36,7 @@ Fractional costs accumulate per robot (kernel: the robot's carry), so a mean of 
 
 A **field reading** (`--field-reading PROFILE`) is every effect on with PROFILE's measured values
 together with the error model fitted from PROFILE's calibration
-(`results/field-effects/PROFILE/errormodel.toml`, `harvester errormodel fit`).
+(`results/field-effects/PROFILE/PROFILE-fitted.toml`, `harvester errormodel fit`).
 """
 
 from __future__ import annotations
@@ -49,10 +55,10 @@ EFFECTS = ("congestion", "motion", "localisation", "footprint")
 PRESETS_DIR = Path(__file__).resolve().parents[1] / "results" / "field-effects"
 DEFAULT_PRESET = "iant-2015"
 MEASURED_FILE = "measured.json"
-ERROR_MODEL_FILE = "errormodel.toml"
+FITTED_SUFFIX = "-fitted.toml"  # PROFILE-fitted.toml: the model `harvester errormodel fit` wrote (named by its file)
 
 # The kernel's array (sim.kernel.simulate's fx): the four switches, then the values, then the
-# footprint's cells for each of the 8 step headings (a count, then FOOT_MAX (dx, dy) pairs).
+# footprint's cells for each of FOOT_DIRS headings (a count, then FOOT_MAX (dx, dy, chance)).
 FX_CONGESTION, FX_MOTION, FX_LOCALISATION, FX_FOOTPRINT = 0, 1, 2, 3
 FX_TRAVEL, FX_DEPART, FX_STEP_BASE, FX_STEP_PER_RAD, FX_SURVEY = 4, 5, 6, 7, 8
 FX_FIX, FX_NEST, FX_NEST_STOP = 9, 10, 11
@@ -61,7 +67,8 @@ FX_FOOT = 16
 FOOT_MAX = 40
 FOOT_STRIDE = 1 + 3 * FOOT_MAX
 FOOT_LEAST = 0.005  # a cell in the ring less often than this is left out
-N_FX = FX_FOOT + 8 * FOOT_STRIDE
+FOOT_DIRS = 32  # the robot's heading at a find, to 11.25°: the ring's cells depend on it
+N_FX = FX_FOOT + FOOT_DIRS * FOOT_STRIDE
 
 
 @dataclass(frozen=True)
@@ -77,6 +84,7 @@ class FieldValues:
     fix_ticks: float
     nest_ticks: float
     nest_stop_cells: float
+    beacon_avoid_ticks: float  # per trip: the robot alone meets the beacon
     # congestion
     zone_cells: float
     zone_rate_per_pair_tick: float
@@ -101,7 +109,7 @@ class FieldValues:
             raise UserError("field effects: step_base_ticks must be positive (a search step takes time)")
         if self.ring_outer_cells < self.ring_inner_cells:
             raise UserError("field effects: ring_outer_cells must not be below ring_inner_cells")
-        if max(len(footprint_cells(self, o)) for o in (0, 1)) > FOOT_MAX:
+        if max(len(footprint_cells(self, d)) for d in range(FOOT_DIRS // 8 + 1)) > FOOT_MAX:
             raise UserError(f"field effects: the survey's ring spans more than {FOOT_MAX} cells")
 
     @classmethod
@@ -128,8 +136,8 @@ class FieldValues:
     def by_effect(self) -> dict:
         """The values grouped by the effect that uses them."""
         names = [f.name for f in fields(self)]
-        groups = {"motion": names[0:5], "localisation": names[5:8], "congestion": names[8:12],
-                  "footprint": names[12:17]}
+        groups = {"motion": names[0:5], "localisation": names[5:9], "congestion": names[9:13],
+                  "footprint": names[13:18]}
         return {e: {n: getattr(self, n) for n in groups[e]} for e in EFFECTS}
 
 
@@ -137,9 +145,9 @@ QUADRATURE = 15  # points a side of the grid over where the found tag lay in the
 
 
 @functools.lru_cache(maxsize=64)
-def footprint_cells(v: FieldValues, octant: int) -> tuple[tuple[int, int, float], ...]:
-    """The survey's cells round a find at (0, 0) reached by a step in `octant` (heading octant·π/4),
-    each with the chance that its centre lies in the ring (inner…outer) round the robot's centre.
+def footprint_cells(v: FieldValues, direction: int) -> tuple[tuple[int, int, float], ...]:
+    """The survey's cells round a find at (0, 0) by a robot heading direction·2π/FOOT_DIRS, each
+    with the chance that its centre lies in the ring (inner…outer) round the robot's centre.
     The robot stands behind the tag it found: `camera_ahead_cells` ahead of the robot and to its
     side as the field measured them (normal, by their sd), so a cell's chance is the share of
     those places, on a fixed grid of normal quantiles, that put it in the ring. The find's own
@@ -147,7 +155,7 @@ def footprint_cells(v: FieldValues, octant: int) -> tuple[tuple[int, int, float]
     from statistics import NormalDist
 
     z = [NormalDist().inv_cdf((k + 0.5) / QUADRATURE) for k in range(QUADRATURE)]
-    a = octant * math.pi / 4.0
+    a = direction * 2.0 * math.pi / FOOT_DIRS
     ux, uy = math.cos(a), math.sin(a)
     centres = [(-(v.camera_ahead_cells + v.camera_ahead_sd_cells * za) * ux + v.camera_side_sd_cells * zs * uy,
                 -(v.camera_ahead_cells + v.camera_ahead_sd_cells * za) * uy - v.camera_side_sd_cells * zs * ux)
@@ -267,15 +275,15 @@ def _fx_array(effects: tuple[str, ...], v: FieldValues | None) -> np.ndarray:
     fx[FX_STEP_PER_RAD] = v.step_ticks_per_rad
     fx[FX_SURVEY] = v.survey_ticks
     fx[FX_FIX] = v.fix_ticks
-    fx[FX_NEST] = v.nest_ticks
+    fx[FX_NEST] = v.nest_ticks + v.beacon_avoid_ticks  # both at the nest, every trip
     fx[FX_NEST_STOP] = v.nest_stop_cells
     fx[FX_ZONE] = v.zone_cells
     fx[FX_ZONE_RATE] = v.zone_rate_per_pair_tick
     fx[FX_OUTSIDE_RATE] = v.outside_rate_per_pair_tick
     fx[FX_AVOID] = v.avoid_ticks
-    for o in range(8):
-        cells = footprint_cells(v, o)
-        base = FX_FOOT + o * FOOT_STRIDE
+    for d in range(FOOT_DIRS):
+        cells = footprint_cells(v, d)
+        base = FX_FOOT + d * FOOT_STRIDE
         fx[base] = len(cells)
         for i, (dx, dy, w) in enumerate(cells):
             fx[base + 1 + 3 * i] = dx
@@ -298,10 +306,15 @@ def named_presets() -> list[str]:
 
 def readings() -> list[str]:
     """The profiles with a field reading: measured effects and a fitted error model."""
-    return [p for p in named_presets() if (PRESETS_DIR / p / ERROR_MODEL_FILE).is_file()]
+    return [p for p in named_presets() if fitted_path(p).is_file()]
 
 
-_PRESET_CACHE: dict[str, tuple[float, "FieldEffects"]] = {}
+def fitted_path(profile: str) -> Path:
+    """The error model fitted from a profile's calibration."""
+    return PRESETS_DIR / profile / f"{profile}{FITTED_SUFFIX}"
+
+
+_PRESET_CACHE: dict[str, tuple[tuple, "FieldEffects"]] = {}
 
 
 def load_preset(name: str | None = None) -> FieldEffects:
@@ -309,7 +322,8 @@ def load_preset(name: str | None = None) -> FieldEffects:
     name = DEFAULT_PRESET if name is None else str(name)
     path = preset_path(name)
     try:
-        stamp = path.stat().st_mtime
+        info = path.stat()
+        stamp = (info.st_mtime_ns, info.st_size)
     except OSError:
         known = ", ".join(named_presets()) or "none measured"
         raise UserError(f"field-effects preset {name[:80]!r}: no such preset ({known}) or measured.json file") from None
@@ -343,11 +357,10 @@ def field_reading(profile: str):
     from .errormodel import get_error_model
 
     text = str(profile)
-    folder = PRESETS_DIR / text
     if "/" in text or text not in readings():
         raise UserError(f"field reading {text[:60]!r}: no measured profile of that name (measured: "
                         f"{', '.join(readings()) or 'none'}; results/field-effects/PROFILE/ holds measured.json "
-                        f"and errormodel.toml)")
+                        f"and PROFILE{FITTED_SUFFIX})")
     base = load_preset(text)
     effects = FieldEffects(EFFECTS, base.preset, base.values, text, base.measured)
-    return effects, get_error_model(str(folder / ERROR_MODEL_FILE))
+    return effects, get_error_model(str(fitted_path(text)))

@@ -20,7 +20,7 @@ from harvester_common.trace import (TR_DEPART, TR_FIND, TR_NEST, TR_PHEROMONE,  
                                      TR_SEARCH_START, TR_STEP, TRACE_COLUMNS)
 
 from . import rng
-from .field_effects import (FOOT_STRIDE, FX_AVOID, FX_CONGESTION, FX_DEPART, FX_FIX, FX_FOOT, FX_FOOTPRINT,
+from .field_effects import (FOOT_DIRS, FOOT_STRIDE, FX_AVOID, FX_CONGESTION, FX_DEPART, FX_FIX, FX_FOOT, FX_FOOTPRINT,
                             FX_LOCALISATION, FX_MOTION, FX_NEST, FX_NEST_STOP, FX_OUTSIDE_RATE, FX_STEP_BASE,
                             FX_STEP_PER_RAD, FX_SURVEY, FX_TRAVEL, FX_ZONE, FX_ZONE_RATE, N_FX)
 from .decisions import (GO_PHEROMONE, GO_SITE_FIDELITY, bound_turn, informed_sigma,
@@ -200,12 +200,13 @@ def survey(grid, x, y, p_neighbour, state):
 
 
 @njit(cache=True)
-def survey_ring(grid, x, y, fx, octant, p_neighbour, state):
+def survey_ring(grid, x, y, fx, heading, p_neighbour, state):
     """The survey with the field's footprint (sim.field_effects): 1 + the cells of the ring round the
-    robot's centre, behind a find reached by a step in `octant`, detected (each with p times the
-    chance that it lies in the ring)."""
+    robot's centre, behind a find by a robot heading `heading` (radians, [0, 2π)), detected (each
+    with p times the chance that it lies in the ring)."""
     width, height = grid.shape
-    base = FX_FOOT + octant * FOOT_STRIDE
+    direction = int(heading / TWO_PI * FOOT_DIRS + 0.5) % FOOT_DIRS
+    base = FX_FOOT + direction * FOOT_STRIDE
     seen = 0
     for i in range(int(fx[base])):
         xx = x + int(fx[base + 1 + 3 * i])
@@ -258,6 +259,38 @@ def _zone_mark(zone_delta, zone_a, zone_b, r, t, a, b, n_zone, limit):
             zone_delta[a] += 1
         zone_delta[b] -= 1
     return n_zone
+
+
+@njit(cache=True)
+def _depart_meetings(x, y, next_t, carry, zone_delta, zone_a, zone_b, seg_start, waited, r, t, nest_x, nest_y,
+                     zone_r, fx, n_robots, n_zone, limit, state):
+    """A leg out of the nest (robot r at its end, due at next_t[r]) meets the others now in the zone
+    while it crosses it, and every other robot beyond (the congestion rates of sim.field_effects).
+    A meeting ends the leg where it happens, as the field's robots end theirs (they avoid, then
+    search there): the robot is put there, and its time is the leg's up to it and the avoidance.
+    Its first part, to the zone's edge or the meeting, is marked in the zone. Returns the count in
+    the zone now."""
+    seg_start[r] = t
+    waited[r] = True  # this leg's meetings are drawn here, not at its end
+    ex = x[r]
+    ey = y[r]
+    reach = math.hypot(ex - nest_x, ey - nest_y)
+    span = next_t[r] - t
+    z = span
+    if reach > zone_r:
+        z = int(math.ceil(span * zone_r / reach))
+    inside = fx[FX_ZONE_RATE] * n_zone
+    outside = fx[FX_OUTSIDE_RATE] * (n_robots - 1)
+    mu = inside * z + outside * (span - z)
+    if mu > 0.0 and span > 0 and rng.uniform(state) < -math.expm1(-mu):  # at least one meeting
+        u = rng.uniform(state) * mu  # where the first meeting falls, by the exposure
+        cut = u / inside if u < inside * z else z + (u - inside * z) / outside
+        part = min(1.0, cut / span)
+        x[r] = nest_x + int(round(part * (ex - nest_x)))
+        y[r] = nest_y + int(round(part * (ey - nest_y)))
+        next_t[r] = t + _ticks(carry, r, cut + fx[FX_AVOID])
+        z = min(z, next_t[r] - t)
+    return _zone_mark(zone_delta, zone_a, zone_b, r, t, t, t + z, n_zone, limit)
 
 
 @njit(cache=True)
@@ -545,13 +578,9 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                         informed[r] = False
                         next_t[r] = t + k
                     event[r] = EV_BEGIN_SEARCH
-                    if congestion:  # the leg's first part lies in the zone
-                        seg_start[r] = t
-                        reach = math.hypot(x[r] - nest_x, y[r] - nest_y)
-                        z = next_t[r] - t
-                        if reach > zone_r:
-                            z = int(math.ceil(z * zone_r / reach))
-                        n_zone = _zone_mark(zone_delta, zone_a, zone_b, r, t, t, t + z, n_zone, limit)
+                    if congestion:
+                        n_zone = _depart_meetings(x, y, next_t, carry, zone_delta, zone_a, zone_b, seg_start, waited,
+                                                  r, t, nest_x, nest_y, zone_r, fxa, n_robots, n_zone, limit, state)
                     continue
 
                 if ev == EV_ARRIVE_CELL:
@@ -560,7 +589,7 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                     if grid[x[r], y[r]] != 0 and rng.uniform(state) < p_detect:
                         grid[x[r], y[r]] = 0
                         if footprint:
-                            find_c[r] = survey_ring(grid, x[r], y[r], fxa, _octant(heading[r]), p_neighbour, state)
+                            find_c[r] = survey_ring(grid, x[r], y[r], fxa, heading[r], p_neighbour, state)
                         else:
                             find_c[r] = survey(grid, x[r], y[r], p_neighbour, state)
                         # the find's location as the robot records it (localisation error)
