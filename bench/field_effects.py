@@ -388,6 +388,18 @@ def aggregate(trials: list[dict], zone_cm: float) -> dict:
     return {"values": values, "evidence": evidence}
 
 
+def _trial_summary(t: dict) -> dict:
+    """One trial's counts, for the record (its raw lists stay in its folder's effects.json)."""
+    avoids = t["avoids"]
+    return {"robots": t["robots"], "distribution": t["distribution"], "seed": t["seed"], "minutes": t["minutes"],
+            "steps": t["steps"]["n"], "surveys": len(t["survey_s"]), "returns": len(t["returns"]),
+            "avoidances": {"robot": sum(a["cause"] == "robot" for a in avoids),
+                           "beacon": sum(a["cause"] == "beacon" for a in avoids),
+                           "within_150cm": sum(a["d_cm"] <= 150.0 for a in avoids),
+                           "share_of_robot_time": round(sum(a["s"] for a in avoids) / t["robot_seconds"], 4)},
+            "exposure": t["exposure"], "collected": t["collected"], "wall_s": t.get("wall_s")}
+
+
 def _ring_cm() -> tuple[float, float]:
     from host.calibration.records import survey_ring_cm
 
@@ -412,12 +424,13 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=Path("runs/field-effects"))
     ap.add_argument("--reuse", action="store_true", help="take a trial already measured in --out (its effects.json) "
                                                            "instead of running it again")
+    ap.add_argument("--note", help="a line kept with the values (how the machine was loaded, …)")
     ap.add_argument("--write", type=Path, help="the measured values (JSON), e.g. results/field-effects/iant-2015/measured.json")
     args = ap.parse_args()
     logging.basicConfig(level=logging.CRITICAL)
     profile = load_profile(args.profile)
     trials = []
-    t_start, cpu_start, loads = time.time(), time.process_time(), [os.getloadavg()[0]]
+    t_start, cpu_start, loads = time.time(), time.process_time(), []
     for robots in (int(r) for r in args.robots.split(",")):
         for dist in args.distributions.split(","):
             for seed in (int(s) for s in args.seeds.split(",")):
@@ -427,6 +440,8 @@ def main() -> int:
                     row = json.loads(saved.read_text())
                     if row.get("minutes") == args.minutes and row.get("profile") == profile.name:
                         trials.append(row)
+                        if row.get("load_average") is not None:
+                            loads.append(row["load_average"])
                         continue
                 if out.exists():
                     import shutil
@@ -441,9 +456,11 @@ def main() -> int:
                 row = summarise(trial, rec, args.minutes, ZONE_CM)
                 row["collected"] = result["collected"]
                 row["profile"] = profile.name
+                row["wall_s"] = round(time.perf_counter() - t0, 1)
+                row["load_average"] = round(os.getloadavg()[0], 1)
                 trials.append(row)
                 saved.write_text(json.dumps(row))
-                loads.append(os.getloadavg()[0])
+                loads.append(row["load_average"])
                 a = row["avoids"]
                 print(f"{dist} {robots} robots seed {seed}: {time.perf_counter() - t0:.0f} s; {row['steps']['n']} steps "
                       f"(mean {_mean(row['steps']['seconds']) if row['steps']['n'] else float('nan'):.3f} s), "
@@ -455,11 +472,13 @@ def main() -> int:
             ("robots", args.robots), ("distributions", args.distributions), ("seeds", args.seeds),
             ("minutes", f"{args.minutes:g}"), ("profile", args.profile))),
         "profile": profile.name, "firmware": "standin", "nest_cm": NEST_CM,
-        "wall_s": round(time.time() - t_start, 1), "cpu_s": round(time.process_time() - cpu_start, 1),
-        "load_average": [round(min(loads), 1), round(max(loads), 1)],
+        "wall_s_this_call": round(time.time() - t_start, 1), "cpu_s_this_call": round(time.process_time() - cpu_start, 1),
+        "trials_wall_s": round(sum(t.get("wall_s", 0.0) for t in trials), 1),
+        # at each trial's end (None: not recorded)
+        "load_average": [round(min(loads), 1), round(max(loads), 1)] if loads else None,
+        **({"note": args.note} if args.note else {}),
     }
-    summary["trials"] = [{k: v for k, v in t.items() if k not in ("steps",)} | {"steps": t["steps"]["n"]}
-                         for t in trials]
+    summary["trials"] = [_trial_summary(t) for t in trials]
     print(json.dumps({"values": summary["values"], "evidence": summary["evidence"]}, indent=1))
     if args.write:
         from harvester_common.storage import write_json_atomic
