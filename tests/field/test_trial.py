@@ -47,7 +47,12 @@ def test_a_six_robot_trial_records_what_the_nest_holds(six_robot_trial):
     assert rec["strategy"] == json.loads((out.parents[0] / out.name / "trial.json").read_text())["strategy"]
     assert len(rec["strategy"]) == 8
     pred = rec["sim_prediction"]
-    assert pred["runs"] == 100 and pred["mean"] > 0 and pred["sd"] >= 0 and pred["error"] == "iant"
+    assert pred["runs"] == 100 and pred["mean"] > 0 and pred["sd"] >= 0
+    # the robots' profile (iant-2015, the default) has a field reading: the prediction says so
+    assert pred["model"] == "field reading iant-2015" and pred["error"] == "iant-2015-fitted"
+    assert pred["field_effects"] == "all" and pred["ci95"][0] <= pred["mean"] <= pred["ci95"][1]
+    assert pred["range95"][0] <= pred["mean"] <= pred["range95"][1]
+    assert rec["sim_prediction_on_plan"]["model"] == pred["model"]
     assert rec["ratio"] == pytest.approx(rec["collected"] / pred["mean"], rel=1e-3)
     # Every robot appears in the nest's export, and every robot ran the run's strategy.
     with (out / "export" / "poses.csv").open() as f:

@@ -115,7 +115,7 @@ def test_with_the_effects_off_a_small_evolve_and_evaluate_are_byte_for_byte_the_
     strategy = ROOT / "firmware" / "default_strategy.json"
     outs = {}
     for name, tree in (("base", base), ("this", ROOT)):
-        run = tmp_path / name
+        run = tmp_path / f"run-{name}"
         _run(tree, "evolve", "--robots", "3", "--population", "6", "--generations", "2", "--evaluations", "2",
              "--seed", "4", "--workers", "1", "--out", run, cwd=tmp_path)
         line = _run(tree, "evaluate", strategy, "--runs", "20", "--seed", "3", "--workers", "1",
@@ -346,7 +346,7 @@ _json = st.recursive(st.none() | st.booleans() | st.floats(allow_nan=True) | st.
 
 @settings(max_examples=200, deadline=None)
 @given(_json, st.dictionaries(st.sampled_from([f.name for f in fe.fields(fe.FieldValues)]),
-                              st.floats(-10, 100, allow_nan=True) | st.text(max_size=4), max_size=17))
+                              st.floats(-10, 100) | st.just(math.nan) | st.text(max_size=4), max_size=17))
 def test_a_measured_file_of_any_content_is_values_or_a_one_line_error(tmp_path_factory, junk, partial):
     folder = tmp_path_factory.mktemp("preset")
     good = json.loads((fe.PRESETS_DIR / fe.DEFAULT_PRESET / fe.MEASURED_FILE).read_text())["values"]
