@@ -101,7 +101,7 @@ class FieldValues:
         for f in fields(self):
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or v > 1e4:
-                raise UserError(f"field effects: {f.name} must be a number in [0, 10000], got {v!r}")
+                raise UserError(f"field effects: {f.name} must be a number in [0, 10000], got {repr(v)[:40]}")
             object.__setattr__(self, f.name, float(v))
         if self.travel_cells_per_tick <= 0:
             raise UserError("field effects: travel_cells_per_tick must be positive")
@@ -125,12 +125,12 @@ class FieldValues:
                 flat[k] = v
         names = {f.name for f in fields(cls)}
         missing = sorted(names - set(flat))
-        unknown = sorted(set(flat) - names)
+        unknown = sorted(map(str, set(flat) - names))
         if missing or unknown:
             raise UserError(f"{source}: field effects' values: "
                             + (f"missing {', '.join(missing)}" if missing else "")
                             + ("; " if missing and unknown else "")
-                            + (f"unknown {', '.join(map(str, unknown[:5]))}" if unknown else ""))
+                            + (f"unknown {', '.join(repr(k)[:40] for k in unknown[:5])}" if unknown else ""))
         return cls(**{k: flat[k] for k in names})
 
     def by_effect(self) -> dict:
