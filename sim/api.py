@@ -157,7 +157,7 @@ def evaluate(s, w: WorldConfig, runs: int = 100, seed: int = 1, executor=None,
     frame["ticks"] = w.ticks
     frame["fence_cm"] = np.nan if w.fence_cm is None else w.fence_cm
     frame["field_effects"] = w.field_effects.text
-    frame["field_reading"] = w.field_effects.reading or ""
+    frame["field_reading"] = w.field_effects.reading or np.nan  # as evaluate --csv reads back: empty for none
     frame["seed"] = seed
     return frame
 
