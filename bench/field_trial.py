@@ -36,6 +36,7 @@ def main() -> int:
     ap.add_argument("--seeds", default="1")
     ap.add_argument("--out", type=Path, default=Path("runs/bench-field"))
     ap.add_argument("--firmware", choices=("standin", "emulated"), default="standin")
+    ap.add_argument("--prediction-model", default="auto", help="the prediction's model (harvester trial --prediction-model)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.CRITICAL)
     rows = []
@@ -49,7 +50,8 @@ def main() -> int:
             load0 = os.getloadavg()[0]
             cpu0 = time.process_time()
             trial = Trial(TrialOptions(robots=args.robots, plan=make_plan(dist, seed), seed=seed, minutes=args.minutes,
-                                       out=out, progress=sys.stderr.isatty(), firmware=args.firmware))
+                                       out=out, progress=sys.stderr.isatty(), firmware=args.firmware,
+                                       prediction_model=args.prediction_model))
             rec = trial.run()
             cpu = time.process_time() - cpu0
             rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -57,7 +59,7 @@ def main() -> int:
                    "wall_s": trial.wall_seconds, "x_real_time": args.minutes * 60.0 / trial.wall_seconds,
                    "cpu_s": cpu, "peak_rss_mb": rss_mb, "rss_per_robot_mb": rss_mb / args.robots,
                    "collected": rec["collected"], "predicted": rec["sim_prediction"]["mean"],
-                   "sd": rec["sim_prediction"]["sd"], "ratio": rec["ratio"],
+                   "sd": rec["sim_prediction"]["sd"], "ratio": rec["ratio"], "model": rec["sim_prediction"]["model"],
                    "on_plan": rec["sim_prediction_on_plan"]["mean"], "ratio_on_plan": rec["ratio_on_plan"],
                    "beyond_fence": rec["tags_beyond_fence"],
                    "crossings": rec["ground_truth"]["fence_crossing_count"],
@@ -67,13 +69,13 @@ def main() -> int:
             print(" ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True)
     print()
     print("| firmware | distribution | seed | robots | minutes | wall (s) | × real time | CPU (s) | peak RSS (MB) | collected | "
-          "predicted (± sd) | ratio | predicted on the plan | ratio on the plan | tags beyond the fence | "
+          "model | predicted (± sd) | ratio | predicted on the plan | ratio on the plan | tags beyond the fence | "
           "crossings of the fence | farthest true (cm) | load average |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['firmware']} | {r['distribution']} | {r['seed']} | {r['robots']} | {r['minutes']:g} | {r['wall_s']:.0f} | "
               f"{r['x_real_time']:.0f} | {r['cpu_s']:.0f} | {r['peak_rss_mb']:.0f} | {r['collected']} | "
-              f"{r['predicted']:.1f} ± {r['sd']:.1f} | {r['ratio']:.2f} | {r['on_plan']:.1f} | {r['ratio_on_plan']:.2f} | "
+              f"{r['model']} | {r['predicted']:.1f} ± {r['sd']:.1f} | {r['ratio']:.2f} | {r['on_plan']:.1f} | {r['ratio_on_plan']:.2f} | "
               f"{r['beyond_fence']} | {r['crossings']} | {r['farthest_cm']:.0f} | {r['load']} |")
     if len(rows) > 1:
         print(f"\nmedian wall {statistics.median(r['wall_s'] for r in rows):.0f} s, "
