@@ -7,10 +7,8 @@ from __future__ import annotations
 import csv
 import json
 import math
-import shutil
 import subprocess
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +59,6 @@ def test_with_every_effect_off_the_kernel_is_the_one_without_them(w):
     a, sa = evaluate_strategy(STRATEGY, w, 12, 3)
     assert not w.field_effects.on and not w.field_effects.as_array().any()
     d = w.distribution
-    grid = np.zeros((d.width, d.height), dtype=np.uint8)
     from sim.worlds import make_layout
 
     for seed in (1, 2):
