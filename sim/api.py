@@ -1,7 +1,7 @@
 """harvester's public Python API: the simulator for researchers, in a few functions.
 
     from sim import api
-    s = api.load_strategy("firmware/default_strategy.json")     # or api.baseline("random-walk")
+    s = api.load_strategy("default")         # firmware/default_strategy.json; or api.baseline("random-walk")
     w = api.world("powerlaw", robots=6, error="iant")
     runs = api.evaluate(s, w, runs=20, seed=1)                   # a pandas DataFrame, a row per hour
     c = api.compare([s, "random-walk"], w, runs=20, seed=1)      # paired: the same layouts and seeds
@@ -48,7 +48,8 @@ __all__ = ["Strategy", "WorldConfig", "UserError", "PARAMETERS", "NAMES", "STAT_
 
 
 def load_strategy(path) -> Strategy:
-    """A strategy.json (as `harvester evolve` writes it), or a baseline's name."""
+    """A strategy.json (as `harvester evolve` writes it), a baseline's name, or "default": the
+    strategy the firmware carries (firmware/default_strategy.json), found from any folder."""
     return _resolve(path)[1]
 
 
@@ -143,6 +144,8 @@ def evaluate(s, w: WorldConfig, runs: int = 100, seed: int = 1, executor=None,
     frame["distribution"] = w.distribution.name
     frame["robots"] = w.robots
     frame["error"] = w.error.name
+    frame["error_file"] = w.error.file or ""
+    frame["error_sha256"] = w.error.sha256 or ""
     frame["information"] = w.switches.information
     frame["ticks"] = w.ticks
     frame["fence_cm"] = np.nan if w.fence_cm is None else w.fence_cm

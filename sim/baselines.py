@@ -96,10 +96,14 @@ def resolve_strategy(name_or_path) -> tuple[str, Strategy, str | None]:
     b = get_baseline(str(name_or_path))
     if b is not None:
         return b.name, b.strategy(), b.information
+    from .strategy import NAMED_STRATEGIES
+
+    if str(name_or_path) in NAMED_STRATEGIES:
+        return str(name_or_path), load_strategy(name_or_path), None
     path = Path(name_or_path)
     if not path.exists() and path.suffix.lower() != ".json":
         raise UserError(f"{name_or_path}: no such strategy file nor baseline "
-                        f"(baselines: {', '.join(BASELINES)})")
+                        f"(baselines: {', '.join(BASELINES)}; the default strategy: default)")
     return str(name_or_path), load_strategy(path), None
 
 

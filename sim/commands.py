@@ -245,9 +245,9 @@ def cmd_evaluate(args) -> int:
         buf = io.StringIO()
         w = csv.writer(buf)
         # tidy and self-describing: every row carries the strategy, the world and the seeds
-        w.writerow(["run", *STAT_NAMES, "strategy_hash", "distribution", "robots", "error",
-                    "information", "ticks", "fence_cm", "seed"])
-        conditions = [s.hash, world.distribution.name, world.robots, world.error.name,
+        w.writerow(["run", *STAT_NAMES, "strategy_hash", "distribution", "robots", "error", "error_file",
+                    "error_sha256", "information", "ticks", "fence_cm", "seed"])
+        conditions = [s.hash, world.distribution.name, world.robots, *error_columns(world.error),
                       world.switches.information, world.ticks, fence_text(world), args.seed]
         for i, row in enumerate(stats):
             w.writerow([i, *row.tolist(), *conditions])
@@ -257,6 +257,12 @@ def cmd_evaluate(args) -> int:
           f"information {world.switches.information}{fence_words(world)}: {len(counts)} runs, "
           f"collected mean {counts.mean():.2f} sd {sd:.2f}")
     return 0
+
+
+def error_columns(error) -> list:
+    """A table's error-model columns: its name, and for a model read from a file that file and its
+    SHA-256 (empty for the built-in models), so a row names the exact model it ran with."""
+    return [error.name, error.file or "", error.sha256 or ""]
 
 
 def fence_text(world) -> str:

@@ -184,16 +184,16 @@ def report(c: Comparison) -> str:
 
 def rows(c: Comparison) -> tuple[list[str], list[list]]:
     """The tidy table: one row per strategy and run, with its conditions, hash and seeds."""
-    from .commands import fence_text
+    from .commands import error_columns, fence_text
     from .kernel import STAT_NAMES
 
-    header = ["strategy", "strategy_hash", "distribution", "robots", "error", "information", "ticks",
-              "fence_cm", "seed", "run", *STAT_NAMES]
+    header = ["strategy", "strategy_hash", "distribution", "robots", "error", "error_file", "error_sha256",
+              "information", "ticks", "fence_cm", "seed", "run", *STAT_NAMES]
     out = []
     for e in c.entries:
         w = e.world
         for i, st in enumerate(c.stats[e.label]):
-            out.append([e.label, e.hash, w.distribution.name, w.robots, w.error.name,
+            out.append([e.label, e.hash, w.distribution.name, w.robots, *error_columns(w.error),
                         w.switches.information, w.ticks, fence_text(w), c.seed, i, *st.tolist()])
     return header, out
 
@@ -267,7 +267,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("compare", help="compare strategies on the same layouts and seeds (paired)",
                        description="Runs every strategy on the same --runs layouts and seeds and prints "
-                                   "each mean with its 95%% CI, the paired differences against the first "
+                                   "each mean with its 95% CI, the paired differences against the first "
                                    "strategy with a paired t-test and Cohen's d_z, and draws a figure. "
                                    "Baselines can stand in for a file: "
                                    + "; ".join(f"{b.name}: {b.doc}" for b in BASELINES.values())

@@ -8,9 +8,10 @@ resource under a searching robot and for each neighbour during the density surve
 
 from __future__ import annotations
 
+import hashlib
 import json
 import tomllib
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +30,10 @@ class ErrorModel:
     travel_y: tuple[float, float]
     resource_detection: float
     neighbour_detection: float
+    # A model read from a file: the file as given and its SHA-256, so a record names the exact
+    # model it ran with (a fitted model is usually just "robot"); None for the built-in ones.
+    file: str | None = field(default=None, compare=False)
+    sha256: str | None = field(default=None, compare=False)
 
     def as_array(self) -> np.ndarray:
         """The 10 numbers the compiled simulation reads, in a fixed order."""
@@ -36,7 +41,7 @@ class ErrorModel:
                          *self.travel_y, self.resource_detection, self.neighbour_detection])
 
     def to_json(self) -> dict:
-        return asdict(self)
+        return {k: v for k, v in asdict(self).items() if k not in ("file", "sha256") or v is not None}
 
 
 NONE = ErrorModel("none", (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), 1.0, 1.0)
@@ -83,7 +88,8 @@ def load_error_model(path: Path) -> ErrorModel:
     """A file with every field of ErrorModel, e.g. TOML: resource_detection = 0.6,
     localisation_x = [0.1, -1.0], …; a table `fit` (a fitted model's statistics) is not read."""
     try:
-        text = Path(path).read_text()
+        raw = Path(path).read_bytes()
+        text = raw.decode("utf-8")
         data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
     except FileNotFoundError:
         raise UserError(f"{path}: no such error-model file") from None
@@ -96,7 +102,7 @@ def load_error_model(path: Path) -> ErrorModel:
         check_name(values["name"], "field 'name'")
     except ValueError as exc:
         raise UserError(f"{path}: {exc}") from None
-    names = [f.name for f in fields(ErrorModel) if f.name != "name"]
+    names = [f.name for f in fields(ErrorModel) if f.name not in ("name", "file", "sha256")]
     # "fit": the statistics `harvester errormodel fit` writes beside the model (n, intervals, R²)
     unknown = set(data) - set(names) - {"name", "fit"}
     if unknown:
@@ -114,4 +120,4 @@ def load_error_model(path: Path) -> ErrorModel:
                     and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
                 raise UserError(f"{path}: field '{name}' must be [slope, offset]")
             values[name] = (float(v[0]), float(v[1]))
-    return ErrorModel(**values)
+    return ErrorModel(**values, file=str(path), sha256=hashlib.sha256(raw).hexdigest())

@@ -399,7 +399,7 @@ def register(sub) -> None:
     esub = p.add_subparsers(dest="errormodel_command", metavar="COMMAND", required=True)
     f = esub.add_parser("fit", help="fit the --error FILE model from calibration folders (robot.toml, robot.png)",
                         description="Fits the localisation and travel sigma against distance (slope, offset, R², p, "
-                                    "95 %% CIs) and the detection rates (Wilson 95 %% intervals) from the "
+                                    "95 % CIs) and the detection rates (Wilson 95 % intervals) from the "
                                     "observations of one or more calibration trials, and writes the simulator's "
                                     "--error FILE format and a figure.")
     f.add_argument("folders", nargs="+", type=Path, metavar="TRIAL_DIR",

@@ -39,8 +39,17 @@ class Strategy:
                 "seed": self.seed, "harvester_version": self.version}
 
 
-def load_strategy(path: Path) -> Strategy:
-    path = Path(path)
+# The strategy the firmware carries by default (its committed header is made from it): loadable by
+# its name from any folder, as `load_strategy("default")` or `harvester evaluate default`, not only
+# as firmware/default_strategy.json from the repository's root.
+DEFAULT_STRATEGY = Path(__file__).resolve().parents[1] / "firmware" / "default_strategy.json"
+NAMED_STRATEGIES = {"default": DEFAULT_STRATEGY}
+
+
+def load_strategy(path: Path | str) -> Strategy:
+    """A strategy.json, or a named strategy ("default": firmware/default_strategy.json); a name
+    wins over a file of that name in the current folder, so it means the same from anywhere."""
+    path = NAMED_STRATEGIES.get(str(path), Path(path))
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError:

@@ -43,3 +43,39 @@ def test_python_m_host_nest_prints_usages_that_can_be_typed():
     # and what the usage shows runs: the command, as typed, reaches the database check
     typed = nest_module("runs", "--db", "/nonexistent/nest.db")
     assert typed.returncode == 2 and "no such nest database" in typed.stderr and "Traceback" not in typed.stderr
+
+
+def _parsers(parser, path=()):
+    import argparse
+
+    yield path, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _parsers(sub, (*path, name))
+
+
+def test_no_help_shows_a_doubled_percent_sign():
+    """argparse %-formats an option's help but not a description: '95 %%' there is printed as is."""
+    from sim.cli import build_parser
+
+    texts = {" ".join(path) or "harvester": parser.format_help() for path, parser in _parsers(build_parser())}
+    assert len(texts) > 30
+    doubled = [name for name, text in texts.items() if "%%" in text]
+    assert doubled == []
+    assert "95 % CIs" in " ".join(texts["errormodel fit"].split())
+    assert "95% CI" in " ".join(texts["compare"].split())
+
+
+def test_trial_usage_shows_its_two_forms_and_nothing_looks_required(capsys):
+    with pytest.raises(SystemExit):
+        main(["trial", "--help"])
+    out = capsys.readouterr().out
+    usage = out.split("\n\n", 1)[0]
+    forms = [line.strip() for line in usage.splitlines() if "harvester trial" in line]
+    assert forms[0].startswith("usage: harvester trial [-h] [--virtual]")
+    assert forms[1].startswith("harvester trial report [-h] --run RUN --db DB --plan PLAN")
+    assert not usage.rstrip().endswith("report ...") and "report ..." not in usage
+    text = " ".join(out.split())
+    assert "with --plan the plan fixes the layout" in text
+    assert "(the layout, every robot's draws)" not in text

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 from pathlib import Path
 
@@ -31,6 +32,9 @@ def register(sub) -> None:
     q.add_argument("--clear-cm", type=float, default=None, metavar="CM",
                    help="nothing within this of the beacon: its cylinder and the ring the robots are set down on, "
                         "50 cm out, under their 12 cm chassis (default 62)")
+    q.add_argument("--paper", choices=("a4", "letter", "a3"), default="a4",
+                   help="the paper plan.pdf is printed on, at 100 %% (actual size): each page states its scale "
+                        "(default a4)")
     q.set_defaults(func=cmd_field_plan)
 
     p = sub.add_parser("trial", help="a field trial: N robots against one nest (--virtual: without hardware), "
@@ -43,10 +47,16 @@ def register(sub) -> None:
     p.add_argument("--virtual", action="store_true", help="run a virtual trial (required: a real trial is run "
                                                          "with the nest server and each robot's app)")
     p.add_argument("--robots", type=int, default=6, help="robots in the swarm (default 6)")
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--plan", type=Path, help="plan.csv from harvester field plan")
-    where.add_argument("--distribution", help="clustered, powerlaw, random or a file: a plan is made with --seed")
-    p.add_argument("--seed", type=int, default=1, help="the trial's seed (the layout, every robot's draws) (default 1)")
+    p.add_argument("--plan", type=Path, help="plan.csv from harvester field plan (its plan.json beside it says "
+                                              "what it was made from)")
+    p.add_argument("--distribution", help="clustered, powerlaw, random or a file: without --plan a plan is made "
+                                          "with --seed; with --plan, the plan's distribution (checked against its "
+                                          "plan.json), for the prediction on fresh layouts")
+    p.add_argument("--seed", type=int, default=1,
+                   help="the trial's seed: every robot's draws, and the layout when the trial makes its plan; with "
+                        "--plan the plan fixes the layout (default 1)")
+    p.add_argument("--run", metavar="NAME", help="the run's name in the nest and the report (default: --out's "
+                                                 "folder name)")
     p.add_argument("--minutes", type=float, default=60.0, help="simulated minutes (default 60, as the paper's trials)")
     p.add_argument("--speed", default="max", help="simulated seconds per wall second, or max (default max); "
                                                   "the result is the same at any speed")
@@ -75,7 +85,8 @@ def register(sub) -> None:
                    help="with --calibration: how long a robot holds still at each stop (default 0 in a virtual "
                         "trial, whose operator measures at once)")
     p.set_defaults(func=cmd_trial)
-    tsub = p.add_subparsers(dest="trial_command", metavar="report")
+    # Hidden from the usage line, where `report ...` looked required: the usage shows both forms.
+    tsub = p.add_subparsers(dest="trial_command", metavar="report", help=argparse.SUPPRESS)
     r = tsub.add_parser("report", help="the report of a run from the nest's database (a real trial)")
     r.add_argument("--run", required=True, help="the run's name")
     r.add_argument("--db", type=Path, required=True, help="the nest's database file")
@@ -87,6 +98,13 @@ def register(sub) -> None:
                                           "(default: the run's; otherwise the plan's own layout)")
     r.add_argument("--prediction-runs", type=int, default=100)
     r.set_defaults(func=cmd_trial_report)
+    p.usage = _usage(p) + "\n       " + _usage(r)
+    p.epilog = "harvester trial report --help: the options of the report of a real run."
+
+
+def _usage(parser) -> str:
+    """parser's own usage line, without its 'usage: '."""
+    return parser.format_usage().removeprefix("usage: ").strip()
 
 
 MAX_PLAN_SIDE = 512  # cells (8 cm) a side of a plan's distribution: the fence spans 125, the standard arena

@@ -145,17 +145,18 @@ def _placement(sizes, seed: int):
     return off_x, off_y, simrng.seed_words(np.random.SeedSequence(seed))
 
 
-def _place_piles(grid, nx, ny, sizes, seed: int, failure: str) -> list[list[tuple[int, int]]]:
+def _place_piles(grid, nx, ny, sizes, seed: int, failure: str):
     """Every pile by the simulator's rule, one at a time on grid (so which cells make each pile is
-    known); UserError(failure) when one does not fit."""
-    off_x, off_y, state = _placement(sizes, seed)
+    known); UserError(failure) when one does not fit. Returns the piles' cells and the placement
+    (offsets, the generator's state run on), for a pile placed afresh later."""
+    placement = _placement(sizes, seed)
     piles = []
     for size in sizes:
-        cells = _placed_pile(grid, nx, ny, int(size), off_x, off_y, state)
+        cells = _placed_pile(grid, nx, ny, int(size), *placement)
         if cells is None:
             raise UserError(failure)
         piles.append(cells)
-    return piles
+    return piles, placement
 
 
 def _placed_pile(grid, nx, ny, size, off_x, off_y, state) -> list[tuple[int, int]] | None:
@@ -191,8 +192,8 @@ def _arena_plan(dist, seed: int, clear_cm: float) -> Plan:
     _check_tags(dist)
     grid = np.zeros((dist.width, dist.height), dtype=np.uint8)
     sizes = dist.pile_sizes()
-    piles = _place_piles(grid, nx, ny, sizes, seed,
-                         f"{dist.name}: could not place every pile without overlap; make the piles fewer")
+    piles, placement = _place_piles(grid, nx, ny, sizes, seed,
+                                    f"{dist.name}: could not place every pile without overlap; make the piles fewer")
     # That is make_layout(dist, seed). Now the piles in the beacon's clearance, largest first.
     near = [k for k, cells in enumerate(piles) if (_distances_cm(dist, cells) < clear_cm).any()]
     xs, ys = np.mgrid[0:dist.width, 0:dist.height]
@@ -204,7 +205,7 @@ def _arena_plan(dist, seed: int, clear_cm: float) -> Plan:
     for k in near:
         cells = _slid_out(grid, nx, ny, piles[k])
         if cells is None:  # (no room on its line: placed afresh, by the simulator's generator)
-            cells = _placed_pile(grid, nx, ny, len(piles[k]), off_x, off_y, state)
+            cells = _placed_pile(grid, nx, ny, len(piles[k]), *placement)
         if cells is None:
             raise UserError(f"{dist.name}: could not place every pile clear of the beacon ({clear_cm:g} cm) "
                             "without touching; make the piles fewer or smaller")
@@ -252,9 +253,9 @@ def _disc_plan(dist, seed: int, radius_cm: float, clear_cm: float) -> Plan:
     _check_tags(dist)
     grid = np.where(floor, 0, 2).astype(np.uint8)  # 2: off the robots' floor, taken before placement
     sizes = dist.pile_sizes()
-    piles = _place_piles(grid, nx, ny, sizes, seed,
-                         f"{dist.name}: could not place every pile within {radius_cm:g} cm of the beacon "
-                         "without touching; make the piles fewer or smaller")
+    piles, _ = _place_piles(grid, nx, ny, sizes, seed,
+                            f"{dist.name}: could not place every pile within {radius_cm:g} cm of the beacon "
+                            "without touching; make the piles fewer or smaller")
     plan = _plan_of(dist, seed, piles)
     plan.radius_cm, plan.clear_cm = float(radius_cm), float(clear_cm)
     return plan

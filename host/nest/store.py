@@ -60,7 +60,9 @@ class Run:
         if not (isinstance(self.tick_seconds, (int, float)) and self.tick_seconds > 0
                 and math.isfinite(self.tick_seconds)):
             return 0.0  # a row written before start-run checked its input: still listable
-        return max(0.0, (end - self.started_at) / self.tick_seconds)
+        # The elapsed time to the microsecond: unix seconds (~1.7e9) carry up to ~2.4e-7 s of float
+        # rounding each, which would otherwise show as ticks like 61.90000009536743 in the records.
+        return max(0.0, round(end - self.started_at, 6) / self.tick_seconds)
 
     def after_stop(self, made: "Made") -> bool:
         return self.stopped_at is not None and (not made.stamped or made.at > self.stopped_at)

@@ -246,3 +246,17 @@ def test_field_plan_prints_the_floor_and_the_count_beyond_the_fence(tmp_path, ca
                  "-o", str(tmp_path / "b")]) == 0
     assert "within 470 cm of the beacon; 0 beyond" in capsys.readouterr().out
     assert main(["field", "plan", "--clear-cm", "0", "-o", str(tmp_path / "c")]) == 2
+
+
+def test_a_pile_with_no_room_on_its_line_is_placed_afresh(tmp_path):
+    """On a 15 × 15-cell floor every axis line from the beacon ends within its 62 cm: a tag there
+    cannot slide out and is placed again by the simulator's generator, clear of the beacon."""
+    small = tmp_path / "corner.toml"
+    small.write_text('name = "corner"\ngrid = [15, 15]\npiles = [[1, 4]]\n')
+    moved = 0
+    for seed in range(1, 8):
+        plan = make_plan(str(small), seed)
+        assert len(plan) == 4 and len(_cells(plan)) == 4
+        assert all(t.distance_cm >= CLEAR_CM - 0.1 for t in plan.tags)
+        moved += plan.moved
+    assert moved >= 7

@@ -125,3 +125,24 @@ def test_compare_bad_input(tmp_path, repo_root, args, message):
     assert p.returncode == 2, p.stderr
     assert message in p.stderr and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_the_csvs_name_an_error_model_file_by_its_path_and_hash(tmp_path, repo_root):
+    """A fitted model is mostly called "robot": the tables name its file and SHA-256, so a row says
+    which exact model it ran with; a built-in model leaves both empty."""
+    import hashlib
+
+    model = tmp_path / "robot.toml"
+    model.write_text('localisation_x = [0.1, -1.0]\nlocalisation_y = [0.1, -1.0]\ntravel_x = [0.3, 0.0]\n'
+                     'travel_y = [0.3, 0.0]\nresource_detection = 0.5\nneighbour_detection = 0.4\n')
+    digest = hashlib.sha256(model.read_bytes()).hexdigest()
+    harvester("evaluate", "default", "--error", model, "--runs", "2", "--ticks", "200", "--csv", tmp_path / "e.csv",
+              cwd=repo_root)
+    harvester("compare", "default", "random-walk", "--error", model, "--runs", "2", "--ticks", "200",
+              "-o", tmp_path / "c.png", "--csv", tmp_path / "c.csv", cwd=repo_root)
+    for name in ("e.csv", "c.csv"):
+        rows = list(csv.DictReader((tmp_path / name).open()))
+        assert rows and {(r["error"], r["error_file"], r["error_sha256"]) for r in rows} == {("robot", str(model), digest)}
+    harvester("evaluate", "default", "--runs", "2", "--ticks", "200", "--csv", tmp_path / "b.csv", cwd=repo_root)
+    rows = list(csv.DictReader((tmp_path / "b.csv").open()))
+    assert {(r["error"], r["error_file"], r["error_sha256"]) for r in rows} == {("iant", "", "")}

@@ -53,3 +53,17 @@ def test_api_refuses_bad_input_with_user_errors():
         api.sweep("random-walk", {"robots": []}, w)
     with pytest.raises(api.UserError, match="unknown setting"):
         api.sweep("random-walk", {"p_q": [1]}, w)
+
+
+def test_the_default_strategy_loads_by_name_from_any_folder(tmp_path, monkeypatch, repo_root):
+    from sim import api
+    from sim.strategy import load_strategy
+
+    by_file = load_strategy(repo_root / "firmware" / "default_strategy.json")
+    monkeypatch.chdir(tmp_path)  # no firmware/ here
+    for s in (api.load_strategy("default"), load_strategy("default")):
+        assert s.hash == by_file.hash and s.conditions == by_file.conditions
+    (tmp_path / "default").write_text("not a strategy")  # a name means the same in any folder
+    assert api.load_strategy("default").hash == by_file.hash
+    with pytest.raises(api.UserError, match="no such strategy file nor baseline"):
+        api.load_strategy("defaults")
