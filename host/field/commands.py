@@ -147,7 +147,7 @@ def cmd_field_plan(args) -> int:
     if not math.isfinite(clear_cm) or clear_cm <= 0:
         raise UserError("--clear-cm must be a positive number")
     plan = _make_plan(args.distribution, args.seed, radius_cm=args.radius_cm, clear_cm=clear_cm)
-    files = write_plan(plan, args.out)
+    files = write_plan(plan, args.out, paper=args.paper)
     moved = "" if plan.moved is None else \
         f" ({plan.moved} slid out of it from where the simulator's layout of this seed has them)"
     print(f"{len(plan)} tags of {plan.distribution} (seed {args.seed}) {plan.floor_words()}{moved}; "

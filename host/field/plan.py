@@ -79,6 +79,9 @@ class Plan:
     radius_cm: float | None = None
     clear_cm: float | None = None
     moved: int | None = None
+    # The distribution it was made from (host.field.origin.distribution_source: name, built in or
+    # a file with its SHA-256, grid and piles): known when made here or read from its plan.json.
+    source: dict | None = None
 
     def __len__(self) -> int:
         return len(self.tags)
@@ -117,12 +120,15 @@ def make_plan(distribution: str, seed: int, radius_cm: float | None = None, clea
     simulator's whole arena (radius_cm None, the default), or only within radius_cm of the beacon."""
     from sim.worlds import get_distribution  # heavy (numba): imported when a plan is made, not when one is read
 
+    from .origin import distribution_source
+
     dist = get_distribution(distribution)
     if not (math.isfinite(clear_cm) and 0 < clear_cm):
         raise UserError(f"the beacon's clearance must be a positive number of cm, got {clear_cm:g}")
-    if radius_cm is None:
-        return _arena_plan(dist, int(seed), clear_cm)
-    return _disc_plan(dist, int(seed), radius_cm, clear_cm)
+    plan = _arena_plan(dist, int(seed), clear_cm) if radius_cm is None else \
+        _disc_plan(dist, int(seed), radius_cm, clear_cm)
+    plan.source = distribution_source(str(distribution), dist)
+    return plan
 
 
 def fenced_plan(distribution: str, seed: int) -> Plan:
@@ -321,19 +327,27 @@ def load_plan(path: Path) -> Plan:
     return Plan(tags)
 
 
-def write_plan(plan: Plan, out: Path, pdfs: bool = True) -> list[Path]:
+def write_plan(plan: Plan, out: Path, pdfs: bool = True, paper: str = "a4") -> list[Path]:
+    """plan.csv, and beside it plan.json (what it was made from: host.field.origin), the map
+    (plan.pdf) and the tag sheet (tags.pdf) on `paper`; each written atomically."""
+    from .origin import write_plan_json
+
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UserError(f"{out}: cannot make the plan's folder ({exc.strerror or exc})") from None
+    text = plan.csv_text()
     written = [out / "plan.csv"]
-    write_text_atomic(written[0], plan.csv_text())
+    write_text_atomic(written[0], text)
+    written.append(write_plan_json(plan, text, out / "plan.json", paper if pdfs else None))
     if pdfs:
         from host.robot.tagsheet import write_sheet
 
-        written.append(draw_plan(plan, out / "plan.pdf"))
-        written += write_sheet(out / "tags.pdf", [t.tag_id for t in plan.tags])
+        from .planmap import draw_plan
+
+        written.append(draw_plan(plan, out / "plan.pdf", paper))
+        written += write_sheet(out / "tags.pdf", [t.tag_id for t in plan.tags], paper=paper)
     return written
 
 
@@ -355,95 +369,3 @@ def plan_piles(plan: Plan) -> list[list[PlanTag]]:
     for t, (i, j) in zip(plan.tags, ij - lo):
         groups.setdefault(int(labels[i, j]), []).append(t)
     return sorted(groups.values(), key=lambda g: -len(g))
-
-
-def draw_plan(plan: Plan, path: Path) -> Path:
-    """A printable map: an overview on a 1 m grid (every single tag's id, every pile's id range),
-    then a page per pile with each tag's id on its 8 cm cell. PDF: all pages; PNG: the overview."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.backends.backend_pdf import PdfPages
-    from matplotlib.patches import Circle, Rectangle
-
-    piles = plan_piles(plan)
-    fig, ax = plt.subplots(figsize=(11.69, 16.54))  # A3 portrait, inches
-    m = FENCE_CM / 100.0 + 0.25
-    ax.set_xlim(-m, m)
-    ax.set_ylim(-m, m)
-    ax.set_aspect("equal")
-    ticks = np.arange(-5, 6)
-    ax.set_xticks(ticks)
-    ax.set_yticks(ticks)
-    ax.grid(True, color="0.75", linewidth=0.6)
-    ax.add_patch(Circle((0, 0), FENCE_CM / 100.0, fill=False, linestyle="--", color="tab:red", linewidth=1.2,
-                        label=f"the robots' fence ({FENCE_CM / 100:g} m)"))
-    if plan.radius_cm is None:
-        h = FLOOR_HALF_CM / 100.0
-        ax.add_patch(Rectangle((-h, -h), 2 * h, 2 * h, fill=False, linestyle=":", color="0.3", linewidth=1.0,
-                               label=f"the simulator's arena ({2 * h:g} m square)"))
-    if plan.clear_cm is not None:
-        ax.add_patch(Circle((0, 0), plan.clear_cm / 100.0, fill=False, linestyle=":", color="tab:orange",
-                            linewidth=1.0, label=f"kept clear: the beacon and the robots' start ring "
-                                                 f"({plan.clear_cm:g} cm)"))
-    ax.add_patch(Circle((0, 0), 0.089, color="gold", ec="k", zorder=3, label="beacon (r 8.9 cm)"))
-    x = np.array([t.x_cm for t in plan.tags]) / 100.0
-    y = np.array([t.y_cm for t in plan.tags]) / 100.0
-    out = np.hypot(x, y) > FENCE_CM / 100.0
-    ax.scatter(x[~out], y[~out], s=6, marker="s", color="k", zorder=4, label=f"tag ({int((~out).sum())})")
-    if out.any():
-        ax.scatter(x[out], y[out], s=6, marker="s", color="tab:red", zorder=4,
-                   label=f"tag beyond the fence ({int(out.sum())}: the robots do not go there)")
-    for k, pile in enumerate(piles):
-        px = np.mean([t.x_cm for t in pile]) / 100.0
-        py = max(t.y_cm for t in pile) / 100.0
-        text = pile[0].tag if len(pile) == 1 else f"pile {k + 1}: {pile[0].tag}–{pile[-1].tag} ({len(pile)})"
-        ax.annotate(text, (px, py), xytext=(0, 4), textcoords="offset points", ha="center",
-                    fontsize=5 if len(pile) == 1 else 7, zorder=5)
-    ax.set_xlabel("x (m, east of the beacon)")
-    ax.set_ylabel("y (m, north of the beacon)")
-    title = f"field plan: {plan.distribution}, {len(plan)} tags in {len(piles)} piles"
-    if plan.seed is not None:
-        title += f", seed {plan.seed}"
-    title += f", {plan.floor_words()}"
-    ax.set_title(title + "\n1 m grid; the beacon at (0, 0); y points north; each pile on a page of its own",
-                 fontsize=10)
-    ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp")
-    if path.suffix.lower() == ".pdf":
-        with PdfPages(tmp) as pdf:
-            pdf.savefig(fig)
-            plt.close(fig)
-            for k, pile in enumerate(p for p in piles if len(p) > 1):
-                page = _pile_page(plan, pile, k + 1)
-                pdf.savefig(page)
-                plt.close(page)
-    else:
-        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=60)
-        plt.close(fig)
-    tmp.replace(path)
-    return path
-
-
-def _pile_page(plan: Plan, pile: list[PlanTag], number: int):
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8.27, 11.69))  # A4
-    xs = [t.x_cm for t in pile]
-    ys = [t.y_cm for t in pile]
-    for t in pile:
-        ax.add_patch(plt.Rectangle((t.x_cm - CELL_CM / 2, t.y_cm - CELL_CM / 2), CELL_CM, CELL_CM,
-                                   fill=False, lw=0.4, color="0.6"))
-        ax.text(t.x_cm, t.y_cm, t.tag, ha="center", va="center", fontsize=6 if len(pile) > 30 else 8)
-    pad = CELL_CM
-    ax.set_xlim(min(xs) - pad, max(xs) + pad)
-    ax.set_ylim(min(ys) - pad, max(ys) + pad)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (cm, east of the beacon)")
-    ax.set_ylabel("y (cm, north of the beacon)")
-    ax.set_title(f"pile {number}: {len(pile)} tags, {pile[0].tag}–{pile[-1].tag}; one tag at the centre of "
-                 f"each 8 cm cell\nits south-west tag at ({min(xs):g}, {min(ys):g}) cm from the beacon")
-    fig.tight_layout()
-    return fig

@@ -22,6 +22,8 @@ from .tags import APRILTAG_IDS, MAX_TAG_ID, qr_payload, tag_matrix
 
 DPI = 300
 A4_MM = (210.0, 297.0)
+PAPERS_MM = {"a4": A4_MM, "letter": (215.9, 279.4), "a3": (297.0, 420.0)}  # portrait (width, height)
+TAG_SIZE_MM = 20.0  # the floor tags' code side: the size the robots' cameras and the virtual field assume
 MARGIN_MM = 10.0
 GAP_MM = 6.0
 LABEL_MM = 4.0
@@ -61,13 +63,17 @@ def _label(tag_id: int, family: str) -> str:
     return qr_payload(tag_id) if family == "qr" else f"36h11 #{tag_id}"
 
 
-def render_pages(ids: list[int], family: str = "qr", size_mm: float = 20.0) -> list[Image.Image]:
-    """The tags laid out on A4 pages; size_mm is the side of the code, without the quiet zone."""
+def render_pages(ids: list[int], family: str = "qr", size_mm: float = TAG_SIZE_MM,
+                 paper: str = "a4") -> list[Image.Image]:
+    """The tags laid out on pages of `paper` (a4, letter, a3); size_mm is the side of the code,
+    without the quiet zone."""
     if family == "apriltag" and max(ids) >= APRILTAG_IDS:
         raise UserError(f"AprilTag 36h11 ids go up to {APRILTAG_IDS - 1}")
     if not 5.0 <= size_mm <= 150.0:
         raise UserError(f"tag size {size_mm} mm: choose between 5 and 150 mm")
-    page_w, page_h = mm_to_px(A4_MM[0]), mm_to_px(A4_MM[1])
+    if paper not in PAPERS_MM:
+        raise UserError(f"paper {paper!r}: choose from {', '.join(PAPERS_MM)}")
+    page_w, page_h = mm_to_px(PAPERS_MM[paper][0]), mm_to_px(PAPERS_MM[paper][1])
     margin, gap, label_h = mm_to_px(MARGIN_MM), mm_to_px(GAP_MM), mm_to_px(LABEL_MM)
     header_h = mm_to_px(8.0)
     modules = tag_matrix(ids[0], family).shape[0]
@@ -75,7 +81,7 @@ def render_pages(ids: list[int], family: str = "qr", size_mm: float = 20.0) -> l
     cols = max(1, (page_w - 2 * margin + gap) // (cell + gap))
     rows = max(1, (page_h - 2 * margin - header_h + gap) // (cell + label_h + gap))
     if cell > page_w - 2 * margin:
-        raise UserError(f"a {size_mm} mm tag does not fit on an A4 page")
+        raise UserError(f"a {size_mm} mm tag does not fit on an {paper.upper()} page")
     per_page = cols * rows
     font = ImageFont.load_default(size=max(12, int(label_h * 0.8)))
     scheme = ("QR version 1-H, payload 'T' + id in 3+ digits" if family == "qr"
@@ -86,7 +92,7 @@ def render_pages(ids: list[int], family: str = "qr", size_mm: float = 20.0) -> l
         draw = ImageDraw.Draw(page)
         chunk = ids[p * per_page:(p + 1) * per_page]
         draw.text((margin, margin), f"harvester floor tags: {scheme}; code {size_mm:g} mm; "
-                  f"ids {chunk[0]}..{chunk[-1]}; page {p + 1}; print at 100 % scale",
+                  f"ids {chunk[0]}..{chunk[-1]}; page {p + 1}; {paper.upper()}, print at 100 % scale",
                   fill=0, font=font)
         for k, tag_id in enumerate(chunk):
             r, c = divmod(k, cols)
@@ -105,10 +111,11 @@ def render_pages(ids: list[int], family: str = "qr", size_mm: float = 20.0) -> l
     return pages
 
 
-def write_sheet(path: Path, ids: list[int], family: str = "qr", size_mm: float = 20.0) -> list[Path]:
+def write_sheet(path: Path, ids: list[int], family: str = "qr", size_mm: float = TAG_SIZE_MM,
+                paper: str = "a4") -> list[Path]:
     """Writes a PDF (all pages) or PNGs (one per page: name.png, name-2.png, …); returns the files."""
     path = Path(path)
-    pages = render_pages(ids, family, size_mm)
+    pages = render_pages(ids, family, size_mm, paper)
     suffix = path.suffix.lower()
     if suffix == ".pdf":
         buf = io.BytesIO()
