@@ -125,10 +125,17 @@ def _make_plan(distribution: str, seed: int, **kwargs):
 
 
 def _plan_for(args):
-    from .plan import FENCED_CLEAR_CM, PLAN_RADIUS_CM, load_plan
+    """The trial's plan: --plan's (with what its plan.json says it was made from), or one made here."""
+    import sys
+
+    from .plan import FENCED_CLEAR_CM, PLAN_RADIUS_CM
 
     if args.plan is not None:
-        plan = load_plan(args.plan)
+        from .origin import resolve_plan
+
+        plan, _, notes = resolve_plan(args.plan, args.distribution)
+        for note in notes:
+            print(f"note: {note}", file=sys.stderr)
         return plan
     if getattr(args, "calibration", False):
         # the calibration rounds' floor (their targets lie within the fence in any case), on which
@@ -198,16 +205,21 @@ def cmd_trial(args) -> int:
                            faults=[Fault.parse(f, args.robots) for f in args.fault], port=args.port,
                            prediction_runs=args.prediction_runs, firmware=args.firmware, profile=profile,
                            calibration=args.calibration, hold_s=args.hold_seconds,
-                           calibration_rounds=args.calibration_rounds,
+                           calibration_rounds=args.calibration_rounds, run_name=args.run,
                            on_start=lambda t: print(f"nest server at {t.url}, run {t.run_name!r}; the dashboard:\n"
                                                     f"  {t.dashboard}", flush=True))
     trial = Trial(options)
     rec = trial.run()
     pred = rec["sim_prediction"]
-    print(f"{rec['collected']} tags collected by {rec['robots']} robots in {rec['minutes']:g} min "
-          f"(per robot: {', '.join(f'{k} {v}' for k, v in rec['collected_per_robot'].items())}); "
-          f"the simulator predicts {pred['mean']:.1f} ± {pred['sd']:.1f}: ratio {rec['ratio']}")
-    print(f"{trial.wall_seconds:.1f} s of wall time; report: {out / 'report.md'}")
+    if pred is not None:
+        from .report import interval_words, two_digits
+
+        print(f"{rec['collected']} tags collected by {rec['robots']} robots in {rec['minutes']:g} simulated min "
+              f"(per robot: {', '.join(f'{k} {v}' for k, v in rec['collected_per_robot'].items())}); "
+              f"the simulator predicts {pred['mean']:.1f} ± {pred['sd']:.1f}: ratio {two_digits(rec['ratio'])} "
+              f"(95 % interval {interval_words(rec['ratio_interval_95'])})")
+    print(f"{rec['minutes']:g} simulated minutes in {trial.wall_seconds:.1f} s of wall time; run {rec['run']!r}; "
+          f"report: {out / 'report.md'}")
     if rec["errors"]:
         print("robot apps that ended with an error: " + "; ".join(rec["errors"]))
     if rec.get("lost"):
@@ -215,22 +227,30 @@ def cmd_trial(args) -> int:
               + ", ".join(f"{kind} {n}" for kind, n in rec["lost"].items()) + f" (trial.json: lost)")
     if "calibration" in rec:
         cal = rec["calibration"]
+        fitted = (f"the fit: {out / 'robot.toml'} and robot.png" if cal["fit"].get("model")
+                  else f"no fit: {cal['fit']['error']}")
         print(f"calibration: {cal['rounds']} rounds; observations: "
-              + ", ".join(f"{k} {n}" for k, n in cal["observations"].items())
-              + f"; next: harvester errormodel fit {out} -o robot.toml")
+              + ", ".join(f"{k} {n}" for k, n in cal["observations"].items()) + f"; {fitted}")
     return 1 if rec.get("lost") else 0
 
 
 def cmd_trial_report(args) -> int:
+    import sys
+
     from harvester_common.params import as_vector
     from sim.strategy import load_strategy
+    from sim.worlds import BUILTIN
 
-    from .plan import load_plan
+    from host.nest.export import VIRTUAL_NOTES, WALL_CLOCK, SIMULATED_CLOCK
+
+    from .origin import resolve_plan
     from .report import predict, read_run, write_report
+
+    def run_clock(run: dict) -> dict:  # a virtual trial's nest.db reported again keeps its clock
+        return dict(SIMULATED_CLOCK if (run.get("notes") or "").startswith(VIRTUAL_NOTES) else WALL_CLOCK)
 
     if not 1 <= args.prediction_runs <= 10_000:
         raise UserError("--prediction-runs must be 1…10000")
-    plan = load_plan(args.plan)
     records = read_run(args.db, args.run)
     run = records["run"]
     if args.strategy:
@@ -242,13 +262,15 @@ def cmd_trial_report(args) -> int:
     if not records["stopped"]:
         raise UserError(f"run {args.run!r} has not been stopped, so it has no length yet: stop it first "
                         f"(harvester nest stop-run --db {args.db} {args.run})")
-    distribution = args.distribution or run["distribution"]
-    plan.distribution = distribution
-    sim_distribution = distribution
-    if args.distribution is not None:
-        from sim.worlds import get_distribution
-
-        sim_distribution = get_distribution(args.distribution)  # a broken file is refused, not ignored
+    # the plan's distribution: its plan.json's (--distribution checked against it), else
+    # --distribution, else the run's when it is a built-in one, else a custom plan
+    plan, sim_distribution, notes = resolve_plan(args.plan, args.distribution)
+    if sim_distribution is None and run["distribution"] in BUILTIN:
+        plan, sim_distribution, notes = resolve_plan(args.plan, run["distribution"])
+        notes = [n.replace("(--distribution)", "(the run's)") for n in notes]
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
+    distribution = plan.distribution
     minutes = round(records["ticks"] * 0.5 / 60.0, 3)
     robots = max(1, len(records["robots"]))
     prediction = predict(vector, sim_distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs) \
@@ -257,6 +279,7 @@ def cmd_trial_report(args) -> int:
                       on_plan=True) if minutes > 0 else None
     rec = write_report(args.out, records, plan, prediction,
                        {"robots": robots, "minutes": minutes, "distribution": distribution, "seed": run["seed"],
-                        "firmware": "real"}, on_plan=on_plan)
+                        "firmware": "real", "clock": {**run_clock(run), "started_at": run["started_at"],
+                                                      "stopped_at": run["stopped_at"]}}, on_plan=on_plan)
     print(f"{rec['collected']} tags collected by {robots} robots in {minutes:g} min; report: {args.out / 'report.md'}")
     return 0

@@ -17,8 +17,10 @@ in both: there, but out of the robots' reach.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import os
 import sqlite3
 from pathlib import Path
 
@@ -27,12 +29,17 @@ import numpy as np
 from harvester_common.errors import UserError
 from harvester_common.storage import write_json_atomic, write_text_atomic
 
+from . import faultcost
 from .fence import FenceWatch, with_estimates
 from .plan import FENCE_CM, Plan
 
 CURVE_POINTS = 12
+# Which clock a time is on: a virtual trial's run clock is its simulated one (the nest's too);
+# a real run's is the nest server's, wall time.
+CLOCK_WORDS = {"simulated": "the virtual trial's clock", "wall": "the nest's run clock"}
+RATIO_HELP = "Why the ratio is not 1"  # the README's section
 TICK_S = 0.5
-PREDICTION_KEYS = ("mean", "sd", "runs", "error", "layouts", "fence_cm")
+PREDICTION_KEYS = ("mean", "sd", "range_95", "runs", "error", "layouts", "fence_cm")
 
 
 # ----------------------------------------------------------------------------- the nest's records
@@ -138,6 +145,8 @@ def predict(strategy_vector, distribution: str | None, plan: Plan, robots: int, 
             curve.append(np.asarray(counts, dtype=np.float64))
     final = np.asarray(curve[-1], dtype=np.float64)
     return {"mean": round(float(final.mean()), 3), "sd": round(float(final.std(ddof=1)) if runs > 1 else 0.0, 3),
+            # the middle 95 % of the runs: one hour's spread, what a single trial is held against
+            "range_95": [round(float(np.percentile(final, 2.5)), 3), round(float(np.percentile(final, 97.5)), 3)],
             "runs": int(runs), "error": "iant", "layouts": layouts, "fence_cm": fence_cm, "minutes": minutes,
             "curve": [{"minute": round(float(t) * TICK_S / 60.0, 3), "mean": round(float(np.mean(c)), 3),
                        "sd": round(float(np.std(c, ddof=1)) if runs > 1 else 0.0, 3)}
@@ -164,6 +173,38 @@ def _grid_distribution(grid):
 
 # ----------------------------------------------------------------------------- the record
 
+def ratio_interval(collected: int, prediction: dict | None) -> list[float | None] | None:
+    """The 95 % interval of the ratio collected / predicted, from the prediction's runs: if the
+    trial collects r times what a simulated hour does, and one hour's spread is the runs' (their
+    2.5th to 97.5th percentile, q_lo to q_hi), then r lies in [collected / q_hi, collected / q_lo].
+    It holds 1 exactly when the trial lies within the simulator's own spread. None (upper end):
+    unbounded, the simulator collecting nothing in some of its hours."""
+    if not prediction or prediction.get("range_95") is None or not prediction["mean"] > 0:
+        return None
+    lo, hi = prediction["range_95"]
+    return [round(collected / hi, 4) if hi > 0 else None, round(collected / lo, 4) if lo > 0 else None]
+
+
+def two_digits(x: float | None) -> str:
+    """x to 2 significant digits, as a report prints a ratio: 1.4, 0.44, 14, 1.0."""
+    if x is None:
+        return "–"
+    if x == 0 or not math.isfinite(x):
+        return f"{x:g}"
+    digits = max(0, 1 - math.floor(math.log10(abs(x))))
+    text = f"{x:.{digits}f}"
+    if abs(float(text)) >= 10 ** (2 - digits) and digits > 0:  # 0.996 → 1.0, not 1.00
+        text = f"{x:.{digits - 1}f}"
+    return text
+
+
+def interval_words(interval) -> str:
+    if not interval:
+        return "–"
+    lo, hi = interval
+    return f"{two_digits(lo)}–{two_digits(hi) if hi is not None else '∞'}"
+
+
 def trial_record(records: dict, plan: Plan, prediction: dict | None, extra: dict,
                  on_plan: dict | None = None) -> dict:
     run = records["run"]
@@ -184,9 +225,11 @@ def trial_record(records: dict, plan: Plan, prediction: dict | None, extra: dict
         "tags_beyond_fence": plan.beyond(FENCE_CM),
         "sim_prediction": None if prediction is None else {k: prediction.get(k) for k in PREDICTION_KEYS},
         "ratio": (round(collected / prediction["mean"], 4) if prediction and prediction["mean"] > 0 else None),
+        "ratio_interval_95": ratio_interval(collected, prediction),
         # The same, on this plan's own layout: the floor's part of the ratio taken out.
         "sim_prediction_on_plan": None if on_plan is None else {k: on_plan.get(k) for k in PREDICTION_KEYS},
         "ratio_on_plan": (round(collected / on_plan["mean"], 4) if on_plan and on_plan["mean"] > 0 else None),
+        "ratio_on_plan_interval_95": ratio_interval(collected, on_plan),
         "per_robot": rows,
         "claims": [{"tag": c["tag"], "robot": c["robot"], "tick": round(c["tick"], 3)} for c in records["claims"]],
         "pheromones_laid": len(records["pheromones"]),
@@ -253,7 +296,8 @@ ROBOT_COLOURS = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple",
                  "tab:olive", "tab:cyan", "tab:gray"]
 
 
-def draw_trial(records: dict, plan: Plan, path: Path, truth: dict | None = None) -> Path:
+def draw_trial(records: dict, plan: Plan, path: Path, truth: dict | None = None, faults: list[dict] | None = None,
+               clock: str = "simulated", title: str | None = None) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -298,6 +342,7 @@ def draw_trial(records: dict, plan: Plan, path: Path, truth: dict | None = None)
         ax.scatter(p["x"], p["y"], s=60, marker="*", color="magenta", alpha=max(0.15, min(1.0, s)), zorder=5,
                    edgecolors="none")
     ax.add_patch(Circle((0, 0), 0.089, color="gold", ec="k", zorder=6))
+    fault_handles = faultcost.shade_tracks(ax, faults or [], records["poses"])
     # a 1 m scale bar in the lower left corner
     x0, y0 = -lim + 0.2, -lim + 0.15
     ax.plot([x0, x0 + 1.0], [y0, y0], color="k", lw=3, solid_capstyle="butt")
@@ -313,11 +358,11 @@ def draw_trial(records: dict, plan: Plan, path: Path, truth: dict | None = None)
                label=f"pheromone ({len(records['pheromones'])}), faded by strength"),
         Line2D([], [], marker="o", ls="", color="gold", markeredgecolor="k", markersize=7, label="beacon"),
         Line2D([], [], ls="--", color="0.5", label="fence, 5 m"),
-    ]
+    ] + fault_handles
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
     run = records["run"]
-    ax.set_title(f"{run['name']}: {len(records['robots'])} robots, {len(read)} of {len(plan)} tags read "
-                 f"in {ticks * TICK_S / 60:.1f} min")
+    ax.set_title(title or f"{run['name']}: {len(records['robots'])} robots, {len(read)} of {len(plan)} tags read "
+                          f"in {ticks * TICK_S / 60:.1f} {clock} min")
     ax.set_xlabel("x (m, east of the beacon)")
     ax.set_ylabel("y (m, north)")
     fig.tight_layout()
@@ -325,7 +370,8 @@ def draw_trial(records: dict, plan: Plan, path: Path, truth: dict | None = None)
     return path
 
 
-def draw_collection(records: dict, prediction: dict | None, path: Path) -> Path:
+def draw_collection(records: dict, prediction: dict | None, path: Path, faults: list[dict] | None = None,
+                    clock: str = "simulated") -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -344,7 +390,8 @@ def draw_collection(records: dict, prediction: dict | None, path: Path) -> Path:
                 label=f"simulator, mean of {prediction['runs']} runs ({prediction['layouts']})")
         ax.fill_between(m, np.clip(mean - sd, 0, None), mean + sd, color="tab:orange", alpha=0.2,
                         label="simulator, ±1 sd (clipped at 0)")
-    ax.set_xlabel("time (simulated minutes)" if prediction else "time (minutes of the run clock)")
+    faultcost.shade_timeline(ax, faults or [])
+    ax.set_xlabel(f"time (minutes, {clock}: {CLOCK_WORDS[clock]})")
     ax.set_ylabel("resources collected (tags)")
     ax.set_xlim(0, max(end, 1e-6))
     ax.set_ylim(bottom=0)
@@ -366,29 +413,81 @@ def _save(fig, path: Path) -> None:
 
 # ----------------------------------------------------------------------------- report.md
 
-def report_markdown(rec: dict, virtual: bool) -> str:
+def readme_link(out: Path) -> str:
+    """The README's section on the ratio, relative to the report's folder when the README is there."""
+    readme = Path(__file__).resolve().parents[2] / "README.md"
+    anchor = "#" + RATIO_HELP.lower().replace(" ", "-")
+    if not readme.is_file():
+        return "the harvester README, section \"" + RATIO_HELP + "\""
+    try:
+        target = os.path.relpath(readme, Path(out).resolve())
+    except ValueError:  # another drive
+        target = str(readme)
+    return f"[{RATIO_HELP}]({Path(target).as_posix()}{anchor})"
+
+
+def _plan_words(rec: dict) -> str:
+    plan = rec.get("plan") or {}
+    source = plan.get("source")
+    if source is None:
+        return "a custom plan (no plan.json: the prediction is on its own layout only)"
+    from .origin import describe
+
+    seed = "" if plan.get("seed") is None else f", layout seed {plan['seed']}"
+    return f"a plan of {describe(source)}{seed} (its plan.json)"
+
+
+def _prediction_rows(rec: dict, link: str) -> list[str]:
     pred = rec.get("sim_prediction")
+    if not pred:
+        return []
+    fence = f", fence {pred['fence_cm']:g} cm" if pred.get("fence_cm") else ", no fence"
+    rows = [f"| simulator's prediction | {pred['mean']:.1f} ± {pred['sd']:.1f} (sd; {pred['runs']} runs, "
+            f"{pred['error']} error, {pred['layouts']}{fence}) |",
+            f"| ratio collected / predicted | {two_digits(rec['ratio'])} (95 % interval "
+            f"{interval_words(rec.get('ratio_interval_95'))}; {link}) |"]
+    op = rec.get("sim_prediction_on_plan")
+    if op and op["layouts"] != pred["layouts"]:
+        rows += [f"| simulator on this plan's own layout | {op['mean']:.1f} ± {op['sd']:.1f} (sd; {op['runs']} runs) |",
+                 f"| ratio collected / predicted on the plan | {two_digits(rec['ratio_on_plan'])} (95 % interval "
+                 f"{interval_words(rec.get('ratio_on_plan_interval_95'))}) |"]
+    return rows
+
+
+def clock_words(rec: dict) -> str:
+    clock = rec.get("clock") or {}
+    if clock.get("name") == "simulated":
+        wall = clock.get("wall_s")
+        took = f" ({rec['minutes']:g} simulated minutes took {wall:.0f} s of wall time)" if wall is not None else ""
+        return (f"Every time here is on the virtual trial's simulated clock{took}. The nest's records keep the "
+                "same clock: its run's started_at (export/run.json) is the wall time the trial began, and every "
+                "later time, stopped_at too, is that plus simulated seconds.")
+    return ("Every time here is on the nest's run clock: the nest server's wall-clock time (export/run.json: "
+            "started_at, stopped_at).")
+
+
+def report_markdown(rec: dict, virtual: bool, out: Path | None = None) -> str:
+    link = readme_link(out or Path("."))
+    clock = (rec.get("clock") or {}).get("name", "simulated" if virtual else "wall")
     lines = [f"# Field trial {rec['run']}", ""]
     kind = "a virtual field trial (harvester trial --virtual)" if virtual else "a run from the nest's database"
-    lines += [f"This is {kind}: {rec['robots']} robots, {rec['minutes']:g} minutes, distribution "
-              f"{rec['distribution']}, seed {rec['seed']}, strategy {rec['strategy']}.", ""]
+    lines += [f"This is {kind}: {rec['robots']} robots, {rec['minutes']:g} {clock} minutes, "
+              f"{_plan_words(rec)}, the trial's seed {rec['seed']}, strategy {rec['strategy']}.", "", clock_words(rec), ""]
     lines += ["| measure | value |", "|---|---|",
               f"| tags collected (claimed at the nest) | {rec['collected']} of {rec['tags_in_plan']} |",
               f"| the plan's tags beyond the robots' fence ({rec['fence_cm']:g} cm) | {rec['tags_beyond_fence']} |"]
-    if pred:
-        fence = f", fence {pred['fence_cm']:g} cm" if pred.get("fence_cm") else ", no fence"
-        lines += [f"| simulator's prediction | {pred['mean']:.1f} ± {pred['sd']:.1f} (sd, {pred['runs']} runs, "
-                  f"{pred['error']} error, {pred['layouts']}{fence}) |",
-                  f"| ratio collected / predicted | {rec['ratio'] if rec['ratio'] is not None else '–'} |"]
-        op = rec.get("sim_prediction_on_plan")
-        if op and op["layouts"] != pred["layouts"]:
-            lines += [f"| simulator on this plan's own layout | {op['mean']:.1f} ± {op['sd']:.1f} (sd, {op['runs']} runs) |",
-                      f"| ratio collected / predicted on the plan | {rec['ratio_on_plan']} |"]
+    lines += _prediction_rows(rec, link)
     lines += [f"| pheromones laid | {rec['pheromones_laid']} |", ""]
+    if rec.get("sim_prediction"):
+        lines += ["The interval: if this trial collected r times what a simulated hour does, and one hour varies "
+                  "as the prediction's runs do (their middle 95 %), r lies within it; it holds 1 when the trial is "
+                  f"within the simulator's own spread. {link} (README) says what the virtual field models that "
+                  "the simulator does not.", ""]
     if rec.get("lost"):
         lines += ["**Incomplete:** records that never reached the nest (left in the robots' outboxes, or refused): "
                   + ", ".join(f"{n} {kind}{'s' if n != 1 else ''}" for kind, n in rec["lost"].items()) + ".", ""]
     lines += ["![the trial](trial.png)", "", "![resources collected over time](collection.png)", ""]
+    lines += faultcost.markdown(rec.get("fault_costs") or [], rec.get("restarts"), clock)
     lines += ["## Per robot", "",
               "| robot | tags claimed | finds | trips | pheromones laid | localisation failures | "
               "distance (m, as reported) | strategy run |",
@@ -401,19 +500,17 @@ def report_markdown(rec: dict, virtual: bool) -> str:
     truth = rec.get("ground_truth")
     if truth:
         err = truth["claim_position_error_cm"]
+        found = (f"- A claim's reported position against the tag's planned one: median {err['median']} cm, "
+                 f"max {err['max']} cm over {err['n']} claims." if err["n"] else
+                 "- No tag was claimed, so no claim's position is checked.")
         lines += ["## Ground truth (virtual trial only)", "",
                   "- Farthest true distance from the beacon: "
                   + ", ".join(f"{k} {v:.0f} cm" for k, v in truth["farthest_cm"].items())
                   + f" (fence {truth['fence_cm']:.0f} cm: "
                   + ("kept" if truth["inside_fence"] else
                      f"CROSSED, {truth.get('fence_crossing_count', 0)} time(s): the crossings below") + ").",
-                  f"- A claim's reported position against the tag's planned one: median {err['median']} cm, "
-                  f"max {err['max']} cm over {err['n']} claims.", ""]
+                  found, ""]
         lines += _crossings_markdown(truth)
-        if rec.get("faults"):
-            lines += ["Faults applied: " + "; ".join(f"{f['kind']} {f['phase']} at {f['t']:.0f} s"
-                                                      + (f" ({f['robot']})" if f["robot"] else "")
-                                                      for f in rec["faults"]), ""]
         if rec.get("errors"):
             lines += ["Robot apps that ended with an error: " + "; ".join(rec["errors"]), ""]
     else:
@@ -438,8 +535,8 @@ def _crossings_markdown(truth: dict) -> list[str]:
              "back, seen after every step of the clock; the estimate is the robot's own distance from the beacon "
              "in the last pose it had reported to the nest at the farthest point (and how long before). The robots "
              "keep the fence on that estimate, less a 6 % margin.", "",
-             "| robot | start (s) | end (s) | farthest at (s) | true distance (cm) | estimated distance (cm) | "
-             "estimate reported (s before) |",
+             "| robot | start (simulated s) | end (s) | farthest at (s) | true distance (cm) | "
+             "estimated distance (cm) | estimate reported (s before) |",
              "|---|---|---|---|---|---|---|"]
     for c in crossings:
         end = "still beyond at the end" if c["end_s"] is None else f"{c['end_s']:.1f}"
@@ -450,48 +547,162 @@ def _crossings_markdown(truth: dict) -> list[str]:
     return lines + [""]
 
 
+def plan_record(plan: Plan) -> dict:
+    """What the record keeps of the plan: what it was made from (plan.json), and its tags' hash."""
+    return {"source": plan.source, "seed": plan.seed, "floor": plan.floor_words(),
+            "sha256": hashlib.sha256(plan.csv_text().encode("utf-8")).hexdigest()}
+
+
 def write_report(out: Path, records: dict, plan: Plan, prediction: dict | None, extra: dict,
                  truth: dict | None = None, db_path: Path | None = None, on_plan: dict | None = None,
-                 fence: FenceWatch | None = None) -> dict:
+                 fence: FenceWatch | None = None, report: bool = True) -> dict:
+    """trial.json, the nest's export, the figures and report.md (report False: a calibration
+    run's, whose report calibration_report writes)."""
     from host.nest import db
     from host.nest.export import export_run
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    plan_info = plan_record(plan)
+    extra = {"plan": plan_info, "plan_sha256": plan_info["sha256"], **extra}
     rec = trial_record(records, plan, prediction, extra, on_plan)
     if prediction is not None:
         rec["sim_prediction"]["curve"] = prediction["curve"]
     if truth is not None:
         rec["ground_truth"] = ground_truth(truth, records, plan, fence)
+    clock = rec.get("clock", {}).get("name", "wall")
+    end_s = records["ticks"] * TICK_S
+    windows = faultcost.windows(rec.get("faults") or [], end_s)
+    if windows:
+        rec["fault_costs"] = faultcost.costs(rec, windows, end_s, faultcost.fault_free_sibling(out, rec))
     if db_path is not None:
         conn = db.connect(db_path, create=False)
         try:
-            export_run(conn, records["run"]["name"], out / "export")
+            export_run(conn, records["run"]["name"], out / "export", clock=rec.get("clock"))
         finally:
             conn.close()
-    draw_trial(records, plan, out / "trial.png", truth)
-    draw_collection(records, prediction, out / "collection.png")
+    title = None
+    if not report:
+        title = (f"{rec['run']} (calibration): {len(records['robots'])} robots, "
+                 f"{records['ticks'] * TICK_S / 60:.1f} {clock} min")
+    draw_trial(records, plan, out / "trial.png", truth, windows, clock, title)
+    if report:
+        draw_collection(records, prediction, out / "collection.png", windows, clock)
+        write_text_atomic(out / "report.md", report_markdown(rec, truth is not None, out))
     write_json_atomic(out / "trial.json", rec)
-    write_text_atomic(out / "report.md", report_markdown(rec, truth is not None))
     return rec
 
 
 def write_trial_outputs(trial) -> dict:
-    """The end of a virtual trial: its record, the nest's export, the report."""
+    """The end of a virtual trial: its record, the nest's export, the report (a calibration run's
+    is written after its observations, by calibration_report)."""
+    from .origin import sim_distribution
+
     records = read_run(trial.db_path, trial.run_name)
     o = trial.o
-    distribution = o.plan.distribution
-    prediction = predict(trial.strategy.vector, distribution, o.plan, o.robots, o.minutes, o.seed, o.prediction_runs)
-    on_plan = predict(trial.strategy.vector, distribution, o.plan, o.robots, o.minutes, o.seed, o.prediction_runs,
-                      on_plan=True)
-    extra = {"robots": o.robots, "minutes": o.minutes, "distribution": distribution, "seed": o.seed,
+    dist = sim_distribution(o.plan.source) if o.plan.source else None
+    prediction = on_plan = None
+    if not o.calibration:  # a calibration run forages for nothing: there is no collection to predict
+        prediction = predict(trial.strategy.vector, dist, o.plan, o.robots, o.minutes, o.seed, o.prediction_runs)
+        on_plan = predict(trial.strategy.vector, dist, o.plan, o.robots, o.minutes, o.seed, o.prediction_runs,
+                          on_plan=True)
+    run = records["run"]
+    wall = None if trial.wall_seconds is None else round(trial.wall_seconds, 2)
+    extra = {"robots": o.robots, "minutes": o.minutes, "distribution": o.plan.distribution, "seed": o.seed,
              "firmware": o.firmware, "speed": "max" if o.speed is None else o.speed,
              "robot_profile": o.profile.to_json(),
              "robot_constants": {r.name: r.constants.to_json() for r in trial.robots},
-             "wall_seconds": None if trial.wall_seconds is None else round(trial.wall_seconds, 2),
+             "wall_seconds": wall,
+             "clock": {"name": "simulated", "simulated_s": round(records["ticks"] * TICK_S, 3), "wall_s": wall,
+                       "started_at": run["started_at"], "stopped_at": run["stopped_at"],
+                       "about": "the run's started_at is the wall time the trial began; every later time, "
+                                "stopped_at too, is that plus simulated seconds"},
              "strategy_conditions": trial.strategy.conditions, "faults": trial.fault_log,
              "restarts": dict(zip(trial.names, trial.restarts)), "errors": trial.errors,
              "lost": trial.lost or {}, "complete": not trial.lost,
              "dashboard": trial.dashboard if trial.server is not None else None}
     return write_report(o.out, records, o.plan, prediction, extra, truth=trial.truth, db_path=trial.db_path,
-                        on_plan=on_plan, fence=trial.fence)
+                        on_plan=on_plan, fence=trial.fence, report=not o.calibration)
+
+
+# ----------------------------------------------------------------------------- a calibration run's report
+
+def calibration_report(out: Path, rec: dict) -> dict:
+    """A calibration run's report.md: its rounds, the observations of each kind, and the fit of
+    them (robot.toml, robot.png, as `harvester errormodel fit` writes them) beside the ground
+    truth the virtual field knows; what the fit could not do, said instead. Returns the fit's
+    record (also in trial.json: calibration.fit)."""
+    from sim.errormodel import IANT, load_error_model
+    from sim.errormodel_fit import draw_fit, fit_folders, fit_sigma_line, read_columns, toml_text, warnings
+
+    out = Path(out)
+    cal = rec["calibration"]
+    fit, why = None, None
+    try:
+        fit = fit_folders([out])
+    except UserError as exc:
+        why = str(exc)
+    info: dict = {"error": why}
+    if fit is not None:
+        text = toml_text(fit, "robot")
+        check = out / "robot.check.toml"
+        write_text_atomic(check, text)
+        try:
+            load_error_model(check)  # what the simulator reads, checked before it is kept
+        finally:
+            check.unlink(missing_ok=True)
+        write_text_atomic(out / "robot.toml", text)
+        draw_fit(fit, out / "robot.png")
+        info = {"model": "robot.toml", "figure": "robot.png", "warnings": warnings(fit),
+                "lines": {k: {"n": v.n, "slope": round(v.slope, 4), "slope_ci95": [round(c, 4) for c in v.slope_ci],
+                              "offset_cm": round(v.offset, 2), "offset_ci95": [round(c, 2) for c in v.offset_ci]}
+                          for k, v in fit.lines.items()},
+                "rates": {k: {"n": v.n, "rate": round(v.rate, 3), "ci95": [round(c, 3) for c in v.ci]}
+                          for k, v in fit.rates.items()}}
+    truth_lines = {}
+    for kind in ("localisation", "travel"):
+        path = out / "calibration" / "truth" / f"{kind}.csv"
+        try:
+            cols = read_columns(path, kind)
+            for axis in ("x", "y"):
+                truth_lines[f"{kind}_{axis}"] = fit_sigma_line(cols["distance_cm"], cols[f"error_{axis}_cm"])
+        except (UserError, ValueError):
+            continue
+    clock = (rec.get("clock") or {}).get("name", "simulated")
+    lines = [f"# Calibration run {rec['run']}", "",
+             f"A calibration in the virtual field (harvester trial --virtual --calibration): {rec['robots']} robots "
+             f"with the robot profile `{(rec.get('robot_profile') or {}).get('name', '?')}`, "
+             f"{cal['rounds']} rounds in {rec['minutes']:g} {clock} minutes at most, on {_plan_words(rec)}. "
+             "Its robots claim no tag: they travel, take fixes, read tags and survey for the operator "
+             "(README: Measuring a robot's error).", "", clock_words(rec), "",
+             "## Observations", "", "| kind | observations | the paper's |", "|---|---|---|"]
+    paper = {"travel": 120, "localisation": 120, "resource_detection": 60, "neighbour_detection": 60}
+    for kind, n in cal["observations"].items():
+        lines.append(f"| {kind} | {n} | {paper.get(kind, '–')} |")
+    lines += ["", f"Files: `calibration/` (the operator's sheet `operator.csv`, one CSV per kind, and `truth/`, the "
+                  "ground truth's own tables), `trial.json`, `export/`, `nest.db`.", ""]
+    lines += ["## The fit", ""]
+    if fit is None:
+        lines += [f"No fit: {why}", ""]
+    else:
+        lines += ["σ(d) per axis by least squares of |error|·√(π/2) on d, 95 % intervals; rates with Wilson 95 % "
+                  "intervals (as `harvester errormodel fit`, which wrote `robot.toml` here: `--error "
+                  f"{out / 'robot.toml'}` runs the simulator with it). Truth: the same fit of the exact true "
+                  "positions, and for the rates the read probability the cameras really had.", "",
+                  "| quantity | n | fitted (95 % CI) | truth | `iant` |", "|---|---|---|---|---|"]
+        for k, v in fit.lines.items():
+            t = truth_lines.get(k)
+            truth = "–" if t is None else f"{t.slope:.3f}; {t.offset:+.1f} cm"
+            i = getattr(IANT, k)
+            lines.append(f"| `{k}` | {v.n} | slope {v.slope:.3f} [{v.slope_ci[0]:.3f}, {v.slope_ci[1]:.3f}]; "
+                         f"offset {v.offset:+.1f} [{v.offset_ci[0]:+.1f}, {v.offset_ci[1]:+.1f}] cm | {truth} | "
+                         f"{i[0]:.3f}; {i[1] * 8:+.1f} cm |")
+        true_rates = cal.get("true_rates") or {}
+        for k, v in fit.rates.items():
+            p = (true_rates.get(k) or {}).get("p")
+            lines.append(f"| `{k}` | {v.n} | {v.rate:.3f} [{v.ci[0]:.3f}, {v.ci[1]:.3f}] | "
+                         f"{'–' if p is None else f'{p:.3f}'} | {getattr(IANT, k):.3f} |")
+        lines += [""] + [f"Warning: {w}" for w in warnings(fit)] + ["", "![the fit](robot.png)", ""]
+    lines += ["![the robots' tracks](trial.png)", ""]
+    write_text_atomic(out / "report.md", "\n".join(lines))
+    return info

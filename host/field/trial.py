@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -125,6 +126,7 @@ class TrialOptions:
     calibration: bool = False  # the calibration rounds (host.calibration) instead of foraging
     hold_s: float = 0.0  # a calibrating robot's pause at each stop (the virtual operator marks at once)
     calibration_rounds: int | None = 20  # per robot (the paper's 20 trials); None: until `minutes`
+    run_name: str | None = None  # the run's name in the nest and the report; None: --out's folder name
 
     def check(self) -> None:
         if not 1 <= self.robots <= MAX_ROBOTS:
@@ -181,7 +183,7 @@ class Trial:
         self.server = None
         self.tokens: dict[str, str] = {}
         self.epoch = float(int(time.time()))  # whole seconds: run-clock ticks come out the same at any epoch
-        self.run_name = f"trial-{options.seed}"
+        self.run_name = run_name(options)
         self.wall_seconds = None
         self.lost: dict[str, int] | None = None  # records that never reached the nest, by kind (set at the end)
         self.emulated = None
@@ -520,15 +522,31 @@ class Trial:
 
             from harvester_common.storage import write_json_atomic
 
+            from .report import calibration_report
+
             rec["calibration"] = write_calibration(self)
+            rec["calibration"]["fit"] = calibration_report(self.out, rec)
             write_json_atomic(self.out / "trial.json", rec)
         return rec
 
 
+def run_name(options: TrialOptions) -> str:
+    """The run's name: options.run_name (checked as the nest checks it), else the trial folder's
+    name made into one (trial-3, trial-3-kill and trial-3-hide stay apart), else trial-SEED."""
+    from host.nest.principals import NAME_PATTERN
+
+    if options.run_name is not None:
+        if not re.fullmatch(NAME_PATTERN.strip("^$"), options.run_name):
+            raise UserError(f"--run {options.run_name[:70]!r}: a run's name is 1–64 of A-Z a-z 0-9 _ . - "
+                            "beginning with a letter or a digit")
+        return options.run_name
+    name = re.sub(r"[^A-Za-z0-9_.-]+", "-", Path(options.out).resolve().name)
+    name = re.sub(r"^[^A-Za-z0-9]+", "", name)[:64]
+    return name or f"trial-{options.seed}"
+
+
 def _run_distribution(name: str) -> str:
     """The nest's distribution field takes [a-z0-9_]{1,32}."""
-    import re
-
     text = re.sub(r"[^a-z0-9_]", "_", str(name).lower())[:32]
     return text or "custom"
 

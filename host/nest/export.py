@@ -37,7 +37,21 @@ class Grid:
         return cx, cy
 
 
-def export_run(conn, run_name: str, out: Path) -> list[Path]:
+WALL_CLOCK = {"name": "wall", "about": "the nest server's clock: started_at, stopped_at and every tick are wall time"}
+SIMULATED_CLOCK = {"name": "simulated", "about": "a virtual trial's clock: started_at is the wall time the trial "
+                                                 "began; every later time, stopped_at too, is that plus simulated "
+                                                 "seconds"}
+VIRTUAL_NOTES = "harvester trial --virtual"  # how a virtual trial's run begins its notes (host.field.trial)
+
+
+def run_clock(run) -> dict:
+    """Which clock a run's times are on: a virtual trial's runs are on its simulated clock."""
+    return dict(SIMULATED_CLOCK if (run.notes or "").startswith(VIRTUAL_NOTES) else WALL_CLOCK)
+
+
+def export_run(conn, run_name: str, out: Path, clock: dict | None = None) -> list[Path]:
+    """The run's records as files in out; run.json says which clock its times are on (clock, or
+    the run's own: run_clock)."""
     try:
         run = store.get_run(conn, run_name)
     except store.NestError as exc:
@@ -112,7 +126,7 @@ def export_run(conn, run_name: str, out: Path) -> list[Path]:
                             *grid.cell(x, y), kind])
         written.append(path)
 
-        meta = {"run": run.to_json(time.time()), "robots": robots,
+        meta = {"run": run.to_json(time.time()), "clock": clock or run_clock(run), "robots": robots,
                 "grid": {"width": grid.width, "height": grid.height, "nest": list(grid.nest),
                          "cell_m": CELL_M},
                 "counts": {name: conn.execute(f"SELECT COUNT(*) FROM {name} WHERE run_id = ?",
