@@ -106,19 +106,19 @@ def markdown(rows: list[dict], restarts: dict | None, clock: str) -> list[str]:
     if not rows:
         return []
     lines = [f"## Faults ({len(rows)})", "",
-             f"Each fault's window on the trial's clock ({clock} seconds), shaded in both figures."]
+             f"Each fault's window on the trial's clock ({clock} seconds), shaded in both figures.", ""]
     base = next((r["baseline"] for r in rows if "baseline" in r), None)
     if base is not None:
         lines += [f"What it cost: tags against `{base}`, the same trial (same seed, plan, strategy and robots) "
                   "run without faults beside this one — identical up to the fault's start, so the difference "
                   "from then on is the fault's (a later fault's row shares an earlier one's).", "",
                   "| fault | window (s) | whose | tags during it: here / fault-free | from its start to the end: "
-                  "here / fault-free | cost (tags) |", "|---|---|---|---|---|---|"]
+                  "here / fault-free | tags it cost (fault-free − here) |", "|---|---|---|---|---|---|"]
         for r in rows:
             end = f"{r['end_s']:g}" + (" (the trial's end)" if r["at_trial_end"] else "")
             lines.append(f"| {r['kind']}: {r['what']} | {r['start_s']:g}–{end} | {r['whose']} | "
                          f"{r['during']} / {r['baseline_during']} | {r['from_start']} / {r['baseline_from_start']} | "
-                         f"{r['cost_tags']:+d} |")
+                         f"{r['cost_tags']} |")
     else:
         lines += ["What it cost: no fault-free trial of the same seed was run beside this one (a sibling folder "
                   "of --out), so the table gives the rate of the robot the fault took (or of the swarm) before "

@@ -108,8 +108,9 @@ def _int(v, lo: int = 0) -> bool:
     return isinstance(v, int) and not isinstance(v, bool) and v >= lo
 
 
-def read_plan_json(path: Path, n_tags: int) -> dict:
-    """plan.json, checked field by field (a one-line error naming the field)."""
+def read_plan_json(path: Path, n_tags: int, csv_sha256: str | None = None) -> dict | None:
+    """plan.json, checked field by field (a one-line error naming the field); None when it
+    describes another plan.csv than the one whose SHA-256 is csv_sha256."""
     path = Path(path)
     try:
         raw = path.read_bytes()
@@ -125,6 +126,10 @@ def read_plan_json(path: Path, n_tags: int) -> dict:
         raise _bad(path, "the top level must be an object")
     if data.get("format") != FORMAT:
         raise _bad(path, f"field 'format' must be {FORMAT} (a plan.json of this harvester)")
+    if not (isinstance(data.get("plan_csv_sha256"), str) and _SHA256.fullmatch(data["plan_csv_sha256"])):
+        raise _bad(path, "field 'plan_csv_sha256' must be 64 hex digits")
+    if csv_sha256 is not None and data["plan_csv_sha256"] != csv_sha256:
+        return None
     d = data.get("distribution")
     if not isinstance(d, dict):
         raise _bad(path, "field 'distribution' must be an object")
@@ -158,8 +163,6 @@ def read_plan_json(path: Path, n_tags: int) -> dict:
         flat = sorted(i for g in groups for i in g)
         if flat != list(range(n_tags)):
             raise _bad(path, f"field 'piles' must hold each of the plan's {n_tags} tags exactly once")
-    if not (isinstance(data.get("plan_csv_sha256"), str) and _SHA256.fullmatch(data["plan_csv_sha256"])):
-        raise _bad(path, "field 'plan_csv_sha256' must be 64 hex digits")
     return data
 
 
@@ -198,10 +201,9 @@ def resolve_plan(csv_path: Path, distribution: str | None = None) -> tuple[Plan,
     notes: list[str] = []
     origin, why = None, f"no plan.json beside {csv_path}"
     if origin_path.is_file():
-        origin = read_plan_json(origin_path, len(plan))
-        if origin["plan_csv_sha256"] != sha256_text(csv_path.read_text(encoding="utf-8")):
+        origin = read_plan_json(origin_path, len(plan), sha256_text(csv_path.read_text(encoding="utf-8")))
+        if origin is None:
             why = f"{csv_path} is not the plan {origin_path} describes (edited since it was made?)"
-            origin = None
     given = None if distribution is None else get_distribution(distribution)
     if origin is not None:
         source = origin["distribution"]

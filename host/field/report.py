@@ -458,7 +458,8 @@ def clock_words(rec: dict) -> str:
     clock = rec.get("clock") or {}
     if clock.get("name") == "simulated":
         wall = clock.get("wall_s")
-        took = f" ({rec['minutes']:g} simulated minutes took {wall:.0f} s of wall time)" if wall is not None else ""
+        simulated = clock.get("simulated_s", rec["minutes"] * 60.0) / 60.0
+        took = f" ({simulated:.4g} simulated minutes took {wall:.0f} s of wall time)" if wall is not None else ""
         return (f"Every time here is on the virtual trial's simulated clock{took}. The nest's records keep the "
                 "same clock: its run's started_at (export/run.json) is the wall time the trial began, and every "
                 "later time, stopped_at too, is that plus simulated seconds.")
@@ -672,7 +673,9 @@ def calibration_report(out: Path, rec: dict) -> dict:
     lines = [f"# Calibration run {rec['run']}", "",
              f"A calibration in the virtual field (harvester trial --virtual --calibration): {rec['robots']} robots "
              f"with the robot profile `{(rec.get('robot_profile') or {}).get('name', '?')}`, "
-             f"{cal['rounds']} rounds in {rec['minutes']:g} {clock} minutes at most, on {_plan_words(rec)}. "
+             f"{cal['rounds']} rounds in {(rec.get('clock') or {}).get('simulated_s', 0) / 60:.4g} {clock} minutes "
+             f"(it ends when every robot has done its rounds, or at {rec['minutes']:g} minutes), on "
+             f"{_plan_words(rec)}. "
              "Its robots claim no tag: they travel, take fixes, read tags and survey for the operator "
              "(README: Measuring a robot's error).", "", clock_words(rec), "",
              "## Observations", "", "| kind | observations | the paper's |", "|---|---|---|"]
