@@ -243,9 +243,9 @@ def ground_truth(truth: dict[str, list], records: dict, plan: Plan, fence: Fence
     the robot's estimate at its farthest point), and each claim's localisation error."""
     farthest = {name: max((math.hypot(x, y) for _, x, y in pts), default=0.0) for name, pts in truth.items()}
     crossings = []
-    if fence is not None:  # seen after every quantum of the clock, between the truth's samples too
-        for name, d in fence.farthest().items():
-            farthest[name] = max(farthest.get(name, 0.0), d)
+    if fence is not None:  # seen after every quantum of the clock, between the truth's samples too, and
+        # exact: a sample's coordinates are rounded to 0.01 cm, which could put it a hair farther
+        farthest.update(fence.farthest())
         crossings = [c.to_json() for c in with_estimates(fence.crossings(), records["poses"])]
     farthest = {name: round(d, 1) for name, d in farthest.items()}
     where = plan.by_tag()

@@ -114,3 +114,26 @@ def test_the_robot_command_runs_the_same_rounds_on_its_own_robot(tmp_path, capsy
         run = conn.execute("SELECT name FROM runs").fetchone()[0]
     notes = calibration_notes(read_run(tmp_path / "nest.db", run)["events"])
     assert list(notes) == [("virtual-1", 0)] and {"stop", "fix", "detection"} <= set(notes[("virtual-1", 0)])
+
+
+def test_a_calibration_run_gets_its_own_report_with_the_fit(calibrated):
+    """Not a failed foraging trial ("tags collected 0 of 256"): its rounds, the observations of each
+    kind, the fit of this folder (robot.toml, robot.png, what `errormodel fit` writes) and robot.png."""
+    from sim.errormodel import load_error_model
+    from sim.errormodel_fit import toml_text
+
+    name, out, rec = calibrated
+    report = (out / "report.md").read_text()
+    assert report.startswith(f"# Calibration run {rec['run']}")
+    assert "tags collected" not in report and "ratio collected" not in report and "over 0 claims" not in report
+    cal = rec["calibration"]
+    assert f"{cal['rounds']} rounds in" in report and cal["rounds"] >= ROBOTS * ROUNDS
+    for kind, n in cal["observations"].items():
+        assert f"| {kind} | {n} |" in report
+    assert cal["fit"]["model"] == "robot.toml" and (out / "robot.png").stat().st_size > 1000
+    assert (out / "robot.toml").read_text() == toml_text(fit_folders([out]), "robot")
+    model = load_error_model(out / "robot.toml")
+    assert model.localisation_x[0] == pytest.approx(cal["fit"]["lines"]["localisation_x"]["slope"], abs=1e-4)
+    assert "![the fit](robot.png)" in report and "| `resource_detection` |" in report
+    assert rec["sim_prediction"] is None and not (out / "collection.png").exists()
+    assert json.loads((out / "trial.json").read_text())["calibration"]["fit"] == cal["fit"]

@@ -63,7 +63,7 @@ def test_files_round_trip_and_the_tag_sheet_holds_exactly_the_plans_tags(tmp_pat
 
     plan = make_plan("random", 4)
     files = write_plan(plan, tmp_path)
-    assert {f.name for f in files} == {"plan.csv", "plan.pdf", "tags.pdf"}
+    assert {f.name for f in files} == {"plan.csv", "plan.json", "plan.pdf", "tags.pdf"}
     assert (tmp_path / "plan.pdf").read_bytes().startswith(b"%PDF") and (tmp_path / "tags.pdf").stat().st_size > 10_000
     loaded = load_plan(tmp_path / "plan.csv")
     assert loaded.tags == plan.tags

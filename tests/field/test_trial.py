@@ -89,7 +89,8 @@ def test_the_same_seed_gives_the_same_trial_at_two_speeds(tmp_path):
 
     fast = run(None, tmp_path / "max")
     slow = run(10.0, tmp_path / "x10")
-    strip = lambda r: {k: v for k, v in r.items() if k not in ("speed", "wall_seconds", "dashboard")}
+    # (the run is named by its folder; the clock holds the wall time it began and took)
+    strip = lambda r: {k: v for k, v in r.items() if k not in ("speed", "wall_seconds", "dashboard", "run", "clock")}
     assert strip(fast[0]) == strip(slow[0])
     assert len(fast[1]) > 100 and fast[1] == slow[1]
     assert fast[2] == slow[2]
