@@ -90,12 +90,14 @@ def register(sub) -> None:
     r = tsub.add_parser("report", help="the report of a run from the nest's database (a real trial)")
     r.add_argument("--run", required=True, help="the run's name")
     r.add_argument("--db", type=Path, required=True, help="the nest's database file")
-    r.add_argument("--plan", type=Path, required=True, help="the plan.csv the tags were laid from")
+    r.add_argument("--plan", type=Path, required=True, help="the plan.csv the tags were laid from (with its "
+                                                             "plan.json, if it has one)")
     r.add_argument("-o", "--out", type=Path, required=True, help="the report's folder")
     r.add_argument("--strategy", type=Path, help="strategy.json for the simulator's prediction "
                                                  "(default: the run's own parameters)")
     r.add_argument("--distribution", help="the plan's distribution, for the prediction on fresh layouts "
-                                          "(default: the run's; otherwise the plan's own layout)")
+                                          "(default: its plan.json's, checked against this; else the run's; "
+                                          "otherwise the plan's own layout)")
     r.add_argument("--prediction-runs", type=int, default=100)
     r.set_defaults(func=cmd_trial_report)
     p.usage = _usage(p) + "\n       " + _usage(r)
@@ -241,13 +243,10 @@ def cmd_trial_report(args) -> int:
     from sim.strategy import load_strategy
     from sim.worlds import BUILTIN
 
-    from host.nest.export import VIRTUAL_NOTES, WALL_CLOCK, SIMULATED_CLOCK
+    from host.nest.export import run_clock
 
     from .origin import resolve_plan
     from .report import predict, read_run, write_report
-
-    def run_clock(run: dict) -> dict:  # a virtual trial's nest.db reported again keeps its clock
-        return dict(SIMULATED_CLOCK if (run.get("notes") or "").startswith(VIRTUAL_NOTES) else WALL_CLOCK)
 
     if not 1 <= args.prediction_runs <= 10_000:
         raise UserError("--prediction-runs must be 1…10000")
@@ -279,7 +278,7 @@ def cmd_trial_report(args) -> int:
                       on_plan=True) if minutes > 0 else None
     rec = write_report(args.out, records, plan, prediction,
                        {"robots": robots, "minutes": minutes, "distribution": distribution, "seed": run["seed"],
-                        "firmware": "real", "clock": {**run_clock(run), "started_at": run["started_at"],
+                        "firmware": "real", "clock": {**run_clock(run.get("notes")), "started_at": run["started_at"],
                                                       "stopped_at": run["stopped_at"]}}, on_plan=on_plan)
     print(f"{rec['collected']} tags collected by {robots} robots in {minutes:g} min; report: {args.out / 'report.md'}")
     return 0

@@ -44,9 +44,9 @@ SIMULATED_CLOCK = {"name": "simulated", "about": "a virtual trial's clock: start
 VIRTUAL_NOTES = "harvester trial --virtual"  # how a virtual trial's run begins its notes (host.field.trial)
 
 
-def run_clock(run) -> dict:
-    """Which clock a run's times are on: a virtual trial's runs are on its simulated clock."""
-    return dict(SIMULATED_CLOCK if (run.notes or "").startswith(VIRTUAL_NOTES) else WALL_CLOCK)
+def run_clock(notes: str | None) -> dict:
+    """Which clock a run's times are on, by its notes: a virtual trial's runs are on its simulated clock."""
+    return dict(SIMULATED_CLOCK if (notes or "").startswith(VIRTUAL_NOTES) else WALL_CLOCK)
 
 
 def export_run(conn, run_name: str, out: Path, clock: dict | None = None) -> list[Path]:
@@ -126,7 +126,7 @@ def export_run(conn, run_name: str, out: Path, clock: dict | None = None) -> lis
                             *grid.cell(x, y), kind])
         written.append(path)
 
-        meta = {"run": run.to_json(time.time()), "clock": clock or run_clock(run), "robots": robots,
+        meta = {"run": run.to_json(time.time()), "clock": clock or run_clock(run.notes), "robots": robots,
                 "grid": {"width": grid.width, "height": grid.height, "nest": list(grid.nest),
                          "cell_m": CELL_M},
                 "counts": {name: conn.execute(f"SELECT COUNT(*) FROM {name} WHERE run_id = ?",

@@ -156,6 +156,7 @@ def test_export_writes_every_record_and_the_simulator_draws_it(tmp_path):
     assert meta["run"]["status"] == "stopped" and meta["robots"] == ["r1", "r2"]
     assert meta["counts"] == {"poses": 20, "events": 4, "claims": 1, "pheromones": 1, "pheromone_choices": 1}
     assert meta["grid"] == {"width": 125, "height": 125, "nest": [62, 62], "cell_m": 0.08}
+    assert meta["clock"]["name"] == "wall"  # a real run's times are the nest's wall clock
     trace = list(csv.reader((out / "trace.csv").open()))
     from sim import kernel
     assert trace[0] == ["tick", "robot", "x", "y", "kind"]
