@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 from pathlib import Path
 
@@ -31,6 +32,9 @@ def register(sub) -> None:
     q.add_argument("--clear-cm", type=float, default=None, metavar="CM",
                    help="nothing within this of the beacon: its cylinder and the ring the robots are set down on, "
                         "50 cm out, under their 12 cm chassis (default 62)")
+    q.add_argument("--paper", choices=("a4", "letter", "a3"), default="a4",
+                   help="the paper plan.pdf is printed on, at 100 %% (actual size): each page states its scale "
+                        "(default a4)")
     q.set_defaults(func=cmd_field_plan)
 
     p = sub.add_parser("trial", help="a field trial: N robots against one nest (--virtual: without hardware), "
@@ -43,11 +47,16 @@ def register(sub) -> None:
     p.add_argument("--virtual", action="store_true", help="run a virtual trial (required: a real trial is run "
                                                          "with the nest server and each robot's app)")
     p.add_argument("--robots", type=int, default=6, help="robots in the swarm (default 6)")
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--plan", type=Path, help="plan.csv from harvester field plan")
-    where.add_argument("--distribution", help="clustered, powerlaw, random or a file: a plan is made with --seed")
+    p.add_argument("--plan", type=Path, help="plan.csv from harvester field plan (its plan.json beside it says "
+                                              "what it was made from)")
+    p.add_argument("--distribution", help="clustered, powerlaw, random or a file: without --plan a plan is made "
+                                          "with --seed; with --plan, the plan's distribution (checked against its "
+                                          "plan.json), for the prediction on fresh layouts")
     p.add_argument("--seed", type=int, default=None,
-                   help="the trial's seed (the layout, every robot's draws) (default 1); with --repeat the first seed")
+                   help="the trial's seed: every robot's draws, and the layout when the trial makes its plan; with "
+                        "--plan the plan fixes the layout (default 1); with --repeat the first seed")
+    p.add_argument("--run", metavar="NAME", help="the run's name in the nest and the report (default: --out's "
+                                                 "folder name)")
     many = p.add_mutually_exclusive_group()
     many.add_argument("--seeds", metavar="A:B[,C…]",
                       help="a batch: one trial per seed, A:B (both included), single seeds or a comma-separated mix "
@@ -104,16 +113,19 @@ def register(sub) -> None:
                    help="with --foxglove: the address to listen on (default 127.0.0.1, loopback only; 0.0.0.0 "
                         "shows the trial to the whole network)")
     p.set_defaults(func=cmd_trial)
-    tsub = p.add_subparsers(dest="trial_command", metavar="report|export")
+    # Hidden from the usage line, where `report ...` looked required: the usage shows every form.
+    tsub = p.add_subparsers(dest="trial_command", metavar="report|export", help=argparse.SUPPRESS)
     r = tsub.add_parser("report", help="the report of a run from the nest's database (a real trial)")
     r.add_argument("--run", required=True, help="the run's name")
     r.add_argument("--db", type=Path, required=True, help="the nest's database file")
-    r.add_argument("--plan", type=Path, required=True, help="the plan.csv the tags were laid from")
+    r.add_argument("--plan", type=Path, required=True, help="the plan.csv the tags were laid from (with its "
+                                                             "plan.json, if it has one)")
     r.add_argument("-o", "--out", type=Path, required=True, help="the report's folder")
     r.add_argument("--strategy", type=Path, help="strategy.json for the simulator's prediction "
                                                  "(default: the run's own parameters)")
     r.add_argument("--distribution", help="the plan's distribution, for the prediction on fresh layouts "
-                                          "(default: the run's; otherwise the plan's own layout)")
+                                          "(default: its plan.json's, checked against this; else the run's; "
+                                          "otherwise the plan's own layout)")
     r.add_argument("--prediction-runs", type=int, default=100)
     r.add_argument("--prediction-model", default="paper", metavar="paper|PROFILE",
                    help="the prediction's model: paper (default: the iant error, none of the field's effects) or a "
@@ -133,6 +145,14 @@ def register(sub) -> None:
     e.add_argument("--plan", type=Path, help="plan.csv for the tags (default RUN_DIR/plan.csv, when there)")
     e.add_argument("--run", help="the nest's run (default: trial.json's, else the database's only run)")
     e.set_defaults(func=cmd_trial_export)
+    p.usage = "\n       ".join(_usage(q) for q in (p, r, e))
+    p.epilog = ("harvester trial report --help: the options of the report of a real run; harvester trial export "
+                "--help: the trial as one MCAP file.")
+
+
+def _usage(parser) -> str:
+    """parser's own usage line, without its 'usage: '."""
+    return parser.format_usage().removeprefix("usage: ").strip()
 
 
 MAX_PLAN_SIDE = 512  # cells (8 cm) a side of a plan's distribution: the fence spans 125, the standard arena
@@ -158,11 +178,19 @@ def _make_plan(distribution: str, seed: int, **kwargs):
 
 
 def plan_for(plan_path, distribution: str | None, seed: int, calibration: bool = False):
-    """A trial's floor: the plan file, or the distribution's plan made from the trial's seed."""
-    from .plan import FENCED_CLEAR_CM, PLAN_RADIUS_CM, load_plan
+    """A trial's floor: the plan file (with what its plan.json says it was made from; --distribution
+    is checked against it), or the distribution's plan made from the trial's seed."""
+    import sys
+
+    from .plan import FENCED_CLEAR_CM, PLAN_RADIUS_CM
 
     if plan_path is not None:
-        return load_plan(plan_path)
+        from .origin import resolve_plan
+
+        plan, _, notes = resolve_plan(plan_path, distribution)
+        for note in notes:
+            print(f"note: {note}", file=sys.stderr)
+        return plan
     if calibration:
         # the calibration rounds' floor (their targets lie within the fence in any case), on which
         # its benchmark and known answers were drawn (plan.fenced_plan)
@@ -183,7 +211,7 @@ def cmd_field_plan(args) -> int:
     if not math.isfinite(clear_cm) or clear_cm <= 0:
         raise UserError("--clear-cm must be a positive number")
     plan = _make_plan(args.distribution, args.seed, radius_cm=args.radius_cm, clear_cm=clear_cm)
-    files = write_plan(plan, args.out)
+    files = write_plan(plan, args.out, paper=args.paper)
     moved = "" if plan.moved is None else \
         f" ({plan.moved} slid out of it from where the simulator's layout of this seed has them)"
     print(f"{len(plan)} tags of {plan.distribution} (seed {args.seed}) {plan.floor_words()}{moved}; "
@@ -245,15 +273,20 @@ def cmd_trial(args) -> int:
                            prediction_runs=args.prediction_runs, prediction_model=args.prediction_model,
                            firmware=args.firmware, profile=profile,
                            calibration=args.calibration, hold_s=args.hold_seconds,
-                           calibration_rounds=args.calibration_rounds, foxglove=args.foxglove,
+                           calibration_rounds=args.calibration_rounds, run_name=args.run, foxglove=args.foxglove,
                            foxglove_host=args.foxglove_host, on_start=_started)
     trial = Trial(options)
     rec = trial.run()
     pred = rec["sim_prediction"]
-    print(f"{rec['collected']} tags collected by {rec['robots']} robots in {rec['minutes']:g} min "
-          f"(per robot: {', '.join(f'{k} {v}' for k, v in rec['collected_per_robot'].items())}); "
-          f"the simulator predicts {pred['mean']:.1f} ± {pred['sd']:.1f} ({pred['model']}): ratio {rec['ratio']}")
-    print(f"{trial.wall_seconds:.1f} s of wall time; report: {out / 'report.md'}")
+    if pred is not None:
+        from .report import interval_words, two_digits
+
+        print(f"{rec['collected']} tags collected by {rec['robots']} robots in {rec['minutes']:g} simulated min "
+              f"(per robot: {', '.join(f'{k} {v}' for k, v in rec['collected_per_robot'].items())}); "
+              f"the simulator predicts {pred['mean']:.1f} ± {pred['sd']:.1f} ({pred['model']}): ratio "
+              f"{two_digits(rec['ratio'])} (95 % interval {interval_words(rec['ratio_interval_95'])})")
+    print(f"{rec['minutes']:g} simulated minutes in {trial.wall_seconds:.1f} s of wall time; run {rec['run']!r}; "
+          f"report: {out / 'report.md'}")
     if rec["errors"]:
         print("robot apps that ended with an error: " + "; ".join(rec["errors"]))
     if rec.get("lost"):
@@ -261,9 +294,10 @@ def cmd_trial(args) -> int:
               + ", ".join(f"{kind} {n}" for kind, n in rec["lost"].items()) + f" (trial.json: lost)")
     if "calibration" in rec:
         cal = rec["calibration"]
+        fitted = (f"the fit: {out / 'robot.toml'} and robot.png" if cal["fit"].get("model")
+                  else f"no fit: {cal['fit']['error']}")
         print(f"calibration: {cal['rounds']} rounds; observations: "
-              + ", ".join(f"{k} {n}" for k, n in cal["observations"].items())
-              + f"; next: harvester errormodel fit {out} -o robot.toml")
+              + ", ".join(f"{k} {n}" for k, n in cal["observations"].items()) + f"; {fitted}")
     return 1 if rec.get("lost") else 0
 
 
@@ -319,15 +353,19 @@ def _started(t) -> None:
 
 
 def cmd_trial_report(args) -> int:
+    import sys
+
     from harvester_common.params import as_vector
     from sim.strategy import load_strategy
+    from sim.worlds import BUILTIN
 
-    from .plan import load_plan
+    from host.nest.export import run_clock
+
+    from .origin import resolve_plan
     from .report import predict, prediction_model, read_run, write_report
 
     if not 1 <= args.prediction_runs <= 10_000:
         raise UserError("--prediction-runs must be 1…10000")
-    plan = load_plan(args.plan)
     records = read_run(args.db, args.run)
     run = records["run"]
     if args.strategy:
@@ -339,13 +377,15 @@ def cmd_trial_report(args) -> int:
     if not records["stopped"]:
         raise UserError(f"run {args.run!r} has not been stopped, so it has no length yet: stop it first "
                         f"(harvester nest stop-run --db {args.db} {args.run})")
-    distribution = args.distribution or run["distribution"]
-    plan.distribution = distribution
-    sim_distribution = distribution
-    if args.distribution is not None:
-        from sim.worlds import get_distribution
-
-        sim_distribution = get_distribution(args.distribution)  # a broken file is refused, not ignored
+    # the plan's distribution: its plan.json's (--distribution checked against it), else
+    # --distribution, else the run's when it is a built-in one, else a custom plan
+    plan, sim_distribution, notes = resolve_plan(args.plan, args.distribution)
+    if sim_distribution is None and run["distribution"] in BUILTIN:
+        plan, sim_distribution, notes = resolve_plan(args.plan, run["distribution"])
+        notes = [n.replace("(--distribution)", "(the run's)") for n in notes]
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
+    distribution = plan.distribution
     minutes = round(records["ticks"] * 0.5 / 60.0, 3)
     robots = max(1, len(records["robots"]))
     if args.prediction_model == "auto":
@@ -358,7 +398,8 @@ def cmd_trial_report(args) -> int:
                       on_plan=True, model=args.prediction_model) if minutes > 0 else None
     rec = write_report(args.out, records, plan, prediction,
                        {"robots": robots, "minutes": minutes, "distribution": distribution, "seed": run["seed"],
-                        "firmware": "real"}, on_plan=on_plan)
+                        "firmware": "real", "clock": {**run_clock(run.get("notes")), "started_at": run["started_at"],
+                                                      "stopped_at": run["stopped_at"]}}, on_plan=on_plan)
     print(f"{rec['collected']} tags collected by {robots} robots in {minutes:g} min; report: {args.out / 'report.md'}")
     return 0
 
