@@ -59,6 +59,7 @@ BOUNDS: dict[str, Bound] = {
     "elitism": Bound(0, 100_000),
     "repeats": Bound(1, 10_000),
     "repeat": Bound(1, MAX_TRIALS, "trials"),
+    "trials": Bound(1, MAX_TRIALS, "trials"),  # experiment field-tolerance: per distribution and strategy
     "reference_size": Bound(1, MAX_ROBOTS),
     "workers": Bound(1, 1024),
     "dask_local": Bound(1, 1024),

@@ -25,6 +25,7 @@ PARTS = {
     "host.nest.commands": (("nest",), ()),
     "host.robot.commands": (("robot", "link", "tags", "beacon"), ("cv2",)),
     "host.field.commands": (("field", "trial"), ()),
+    "host.field.tolerance": ((), ()),  # adds `experiment field-tolerance` to the simulator's `experiment`
     "host.calibration.records": (("calibration",), ("cv2", "serial")),
 }
 

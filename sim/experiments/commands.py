@@ -99,7 +99,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("experiment", help="run one of the paper's studies and write its report",
                        description="The three studies of Hecker & Moses (2015), each a list of resumable "
                                    "evolutions and measurements, with a report (report.md, figures, "
-                                   "raw records) in --out.")
+                                   "raw records) in --out. The host part adds field-tolerance: the paper's "
+                                   "physical result (Fig. 6b) in the virtual field.")
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
     studies = p.add_subparsers(dest="study", metavar="STUDY")
     helps = {"error-tolerance": "strategies evolved with and without the iAnt error, measured with error",
@@ -109,6 +110,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         q = studies.add_parser(name, help=text, description=text + ".")
         _common(q, name)
         q.set_defaults(func=cmd_experiment)
+
+
+def study_parsers(sub: argparse._SubParsersAction) -> argparse._SubParsersAction | None:
+    """The `experiment` command's own subparsers, for a part outside the simulator to add a study
+    of its own there (the host's field-tolerance: sim never imports host, so host adds itself);
+    None when `experiment` is not registered."""
+    p = sub.choices.get("experiment")
+    if p is None:
+        return None
+    return next((a for a in p._actions if isinstance(a, argparse._SubParsersAction)), None)
 
 
 def overrides_from_args(args) -> dict:

@@ -53,6 +53,20 @@ def t_test(a, b, welch: bool = True) -> TTest:
     return TTest(float(r.statistic), float(r.df), float(r.pvalue), int(a.size), int(b.size), welch)
 
 
+def paired_t_test(a, b) -> TTest:
+    """Paired t-test of mean(a − b) (a[i] and b[i] measured on the same layout and seed): scipy's
+    `ttest_rel`, two-sided, df = n − 1; nan below 2 pairs or when every difference is the same."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.size != b.size:
+        raise ValueError(f"a paired test needs as many values in each sample ({a.size} and {b.size})")
+    d = a - b
+    if a.size < 2 or np.all(d == d[0]):
+        return TTest(math.nan, math.nan, math.nan, int(a.size), int(b.size), False)
+    r = _scipy.ttest_rel(a, b)
+    return TTest(float(r.statistic), float(a.size - 1), float(r.pvalue), int(a.size), int(b.size), False)
+
+
 def fmt(x: float, digits: int = 1) -> str:
     return "n/a" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
 
@@ -171,3 +185,32 @@ def ratio_of_means(a, b, seed: int, resamples: int = BOOTSTRAP_RESAMPLES) -> tup
 def difference_of_means(a, b, seed: int, resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float, float]:
     """mean(a) − mean(b) with its 95 % percentile bootstrap interval (see bootstrap_means)."""
     return bootstrap_means(a, b, lambda x, y: x - y, seed, resamples)
+
+
+
+def fieller_paired(a, b, level: float = 0.95) -> tuple[float, float, float]:
+    """mean(a)/mean(b) of paired samples (a[i], b[i] measured on the same layout and seed) with
+    Fieller's confidence interval: the ratios R for which the paired t-test of a − R·b does not
+    reject at 1 − level (df n − 1), so the interval is exact for normal pairs, unlike a bootstrap
+    of a few pairs. The interval is (nan, nan) when it is unbounded (mean(b) not significantly
+    away from 0) or below 2 pairs."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.size != b.size:
+        raise ValueError(f"a paired ratio needs as many values in each sample ({a.size} and {b.size})")
+    n = a.size
+    point = float(a.mean() / b.mean()) if n and b.mean() != 0 else math.nan
+    if n < 2:
+        return point, math.nan, math.nan
+    q = float(_scipy.t.ppf(0.5 + level / 2.0, n - 1)) ** 2 / n
+    cov = np.cov(a, b, ddof=1)
+    saa, sbb, sab = cov[0, 0], cov[1, 1], cov[0, 1]
+    ma, mb = a.mean(), b.mean()
+    qa = mb * mb - q * sbb  # (mean(b)² − q·s_bb)·R² − 2(mean(a)·mean(b) − q·s_ab)·R + (mean(a)² − q·s_aa) ≤ 0
+    qb = ma * mb - q * sab
+    qc = ma * ma - q * saa
+    disc = qb * qb - qa * qc
+    if qa <= 0 or disc < 0:
+        return point, math.nan, math.nan
+    root = math.sqrt(disc)
+    return point, float((qb - root) / qa), float((qb + root) / qa)
