@@ -209,8 +209,9 @@ def fieller_paired(a, b, level: float = 0.95) -> tuple[float, float, float]:
     qa = mb * mb - q * sbb  # (mean(b)² − q·s_bb)·R² − 2(mean(a)·mean(b) − q·s_ab)·R + (mean(a)² − q·s_aa) ≤ 0
     qb = ma * mb - q * sab
     qc = ma * ma - q * saa
-    disc = qb * qb - qa * qc
-    if qa <= 0 or disc < 0:
+    if qa <= 0:
         return point, math.nan, math.nan
-    root = math.sqrt(disc)
+    # ≥ 0 in exact arithmetic (R = the point satisfies the inequality); a and b proportional make it
+    # 0, which rounding can take below
+    root = math.sqrt(max(0.0, qb * qb - qa * qc))
     return point, float((qb - root) / qa), float((qb + root) / qa)
