@@ -89,7 +89,11 @@ OPTIONS = ("trials", "minutes", "robots", "distributions", "seed", "robot_profil
 
 
 def given_settings(args) -> dict:
-    return {k: getattr(args, k) for k in OPTIONS if getattr(args, k, None) is not None}
+    given = {k: getattr(args, k) for k in OPTIONS if getattr(args, k, None) is not None}
+    profile = given.get("robot_profile")
+    if profile is not None and (profile.endswith(".toml") or "/" in profile):  # a file, wherever it is resumed from
+        given["robot_profile"] = str(Path(profile).expanduser().resolve())
+    return given
 
 
 def check_settings(s: Settings) -> None:
@@ -329,12 +333,16 @@ def _provenance(source: Path) -> dict:
     """Where the strategies came from: the source's path and the SHA-256 of its strategies' record."""
     import hashlib
 
+    where = Path(source).resolve()
+    try:  # a folder of this checkout by its path in the repository, the same on every machine
+        where = where.relative_to(DEFAULT_SOURCE.parents[1])
+    except ValueError:
+        pass
     for name in ("strategies.jsonl", "strategies.jsonl.gz"):
         path = Path(source) / "records" / name
         if path.is_file():
-            return {"path": str(Path(source).resolve()), "records": name,
-                    "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
-    return {"path": str(Path(source).resolve())}
+            return {"path": str(where), "records": name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    return {"path": str(where)}
 
 
 def run_field_tolerance(out: Path, given: dict | None = None, source: Path | None = None, resume: bool = False,
@@ -383,9 +391,9 @@ def run_field_tolerance(out: Path, given: dict | None = None, source: Path | Non
     rows: list[dict] = []
     ran: list[dict] = []  # the trials this session ran, as each ends (an interrupted batch returns no rows)
     try:
-        log(f"{NAME}: {len(specs)} trials ({len(s.distributions)} distribution{'s' if len(s.distributions) != 1 else ''}"
-            f" × 2 strategies × {s.trials} seeds, "
-            f"{s.robots} {s.robot_profile} robots, {s.minutes:g} min) in {out / TRIALS_DIR}, on {executor_label}")
+        plural = "s" if len(s.distributions) != 1 else ""
+        log(f"{NAME}: {len(specs)} trials ({len(s.distributions)} distribution{plural} × 2 strategies × {s.trials} "
+            f"seeds, {s.robots} {s.robot_profile} robots, {s.minutes:g} min) in {out / TRIALS_DIR}, on {executor_label}")
         with bar(len(specs), "field trials", unit="trial") as progress:
             rows = run_batch(specs, out / TRIALS_DIR, executor, progress=progress.update, on_row=ran.append)
     finally:

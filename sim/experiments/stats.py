@@ -206,7 +206,8 @@ def fieller_paired(a, b, level: float = 0.95) -> tuple[float, float, float]:
     cov = np.cov(a, b, ddof=1)
     saa, sbb, sab = cov[0, 0], cov[1, 1], cov[0, 1]
     ma, mb = a.mean(), b.mean()
-    qa = mb * mb - q * sbb  # (mean(b)² − q·s_bb)·R² − 2(mean(a)·mean(b) − q·s_ab)·R + (mean(a)² − q·s_aa) ≤ 0
+    # (ma − R·mb)² ≤ q·(s_aa − 2R·s_ab + R²·s_bb), i.e. qa·R² − 2·qb·R + qc ≤ 0
+    qa = mb * mb - q * sbb
     qb = ma * mb - q * sab
     qc = ma * ma - q * saa
     if qa <= 0:
