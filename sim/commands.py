@@ -1,4 +1,5 @@
-"""The simulator's subcommands: evolve, evaluate, header, plot, render."""
+"""The simulator's subcommands: evolve, evaluate, header, plot, render (their shared options and the
+settings they give are sim/options.py's)."""
 
 from __future__ import annotations
 
@@ -10,49 +11,17 @@ from pathlib import Path
 from harvester_common.errors import UserError
 from harvester_common.params import PARAMETERS
 
+from .options import (GA_DEFAULTS, add_executor_options, add_world_options, fence_text, fence_words,
+                      strategy_defaults, world_from_args)
+
 PARAMETER_HELP = "CPFA parameters: " + "; ".join(f"{p.name} ({p.symbol}): {p.doc}" for p in PARAMETERS)
-
-GA_DEFAULTS = {"distribution": "clustered", "robots": 6, "error": "iant", "population": 100,
-               "generations": 100, "evaluations": 8, "seed": 1}
-
-
-def _world_options(p: argparse.ArgumentParser, defaults_from: str | None = None) -> None:
-    """The world's options; defaults_from names where a command takes its defaults (a strategy's
-    conditions) before the paper's setup."""
-    def default(value) -> str:
-        return f"(default {value})" if defaults_from is None else f"(default: {defaults_from}, else {value})"
-
-    p.add_argument("--distribution", default=None,
-                   help="clustered, powerlaw, random, large, or a .toml/.json file "
-                        + default(GA_DEFAULTS["distribution"]))
-    p.add_argument("--robots", type=int, default=None, help="swarm size " + default(GA_DEFAULTS["robots"]))
-    p.add_argument("--error", default=None,
-                   help="sensor-error model: none, iant, paper or a .toml/.json file " + default(GA_DEFAULTS["error"]))
-    p.add_argument("--information", choices=["on", "off"], default=None,
-                   help="off: no site fidelity and no pheromones (only p_s, p_r, ω matter)")
-    p.add_argument("--no-site-fidelity", action="store_true", default=None, help="switch site fidelity off")
-    p.add_argument("--no-pheromones", action="store_true", default=None, help="switch pheromones off")
-    p.add_argument("--fidelity-draw-without-find", action="store_true", default=None,
-                   help="iAnt-Sim's reading: a robot back without a find draws site fidelity with "
-                        "c = 0, and a pass blocks pheromone following")
-    p.add_argument("--neighbour-detection", type=float, default=None,
-                   help="override the error model's neighbour detection (paper 0.43; iAnt-Sim uses 0.55)")
-    p.add_argument("--turn", choices=["clip", "wrap"], default=None,
-                   help="the random-walk turn N(0, σ): clipped to [−π, π] (default, spec and iAnt-Sim) "
-                        "or wrapped (the authors' ARGoS code)")
-    p.add_argument("--ticks", type=int, default=None, help="ticks of 0.5 s per run (default 7200: an hour)")
-    p.add_argument("--fence-cm", type=float, default=None, metavar="CM",
-                   help="a circular fence of this radius round the nest, kept as the field's robots keep "
-                        "theirs (500 in a field trial): an uninformed traveller stops at it and searches "
-                        "there, a search step that would cross it is drawn again, a remembered or pheromone "
-                        "target beyond it is travelled to only up to it (default: none, the paper's model)")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evolve", help="evolve a CPFA strategy with the GA",
                        description="Evolve the 7 CPFA parameters with the GA of Hecker & Moses "
                                    "(2015). " + PARAMETER_HELP, epilog="Defaults are the paper's setup.")
-    _world_options(p)
+    add_world_options(p)
     p.add_argument("--population", type=int, default=None, help="swarms per generation (default 100)")
     p.add_argument("--generations", type=int, default=None, help="generations (default 100)")
     p.add_argument("--evaluations", type=int, default=None,
@@ -70,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="the run's folder")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--force", action="store_true", help="start over in a non-empty --out")
-    _executor_options(p)
+    add_executor_options(p)
     p.set_defaults(func=cmd_evolve)
 
     p = sub.add_parser("evaluate", help="measure a strategy on fresh layouts",
@@ -78,11 +47,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "the mean and standard deviation of resources collected. The world "
                                    "defaults to the conditions the strategy was evolved for.")
     p.add_argument("strategy", type=Path, help="strategy.json")
-    _world_options(p, "the strategy's conditions")
+    add_world_options(p, "the strategy's conditions")
     p.add_argument("--runs", type=int, default=100, help="hours, each on a new layout (default 100)")
     p.add_argument("--seed", type=int, default=1, help="root seed (default 1)")
     p.add_argument("--csv", type=Path, help="write one row per run to this file")
-    _executor_options(p)
+    add_executor_options(p)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("header", help="write the C header of a strategy for the firmware")
@@ -100,44 +69,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "waypoints and the nest after one simulated hour. The world "
                                    "defaults to the conditions the strategy was evolved for.")
     p.add_argument("strategy", type=Path, help="strategy.json")
-    _world_options(p, "the strategy's conditions")
+    add_world_options(p, "the strategy's conditions")
     p.add_argument("--seed", type=int, default=1, help="seed of the layout and the run (default 1)")
     p.add_argument("-o", "--output", type=Path, required=True, help="PNG to write")
     p.add_argument("--gif", type=Path, help="also write an animation of the hour")
     p.add_argument("--frames", type=int, default=60, help="frames of the animation (default 60)")
     p.set_defaults(func=cmd_render)
-
-
-def _executor_options(p: argparse.ArgumentParser) -> None:
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int, default=None, help="local worker threads (default: all cores)")
-    g.add_argument("--dask-scheduler", metavar="ADDR", help="use a running Dask cluster, tcp://HOST:PORT")
-    g.add_argument("--dask-local", type=int, metavar="K", help="start a local Dask cluster of K workers")
-
-
-def world_from_args(args, defaults: dict | None = None):
-    from .engine import Switches, WorldConfig
-    from .errormodel import get_error_model
-    from .worlds import get_distribution
-
-    defaults = {**GA_DEFAULTS, **(defaults or {})}
-
-    def value(name):
-        v = getattr(args, name, None)
-        return defaults.get(name) if v is None else v
-
-    information = value("information") or "on"
-    sf = information == "on" and not value("no_site_fidelity")
-    ph = information == "on" and not value("no_pheromones")
-    switches = Switches(site_fidelity=sf, pheromones=ph,
-                        fidelity_draw_without_find=bool(value("fidelity_draw_without_find")),
-                        turn=value("turn") or "clip")
-    robots = value("robots")
-    ticks = value("ticks")
-    kwargs = {} if ticks is None else {"ticks": ticks}
-    return WorldConfig(get_distribution(value("distribution")), int(robots),
-                       get_error_model(value("error"), value("neighbour_detection")), switches,
-                       fence_cm=value("fence_cm"), **kwargs)
 
 
 def cmd_evolve(args) -> int:
@@ -198,17 +135,9 @@ def _resumed_value(saved: dict, key: str):
 
 def _check_resume_options(args, ga_keys) -> None:
     """With --resume the run's own settings apply; refuse options that would contradict them."""
-    import json
+    from .resume import json_object, read_saved
 
-    path = Path(args.out) / "config.json"
-    try:
-        saved = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise UserError(f"{args.out}: nothing to resume (no config.json)") from None
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{path}: damaged ({exc})") from None
-    if not isinstance(saved, dict):
-        raise UserError(f"{path}: damaged (not a JSON object)")
+    saved = read_saved(args.out, "config.json", json_object)
     given = {k for k in ga_keys | set(GA_DEFAULTS) | {"information", "ticks", "neighbour_detection", "turn",
                                                       "fidelity_draw_without_find", "no_site_fidelity",
                                                       "no_pheromones", "no_probability_cap", "layouts",
@@ -232,7 +161,7 @@ def cmd_evaluate(args) -> int:
     if args.runs < 1:
         raise UserError("--runs must be at least 1")
     s = load_strategy(args.strategy)
-    world = world_from_args(args, _strategy_defaults(s))  # the strategy's own conditions, as render
+    world = world_from_args(args, strategy_defaults(s))  # the strategy's own conditions, as render
     from harvester_common.bounds import check_work
 
     check_work(f"evaluate ({args.runs} runs)", args.runs * world.robots * world.ticks)
@@ -257,16 +186,6 @@ def cmd_evaluate(args) -> int:
           f"information {world.switches.information}{fence_words(world)}: {len(counts)} runs, "
           f"collected mean {counts.mean():.2f} sd {sd:.2f}")
     return 0
-
-
-def fence_text(world) -> str:
-    """The fence in a table's cell: its radius in cm, empty for none."""
-    return "" if world.fence_cm is None else f"{world.fence_cm:g}"
-
-
-def fence_words(world) -> str:
-    """The fence in a printed line of conditions: nothing for none."""
-    return "" if world.fence_cm is None else f", fence {world.fence_cm:g} cm"
 
 
 def cmd_header(args) -> int:
@@ -307,7 +226,7 @@ def cmd_render(args) -> int:
     from .strategy import load_strategy
 
     s = load_strategy(args.strategy)
-    world = world_from_args(args, _strategy_defaults(s))
+    world = world_from_args(args, strategy_defaults(s))
     if not 2 <= args.frames <= MAX_FRAMES:
         raise UserError(f"--frames must be between 2 and {MAX_FRAMES} (the hour has 7,200 ticks)")
     if world.robots > MAX_RENDER_ROBOTS:
@@ -316,18 +235,3 @@ def cmd_render(args) -> int:
     collected = render_hour(s.vector, world, args.seed, args.output, args.gif, args.frames)
     print(f"wrote {args.output}" + (f" and {args.gif}" if args.gif else "") + f" ({collected} collected)")
     return 0
-
-
-def _strategy_defaults(s) -> dict:
-    """render draws the conditions a strategy was evolved for unless told otherwise."""
-    from .worlds import BUILTIN
-
-    c = s.conditions
-    out = {}
-    if c.get("distribution") in BUILTIN:
-        out["distribution"] = c["distribution"]
-    if isinstance(c.get("robots"), int) and c["robots"] > 0:
-        out["robots"] = c["robots"]
-    if c.get("error") in ("none", "iant", "paper"):
-        out["error"] = c["error"]
-    return out

@@ -26,6 +26,9 @@ import numpy as np
 
 from harvester_common.errors import UserError
 
+from .options import (add_executor_options, add_world_options, fence_text, fence_words, strategy_defaults,
+                      world_from_args)
+
 # scipy.stats and the engine (numba) are imported in the functions that use them: the
 # command's parser is built without them (harvester --help).
 if TYPE_CHECKING:
@@ -166,8 +169,6 @@ def _p(p: float) -> str:
 def report(c: Comparison) -> str:
     """The printed table: means with 95 % CIs, then paired differences against the reference."""
     w0 = c.entries[0].world
-    from .commands import fence_words
-
     lines = [f"{w0.distribution.name}, {w0.robots} robots, error {w0.error.name}{fence_words(w0)}, {c.runs} "
              f"paired runs, seed {c.seed} (the same layouts and seeds for every strategy)"]
     width = max(len(m.label) for m in c.means)
@@ -184,7 +185,6 @@ def report(c: Comparison) -> str:
 
 def rows(c: Comparison) -> tuple[list[str], list[list]]:
     """The tidy table: one row per strategy and run, with its conditions, hash and seeds."""
-    from .commands import fence_text
     from .kernel import STAT_NAMES
 
     header = ["strategy", "strategy_hash", "distribution", "robots", "error", "information", "ticks",
@@ -252,8 +252,6 @@ def plot(c: Comparison, path: Path) -> None:
     bx.set_xlabel(f"paired difference to {names[c.entries[0].label]}")
     bx.set_title("paired differences, 95 % CI", fontsize=9)
     w = c.entries[0].world
-    from .commands import fence_words
-
     fig.suptitle(f"{w.distribution.name}, {w.robots} robots, error {w.error.name}{fence_words(w)}: {c.runs} "
                  f"paired runs, seed {c.seed}", fontsize=10)
     save_figure(fig, path)
@@ -263,7 +261,6 @@ def plot(c: Comparison, path: Path) -> None:
 
 def register(sub: argparse._SubParsersAction) -> None:
     from .baselines import BASELINES
-    from .commands import _executor_options, _world_options
 
     p = sub.add_parser("compare", help="compare strategies on the same layouts and seeds (paired)",
                        description="Runs every strategy on the same --runs layouts and seeds and prints "
@@ -273,19 +270,18 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    + "; ".join(f"{b.name}: {b.doc}" for b in BASELINES.values())
                                    + ". The world defaults to the first strategy file's conditions.")
     p.add_argument("strategies", nargs="+", help="strategy.json files or baseline names")
-    _world_options(p, "the first strategy file's conditions")
+    add_world_options(p, "the first strategy file's conditions")
     p.add_argument("--runs", type=int, default=100, help="paired hours, each on a new layout (default 100)")
     p.add_argument("--seed", type=int, default=1, help="root seed (default 1)")
     p.add_argument("-o", "--output", type=Path, default=Path("compare.png"),
                    help="the figure (default compare.png)")
     p.add_argument("--csv", type=Path, help="write one row per strategy and run to this file")
-    _executor_options(p)
+    add_executor_options(p)
     p.set_defaults(func=cmd_compare)
 
 
 def cmd_compare(args) -> int:
     from .baselines import get_baseline
-    from .commands import _strategy_defaults, world_from_args
     from .executors import open_executor
     from .progress import bar
     from .strategy import load_strategy
@@ -295,7 +291,7 @@ def cmd_compare(args) -> int:
     if args.runs < 2:
         raise UserError("--runs must be at least 2")
     first_file = next((s for s in args.strategies if get_baseline(s) is None), None)
-    defaults = _strategy_defaults(load_strategy(Path(first_file))) if first_file else {}
+    defaults = strategy_defaults(load_strategy(Path(first_file))) if first_file else {}
     world = world_from_args(args, defaults)
     entries = [make_entry(s, world) for s in args.strategies]
     from harvester_common.bounds import check_work

@@ -32,6 +32,8 @@ from harvester_common.errors import UserError
 from harvester_common.params import BY_NAME, NAMES, parameter_hash
 
 from . import __version__
+from .options import GA_DEFAULTS, add_executor_options, strategy_defaults
+from .resume import read_saved
 
 # The engine and the seeds (numba) are imported in the functions that use them: the command's
 # parser is built without them (harvester --help).
@@ -291,12 +293,7 @@ def run(plan: Plan, out: Path, executor=None, resume: bool = False, force: bool 
         raise UserError(f"{out} exists and is not a folder")
     plan_path = out / "plan.json"
     if resume:
-        try:
-            saved = json.loads(plan_path.read_text())
-        except FileNotFoundError:
-            raise UserError(f"{out}: nothing to resume (no plan.json)") from None
-        except json.JSONDecodeError as exc:
-            raise UserError(f"{plan_path}: damaged ({exc})") from None
+        saved = read_saved(out, "plan.json")
         if saved != json.loads(json.dumps(plan.to_json())):
             raise UserError(f"{out}: the options give another plan than the sweep's own; resume with "
                             "the same options (or only --out and --resume)")
@@ -466,8 +463,6 @@ def plot(plan: Plan, header: list[str], rows: list[list], path: Path) -> Path | 
 # -- the command ---------------------------------------------------------------------------
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from .commands import _executor_options
-
     p = sub.add_parser(
         "sweep", help="a grid or random sample over CPFA parameters and world settings",
         description="Measures a strategy at every point of a grid (or a random sample) of settings, each "
@@ -490,15 +485,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="the sweep's folder")
     p.add_argument("--resume", action="store_true", help="continue the sweep in --out (skips finished points)")
     p.add_argument("--force", action="store_true", help="start over in a non-empty --out")
-    _executor_options(p)
+    add_executor_options(p)
     p.set_defaults(func=cmd_sweep)
 
 
 def _base_fixed(strategy, information: str | None) -> dict:
     """The world settings a sweep starts from: the base strategy's conditions where it has them."""
-    from .commands import GA_DEFAULTS, _strategy_defaults
-
-    d = {**{k: GA_DEFAULTS[k] for k in ("distribution", "robots", "error")}, **_strategy_defaults(strategy)}
+    d = {**{k: GA_DEFAULTS[k] for k in ("distribution", "robots", "error")}, **strategy_defaults(strategy)}
     from .kernel import TICKS_PER_HOUR
 
     own = strategy.conditions.get("information")
@@ -527,12 +520,7 @@ def cmd_sweep(args) -> int:
     if args.resume and args.force:
         raise UserError("--resume and --force contradict each other")
     if args.resume and not args.sets and args.distributions is None:
-        try:
-            plan = Plan.from_json(json.loads((Path(args.out) / "plan.json").read_text()))
-        except FileNotFoundError:
-            raise UserError(f"{args.out}: nothing to resume (no plan.json)") from None
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-            raise UserError(f"{args.out}/plan.json: damaged ({exc})") from None
+        plan = read_saved(args.out, "plan.json", Plan.from_json)
     else:
         plan = plan_from_args(args)
     with open_executor(args.workers, args.dask_scheduler, args.dask_local) as executor, \
