@@ -16,11 +16,12 @@ import math
 from dataclasses import dataclass
 
 from .errors import UserError
+from .units import TICKS_PER_HOUR
 
 MAX_SEED = 2**63 - 1  # numpy's SeedSequence takes any non-negative int; the nest stores a signed 64-bit one
 MAX_ROBOTS = 10_000  # 13 times the largest swarm studied (768); the arena holds no more than a few thousand
 MAX_RUNS = 100_000  # the paper measures with 100; 1,000 times that is still under a day
-MAX_TICKS = 7200 * 24 * 7  # a simulated week of 0.5 s ticks per run
+MAX_TICKS = TICKS_PER_HOUR * 24 * 7  # a simulated week of ticks per run
 # A day of 2 cores at 50 M robot-ticks/s, rounded down: the work of one command at most.
 MAX_ROBOT_TICKS = 8 * 10**12
 MAX_SWEEP_POINTS = 100_000  # a sweep's grid or sample: its points and their results are held in memory

@@ -33,6 +33,7 @@ import numpy as np
 
 from harvester_common.errors import UserError
 from harvester_common.params import as_vector
+from harvester_common.units import TICK_S
 
 from .strategy import Strategy
 
@@ -45,7 +46,6 @@ ARGOS_EXAMPLE_RAW = {  # the attributes of CPFAExample.xml, in ARGoS's units
     "RateOfLayingPheromone": 3.75,
     "RateOfPheromoneDecay": 0.03,  # per second
 }
-ARGOS_SECONDS_PER_TICK = 0.5  # our tick
 
 
 def argos_to_ours(raw: dict) -> dict:
@@ -57,7 +57,7 @@ def argos_to_ours(raw: dict) -> dict:
         "rate_informed_search_decay": raw["RateOfInformedSearchDecay"],
         "rate_site_fidelity": raw["RateOfSiteFidelity"],
         "rate_laying_pheromone": raw["RateOfLayingPheromone"],
-        "rate_pheromone_decay": raw["RateOfPheromoneDecay"] * ARGOS_SECONDS_PER_TICK,
+        "rate_pheromone_decay": raw["RateOfPheromoneDecay"] * TICK_S  # per second → per tick of ours,
     }
 
 

@@ -35,8 +35,8 @@ import numpy as np
 from .errormodel import IANT, PAPER, ErrorModel, load_error_model
 from harvester_common.errors import UserError
 from harvester_common.storage import write_text_atomic
+from harvester_common.units import CELL_CM
 
-CELL_CM = 8.0
 POSITIONAL_COLUMNS = {
     "localisation": ("robot", "round", "tag", "distance_cm", "error_x_cm", "error_y_cm",
                      "true_x_cm", "true_y_cm", "recorded_x_cm", "recorded_y_cm"),

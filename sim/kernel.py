@@ -19,13 +19,14 @@ from numba import njit
 from harvester_common.trace import (TR_DEPART, TR_FIND, TR_NEST, TR_PHEROMONE,  # noqa: F401
                                      TR_SEARCH_START, TR_STEP, TRACE_COLUMNS)
 
+from harvester_common.units import TICKS_PER_HOUR  # noqa: F401 (kernel.TICKS_PER_HOUR: the engine's default)
+
 from . import rng
 from .decisions import (GO_PHEROMONE, GO_SITE_FIDELITY, bound_turn, informed_sigma,
                         lays_pheromone, nest_decision, pheromone_lifetime, pheromone_strength,
                         turning_ticks, weighted_choice)
 from .worlds import place_resources
 
-TICKS_PER_HOUR = 7200
 SURVEY_TICKS = 9
 MAX_REDRAWS = 1000  # redraws of a search heading (at the edge or the fence) before it heads for the nest
 MIN_FENCE = 1.5  # cells: every neighbour of the nest lies within a fence at least this wide

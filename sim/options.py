@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 
+from harvester_common.units import TICK_S, TICKS_PER_HOUR
+
 GA_DEFAULTS = {"distribution": "clustered", "robots": 6, "error": "iant", "population": 100,
                "generations": 100, "evaluations": 8, "seed": 1}
 
@@ -39,7 +41,7 @@ def add_world_options(p: argparse.ArgumentParser, defaults_from: str | None = No
     p.add_argument("--turn", choices=["clip", "wrap"], default=None,
                    help="the random-walk turn N(0, σ): clipped to [−π, π] (default, spec and iAnt-Sim) "
                         "or wrapped (the authors' ARGoS code)")
-    p.add_argument("--ticks", type=int, default=None, help="ticks of 0.5 s per run (default 7200: an hour)")
+    p.add_argument("--ticks", type=int, default=None, help=f"ticks of {TICK_S:g} s per run (default {TICKS_PER_HOUR}: an hour)")
     p.add_argument("--fence-cm", type=float, default=None, metavar="CM",
                    help="a circular fence of this radius round the nest, kept as the field's robots keep "
                         "theirs (500 in a field trial): an uninformed traveller stops at it and searches "

@@ -17,6 +17,7 @@ import numpy as np  # noqa: E402
 from harvester_common.errors import UserError  # noqa: E402
 from harvester_common.storage import write_bytes_atomic  # noqa: E402
 from harvester_common.trace import TR_FIND, TR_PHEROMONE  # noqa: E402
+from harvester_common.units import CELL_M, TICK_S, TICKS_PER_HOUR  # noqa: E402
 
 from . import kernel  # noqa: E402
 from .decisions import PHEROMONE_FLOOR, pheromone_strength  # noqa: E402
@@ -71,9 +72,6 @@ def _evaluation_hours(run: Path) -> str:
         return f"{n} hour{'s' if n != 1 else ''}"
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return "a generation's evaluation hours"
-
-
-CELL_M = 0.08  # a cell is 8 cm (spec §1)
 
 
 def _scale_bar(ax, width_cells: int) -> None:
@@ -171,7 +169,7 @@ def render_hour(vector, world: WorldConfig, seed: int, png: Path, gif: Path | No
     draw_hour(ax, world, grid0, trace, None, vector)
     ax.set_title(f"{world.distribution.name}, {world.robots} robot{'' if world.robots == 1 else 's'}, error {world.error.name}: "
                  f"{stats[kernel.ST_COLLECTED]} of {int(grid0.sum())} collected in "
-                 f"{world.ticks / 7200:.2g} h", fontsize=10)
+                 f"{world.ticks / TICKS_PER_HOUR:.2g} h", fontsize=10)
     key(ax)
     save_figure(fig, png)
     if gif is not None:
@@ -184,7 +182,7 @@ def render_hour(vector, world: WorldConfig, seed: int, png: Path, gif: Path | No
             ax.clear()
             draw_hour(ax, world, grid0, trace, times[i], vector)
             finds = int(((trace[:, 4] == TR_FIND) & (trace[:, 0] <= times[i])).sum())
-            ax.set_title(f"t = {times[i] / 2 / 60:4.1f} of {world.ticks / 2 / 60:.0f} min · "
+            ax.set_title(f"t = {times[i] * TICK_S / 60:4.1f} of {world.ticks * TICK_S / 60:.0f} min · "
                          f"{finds} resources picked up", fontsize=9, family="monospace")
             key(ax)
 

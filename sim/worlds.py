@@ -17,6 +17,7 @@ from numba import njit
 
 from harvester_common.bounds import MAX_GRID_CELLS
 from harvester_common.errors import UserError
+from harvester_common.units import CELL_CM, STANDARD_CELLS  # noqa: F401 (CELL_CM: sim.worlds.CELL_CM for the engine)
 
 from . import rng
 from .header import check_name
@@ -47,8 +48,7 @@ class Distribution:
         return f"{self.name}: {self.width}×{self.height} cells, {self.resources} resources ({parts})"
 
 
-CELL_CM = 8.0  # a cell's side (spec §1); one resource a cell
-STANDARD = 125  # cells a side: 10 m at 8 cm a cell
+STANDARD = STANDARD_CELLS  # cells a side: 10 m at 8 cm a cell
 LARGE = 1323
 
 BUILTIN: dict[str, Distribution] = {

@@ -1,6 +1,7 @@
 /* board.h: the iAnt's hardware map and board facts (Arduino Uno + Ardumoto shield, SRF05 /
  * HC-SR04 ranger, HMC5883L or QMC5883L compass). The only place pins, addresses and motion
- * constants are written; the logic in firmware/lib takes them from here. */
+ * constants are written (the speed, which the Python side shares, comes in from the generated
+ * units.h); the logic in firmware/lib takes them from here. */
 #ifndef HARVESTER_BOARD_H
 #define HARVESTER_BOARD_H
 
@@ -38,7 +39,7 @@
 #define CAL_EEPROM_ADDR 0
 
 /* Motion (cpfa-methods.md §6: the physical iAnt). */
-#define ROBOT_SPEED_CM_PER_S 16.3f /* at PWM 255 on both wheels */
+#include "units.h" /* ROBOT_SPEED_CM_PER_S, from harvester_common/units.py (protocol/gen_commands.py) */
 #define DRIVE_PWM 255
 #define DRIFT_PWM_PER_DEG 25 /* slow one wheel this much per degree of heading error */
 #define TURN_PWM 140

@@ -1,10 +1,13 @@
-"""Generates firmware/include/commands.h from firmware/protocol/commands.csv and params_keys.csv.
+"""Generates firmware/include/commands.h from firmware/protocol/commands.csv and params_keys.csv,
+and firmware/include/units.h from harvester_common/units.py.
 
 The CSVs are the one table of the protocol's commands (names, arguments and their ranges, which
 are motions, which need the compass, the PARAMS reply's keys): the firmware compiles the generated
-dispatch tables, the host reads the CSVs (host/robot/command_table.py, which this script uses to
-read them, so both sides parse them the same way). tests/firmware checks that the committed header
-is up to date.
+dispatch tables, the host reads the CSVs, both through the table's one reader
+(harvester_common/firmware/commands.py), so both sides parse them the same way. The CPFA values'
+macro names are the parameter registry's (Parameter.c_macro). units.h carries the one world
+constant the firmware needs, the iAnt's speed, from the Python side's units, so C and Python read
+one value. tests/firmware checks that the committed headers are up to date.
 Usage: python firmware/protocol/gen_commands.py [--check]
 """
 
@@ -14,12 +17,18 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-ROOT = HERE.parents[1]
-HEADER_PATH = ROOT / "firmware" / "include" / "commands.h"
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(HERE.parents[1]))  # the checkout, for harvester_common
 
 from generated_header import write_or_check  # noqa: E402  (this folder: the script's own)
-from host.robot.command_table import TableError, read_params_keys, read_table  # noqa: E402
+from harvester_common.firmware import firmware_path  # noqa: E402
+from harvester_common.firmware.commands import (COMMAND_TABLE, PARAMS_KEYS_TABLE, TableError,  # noqa: E402
+                                                read_params_keys, read_table)
+from harvester_common.params import BY_NAME  # noqa: E402
+from harvester_common.units import C_DEFINES  # noqa: E402
+
+HEADER_PATH = firmware_path("include", "commands.h")
+UNITS_HEADER_PATH = firmware_path("include", "units.h")
+
 
 def _bound_expr(text: str) -> str:
     """A bound as written in the CSV, as a C float expression (macros stay macros)."""
@@ -30,7 +39,7 @@ def _bound_expr(text: str) -> str:
     return f"-{expr}" if neg else expr
 
 
-def render_header(csv_path: Path = HERE / "commands.csv", keys_path: Path = HERE / "params_keys.csv") -> str:
+def render_header(csv_path: Path = COMMAND_TABLE, keys_path: Path = PARAMS_KEYS_TABLE) -> str:
     keys = read_params_keys(keys_path)
     table = read_table(csv_path, keys)  # validates every row (and every bound against board.h)
     names = list(table)
@@ -99,18 +108,38 @@ def render_header(csv_path: Path = HERE / "commands.csv", keys_path: Path = HERE
         "static const char PARAMS_KEYS[] PROGMEM = " + '"' + "".join(f"{k}\\0" for k in keys) + '";',
         "static const float PARAMS_VALUES[PARAMS_KEY_COUNT] PROGMEM = {",
     ]
-    lines += [f"  CPFA_{name.upper()}, /* {key} */" for key, name in keys.items()]
+    lines += [f"  {BY_NAME[name].c_macro}, /* {key} */" for key, name in keys.items()]
     lines += ["};", "", "#endif /* HARVESTER_COMMANDS_H */", ""]
+    return "\n".join(lines)
+
+
+def _c_float(value: float) -> str:
+    text = repr(float(value))
+    return (text if "." in text or "e" in text else text + ".0") + "f"
+
+
+def render_units_header() -> str:
+    lines = [
+        "/* units.h: the world constants the firmware shares with the Python side. GENERATED from",
+        " * harvester_common/units.py by firmware/protocol/gen_commands.py; do not edit. Included by",
+        " * board.h. */",
+        "#ifndef HARVESTER_UNITS_H",
+        "#define HARVESTER_UNITS_H",
+        "",
+    ]
+    lines += [f"#define {name} {_c_float(value)} /* {why} */" for name, (value, why) in C_DEFINES.items()]
+    lines += ["", "#endif /* HARVESTER_UNITS_H */", ""]
     return "\n".join(lines)
 
 
 def main(argv: list[str]) -> int:
     try:
         text = render_header()
-    except (TableError, OSError) as exc:
+    except (TableError, OSError, KeyError) as exc:
         print(f"gen_commands: {exc}", file=sys.stderr)
         return 1
-    return write_or_check(HEADER_PATH, text, argv, __file__)
+    return (write_or_check(HEADER_PATH, text, argv, __file__)
+            | write_or_check(UNITS_HEADER_PATH, render_units_header(), argv, __file__))
 
 
 if __name__ == "__main__":

@@ -1,37 +1,24 @@
 """Generates firmware/include/error_codes.h from firmware/protocol/error_codes.csv.
 
 The CSV is the one table of protocol error codes: the firmware compiles the generated header,
-the host reads the CSV. tests/firmware checks that the committed header is up to date.
+the host reads the CSV, both through its one reader (harvester_common/firmware/error_codes.py).
+tests/firmware checks that the committed header is up to date.
 Usage: python firmware/protocol/gen_error_codes.py [--check]
 """
 
 from __future__ import annotations
 
-import csv
-import re
 import sys
 from pathlib import Path
 
-from generated_header import write_or_check  # this folder: the script's own
-
 HERE = Path(__file__).resolve().parent
-CSV_PATH = HERE / "error_codes.csv"
-HEADER_PATH = HERE.parent / "include" / "error_codes.h"
+sys.path.insert(0, str(HERE.parents[1]))  # the checkout, for harvester_common
 
+from generated_header import write_or_check  # noqa: E402  (this folder: the script's own)
+from harvester_common.firmware import firmware_path  # noqa: E402
+from harvester_common.firmware.error_codes import read_error_codes  # noqa: E402
 
-def read_table(path: Path = CSV_PATH) -> list[dict]:
-    with path.open(newline="", encoding="utf-8") as f:
-        rows = list(csv.DictReader(f))
-    seen_codes, seen_names = set(), set()
-    for row in rows:
-        code, name = int(row["code"]), row["name"]
-        if not 1 <= code <= 255 or not re.fullmatch(r"[A-Z][A-Z0-9_]*", name):
-            raise ValueError(f"bad error-code row {row!r}")
-        if code in seen_codes or name in seen_names:
-            raise ValueError(f"duplicate error code or name in row {row!r}")
-        seen_codes.add(code)
-        seen_names.add(name)
-    return rows
+HEADER_PATH = firmware_path("include", "error_codes.h")
 
 
 def render_header(rows: list[dict]) -> str:
@@ -55,7 +42,7 @@ def render_header(rows: list[dict]) -> str:
 
 
 def main(argv: list[str]) -> int:
-    text = render_header(read_table())
+    text = render_header(read_error_codes())
     return write_or_check(HEADER_PATH, text, argv, __file__)
 
 

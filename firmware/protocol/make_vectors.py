@@ -7,7 +7,13 @@ Usage: python firmware/protocol/make_vectors.py
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the checkout, for harvester_common
+
+from harvester_common.firmware import firmware_path  # noqa: E402
+from harvester_common.firmware.crc8 import crc8  # noqa: E402  (the one Python CRC-8, as the host's)
 
 HEADER = """\
 # Protocol test vectors (protocol version 1), shared by the firmware's desktop tests
@@ -41,17 +47,8 @@ HEADER = """\
 
 def strategy_hash() -> str:
     """The committed strategy's hash, which the firmware's banner reports."""
-    text = (Path(__file__).resolve().parents[1] / "include" / "cpfa_params.h").read_text()
+    text = firmware_path("include", "cpfa_params.h").read_text()
     return text.split('#define CPFA_PARAMS_HASH "', 1)[1].split('"', 1)[0]
-
-
-def crc8(data: bytes) -> int:
-    crc = 0
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x07) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc
 
 
 def frame(body: str, lower: bool = False) -> bytes:
@@ -253,7 +250,7 @@ def main() -> None:
         text.append("\t".join(fields) + "\n")
     for fields in sequences:
         text.append("\t".join(fields) + "\n")
-    out = Path(__file__).resolve().parent / "vectors.txt"
+    out = firmware_path("protocol", "vectors.txt")
     tmp = out.with_suffix(".tmp")
     tmp.write_text("".join(text), encoding="ascii")
     tmp.replace(out)

@@ -4,13 +4,33 @@
 # firmware's safety settings. Every line outside comments must be one of the header's own forms
 # (#ifndef/#define/#endif of a known name, each value of its own kind); anything else fails the
 # build naming the line. The names are sim/header.py's DEFINES (tests/firmware checks the two
-# lists agree). Also runs alone: python firmware/scripts/check_params.py [FILE]
+# lists agree); the seven parameters' are the registry's (harvester_common/params.py,
+# Parameter.c_macro), read from the dispatch header gen_commands.py generates from it, since the
+# build runs in PlatformIO's Python, which need not have the project's packages.
+# Also runs alone: python firmware/scripts/check_params.py [FILE]
+import os
 import re
 import sys
 
-PARAMETERS = ("CPFA_PROBABILITY_SWITCH_TO_SEARCH", "CPFA_PROBABILITY_RETURN_TO_NEST",
-              "CPFA_UNINFORMED_SEARCH_VARIATION", "CPFA_RATE_INFORMED_SEARCH_DECAY",
-              "CPFA_RATE_SITE_FIDELITY", "CPFA_RATE_LAYING_PHEROMONE", "CPFA_RATE_PHEROMONE_DECAY")
+try:
+    Import("env")  # noqa: F821  (SCons injects it)
+except NameError:  # run alone, or loaded by the tests
+    env = None
+    _INCLUDE_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "include")
+else:
+    _INCLUDE_DIR = env.subst("$PROJECT_INCLUDE_DIR")  # noqa: F821
+
+
+def parameter_macros(include_dir=_INCLUDE_DIR):
+    """The CPFA parameters' macro names: the registry's c_macro, as gen_commands.py wrote them into
+    commands.h's PARAMS_VALUES (one a line, `  CPFA_NAME, /* key */`)."""
+    with open(os.path.join(include_dir, "commands.h"), encoding="utf-8") as f:
+        text = f.read()
+    block = text.split("PARAMS_VALUES[PARAMS_KEY_COUNT] PROGMEM = {", 1)[1].split("};", 1)[0]
+    return tuple(re.findall(r"^\s*(CPFA_[A-Z_]+), /\*", block, re.M))
+
+
+PARAMETERS = parameter_macros()
 FLOAT = r"-?[0-9]+(?:\.[0-9]*)?(?:e[-+]?[0-9]+)?f"
 NAME = r'"[A-Za-z0-9][A-Za-z0-9_.+-]{0,63}"'
 # name -> the form of its value (None: defined without a value)
@@ -87,19 +107,15 @@ def _report(path, found):
                          "harvester header STRATEGY.json -o firmware/include/cpfa_params.h\n")
 
 
-try:
-    Import("env")  # noqa: F821  (SCons injects it)
-except NameError:  # run alone
+if env is None:
     if __name__ == "__main__":
         target = sys.argv[1] if len(sys.argv) > 1 else "firmware/include/cpfa_params.h"
         found = check(target)
         _report(target, found)
         sys.exit(1 if found else 0)
 else:
-    import os
-
-    _header = os.path.join(env.subst("$PROJECT_INCLUDE_DIR"), "cpfa_params.h")  # noqa: F821
+    _header = os.path.join(_INCLUDE_DIR, "cpfa_params.h")
     _found = check(_header)
     if _found:
         _report(_header, _found)
-        env.Exit(1)  # noqa: F821
+        env.Exit(1)

@@ -38,7 +38,8 @@ from sim.errormodel_fit import DETECTION_COLUMNS, POSITIONAL_COLUMNS
 from harvester_common.errors import UserError
 from harvester_common.storage import write_text_atomic
 
-from host.field.plan import FENCE_CM, Plan
+from harvester_common.units import FENCE_CM
+from host.field.plan import Plan
 from host.robot.body import RobotGeometry
 from host.robot.tags import parse_qr_payload
 

@@ -38,7 +38,8 @@ from typing import Callable
 
 import numpy as np
 
-from host.robot.body import SEARCH_STEP_CM, RobotBody
+from harvester_common.units import SEARCH_STEP_CM
+from host.robot.body import RobotBody
 from host.robot.tags import parse_qr_payload
 
 PLACE_CM = 16.0  # a detection trial starts with the down camera's centre this far short of the tag

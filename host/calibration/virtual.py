@@ -22,7 +22,7 @@ from harvester_common.storage import write_json_atomic, write_text_atomic
 
 from .records import (SURVEY_RING_CM, as_point, calibration_notes, footprint, observations, operator_csv_text,
                       read_operator_csv, table_text, write_observations)
-from host.field.plan import CELL_CM, FENCE_CM
+from harvester_common.units import CELL_CM, FENCE_CM
 
 from .rounds import PLACE_CM
 

@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 from harvester_common.errors import UserError
+from harvester_common.units import TICK_S
 
 
 def register(sub) -> None:
@@ -231,7 +232,7 @@ def cmd_trial_report(args) -> int:
         from sim.worlds import get_distribution
 
         sim_distribution = get_distribution(args.distribution)  # a broken file is refused, not ignored
-    minutes = round(records["ticks"] * 0.5 / 60.0, 3)
+    minutes = round(records["ticks"] * TICK_S / 60.0, 3)
     robots = max(1, len(records["robots"]))
     prediction = predict(vector, sim_distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs) \
         if minutes > 0 else None

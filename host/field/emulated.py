@@ -15,87 +15,53 @@ strategy is the trial's, and the app says so when they differ.
 
 from __future__ import annotations
 
-import json
-import os
 import select
-import subprocess
 from pathlib import Path
 
 from harvester_common.errors import UserError
+from host.robot.localisation import RANGER_MAX_CM
 
 from .clock import SimClock
+from .harness import HarnessError, HarnessProcess, build_firmware, build_harness
 from .serialport import register, unregister
 
-ROOT = Path(__file__).resolve().parents[2]
-BUILD = ROOT / "build" / "emulator"
+REPLY_TIMEOUT_S = 120.0  # a stepped harness answers a wait within wall seconds, even on a loaded machine
 
 
 def build() -> tuple[Path, Path]:
     """The harness and the firmware image, built as the emulator tests build them."""
-    proc = subprocess.run(["make", "-s", "-C", str(ROOT / "tests" / "emulator" / "harness"), f"OUT={BUILD}"],
-                          capture_output=True, text=True)
-    if proc.returncode != 0:
+    try:
+        harness = build_harness()
+    except HarnessError as exc:
         raise UserError("--firmware emulated: the simavr harness did not build (tools/setup.sh test installs "
-                        f"simavr): {proc.stderr.strip()[-300:]}")
-    elf = Path(os.environ.get("HARVESTER_FIRMWARE_ELF") or ROOT / ".pio" / "build" / "uno" / "firmware.elf")
-    if "HARVESTER_FIRMWARE_ELF" not in os.environ:
-        proc = subprocess.run([str(ROOT / "tools" / "platformio" / "pio"), "run", "-e", "uno"], cwd=ROOT,
-                              capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise UserError(f"--firmware emulated: the firmware did not build: {proc.stdout.strip()[-300:]}")
-    return BUILD / "robot_sim", elf
+                        f"simavr): {exc.stderr.strip()[-300:]}") from None
+    try:
+        elf = build_firmware()
+    except HarnessError as exc:
+        raise UserError(f"--firmware emulated: the firmware did not build: {exc.stdout.strip()[-300:]}") from None
+    return harness, elf
 
 
-class Harness:
-    """One robot_sim process: the firmware in simavr, its control channel on stdin/stdout."""
+class Harness(HarnessProcess):
+    """One robot_sim process, stepped: the firmware in simavr, moved only by the field's clock."""
 
     def __init__(self, harness: Path, elf: Path, pose: tuple[float, float, float], log: Path):
         log.parent.mkdir(parents=True, exist_ok=True)
-        self._log = open(log, "wb")
-        self.proc = subprocess.Popen([str(harness), "--stepped", "--heading", f"{pose[2] % 360:.3f}", str(elf)],
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log,
-                                     start_new_session=True)
-        hello = self._reply()
-        self.pty = hello["pty"]
-        self.send(f"pose {pose[0]:.3f} {pose[1]:.3f} {pose[2] % 360:.3f}")
-        self._reply()
+        super().__init__(harness, elf, ("--stepped", "--heading", f"{pose[2] % 360:.3f}"), log,
+                         hello_timeout=REPLY_TIMEOUT_S)
+        self.command(f"pose {pose[0]:.3f} {pose[1]:.3f} {pose[2] % 360:.3f}", REPLY_TIMEOUT_S)
         self.state = {"t": 0.0, "x": pose[0], "y": pose[1], "heading": pose[2] % 360}
         self.wall: float | None = None
 
-    def send(self, line: str) -> None:
-        self.proc.stdin.write(line.encode() + b"\n")
-        self.proc.stdin.flush()
-
-    def _reply(self) -> dict:
-        line = self.proc.stdout.readline()
-        if not line:
-            raise RuntimeError(f"the simavr harness exited (code {self.proc.poll()})")
-        reply = json.loads(line)
-        if not reply.get("ok"):
-            raise RuntimeError(reply.get("error", "the harness refused a command"))
-        return reply
-
     def finish_wait(self) -> dict:
-        self.state = self._reply()
+        self.state = self.reply(REPLY_TIMEOUT_S)
         return self.state
 
     def set_wall(self, cm: float | None) -> None:
         rounded = None if cm is None else round(cm, 0)
         if rounded != self.wall:
-            self.send("wall none" if rounded is None else f"wall {rounded:.0f}")
-            self._reply()
+            self.command("wall none" if rounded is None else f"wall {rounded:.0f}", REPLY_TIMEOUT_S)
             self.wall = rounded
-
-    def close(self) -> None:
-        try:
-            self.send("quit")
-        except (BrokenPipeError, OSError, ValueError):
-            pass
-        try:
-            self.proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-        self._log.close()
 
 
 class EmulatedPort:
@@ -135,7 +101,7 @@ class EmulatedField:
             robot.body.x, robot.body.y, robot.body.heading = s["x"], s["y"], s["heading"]
         for robot, h in zip(self.robots, self.harnesses):
             r = self.field.ranger(robot.body, self.radius_cm)
-            h.set_wall(None if r >= 300.0 else r)
+            h.set_wall(None if r >= RANGER_MAX_CM else r)
 
     def close(self) -> None:
         for h in self.harnesses:

@@ -17,9 +17,7 @@ import bisect
 import math
 from dataclasses import asdict, dataclass, replace
 
-from host.robot.body import FENCE_CM
-
-TICK_S = 0.5  # the nest's run-clock tick
+from harvester_common.units import FENCE_CM, TICK_S  # the fence, the nest's run-clock tick
 
 
 @dataclass

@@ -31,8 +31,9 @@ import numpy as np
 
 from harvester_common.errors import UserError
 from harvester_common.storage import write_text_atomic
+from harvester_common.units import BEACON_RADIUS_CM, CELL_CM, FENCE_CM, STANDARD_CELLS
 
-from host.robot.body import FENCE_CM, Settings
+from host.robot.body import Settings
 from host.robot.tags import parse_qr_payload, qr_number, qr_payload
 
 PLAN_RADIUS_CM = FENCE_CM * (1.0 - Settings.fence_margin)  # 470: the fence less the robots' 6 % margin
@@ -44,10 +45,7 @@ CLEAR_CM = 62.0
 # The floor `field plan` laid before it took the simulator's arena: within PLAN_RADIUS_CM of the
 # beacon, this clear of it. The calibration's benchmark and known answers were drawn on it.
 FENCED_CLEAR_CM = 30.0
-# The simulator's cell and standard arena (sim.worlds.CELL_CM, STANDARD; not imported at the top:
-# sim.worlds loads numba, and reading a plan must not; tests/field/test_plan.py holds them equal).
-CELL_CM = 8.0
-FLOOR_HALF_CM = 125 / 2 * CELL_CM  # 500: a tag lies on the 10 m square floor round the beacon
+FLOOR_HALF_CM = STANDARD_CELLS / 2 * CELL_CM  # 500: a tag lies on the 10 m square floor round the beacon
 MAX_TAGS = 10_000
 COLUMNS = ("tag", "x_cm", "y_cm")
 
@@ -386,7 +384,8 @@ def draw_plan(plan: Plan, path: Path) -> Path:
         ax.add_patch(Circle((0, 0), plan.clear_cm / 100.0, fill=False, linestyle=":", color="tab:orange",
                             linewidth=1.0, label=f"kept clear: the beacon and the robots' start ring "
                                                  f"({plan.clear_cm:g} cm)"))
-    ax.add_patch(Circle((0, 0), 0.089, color="gold", ec="k", zorder=3, label="beacon (r 8.9 cm)"))
+    ax.add_patch(Circle((0, 0), BEACON_RADIUS_CM / 100.0, color="gold", ec="k", zorder=3,
+                        label=f"beacon (r {BEACON_RADIUS_CM:g} cm)"))
     x = np.array([t.x_cm for t in plan.tags]) / 100.0
     y = np.array([t.y_cm for t in plan.tags]) / 100.0
     out = np.hypot(x, y) > FENCE_CM / 100.0

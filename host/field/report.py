@@ -26,12 +26,12 @@ import numpy as np
 
 from harvester_common.errors import UserError
 from harvester_common.storage import write_json_atomic, write_text_atomic
+from harvester_common.units import CELL_CM, TICK_S
 
 from .fence import FenceWatch, with_estimates
 from .plan import FENCE_CM, Plan
 
 CURVE_POINTS = 12
-TICK_S = 0.5
 PREDICTION_KEYS = ("mean", "sd", "runs", "error", "layouts", "fence_cm")
 
 
@@ -150,7 +150,7 @@ def plan_grid(plan: Plan, size: int = 125) -> np.ndarray:
     grid = np.zeros((size, size), dtype=np.uint8)
     n = size // 2
     for t in plan.tags:
-        i, j = int(round(t.x_cm / 8.0)) + n, int(round(t.y_cm / 8.0)) + n
+        i, j = int(round(t.x_cm / CELL_CM)) + n, int(round(t.y_cm / CELL_CM)) + n
         if 0 <= i < size and 0 <= j < size:
             grid[i, j] = 1
     return grid

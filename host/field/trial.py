@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from harvester_common.errors import UserError
+from harvester_common.firmware import firmware_path
 from harvester_common.params import as_dict
 from sim.strategy import Strategy, load_strategy
 
@@ -34,7 +35,7 @@ from .world import Field, FieldRobot
 
 log = logging.getLogger(__name__)
 
-DEFAULT_STRATEGY = Path(__file__).resolve().parents[2] / "firmware" / "default_strategy.json"
+DEFAULT_STRATEGY = firmware_path("default_strategy.json")
 START_RING_CM = 50.0  # robots start on a ring this far from the beacon, facing out
 TRUTH_EVERY_S = 1.0  # how often the ground truth (true poses) is sampled
 PREDICTION_RUNS = 100

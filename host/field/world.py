@@ -13,9 +13,11 @@ import math
 
 import numpy as np
 
+from harvester_common.units import ROBOT_RADIUS_CM as BODY_RADIUS_CM  # an iAnt's chassis, as the other robots' rangers see it
 from host.robot.body import RobotGeometry
 from host.robot.camera import SyntheticSource
 from host.robot.controller import FIRMWARE_PARAM_KEYS
+from host.robot.localisation import RANGER_MAX_CM
 from host.robot.virtual import RANGER_CONE_DEG, World
 from host.robot.virtual_firmware import Body, VirtualFirmware
 
@@ -24,8 +26,6 @@ from .physics import ErrorBody, ErrorDownView, ErrorFrontView, noisy_ranger
 from .profile import IDEAL, RobotProfile
 from .serialport import FieldPort
 
-BODY_RADIUS_CM = 12.0  # an iAnt's chassis, as the other robots' rangers see it
-RANGER_MAX_CM = 300.0
 _CONE_RAD = math.radians(RANGER_CONE_DEG)
 
 

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from harvester_common.errors import UserError
+from harvester_common.units import ARENA_M, TICK_S
 
 DEFAULT_DB = Path("runs/nest.db")
 
@@ -76,8 +77,8 @@ def register(sub: argparse._SubParsersAction, prog: str | None = None) -> None:
                                                  "its conditions (distribution, robots, error) from it")
     p.add_argument("--rate-pheromone-decay", type=float,
                    help="λ_pd per tick, when the robots run their own parameters")
-    p.add_argument("--arena", type=float, nargs=2, default=(10.0, 10.0), metavar=("WIDTH_M", "HEIGHT_M"))
-    p.add_argument("--tick-seconds", type=float, default=0.5)
+    p.add_argument("--arena", type=float, nargs=2, default=(ARENA_M, ARENA_M), metavar=("WIDTH_M", "HEIGHT_M"))
+    p.add_argument("--tick-seconds", type=float, default=TICK_S)
     p.add_argument("--seed", type=int, default=0,
                    help="the run's seed, from which the server draws its pheromone choices (default 0)")
     p.set_defaults(func=checked_start_run)

@@ -16,10 +16,10 @@ from pathlib import Path
 from harvester_common.errors import UserError
 from harvester_common.storage import atomic_file
 from harvester_common.trace import TR_FIND, TR_PHEROMONE, TR_STEP
+from harvester_common.units import CELL_M, TICK_S
 
 from . import store
 
-CELL_M = 0.08  # spec §1: one cell is 8 cm × 8 cm
 TRACE_HEADER = ["tick", "robot", "x", "y", "kind"]  # the trace columns of harvester_common.trace
 
 
@@ -158,6 +158,6 @@ def render_export(folder: Path, png: Path) -> None:
     n_read = int(finds.shape[0]) if finds.size else 0
     n_robots = len(meta["robots"])
     ax.set_title(f"nest run {meta['run']['name']}: {n_robots} robot{'' if n_robots == 1 else 's'}, "
-                 f"{n_read} tag{'' if n_read == 1 else 's'} read in {ticks / 7200 * 60:.1f} min")
+                 f"{n_read} tag{'' if n_read == 1 else 's'} read in {ticks * TICK_S / 60:.1f} min")
     pictures.key(ax)
     pictures.save_figure(fig, png)

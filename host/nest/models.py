@@ -11,6 +11,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from harvester_common.params import NAMES
+from harvester_common.units import ARENA_M, TICK_S
 
 from .principals import NAME_PATTERN
 
@@ -90,8 +91,8 @@ class NewPrincipal(Strict):
 
 
 class Arena(Strict):
-    width_m: float = Field(10.0, gt=0, le=2000, allow_inf_nan=False)
-    height_m: float = Field(10.0, gt=0, le=2000, allow_inf_nan=False)
+    width_m: float = Field(ARENA_M, gt=0, le=2000, allow_inf_nan=False)
+    height_m: float = Field(ARENA_M, gt=0, le=2000, allow_inf_nan=False)
 
 
 class NewRun(Strict):
@@ -103,7 +104,7 @@ class NewRun(Strict):
     rate_pheromone_decay: float | None = Field(None, ge=0, le=1e3, allow_inf_nan=False,
                                                description="λ_pd per tick, when parameters is null")
     arena: Arena = Field(default_factory=Arena)
-    tick_seconds: float = Field(0.5, gt=0, le=3600, allow_inf_nan=False)
+    tick_seconds: float = Field(TICK_S, gt=0, le=3600, allow_inf_nan=False)
     seed: int = Field(0, ge=0, le=2**63 - 1)
     notes: str = Field("", max_length=2000)
 

@@ -19,13 +19,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from harvester_common.params import as_dict, as_vector, parameter_hash
+from harvester_common.units import ARENA_M, TICK_S
 from sim.decisions import PHEROMONE_FLOOR, pheromone_lifetime, pheromone_strength, weighted_choice
 
 from .errors import NestError
 from .principals import iso
 
-DEFAULT_ARENA = {"width_m": 10.0, "height_m": 10.0}  # the standard arena, nest at the centre
-DEFAULT_TICK_SECONDS = 0.5
+DEFAULT_ARENA = {"width_m": ARENA_M, "height_m": ARENA_M}  # the standard arena, nest at the centre
+DEFAULT_TICK_SECONDS = TICK_S
 # A record made at the run's start comes out a hair before it: unix seconds near 2e9 are floats
 # good to 2e-7 s, and robots floor their ages to the microsecond. Nothing as small is a real
 # record of before.

@@ -20,6 +20,8 @@ from typing import TYPE_CHECKING, Callable, Protocol, runtime_checkable
 
 import numpy as np
 
+from harvester_common.units import FENCE_CM, SPEED_CM_S
+
 from . import board
 from .camera import CameraError
 from .link import MotionLost
@@ -34,11 +36,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-TICK_S = 0.5
-SPEED_CM_S = 16.3
-SEARCH_STEP_CM = 8.15  # 0.5 s of driving after each turn
 SURVEY_STEPS, SURVEY_STEP_DEG = 36, 10.0
-FENCE_CM = 500.0
 NEST_CM = 50.0  # a returning robot stops within this of the beacon
 MAX_DRIVE_CM = float(board.value("DRIVE_MAX_CM"))  # the firmware's longest DRIVE
 OBSTACLE_CLEAR_CM = 30.0

@@ -35,7 +35,9 @@ import numpy as np
 from harvester_common.params import NAMES
 from sim import decisions
 
-from .body import (SEARCH_STEP_CM, BeaconFinder, Find, FrameSource, NestServer, Record, RobotBody, RobotGeometry,
+from harvester_common.units import SEARCH_STEP_CM
+
+from .body import (BeaconFinder, Find, FrameSource, NestServer, Record, RobotBody, RobotGeometry,
                    RobotLink, Settings, TagDetector)
 from .camera import CameraError
 from .command_table import params_keys

@@ -12,9 +12,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .render import BEACON_RADIUS_CM
+from harvester_common.units import BEACON_RADIUS_CM
 
-RANGER_MAX_CM = 300.0
+from . import board
+
+RANGER_MAX_CM = float(board.value("RANGE_MAX_CM"))  # the firmware's: nothing in range reads as this
 
 
 @dataclass(frozen=True)

@@ -4,51 +4,33 @@ Frames are ASCII lines ending in `*HH\\n`, HH the CRC-8/SMBUS of every byte befo
 commands `>SEQ CMD ARGS`, replies `<SEQ OK VALUES` or `<SEQ ERR CODE NAME`, events `!NAME
 FIELDS`. The error codes are read from the table the firmware's header is generated from,
 firmware/protocol/error_codes.csv, and the commands from firmware/protocol/commands.csv
-(host/robot/command_table.py), so the two sides cannot drift apart.
+(host/robot/command_table.py), each by the reader the firmware's generators use
+(harvester_common/firmware/), so the two sides cannot drift apart; the checksum is
+harvester_common/firmware/crc8.py's.
 """
 
 from __future__ import annotations
 
-import csv
 import re
 from dataclasses import dataclass, field
 from functools import lru_cache
-from pathlib import Path
+
+from harvester_common.firmware.crc8 import crc8, crc8_bitwise as _crc8_bitwise  # noqa: F401
+from harvester_common.firmware.error_codes import ERROR_TABLE, read_error_codes
 
 from . import board
-from .command_table import MAX_NUMBER_CHARS, NUMBER, motion_commands
+from .command_table import MAX_NUMBER_CHARS, NUMBER, motion_commands, read_fields as _fields
 
 PROTOCOL_VERSION = 1  # the protocol this app speaks (the firmware's is in its banner)
 MAX_COMMAND_BYTES = int(board.value("FRAME_MAX_LEN"))  # a framed line, before its \n
 MAX_LINE_BYTES = 1024  # a line from the firmware (its longest, PARAMS, is about 300): more is noise
 SEQ_MODULUS = 65536
 MOTION_COMMANDS = motion_commands()
-ERROR_TABLE = Path(__file__).resolve().parents[2] / "firmware" / "protocol" / "error_codes.csv"
 
 _TAIL = re.compile(rb"\*([0-9A-Fa-f]{2})\Z")
 
 class FrameError(ValueError):
     """A line from the firmware that is not a valid frame (bad checksum, bad form)."""
-
-def _crc8_bitwise(data: bytes) -> int:
-    """CRC-8/SMBUS: polynomial 0x07, initial value 0, not reflected, no final XOR."""
-    crc = 0
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x07) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc
-
-_CRC8_TABLE = bytes(_crc8_bitwise(bytes([b])) for b in range(256))  # the CRC of each byte alone
-
-def crc8(data: bytes) -> int:
-    """CRC-8/SMBUS (polynomial 0x07, initial 0, not reflected, no final XOR), a byte at a time
-    from a table: the same value as the bit-by-bit definition, at a tenth of its cost."""
-    crc = 0
-    table = _CRC8_TABLE
-    for byte in data:
-        crc = table[crc ^ byte]
-    return crc
 
 def seal(body: bytes) -> bytes:
     """A frame's bytes: the body, `*`, its checksum in upper-case hex, `\\n`."""
@@ -79,25 +61,6 @@ def encode_command(seq: int, command: str, *args) -> bytes:
     if len(body) + 3 > MAX_COMMAND_BYTES:
         raise ValueError(f"frame {body!r} would be longer than {MAX_COMMAND_BYTES} bytes")
     return seal(body)
-
-def _fields(words: list[str]) -> dict[str, str]:
-    """key=value words; a quoted value (PARAMS' distribution="power law") may hold spaces."""
-    out: dict[str, str] = {}
-    key = None
-    for w in words:
-        if key is not None:
-            out[key] += " " + w
-            if w.endswith('"'):
-                out[key] = out[key][1:-1]
-                key = None
-            continue
-        if "=" in w:
-            k, v = w.split("=", 1)
-            if v.startswith('"') and not (len(v) >= 2 and v.endswith('"')):
-                out[k], key = v, k
-            else:
-                out[k] = v[1:-1] if len(v) >= 2 and v.startswith('"') and v.endswith('"') else v
-    return out
 
 def _split(text: str) -> list[str]:
     return text.split()
@@ -188,11 +151,7 @@ def parse_line(line: bytes) -> Reply | Event | None:
 @lru_cache(maxsize=1)
 def error_codes() -> dict[int, tuple[str, str]]:
     """code → (NAME, meaning), from the firmware's table."""
-    table: dict[int, tuple[str, str]] = {}
-    with ERROR_TABLE.open(newline="", encoding="utf-8") as fh:
-        for row in csv.DictReader(fh):
-            table[int(row["code"])] = (row["name"], row["meaning"])
-    return table
+    return {int(row["code"]): (row["name"], row["meaning"]) for row in read_error_codes()}
 
 def error_name(code: int) -> str:
     try:

@@ -13,9 +13,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from harvester_common.units import BEACON_RADIUS_CM
+
 from .tags import tag_image, tag_matrix
 
-BEACON_RADIUS_CM = 8.9
 BEACON_HEIGHT_CM = 33.0
 
 

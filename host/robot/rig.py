@@ -17,9 +17,10 @@ from typing import Callable, Iterator
 import numpy as np
 
 from harvester_common.errors import UserError
+from harvester_common.firmware import firmware_path
 
 log = logging.getLogger(__name__)
-FLASHED_STRATEGY = Path(__file__).resolve().parents[2] / "firmware" / "default_strategy.json"
+FLASHED_STRATEGY = firmware_path("default_strategy.json")
 
 
 @dataclass

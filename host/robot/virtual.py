@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from harvester_common.units import CELL_CM  # one resource per cell, as in the simulator
+
 from .body import RobotGeometry
 from .camera import SyntheticSource
 from .controller import FIRMWARE_PARAM_KEYS
@@ -20,7 +22,6 @@ from .render import (BEACON_RADIUS_CM, BeaconScene, FrontCamera, Lighting, Place
                      floor_frame, floor_texture)
 from .virtual_firmware import Body, PtyPort, VirtualFirmware
 
-CELL_CM = 8.0  # one resource per 8 cm cell, as in the simulator
 TAG_CM = 2.0
 RANGER_CONE_DEG = 15.0
 

@@ -9,6 +9,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from harvester_common.errors import UserError
+from harvester_common.units import TICK_S, TICKS_PER_HOUR
 
 from .settings import PRESETS, QUICK_CHANGES, with_overrides
 
@@ -53,7 +54,7 @@ def _common(p: argparse.ArgumentParser, study: str) -> None:
     g.add_argument("--generations", type=int, help="generations (paper 100)")
     g.add_argument("--evaluations", type=int, help="hours per swarm per generation (paper 8)")
     g.add_argument("--runs", type=int, help="hours on new layouts measuring each final strategy (paper 100)")
-    g.add_argument("--ticks", type=int, help="ticks of 0.5 s per hour-long run (default 7200)")
+    g.add_argument("--ticks", type=int, help=f"ticks of {TICK_S:g} s per hour-long run (default {TICKS_PER_HOUR})")
     g.add_argument("--seed", type=int, help="the root seed of every unit (default 1)")
     g.add_argument("--tournament-size", type=int, help="default 2")
     g.add_argument("--crossover-rate", type=float, help="default 1.0")

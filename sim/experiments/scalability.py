@@ -17,8 +17,9 @@ import numpy as np
 
 from harvester_common.errors import UserError
 from harvester_common.params import PARAMETERS
+from harvester_common.units import CELL_M
 
-from ..pictures import CELL_M, save_figure
+from ..pictures import save_figure
 from . import figures, paper, tables
 from .records import Records
 from .settings import COMMON, Settings

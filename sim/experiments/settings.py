@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields, replace
 
 from harvester_common.errors import UserError
+from harvester_common.units import TICKS_PER_HOUR
 
 from ..ga import GAConfig
 
@@ -24,7 +25,7 @@ class Settings:
     evaluations: int = 8  # hours per swarm per generation
     repeats: int = 10  # independent evolutions per condition
     runs: int = 100  # hours on new layouts measuring each final strategy
-    ticks: int = 7200
+    ticks: int = TICKS_PER_HOUR
     seed: int = 1  # root of every unit's seeds
     robots: int = 6  # swarm size of error tolerance and flexibility
     distributions: tuple[str, ...] = ("clustered", "powerlaw", "random")

@@ -2,28 +2,27 @@
 
 `RobotSim` starts the harness on a firmware ELF in its own process group, opens the firmware's
 serial port (a raw pseudo-terminal) with pyserial and talks to the harness's control channel
-(its stdin/stdout, one JSON reply per command).  `close()` always ends the process group; it is
-also registered with `atexit`, and the harness itself exits when its stdin closes or its parent
-dies, so no simulator is left spinning when a test fails or pytest is killed.
+(its stdin/stdout, one JSON reply per command) through the one client the virtual field uses too
+(host/field/harness.py). `close()` always ends the process group; it is also registered with
+`atexit`, and the harness itself exits when its stdin closes or its parent dies, so no simulator
+is left spinning when a test fails or pytest is killed. The builds skip the test when the
+toolchain is missing.
 """
 from __future__ import annotations
 
-import atexit
-import json
 import os
-import queue
 import shutil
-import signal
 import subprocess
-import threading
 import time
 from pathlib import Path
 
 import pytest
 
+from host.field import harness as field_harness
+from host.field.harness import BUILD, HarnessError, HarnessProcess  # noqa: F401 (HarnessError: the tests' name)
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
-BUILD = ROOT / "build" / "emulator"
 BAUD = 115200
 
 
@@ -36,20 +35,12 @@ def _toolchain_missing(*programs: str) -> str | None:
     return None
 
 
-def _make(directory: Path, *args: str) -> None:
-    proc = subprocess.run(["make", "-s", "-C", str(directory), *args],
-                          capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"make in {directory} failed:\n{proc.stdout}\n{proc.stderr}")
-
-
 def build_harness() -> Path:
     """Compiles robot_sim (make decides whether anything changed) and returns its path."""
     reason = _toolchain_missing("make", "cc", "pkg-config")
     if reason:
         pytest.skip(reason)
-    _make(HERE / "harness", f"OUT={BUILD}")
-    return BUILD / "robot_sim"
+    return field_harness.build_harness()
 
 
 def build_probe() -> Path:
@@ -59,66 +50,37 @@ def build_probe() -> Path:
         pytest.skip(reason)
     if not Path("/usr/share/arduino/hardware/arduino/avr/cores/arduino").is_dir():
         pytest.skip("arduino-core-avr not installed (run tools/setup.sh test)")
-    _make(HERE / "probe", f"BUILD={BUILD / 'probe'}")
+    field_harness.make(HERE / "probe", f"BUILD={BUILD / 'probe'}")
     return BUILD / "probe" / "probe.elf"
 
 
 def build_firmware() -> Path:
     """The robot firmware's Uno image, built with the project's PlatformIO set-up
     (`tools/platformio/pio run -e uno`); HARVESTER_FIRMWARE_ELF names a prebuilt one."""
-    prebuilt = os.environ.get("HARVESTER_FIRMWARE_ELF")
-    if prebuilt:
-        return Path(prebuilt)
-    pio = ROOT / "tools" / "platformio" / "pio"
-    if not pio.exists():
+    if not os.environ.get("HARVESTER_FIRMWARE_ELF") and not field_harness.PIO.exists():
         pytest.skip("tools/platformio/pio not found")
-    proc = subprocess.run([str(pio), "run", "-e", "uno"], cwd=ROOT, capture_output=True,
-                          text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"pio run -e uno failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}")
-    return ROOT / ".pio" / "build" / "uno" / "firmware.elf"
+    return field_harness.build_firmware()
 
 
-class HarnessError(RuntimeError):
-    pass
-
-
-_live: set["RobotSim"] = set()
-
-
-@atexit.register
-def _close_all() -> None:
-    for sim in list(_live):
-        sim.close()
-
-
-class RobotSim:
-    """One simulated robot: the firmware in simavr plus the robot model around it."""
+class RobotSim(HarnessProcess):
+    """One simulated robot: the firmware in simavr plus the robot model around it, with the
+    firmware's serial port opened (unless open_serial=False) and the harness's commands by name."""
 
     def __init__(self, harness: Path, elf: Path, *, mag: str = "hmc",
                  offset: tuple[float, float] = (0.0, 0.0), heading: float = 0.0,
                  wall: float | None = None, speed: float = 0.0, hold: bool = False,
                  open_serial: bool = True, extra: tuple[str, ...] = (),
                  log: Path | None = None):
-        args = [str(harness), "--mag", mag, "--offset", f"{offset[0]},{offset[1]}",
+        args = ["--mag", mag, "--offset", f"{offset[0]},{offset[1]}",
                 "--heading", str(heading), "--speed", str(speed), *extra]
         if hold:
             args.append("--hold")
         if wall is not None:
             args += ["--wall", str(wall)]
-        self.log_path = log
-        self._log = open(log, "wb") if log else subprocess.DEVNULL
-        self.proc = subprocess.Popen(args + [str(elf)], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, stderr=self._log,
-                                     start_new_session=True)
-        _live.add(self)
         self.serial = None
         self._rx = b""
-        self._replies: queue.Queue[bytes] = queue.Queue()
-        threading.Thread(target=self._pump, daemon=True).start()
+        super().__init__(harness, elf, tuple(args), log)
         try:
-            hello = self._reply(timeout=20)
-            self.pty = hello["pty"]
             if open_serial:   # False: another client (the host app) opens the port itself
                 import serial  # pyserial, from the project's host extra
                 self.serial = serial.Serial(self.pty, BAUD, timeout=0.02)
@@ -126,29 +88,7 @@ class RobotSim:
             self.close()
             raise
 
-    # ---- control channel
-    def _pump(self) -> None:
-        for line in self.proc.stdout:
-            self._replies.put(line)
-        self._replies.put(b"")
-
-    def _reply(self, timeout: float) -> dict:
-        try:
-            line = self._replies.get(timeout=timeout)
-        except queue.Empty:
-            raise HarnessError(f"harness gave no reply within {timeout} s") from None
-        if not line:
-            raise HarnessError(f"harness exited (code {self.proc.poll()}); see {self.log_path}")
-        reply = json.loads(line)
-        if not reply.get("ok"):
-            raise HarnessError(reply.get("error", "harness refused a command"))
-        return reply
-
-    def command(self, line: str, timeout: float = 30.0) -> dict:
-        self.proc.stdin.write(line.encode() + b"\n")
-        self.proc.stdin.flush()
-        return self._reply(timeout)
-
+    # ---- control channel (send, reply and command are HarnessProcess')
     def state(self) -> dict:
         return self.command("state")
 
@@ -223,39 +163,13 @@ class RobotSim:
 
     # ---- lifetime
     def close(self) -> None:
-        if self not in _live:
-            return
-        _live.discard(self)
         if self.serial is not None:
             try:
                 self.serial.close()
             except OSError:
                 pass
-        try:
-            if self.proc.poll() is None:
-                try:
-                    self.proc.stdin.write(b"quit\n")
-                    self.proc.stdin.close()
-                except (BrokenPipeError, OSError, ValueError):
-                    pass
-                try:
-                    self.proc.wait(timeout=3)
-                except subprocess.TimeoutExpired:
-                    pass
-        finally:
-            for sig in (signal.SIGTERM, signal.SIGKILL):
-                if self.proc.poll() is not None:
-                    break
-                try:
-                    os.killpg(self.proc.pid, sig)
-                except ProcessLookupError:
-                    break
-                try:
-                    self.proc.wait(timeout=3)
-                except subprocess.TimeoutExpired:
-                    continue
-            if self._log is not subprocess.DEVNULL:
-                self._log.close()
+            self.serial = None
+        super().close()
 
     def __enter__(self) -> "RobotSim":
         return self

@@ -3,7 +3,9 @@ the end-to-end tests need it: frames with CRC-8/SMBUS, replies matched by sequen
 events collected as they arrive, and a heartbeat kept while a motion runs.
 
 Written from the protocol document on purpose, not shared with the firmware, so the tests catch
-a firmware that drifts from what it documents.
+a firmware that drifts from what it documents. The checksum is the Python side's one CRC-8
+(harvester_common/firmware/crc8.py), held to the standard's check value by tests/robot; the
+firmware's is its own C.
 """
 from __future__ import annotations
 
@@ -11,17 +13,8 @@ import re
 import time
 from dataclasses import dataclass, field
 
+from harvester_common.firmware.crc8 import crc8
 from robot_harness import RobotSim
-
-
-def crc8(data: bytes) -> int:
-    """CRC-8/SMBUS: polynomial 0x07, initial 0, not reflected, no final XOR."""
-    crc = 0
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x07) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc
 
 
 def frame(body: str | bytes) -> bytes:

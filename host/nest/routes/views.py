@@ -9,6 +9,8 @@ import weakref
 from fastapi import APIRouter, Depends, Query, Request
 from fastapi.responses import StreamingResponse
 
+from harvester_common.units import TICK_S
+
 from .. import store
 from ..access import API, nest, refusals, viewer
 from ..errors import NestError
@@ -16,7 +18,7 @@ from ..models import PheromoneList, RunState
 from .runs import RunName
 
 router = APIRouter(prefix=API)
-STREAM_PERIOD = 0.5  # seconds between dashboard updates (one run tick)
+STREAM_PERIOD = TICK_S  # seconds between dashboard updates (one run tick)
 STREAMS_PER_TOKEN = 8  # open event streams per token (or per address with --open-view)
 
 
