@@ -1,3 +1,3 @@
 """harvester's simulator: the CPFA of Hecker & Moses (2015) on a grid, its error model and GA."""
 
-__version__ = "0.1.0"
+from harvester_common import __version__  # noqa: F401 (one version for the toolkit)

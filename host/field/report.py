@@ -261,7 +261,7 @@ def draw_trial(records: dict, plan: Plan, path: Path, truth: dict | None = None)
     from matplotlib.lines import Line2D
     from matplotlib.patches import Circle
 
-    from sim.decisions import pheromone_strength
+    from harvester_common.rules import pheromone_strength
 
     fig, ax = plt.subplots(figsize=(8.5, 8))
     lim = FENCE_CM / 100.0 + 0.3

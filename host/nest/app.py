@@ -24,7 +24,7 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
 
-from sim import __version__
+from harvester_common import __version__
 
 from . import arrival, db, principals
 from .errors import NestError, unavailable

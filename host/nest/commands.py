@@ -167,7 +167,7 @@ def settle_memory() -> None:
 
     import numpy as np
 
-    from sim.decisions import pheromone_lifetime, pheromone_strength, weighted_choice
+    from harvester_common.rules import pheromone_lifetime, pheromone_strength, weighted_choice
     pheromone_strength(0.1, 1.0)
     pheromone_lifetime(0.1)
     weighted_choice(np.ones(2), 2, 0.5)

@@ -128,12 +128,13 @@ def export_run(conn, run_name: str, out: Path) -> list[Path]:
 
 
 def render_export(folder: Path, png: Path) -> None:
-    """Draws an exported run with the simulator's own picture of an hour (sim.pictures)."""
+    """Draws an exported run with the shared picture of an hour (harvester_common.hour_picture),
+    the one the simulator's render draws."""
     from types import SimpleNamespace
 
     import numpy as np
 
-    from sim import pictures
+    from harvester_common import hour_picture as pictures  # heavy (matplotlib): imported when drawing
 
     folder = Path(folder)
     try:
@@ -151,10 +152,9 @@ def render_export(folder: Path, png: Path) -> None:
     finds = trace[trace[:, 4] == TR_FIND] if trace.size else trace
     if finds.size:
         grid0[finds[:, 2], finds[:, 3]] = 1
-    vector = np.zeros(7)
-    vector[6] = meta["run"]["rate_pheromone_decay"]  # the picture fades waypoints with λ_pd
+    decay = meta["run"]["rate_pheromone_decay"]  # the picture fades waypoints with it
     fig, ax = pictures.plt.subplots(figsize=(7, 7))
-    pictures.draw_hour(ax, world, grid0, trace.reshape(-1, 5), None, vector, found_label="tag read")
+    pictures.draw_hour(ax, world, grid0, trace.reshape(-1, 5), None, decay, found_label="tag read")
     n_read = int(finds.shape[0]) if finds.size else 0
     n_robots = len(meta["robots"])
     ax.set_title(f"nest run {meta['run']['name']}: {n_robots} robot{'' if n_robots == 1 else 's'}, "

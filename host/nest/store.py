@@ -20,7 +20,7 @@ import numpy as np
 
 from harvester_common.params import as_dict, as_vector, parameter_hash
 from harvester_common.units import ARENA_M, TICK_S
-from sim.decisions import PHEROMONE_FLOOR, pheromone_lifetime, pheromone_strength, weighted_choice
+from harvester_common.rules import PHEROMONE_FLOOR, pheromone_lifetime, pheromone_strength, weighted_choice
 
 from .errors import NestError
 from .principals import iso

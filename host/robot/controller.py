@@ -32,8 +32,8 @@ from typing import Callable
 
 import numpy as np
 
+from harvester_common import rules as decisions  # the shared rules, as the simulator compiles them
 from harvester_common.params import NAMES
-from sim import decisions
 
 from harvester_common.units import SEARCH_STEP_CM
 

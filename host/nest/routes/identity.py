@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Request
 
+from harvester_common import __version__
 from harvester_common.errors import UserError
-from sim import __version__
 
 from .. import db, principals
 from ..access import API, authenticated, nest, operator, refusals, viewer
