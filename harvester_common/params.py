@@ -25,7 +25,13 @@ class Parameter:
 
     @property
     def c_macro(self) -> str:
+        """Its name in C (cpfa_params.h, the firmware's PARAMS table)."""
         return "CPFA_" + self.name.upper()
+
+    @property
+    def cli_option(self) -> str:
+        """Its name on the command line (sweep's --set takes the name itself)."""
+        return "--" + self.name.replace("_", "-")
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
         kind, args = self.initial.split("(", 1)

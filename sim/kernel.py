@@ -251,13 +251,14 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     beyond every cell of the grid gives the hour of no fence.
     Returns (delivered, rows).
     """
-    p_s = params[0]
-    p_r = params[1]
-    omega = params[2]
-    lam_id = params[3]
-    lam_sf = params[4]
-    lam_lp = params[5]
-    lam_pd = params[6]
+    # the parameter vector in the registry's order, under the registry's names (harvester_common.params)
+    probability_switch_to_search = params[0]
+    probability_return_to_nest = params[1]
+    uninformed_search_variation = params[2]
+    rate_informed_search_decay = params[3]
+    rate_site_fidelity = params[4]
+    rate_laying_pheromone = params[5]
+    rate_pheromone_decay = params[6]
     width, height = grid.shape
     site_fidelity_on = flags[FLAG_SITE_FIDELITY] != 0
     pheromones_on = flags[FLAG_PHEROMONES] != 0
@@ -265,9 +266,9 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     wrap_turn = flags[FLAG_WRAP_TURN] != 0
     p_detect = err[ERR_RESOURCE_DETECTION]
     p_neighbour = err[ERR_NEIGHBOUR_DETECTION]
-    log_q_switch = math.log1p(-p_s) if 0.0 < p_s < 1.0 else 0.0
+    log_q_switch = math.log1p(-probability_switch_to_search) if 0.0 < probability_switch_to_search < 1.0 else 0.0
     # a waypoint is gone once older than its lifetime (strength below PHEROMONE_FLOOR)
-    pheromone_life = pheromone_lifetime(lam_pd)
+    pheromone_life = pheromone_lifetime(rate_pheromone_decay)
     dispersal = stats.shape[0] >= N_STATS_DISPERSAL
     fenced = fence > 0.0
     fence_sq = fence * fence
@@ -314,7 +315,7 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                         if found:
                             delivered += 1
                             carrying[r] = False
-                            if pheromones_on and lays_pheromone(float(find_c[r]), lam_lp, rng.uniform(state)):
+                            if pheromones_on and lays_pheromone(float(find_c[r]), rate_laying_pheromone, rng.uniform(state)):
                                 if n_ph == cap:  # make room: drop the dead prefix, else grow
                                     live = n_ph - head
                                     if live > cap // 2:
@@ -342,14 +343,14 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                             head = prune_pheromones(ph_t, head, n_ph, t, pheromone_life)
                             live = n_ph - head
                         u_fidelity = rng.uniform(state)
-                        go = nest_decision(found and site_fidelity_on, float(find_c[r]), lam_sf,
+                        go = nest_decision(found and site_fidelity_on, float(find_c[r]), rate_site_fidelity,
                                            live > 0, u_fidelity, draw_without_find and site_fidelity_on)
                         if go == GO_SITE_FIDELITY:
                             tx = find_x[r]
                             ty = find_y[r]
                         elif go == GO_PHEROMONE:
                             for i in range(live):
-                                ph_strength[i] = pheromone_strength(lam_pd, t - ph_t[head + i])
+                                ph_strength[i] = pheromone_strength(rate_pheromone_decay, t - ph_t[head + i])
                             k = head + weighted_choice(ph_strength, live, rng.uniform(state))
                             tx = ph_x[k]
                             ty = ph_y[k]
@@ -384,7 +385,7 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                         if fenced:  # the leg ends at the fence, where it searches anyway
                             ex, ey = to_fence(ex, ey, nest_x, nest_y, fence)
                         n = _chebyshev(nest_x, nest_y, ex, ey)
-                        k = rng.failures_before_success(state, p_s, log_q_switch)
+                        k = rng.failures_before_success(state, probability_switch_to_search, log_q_switch)
                         if k < 0 or k > n:
                             k = n
                         if n > 0:
@@ -430,7 +431,7 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                                                                * DISTANCE_SCALE))
 
                 # One step of the correlated random walk (after a begin or a fruitless arrival).
-                if rng.uniform(state) < p_r:
+                if rng.uniform(state) < probability_return_to_nest:
                     stats[ST_GIVE_UPS] += 1
                     # at least a tick, so a robot giving up at the nest cannot loop within a tick
                     n = max(1, _chebyshev(x[r], y[r], nest_x, nest_y))
@@ -440,9 +441,9 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                     next_t[r] = t + n
                     continue
                 if informed[r]:
-                    sigma = informed_sigma(omega, lam_id, float(steps[r]))
+                    sigma = informed_sigma(uninformed_search_variation, rate_informed_search_decay, float(steps[r]))
                 else:
-                    sigma = omega
+                    sigma = uninformed_search_variation
                 if have_spare:
                     z = spare_normal
                     have_spare = False

@@ -29,12 +29,17 @@ class Strategy:
         return parameter_hash(self.vector)
 
     @property
+    def parameters(self) -> dict[str, float]:
+        """The 7 parameters by their registry names: the form the robot and the nest keep."""
+        return as_dict(self.vector)
+
+    @property
     def header_hash(self) -> str:
         """The hash of everything its header carries: what the firmware's banner reports."""
         return HeaderValues.of(self.vector, self.conditions, self.fitness, self.seed).hash()
 
     def to_json(self) -> dict:
-        return {"parameters": as_dict(self.vector), "hash": self.hash,
+        return {"parameters": self.parameters, "hash": self.hash,
                 "conditions": self.conditions, "fitness": self.fitness,
                 "seed": self.seed, "harvester_version": self.version}
 

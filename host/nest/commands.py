@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from harvester_common.errors import UserError
+from harvester_common.params import BY_NAME
 from harvester_common.units import ARENA_M, TICK_S
 
 DEFAULT_DB = Path("runs/nest.db")
@@ -75,8 +76,9 @@ def register(sub: argparse._SubParsersAction, prog: str | None = None) -> None:
                                           "for, else unspecified)")
     p.add_argument("--strategy", type=Path, help="strategy.json whose parameters the robots run; the run takes "
                                                  "its conditions (distribution, robots, error) from it")
-    p.add_argument("--rate-pheromone-decay", type=float,
-                   help="λ_pd per tick, when the robots run their own parameters")
+    decay = BY_NAME["rate_pheromone_decay"]
+    p.add_argument(decay.cli_option, type=float,
+                   help=f"{decay.symbol} per tick, when the robots run their own parameters")
     p.add_argument("--arena", type=float, nargs=2, default=(ARENA_M, ARENA_M), metavar=("WIDTH_M", "HEIGHT_M"))
     p.add_argument("--tick-seconds", type=float, default=TICK_S)
     p.add_argument("--seed", type=int, default=0,
@@ -247,10 +249,9 @@ def cmd_start_run(args) -> int:
     principals.check_name(args.name, "run name")
     parameters, distribution, notes = None, args.distribution, ""
     if args.strategy:
-        from harvester_common.params import as_dict
         from sim.strategy import load_strategy
         strategy = load_strategy(args.strategy)
-        parameters = as_dict(strategy.vector)
+        parameters = strategy.parameters
         c = strategy.conditions
         evolved = str(c.get("distribution", ""))
         if distribution is None and re.fullmatch(r"[a-z0-9_]{1,32}", evolved):

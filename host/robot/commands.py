@@ -369,11 +369,10 @@ def checked_robot(args) -> int:
 def _strategy_params(path: Path | None):
     if path is None:
         return None, None
-    from harvester_common.params import as_dict
     from sim.strategy import load_strategy
 
     s = load_strategy(path)
-    return as_dict(s.vector), s.header_hash  # compared with the firmware's banner
+    return s.parameters, s.header_hash  # compared with the firmware's banner
 
 
 def cmd_robot(args) -> int:

@@ -56,7 +56,6 @@ def open_rig(args, rng: np.random.Generator, geometry, strategy: dict | None) ->
 
 
 def _virtual_rig(args, rng, geometry, strategy, stack: contextlib.ExitStack) -> Rig:
-    from harvester_common.params import as_dict
     from sim.strategy import load_strategy
 
     from .beacon import BeaconCalibration, virtual_calibration
@@ -64,7 +63,7 @@ def _virtual_rig(args, rng, geometry, strategy, stack: contextlib.ExitStack) -> 
 
     flashed = load_strategy(FLASHED_STRATEGY)
     world = World.piles(rng) if args.world == "piles" else World.scattered(rng, 150)
-    robot = VirtualRobot(world, rng, as_dict(flashed.vector), flashed.header_hash, geometry=geometry,
+    robot = VirtualRobot(world, rng, flashed.parameters, flashed.header_hash, geometry=geometry,
                          time_scale=args.speed).start()
     stack.callback(close_quietly, robot.close)
     calibration = (BeaconCalibration.load(args.beacon_calibration) if args.beacon_calibration
@@ -75,7 +74,7 @@ def _virtual_rig(args, rng, geometry, strategy, stack: contextlib.ExitStack) -> 
             raise UserError("--nest needs --token (the robot's token)")
         url, token = args.nest, args.token
     else:
-        nest = LocalNest(args.db, strategy=strategy or as_dict(flashed.vector)).start()
+        nest = LocalNest(args.db, strategy=strategy or flashed.parameters).start()
         stack.callback(close_quietly, nest.stop)
         url, token = nest.url, nest.robot_token
         print(f"nest server at {nest.url}, run {nest.run_name!r}; watch it forage on the dashboard:\n"
