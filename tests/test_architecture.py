@@ -1,0 +1,215 @@
+"""The seams between the parts, read from the source with `ast` (nothing is imported or run).
+
+What is checked, exactly:
+- imports: every `import` and `from … import` statement anywhere in a module (inside functions
+  too), relative ones resolved against the module's package. `importlib.import_module("…")`
+  strings are not imports here (sim/cli.py names its command modules that way: it is the CLI).
+  * no module of sim/, host/ or harvester_common/ imports sim.commands, but sim/cli.py (the CLI
+    that registers it); so the library is free of its CLI's private helpers;
+  * harvester_common/ imports nothing of sim/ or host/;
+  * the firmware's Python (firmware/protocol/*.py, firmware/scripts/*.py) imports nothing of host/;
+  * the nest (host/nest/) imports nothing of sim/ but sim.strategy (start-run reads a strategy file):
+    its rules, picture and version are harvester_common's.
+- units: a "binding" of a value to a name is an assignment (`NAME = v`, `NAME: T = v`, an
+  attribute target counts by its attribute), a parameter's default (`def f(fence_cm=500.0)`), a
+  keyword argument (`Settings(fence_cm=500.0)`), a string key of a dict literal
+  (`{"width_m": 10.0}`) or an argparse option's default (`add_argument("--tick-seconds",
+  default=0.5)`), where v is a number literal, a call whose first argument is one
+  (`Field(0.5, gt=0)`), or a tuple of them. A fact is found where a binding's name matches the
+  fact's pattern and its value is the fact's: the cell (a name with "cell", 8 cm or 0.08 m), the
+  tick ("tick", 0.5 s, or "ticks_per_hour", 7200), the fence ("fence", 500 cm), the arena ("arena",
+  "width_m", "height_m", 10 m), the beacon's radius ("beacon" and "radius", 8.9 cm), the robot's
+  ("body_radius", "robot_radius" or "chassis", 12 cm) and the speed ("speed" or "cm_per_s", 16.3).
+  Each must be found in harvester_common/units.py and in no other module of sim/, host/,
+  harvester_common/, firmware/, bench/ or tools/. Literals under other names (a help text's
+  "0.5 s", `ranger / 8.0`) are not seen: the check is of named constants, not of every number.
+"""
+from __future__ import annotations
+
+import ast
+import re
+from functools import lru_cache
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+LIBRARY = ("sim", "host", "harvester_common")
+UNITS = "harvester_common/units.py"
+
+
+def modules(*folders: str) -> list[Path]:
+    return sorted(p for f in folders for p in (ROOT / f).rglob("*.py") if "__pycache__" not in p.parts)
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+@lru_cache(maxsize=None)
+def imported(path: Path) -> set[str]:
+    """Every module name the file imports (`from a import b` gives a and a.b), relative ones resolved."""
+    name = module_name(path)
+    return imports_of(path.read_text(encoding="utf-8"), name if path.name == "__init__.py" else name.rpartition(".")[0])
+
+
+def imports_of(source: str, package: str) -> set[str]:
+    """The same for a module's source text, its package named."""
+    tree = ast.parse(source)
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[:len(package.split(".")) - (node.level - 1)]
+                source = ".".join(base + ([node.module] if node.module else []))
+            else:
+                source = node.module or ""
+            out.add(source)
+            out |= {f"{source}.{a.name}" for a in node.names}
+    return out
+
+
+def importers(target: str, paths: list[Path]) -> list[str]:
+    return [str(p.relative_to(ROOT)) for p in paths
+            if any(m == target or m.startswith(target + ".") for m in imported(p))]
+
+
+@pytest.mark.parametrize("source", ["def f():\n    from ..commands import world_from_args",
+                                    "import sim.commands", "from sim import commands", "from sim.commands import GA_DEFAULTS"])
+def test_the_import_reader_sees_every_form(source):
+    """The checks below would fail on an import of a forbidden module in any of its forms."""
+    assert "sim.commands" in imports_of(source, "sim.experiments")
+    assert "sim.experiments.x" in imports_of("from . import x", "sim.experiments")
+
+
+def test_no_library_module_imports_the_clis_command_module():
+    allowed = {"sim/cli.py", "sim/commands.py"}
+    found = [p for p in importers("sim.commands", modules(*LIBRARY)) if p not in allowed]
+    assert found == []
+
+
+def test_the_shared_package_imports_neither_side():
+    paths = modules("harvester_common")
+    assert importers("sim", paths) == [] and importers("host", paths) == []
+
+
+def test_the_firmware_generators_import_no_host():
+    paths = modules("firmware")
+    assert paths and importers("host", paths) == []
+
+
+def test_the_nest_takes_its_rules_picture_and_version_from_the_shared_package():
+    paths = modules("host/nest")
+    from_sim = {m for p in paths for m in imported(p) if m == "sim" or m.startswith("sim.")}
+    assert from_sim <= {"sim.strategy", "sim.strategy.load_strategy"}, from_sim
+
+
+# ----------------------------------------------------------------------------- units
+
+# fact: (the names' pattern, its values, its name in harvester_common.units)
+FACTS = {
+    "cell": (r"cell", {8.0, 0.08}, "CELL_CM"),
+    "tick": (r"tick", {0.5}, "TICK_S"),
+    "ticks per hour": (r"ticks_per_hour", {7200}, "TICKS_PER_HOUR"),
+    "fence": (r"fence", {500.0}, "FENCE_CM"),
+    "arena": (r"arena|width_m|height_m", {10.0}, "ARENA_M"),
+    "beacon radius": (r"beacon.*radius", {8.9}, "BEACON_RADIUS_CM"),
+    "robot radius": (r"body_radius|robot_radius|chassis", {12.0}, "ROBOT_RADIUS_CM"),
+    "speed": (r"speed|cm_per_s", {16.3}, "SPEED_CM_S"),
+}
+DERIVED = {"ticks per hour", "arena"}  # computed in units.py from the others: a literal nowhere
+
+
+def _number(node) -> float | None:
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
+        v = _number(node.operand)
+        return None if v is None else -v
+    if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
+        return float(node.value)
+    return None
+
+
+def _values(node) -> list[float]:
+    """The number literals a bound value is made of: a literal, Call(literal, …), a tuple of them."""
+    if isinstance(node, ast.Call) and node.args:
+        node = node.args[0]
+    if isinstance(node, (ast.Tuple, ast.List)):
+        return [v for e in node.elts if (v := _number(e)) is not None]
+    v = _number(node)
+    return [] if v is None else [v]
+
+
+@lru_cache(maxsize=None)
+def bindings(source: str) -> list[tuple[str, float]]:
+    """(name, number) for every binding of a number literal to a name (the module docstring's list)."""
+    out: list[tuple[str, float]] = []
+
+    def bind(name, value) -> None:
+        out.extend((name, v) for v in _values(value))
+
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, (ast.Assign, ast.AnnAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            for t in targets:
+                for leaf in ast.walk(t):
+                    if isinstance(leaf, (ast.Name, ast.Attribute)) and node.value is not None:
+                        bind(leaf.id if isinstance(leaf, ast.Name) else leaf.attr, node.value)
+        elif isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+            a = node.args
+            positional = a.posonlyargs + a.args
+            for arg, default in zip(positional[len(positional) - len(a.defaults):], a.defaults):
+                bind(arg.arg, default)
+            for arg, default in zip(a.kwonlyargs, a.kw_defaults):
+                if default is not None:
+                    bind(arg.arg, default)
+        elif isinstance(node, ast.Call):
+            for kw in node.keywords:
+                if kw.arg:
+                    bind(kw.arg, kw.value)
+            func = node.func
+            if (isinstance(func, ast.Attribute) and func.attr == "add_argument" and node.args
+                    and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)):
+                option = node.args[0].value.lstrip("-").replace("-", "_")
+                for kw in node.keywords:
+                    if kw.arg == "default":
+                        bind(option, kw.value)
+        elif isinstance(node, ast.Dict):
+            for k, v in zip(node.keys, node.values):
+                if isinstance(k, ast.Constant) and isinstance(k.value, str):
+                    bind(k.value, v)
+    return out
+
+
+def found(fact: str, source: str) -> bool:
+    pattern, values, _ = FACTS[fact]
+    return any(re.search(pattern, name.lower()) and v in values for name, v in bindings(source))
+
+
+@pytest.mark.parametrize("fact, source", [
+    ("cell", "CELL_CM = 8.0"), ("cell", "CELL_M = 0.08"), ("tick", "class S:\n    tick_seconds: float = Field(0.5, gt=0)"),
+    ("tick", "def f(tick_s=0.5): pass"), ("fence", "Settings(fence_cm=500)"),
+    ("arena", 'DEFAULT = {"width_m": 10.0}'), ("arena", 'p.add_argument("--arena", default=(10.0, 10.0))'),
+    ("tick", 'p.add_argument("--tick-seconds", type=float, default=0.5)'), ("beacon radius", "BEACON_RADIUS_CM = 8.9"),
+    ("robot radius", "BODY_RADIUS_CM = 12.0"), ("speed", "SPEED_CM_S = 16.3"), ("ticks per hour", "TICKS_PER_HOUR = 7200"),
+])
+def test_the_unit_reader_finds_a_constant_written_again(fact, source):
+    assert found(fact, source)
+
+
+def test_the_unit_reader_leaves_other_numbers_alone():
+    assert not found("cell", "x = ranger / 8.0\nMARGIN_CELLS = 2.0") and not found("fence", "MIN_FENCE = 1.5")
+    assert not found("robot radius", "robot_radius_cm: float = 10.0")  # the sensors' reach, another fact
+
+
+@pytest.mark.parametrize("fact", sorted(FACTS))
+def test_each_unit_is_written_in_one_module(fact):
+    from harvester_common import units
+
+    paths = modules(*LIBRARY, "firmware", "bench", "tools")
+    where = sorted(str(p.relative_to(ROOT)) for p in paths if found(fact, p.read_text(encoding="utf-8")))
+    assert where == ([] if fact in DERIVED else [UNITS])
+    _, values, name = FACTS[fact]
+    assert getattr(units, name) in values
