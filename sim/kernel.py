@@ -19,6 +19,8 @@ from numba import njit
 from harvester_common.trace import (TR_DEPART, TR_FIND, TR_NEST, TR_PHEROMONE,  # noqa: F401
                                      TR_SEARCH_START, TR_STEP, TRACE_COLUMNS)
 
+from harvester_common.units import TICKS_PER_HOUR  # noqa: F401 (kernel.TICKS_PER_HOUR: the engine's default)
+
 from . import rng
 from .field_effects import (FOOT_DIRS, FOOT_STRIDE, FX_AVOID, FX_CONGESTION, FX_DEPART, FX_FIX, FX_FOOT, FX_FOOTPRINT,
                             FX_LOCALISATION, FX_MOTION, FX_NEST, FX_NEST_STOP, FX_OUTSIDE_RATE, FX_STEP_BASE,
@@ -28,7 +30,6 @@ from .decisions import (GO_PHEROMONE, GO_SITE_FIDELITY, bound_turn, informed_sig
                         turning_ticks, weighted_choice)
 from .worlds import place_resources
 
-TICKS_PER_HOUR = 7200
 SURVEY_TICKS = 9
 MAX_REDRAWS = 1000  # redraws of a search heading (at the edge or the fence) before it heads for the nest
 MIN_FENCE = 1.5  # cells: every neighbour of the nest lies within a fence at least this wide
@@ -377,13 +378,14 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     the hour is the hour without them, draw for draw.
     Returns (delivered, rows).
     """
-    p_s = params[0]
-    p_r = params[1]
-    omega = params[2]
-    lam_id = params[3]
-    lam_sf = params[4]
-    lam_lp = params[5]
-    lam_pd = params[6]
+    # the parameter vector in the registry's order, under the registry's names (harvester_common.params)
+    probability_switch_to_search = params[0]
+    probability_return_to_nest = params[1]
+    uninformed_search_variation = params[2]
+    rate_informed_search_decay = params[3]
+    rate_site_fidelity = params[4]
+    rate_laying_pheromone = params[5]
+    rate_pheromone_decay = params[6]
     width, height = grid.shape
     site_fidelity_on = flags[FLAG_SITE_FIDELITY] != 0
     pheromones_on = flags[FLAG_PHEROMONES] != 0
@@ -391,9 +393,9 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     wrap_turn = flags[FLAG_WRAP_TURN] != 0
     p_detect = err[ERR_RESOURCE_DETECTION]
     p_neighbour = err[ERR_NEIGHBOUR_DETECTION]
-    log_q_switch = math.log1p(-p_s) if 0.0 < p_s < 1.0 else 0.0
+    log_q_switch = math.log1p(-probability_switch_to_search) if 0.0 < probability_switch_to_search < 1.0 else 0.0
     # a waypoint is gone once older than its lifetime (strength below PHEROMONE_FLOOR)
-    pheromone_life = pheromone_lifetime(lam_pd)
+    pheromone_life = pheromone_lifetime(rate_pheromone_decay)
     dispersal = stats.shape[0] >= N_STATS_DISPERSAL
     fenced = fence > 0.0
     fence_sq = fence * fence
@@ -489,7 +491,7 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                         if found:
                             delivered += 1
                             carrying[r] = False
-                            if pheromones_on and lays_pheromone(float(find_c[r]), lam_lp, rng.uniform(state)):
+                            if pheromones_on and lays_pheromone(float(find_c[r]), rate_laying_pheromone, rng.uniform(state)):
                                 if n_ph == cap:  # make room: drop the dead prefix, else grow
                                     live = n_ph - head
                                     if live > cap // 2:
@@ -517,14 +519,14 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                             head = prune_pheromones(ph_t, head, n_ph, t, pheromone_life)
                             live = n_ph - head
                         u_fidelity = rng.uniform(state)
-                        go = nest_decision(found and site_fidelity_on, float(find_c[r]), lam_sf,
+                        go = nest_decision(found and site_fidelity_on, float(find_c[r]), rate_site_fidelity,
                                            live > 0, u_fidelity, draw_without_find and site_fidelity_on)
                         if go == GO_SITE_FIDELITY:
                             tx = find_x[r]
                             ty = find_y[r]
                         elif go == GO_PHEROMONE:
                             for i in range(live):
-                                ph_strength[i] = pheromone_strength(lam_pd, t - ph_t[head + i])
+                                ph_strength[i] = pheromone_strength(rate_pheromone_decay, t - ph_t[head + i])
                             k = head + weighted_choice(ph_strength, live, rng.uniform(state))
                             tx = ph_x[k]
                             ty = ph_y[k]
@@ -561,7 +563,7 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                         if fenced:  # the leg ends at the fence, where it searches anyway
                             ex, ey = to_fence(ex, ey, nest_x, nest_y, fence)
                         n = _chebyshev(nest_x, nest_y, ex, ey)
-                        k = rng.failures_before_success(state, p_s, log_q_switch)
+                        k = rng.failures_before_success(state, probability_switch_to_search, log_q_switch)
                         if motion:  # k ticks at the field's speed along the line, the turn to it first
                             reach = math.hypot(ex - nest_x, ey - nest_y)
                             span = reach / speed
@@ -635,7 +637,7 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                                                                * DISTANCE_SCALE))
 
                 # One step of the correlated random walk (after a begin or a fruitless arrival).
-                if rng.uniform(state) < p_r:
+                if rng.uniform(state) < probability_return_to_nest:
                     stats[ST_GIVE_UPS] += 1
                     # at least a tick, so a robot giving up at the nest cannot loop within a tick
                     if timed or congestion:
@@ -653,9 +655,9 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                     next_t[r] = t + n
                     continue
                 if informed[r]:
-                    sigma = informed_sigma(omega, lam_id, float(steps[r]))
+                    sigma = informed_sigma(uninformed_search_variation, rate_informed_search_decay, float(steps[r]))
                 else:
-                    sigma = omega
+                    sigma = uninformed_search_variation
                 if have_spare:
                     z = spare_normal
                     have_spare = False

@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 from harvester_common.errors import UserError
+from harvester_common.units import TICK_S
 
 
 def register(sub) -> None:
@@ -386,7 +387,7 @@ def cmd_trial_report(args) -> int:
     for note in notes:
         print(f"note: {note}", file=sys.stderr)
     distribution = plan.distribution
-    minutes = round(records["ticks"] * 0.5 / 60.0, 3)
+    minutes = round(records["ticks"] * TICK_S / 60.0, 3)
     robots = max(1, len(records["robots"]))
     if args.prediction_model == "auto":
         raise UserError("--prediction-model auto needs the robots' profile, which a real run does not know: "

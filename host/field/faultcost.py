@@ -16,7 +16,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-TICK_S = 0.5
+from harvester_common.units import TICK_S
+
+
 ROBOT_FAULTS = ("kill-app", "unplug")
 COLOURS = {"kill-app": "#e41a1c", "unplug": "#984ea3", "hide-beacon": "#e6ab02", "kill-nest": "#a65628"}
 WHAT = {"kill-app": "the robot's app killed, then started again",

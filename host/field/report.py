@@ -30,6 +30,7 @@ import numpy as np
 
 from harvester_common.errors import UserError
 from harvester_common.storage import write_json_atomic, write_text_atomic
+from harvester_common.units import CELL_CM, TICK_S
 
 from . import faultcost
 from .fence import FenceWatch, with_estimates
@@ -40,7 +41,6 @@ CURVE_POINTS = 12
 # a real run's is the nest server's, wall time.
 CLOCK_WORDS = {"simulated": "the virtual trial's clock", "wall": "the nest's run clock"}
 RATIO_HELP = "Why the ratio is not 1"  # the README's section
-TICK_S = 0.5
 PREDICTION_KEYS = ("mean", "sd", "runs", "model", "error", "field_effects", "ci95", "range95", "layouts", "fence_cm")
 PAPER_MODEL = "paper"  # the prediction's model without the field's effects: the `iant` error
 
@@ -189,7 +189,7 @@ def plan_grid(plan: Plan, size: int = 125) -> np.ndarray:
     grid = np.zeros((size, size), dtype=np.uint8)
     n = size // 2
     for t in plan.tags:
-        i, j = int(round(t.x_cm / 8.0)) + n, int(round(t.y_cm / 8.0)) + n
+        i, j = int(round(t.x_cm / CELL_CM)) + n, int(round(t.y_cm / CELL_CM)) + n
         if 0 <= i < size and 0 <= j < size:
             grid[i, j] = 1
     return grid
@@ -336,7 +336,7 @@ def draw_trial(records: dict, plan: Plan, path: Path, truth: dict | None = None,
     from matplotlib.lines import Line2D
     from matplotlib.patches import Circle
 
-    from sim.decisions import pheromone_strength
+    from harvester_common.rules import pheromone_strength
 
     fig, ax = plt.subplots(figsize=(8.5, 8))
     lim = FENCE_CM / 100.0 + 0.3

@@ -16,10 +16,10 @@ from pathlib import Path
 from harvester_common.errors import UserError
 from harvester_common.storage import atomic_file
 from harvester_common.trace import TR_FIND, TR_PHEROMONE, TR_STEP
+from harvester_common.units import CELL_M, TICK_S
 
 from . import store
 
-CELL_M = 0.08  # spec §1: one cell is 8 cm × 8 cm
 TRACE_HEADER = ["tick", "robot", "x", "y", "kind"]  # the trace columns of harvester_common.trace
 
 
@@ -142,12 +142,13 @@ def export_run(conn, run_name: str, out: Path, clock: dict | None = None) -> lis
 
 
 def render_export(folder: Path, png: Path) -> None:
-    """Draws an exported run with the simulator's own picture of an hour (sim.pictures)."""
+    """Draws an exported run with the shared picture of an hour (harvester_common.hour_picture),
+    the one the simulator's render draws."""
     from types import SimpleNamespace
 
     import numpy as np
 
-    from sim import pictures
+    from harvester_common import hour_picture as pictures  # heavy (matplotlib): imported when drawing
 
     folder = Path(folder)
     try:
@@ -165,13 +166,12 @@ def render_export(folder: Path, png: Path) -> None:
     finds = trace[trace[:, 4] == TR_FIND] if trace.size else trace
     if finds.size:
         grid0[finds[:, 2], finds[:, 3]] = 1
-    vector = np.zeros(7)
-    vector[6] = meta["run"]["rate_pheromone_decay"]  # the picture fades waypoints with λ_pd
+    decay = meta["run"]["rate_pheromone_decay"]  # the picture fades waypoints with it
     fig, ax = pictures.plt.subplots(figsize=(7, 7))
-    pictures.draw_hour(ax, world, grid0, trace.reshape(-1, 5), None, vector, found_label="tag read")
+    pictures.draw_hour(ax, world, grid0, trace.reshape(-1, 5), None, decay, found_label="tag read")
     n_read = int(finds.shape[0]) if finds.size else 0
     n_robots = len(meta["robots"])
     ax.set_title(f"nest run {meta['run']['name']}: {n_robots} robot{'' if n_robots == 1 else 's'}, "
-                 f"{n_read} tag{'' if n_read == 1 else 's'} read in {ticks / 7200 * 60:.1f} min")
+                 f"{n_read} tag{'' if n_read == 1 else 's'} read in {ticks * TICK_S / 60:.1f} min")
     pictures.key(ax)
     pictures.save_figure(fig, png)

@@ -32,10 +32,12 @@ from typing import Callable
 
 import numpy as np
 
+from harvester_common import rules as decisions  # the shared rules, as the simulator compiles them
 from harvester_common.params import NAMES
-from sim import decisions
 
-from .body import (SEARCH_STEP_CM, BeaconFinder, Find, FrameSource, NestServer, Record, RobotBody, RobotGeometry,
+from harvester_common.units import SEARCH_STEP_CM
+
+from .body import (BeaconFinder, Find, FrameSource, NestServer, Record, RobotBody, RobotGeometry,
                    RobotLink, Settings, TagDetector)
 from .camera import CameraError
 from .command_table import params_keys

@@ -28,12 +28,12 @@ def test_the_ratios_interval_holds_1_exactly_when_the_trial_is_within_the_simula
     rng = np.random.default_rng(1)
     runs = rng.poisson(39.0, 100).astype(float)
     lo, hi = np.percentile(runs, [2.5, 97.5])
-    prediction = {"mean": float(runs.mean()), "range_95": [float(lo), float(hi)]}
+    prediction = {"mean": float(runs.mean()), "range95": [float(lo), float(hi)]}
     for collected in range(0, 90):
         a, b = ratio_interval(collected, prediction)
         assert a <= collected / prediction["mean"] <= b
         assert (a <= 1 <= b) == (lo <= collected <= hi), collected
-    assert ratio_interval(5, {"mean": 2.0, "range_95": [0.0, 4.0]}) == [1.25, None]  # unbounded above
+    assert ratio_interval(5, {"mean": 2.0, "range95": [0.0, 4.0]}) == [1.25, None]  # unbounded above
     assert ratio_interval(5, None) is None
 
 
