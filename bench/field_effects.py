@@ -44,6 +44,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from harvester_common.units import CELL_CM, TICK_S  # noqa: E402
 from host.field.plan import make_plan  # noqa: E402
 from host.field.profile import load_profile  # noqa: E402
 from host.field.trial import Trial, TrialOptions  # noqa: E402
@@ -52,8 +53,6 @@ from host.robot import controller as controller_module  # noqa: E402
 from host.robot.body import NEST_CM, RobotGeometry  # noqa: E402
 from host.robot.virtual import World  # noqa: E402
 
-CELL_CM = 8.0
-TICK_S = 0.5
 ZONE_CM = 150.0  # the nest's zone: where the field's meetings crowd (the 1.5 m)
 
 

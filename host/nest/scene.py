@@ -26,12 +26,13 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from harvester_common.errors import UserError
+from harvester_common.units import CELL_CM
 
 from . import records
 
 FRAME = "nest"
 TAG_SIDE_M = 0.02  # the printed tag, 20 mm
-CELL_M = 0.08  # a tag's marker disc: the simulator's 8 cm cell, so a 2 cm tag shows at the floor's scale
+CELL_M = CELL_CM / 100.0  # a tag's marker disc: the simulator's cell, so a 2 cm tag shows at the floor's scale
 PHEROMONE_M = 0.12
 BEACON_RADIUS_M = 0.089  # host.robot.render.BEACON_RADIUS_CM (not imported: it loads the renderer)
 BEACON_HEIGHT_M = 0.33  # host.robot.render.BEACON_HEIGHT_CM
@@ -262,7 +263,7 @@ def export_mcap(db_path: Path, out: Path, run_name: str | None = None,
     from foxglove.mcap import MCAPWriteOptions
 
     from harvester_common.storage import atomic_file
-    from sim.decisions import pheromone_lifetime
+    from harvester_common.rules import pheromone_lifetime
 
     out = Path(out)
     conn = records.open_readonly(db_path)

@@ -84,7 +84,7 @@ BASE = "2329b82"
 
 def _base_tree(tmp_path) -> Path | None:
     try:
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", BASE, "sim", "harvester_common", "firmware/default_strategy.json"],
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", BASE, "sim", "harvester_common", "host", "firmware"],
                                  capture_output=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError):
         return None
@@ -105,7 +105,8 @@ def _run(tree: Path, *args, cwd: Path):
 def test_with_the_effects_off_a_small_evolve_and_evaluate_are_byte_for_byte_the_base_commits(tmp_path):
     """An evolution's folder (config, generations, strategy, header, and the checkpoint but for its
     wall times) and evaluate's printed line and per-run statistics and conditions (its CSV less the
-    new field_ columns), this tree against the commit before the field's effects."""
+    columns added since: field_ and error_file/error_sha256, empty for a built-in error model), this
+    tree against the commit before the field's effects."""
     base = _base_tree(tmp_path)
     if base is None:
         pytest.skip(f"git archive {BASE} unavailable (a shallow clone)")
@@ -123,6 +124,8 @@ def test_with_the_effects_off_a_small_evolve_and_evaluate_are_byte_for_byte_the_
         files["checkpoint.json (but its wall times)"] = json.dumps(checkpoint, sort_keys=True).encode()
         with open(tmp_path / f"{name}.csv") as f:
             rows = [{k: v for k, v in r.items() if not k.startswith("field_")} for r in csv.DictReader(f)]
+        if name == "this":  # the built-in iant model names no file
+            assert all(r.pop("error_file") == "" and r.pop("error_sha256") == "" for r in rows)
         outs[name] = (files, line, rows)
     assert outs["this"][0].keys() == outs["base"][0].keys() and len(outs["this"][0]) >= 5
     for key in outs["base"][0]:
