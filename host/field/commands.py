@@ -74,6 +74,9 @@ def register(sub) -> None:
     p.add_argument("--hold-seconds", type=float, default=0.0,
                    help="with --calibration: how long a robot holds still at each stop (default 0 in a virtual "
                         "trial, whose operator measures at once)")
+    p.add_argument("--decode-every-frame", action="store_true",
+                   help="decode every down-camera frame, those with no tag in view too (default: a seeded 3%% of "
+                        "those; the trial is the same, slower: the check that the skip changes nothing)")
     p.set_defaults(func=cmd_trial)
     tsub = p.add_subparsers(dest="trial_command", metavar="report")
     r = tsub.add_parser("report", help="the report of a run from the nest's database (a real trial)")
@@ -180,7 +183,7 @@ def cmd_trial(args) -> int:
                            faults=[Fault.parse(f, args.robots) for f in args.fault], port=args.port,
                            prediction_runs=args.prediction_runs, firmware=args.firmware, profile=profile,
                            calibration=args.calibration, hold_s=args.hold_seconds,
-                           calibration_rounds=args.calibration_rounds,
+                           calibration_rounds=args.calibration_rounds, decode_every_frame=args.decode_every_frame,
                            on_start=lambda t: print(f"nest server at {t.url}, run {t.run_name!r}; the dashboard:\n"
                                                     f"  {t.dashboard}", flush=True))
     trial = Trial(options)

@@ -98,8 +98,8 @@ class ErrorDownView(DownView):
     least whatever a look off-centre reads in the same encounter, and an aligned robot reads best."""
 
     def __init__(self, world, body, geometry, rng: np.random.Generator, profile: RobotProfile,
-                 noise_rng: np.random.Generator):
-        super().__init__(world, body, geometry, rng)
+                 noise_rng: np.random.Generator, **view):
+        super().__init__(world, body, geometry, rng, **view)  # view: DownView's sample_rng, decode_every_frame
         self.p_centre, self.p_edge = profile.read_probability_centre, profile.read_probability_edge
         self.noise_rng = noise_rng
         self._draws: dict[int, float] = {}  # the tags in view at the last frame: their encounter's u

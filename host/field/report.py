@@ -476,6 +476,15 @@ def write_report(out: Path, records: dict, plan: Plan, prediction: dict | None, 
     return rec
 
 
+def _down_camera(trial) -> dict:
+    """The down cameras' frames: all, bare (no tag in the footprint), the bare ones the robots decoded
+    all the same (all of them with decode_every_frame, else a seeded sample), and the codes read on
+    those (false reads), by robot and in all."""
+    per = {r.name: r.down_view.census.to_json() for r in trial.robots}
+    total = {k: sum(c[k] for c in per.values()) for k in ("frames", "bare", "bare_decoded", "false_reads")}
+    return {**total, "decode_every_frame": trial.o.decode_every_frame, "per_robot": per}
+
+
 def write_trial_outputs(trial) -> dict:
     """The end of a virtual trial: its record, the nest's export, the report."""
     records = read_run(trial.db_path, trial.run_name)
@@ -492,6 +501,7 @@ def write_trial_outputs(trial) -> dict:
              "strategy_conditions": trial.strategy.conditions, "faults": trial.fault_log,
              "restarts": dict(zip(trial.names, trial.restarts)), "errors": trial.errors,
              "lost": trial.lost or {}, "complete": not trial.lost,
+             "down_camera": _down_camera(trial),
              "dashboard": trial.dashboard if trial.server is not None else None}
     return write_report(o.out, records, o.plan, prediction, extra, truth=trial.truth, db_path=trial.db_path,
                         on_plan=on_plan, fence=trial.fence)

@@ -126,6 +126,7 @@ class TrialOptions:
     calibration: bool = False  # the calibration rounds (host.calibration) instead of foraging
     hold_s: float = 0.0  # a calibrating robot's pause at each stop (the virtual operator marks at once)
     calibration_rounds: int | None = 20  # per robot (the paper's 20 trials); None: until `minutes`
+    decode_every_frame: bool = False  # the down cameras' bare frames decoded too (host.robot.virtual.DownView)
 
     def check(self) -> None:
         if not 1 <= self.robots <= MAX_ROBOTS:
@@ -244,9 +245,11 @@ class Trial:
             start = (START_RING_CM * math.sin(math.radians(a)), START_RING_CM * math.cos(math.radians(a)), a)
             rng = np.random.default_rng(self.seeds[i].spawn(1)[0])
             noise_rng = np.random.default_rng(np.random.SeedSequence(self.o.seed, spawn_key=(2, i)))
+            sample_rng = np.random.default_rng(np.random.SeedSequence(self.o.seed, spawn_key=(5, i)))
             # the stand-in's banner carries the header's hash, as the flashed firmware's does
             robot = FieldRobot(name, self.field, self.clock, rng, params, self.strategy.header_hash, start,
-                               profile=self.o.profile, noise_rng=noise_rng, standin=self.o.firmware == "standin")
+                               profile=self.o.profile, noise_rng=noise_rng, standin=self.o.firmware == "standin",
+                               sample_rng=sample_rng, decode_every_frame=self.o.decode_every_frame)
             self.robots.append(robot)
         if self.o.firmware == "emulated":
             from .emulated import EmulatedField, build

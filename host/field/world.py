@@ -64,7 +64,8 @@ class FieldRobot:
     def __init__(self, name: str, field: Field, clock: SimClock, rng: np.random.Generator,
                  params: dict[str, float], params_hash: str, start: tuple[float, float, float],
                  geometry: RobotGeometry = RobotGeometry(), profile: RobotProfile = IDEAL,
-                 noise_rng: np.random.Generator | None = None, standin: bool = True):
+                 noise_rng: np.random.Generator | None = None, standin: bool = True,
+                 sample_rng: np.random.Generator | None = None, decode_every_frame: bool = False):
         x, y, heading = start
         self.name = name
         self.field = field
@@ -84,7 +85,9 @@ class FieldRobot:
             firmware_params = {key: params[name] for key, name in FIRMWARE_PARAM_KEYS.items()}
             self.firmware = VirtualFirmware(self.body, firmware_params, params_hash)
             self.port = FieldPort(name, self.firmware, clock)
-        self.down_view = ErrorDownView(field, self.body, geometry, rng, profile, noise_rng)
+        # sample_rng: which bare frames the decoder reads all the same (host.robot.virtual.DownView)
+        self.down_view = ErrorDownView(field, self.body, geometry, rng, profile, noise_rng, sample_rng=sample_rng,
+                                       decode_every_frame=decode_every_frame)
         self.down = SyntheticSource(self.down_view.render, f"{name} down camera")
         front = ErrorFrontView(field, self.body, geometry, rng, size_noise_per_m=profile.beacon_size_noise_per_m,
                                noise_rng=noise_rng)

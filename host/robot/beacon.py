@@ -100,11 +100,21 @@ class BeaconDetector:
     def bright_mask(self, image: np.ndarray) -> np.ndarray:
         import cv2  # heavy: imported when an image is handled
 
+        mask = self._bright(image)
+        if self.mask_below is not None:
+            mask[self._horizon(mask.shape[0]):] = 0
+        return mask
+
+    def _bright(self, image: np.ndarray) -> np.ndarray:
+        import cv2  # heavy: imported when an image is handled
+
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         _, mask = cv2.threshold(gray, self.threshold - 1, 255, cv2.THRESH_BINARY)
-        if self.mask_below is not None:
-            mask[int(round(self.mask_below * mask.shape[0])):] = 0
         return mask
+
+    def _horizon(self, height: int) -> int:
+        """The first row masked."""
+        return int(round(self.mask_below * height))
 
     def detect(self, image: np.ndarray) -> BeaconSighting | None:
         if image is None or not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.size == 0:
@@ -112,7 +122,11 @@ class BeaconDetector:
         import cv2  # heavy: imported when an image is handled
 
         h, w = image.shape[:2]
-        mask = self.bright_mask(image)
+        # Only the rows above the horizon can hold the blob: the components of those rows alone, their
+        # stats and centroids, are the bright mask's (whose rows below are all 0).
+        mask = self._bright(image if self.mask_below is None else image[:self._horizon(h)])
+        if mask.size == 0:
+            return None
         n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
         if n <= 1:
             return None

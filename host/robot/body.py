@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Callable, Protocol, runtime_checkable
 import numpy as np
 
 from . import board
-from .camera import CameraError
+from .camera import BareFloorFrame, CameraError
 from .link import MotionLost
 from .localisation import Pose, distance_to_fence, nest_fix, ranger_blocked, turn_between
 from .tags import tag_candidates
@@ -336,8 +336,14 @@ class RobotBody:
             self.link.stop()
             raise
         self._down_size = frame.shape[1], frame.shape[0]
+        if isinstance(frame, BareFloorFrame) and not frame.decode:
+            # A simulated camera's bare floor: nothing to read, no paper to align on (_candidate).
+            self._last_frame, self._last_tags = None, []
+            return []
         self._last_frame = frame
         self._last_tags = self.tags.detect(frame)
+        if isinstance(frame, BareFloorFrame):
+            frame.reads(self._last_tags)  # a bare frame sampled for the decoder: a read is a false one
         return self._last_tags
 
     def look_ahead(self) -> "BeaconSighting | None":

@@ -167,6 +167,41 @@ class ImageFolderSource:
         pass
 
 
+class BareFloorFrame(np.ndarray):
+    """A simulated down camera's frame of bare floor: it knows that no tag, nor any of a tag's paper,
+    lies in the frame's footprint (host.robot.virtual.DownView). Its decoder can read no code there and
+    its candidate search finds no paper (the floor stays darker than the paper's threshold), so the
+    robot's body skips both when `decode` is False. A real camera never gives one.
+
+    `decode` True marks the bare frames the simulated camera samples (seeded) for the robot's decoder
+    all the same, so a false read stays possible; the body hands what it read to `census`
+    (a BareFloorCensus) to be counted."""
+
+    decode: bool = False
+    census: "BareFloorCensus | None" = None
+
+    def reads(self, tags: list) -> None:
+        """What the robot's decoder read on this frame (nothing, unless a false read)."""
+        if self.census is not None:
+            self.census.decoded(tags)
+
+
+class BareFloorCensus:
+    """A simulated down camera's frames by kind: all of them, the bare ones (no tag in the footprint),
+    those of the bare ones the robot decoded anyway, and the codes it read on them (false reads)."""
+
+    def __init__(self):
+        self.frames = self.bare = self.bare_decoded = self.false_reads = 0
+
+    def decoded(self, tags: list) -> None:
+        self.bare_decoded += 1
+        self.false_reads += len(tags)
+
+    def to_json(self) -> dict:
+        return {"frames": self.frames, "bare": self.bare, "bare_decoded": self.bare_decoded,
+                "false_reads": self.false_reads}
+
+
 class SyntheticSource:
     """Frames rendered on demand from a simulated world (the virtual robot's cameras)."""
 

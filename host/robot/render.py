@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -149,19 +150,18 @@ class BeaconScene:
 
 
 def beacon_frame(scene: BeaconScene, rng: np.random.Generator, camera: FrontCamera = FrontCamera()) -> np.ndarray:
-    """A BGR frame of the lit beacon in a dim room, ray-cast through the camera."""
+    """A BGR frame of the lit beacon in a dim room, ray-cast through the camera.
+
+    The beacon covers a band of columns (those whose ray meets its cylinder): the ray cast is done on
+    that band only, over the room's own picture, so a frame costs what the beacon covers; every pixel is
+    what a cast over the whole frame gives (tests/robot/test_beacon.py compares them)."""
     import cv2  # heavy: imported when an image is handled
 
     w, h, f = camera.width, camera.height, camera.focal_px
-    cy = h / 2.0
-    # Room: a wall brightening upwards above the horizon, a darker floor below it.
-    rows = np.arange(h, dtype=np.float32)[:, None]
-    room = np.where(rows < cy, 70.0 + 60.0 * (cy - rows) / cy, 55.0 + 20.0 * (rows - cy) / cy)
-    img = np.broadcast_to(room, (h, w)).astype(np.float32).copy()
+    img = _room(w, h).copy()
 
     # Ray-cast: camera frame x right, y down, z forward; pixels sampled at their centres.
     u = (np.arange(w, dtype=np.float64) + 0.5 - w / 2.0) / f
-    v = (np.arange(h, dtype=np.float64) + 0.5 - h / 2.0) / f
     b = math.radians(scene.bearing_deg)
     bx, bz = scene.distance_cm * math.sin(b), scene.distance_cm * math.cos(b)
     r = BEACON_RADIUS_CM
@@ -171,23 +171,39 @@ def beacon_frame(scene: BeaconScene, rng: np.random.Generator, camera: FrontCame
     qc = bx * bx + bz * bz - r * r
     disc = qb * qb - 4.0 * qa * qc
     hit = (disc >= 0) & (bz > r)  # a beacon beside or behind the camera is not in the picture
-    t = np.where(hit, (-qb - np.sqrt(np.where(hit, disc, 0.0))) / (2.0 * qa), np.inf)  # per column
-    # Height of the hit point above the floor for each row: camera height − t·v.
-    y_world = camera.height_cm - np.outer(v, t)
-    beacon = (y_world >= 0.0) & (y_world <= BEACON_HEIGHT_CM) & hit[None, :]
-    mirror = (y_world < 0.0) & (y_world >= -BEACON_HEIGHT_CM) & hit[None, :]
-    # Lambert-ish shading across the cylinder keeps its rim a little darker, as a diffuser does.
-    shade = np.ones(w)
-    if hit.any():
-        xs = u[hit] * t[hit] - bx
-        shade[hit] = 0.97 + 0.03 * np.sqrt(np.clip(1.0 - (xs / r) ** 2, 0.0, 1.0))
-    img[mirror] = (scene.beacon_level * scene.reflectivity * shade[None, :].repeat(h, 0))[mirror]
-    img[beacon] = (scene.beacon_level * shade[None, :].repeat(h, 0))[beacon]
+    columns = np.flatnonzero(hit)
+    if columns.size:
+        band = slice(int(columns[0]), int(columns[-1]) + 1)
+        hit_b, u_b, qa_b, qb_b, disc_b = hit[band], u[band], qa[band], qb[band], disc[band]
+        t = np.where(hit_b, (-qb_b - np.sqrt(np.where(hit_b, disc_b, 0.0))) / (2.0 * qa_b), np.inf)  # per column
+        # Height of the hit point above the floor for each row: camera height − t·v.
+        v = (np.arange(h, dtype=np.float64) + 0.5 - h / 2.0) / f
+        y_world = camera.height_cm - np.outer(v, t)
+        beacon = (y_world >= 0.0) & (y_world <= BEACON_HEIGHT_CM) & hit_b[None, :]
+        mirror = (y_world < 0.0) & (y_world >= -BEACON_HEIGHT_CM) & hit_b[None, :]
+        # Lambert-ish shading across the cylinder keeps its rim a little darker, as a diffuser does.
+        shade = np.ones(t.size)
+        xs = u_b[hit_b] * t[hit_b] - bx
+        shade[hit_b] = 0.97 + 0.03 * np.sqrt(np.clip(1.0 - (xs / r) ** 2, 0.0, 1.0))
+        part = img[:, band]  # a view: written in place
+        part[mirror] = (scene.beacon_level * scene.reflectivity * shade[None, :].repeat(h, 0))[mirror]
+        part[beacon] = (scene.beacon_level * shade[None, :].repeat(h, 0))[beacon]
     for light in scene.lights:
         cv2.ellipse(img, (int(round(light.center[0])), int(round(light.center[1]))),
                     (int(round(light.axes[0])), int(round(light.axes[1]))), 0, 0, 360,
                     float(light.level), thickness=-1, lineType=cv2.LINE_AA)
     img = cv2.GaussianBlur(img, (0, 0), 0.7)  # lens softness
     if scene.noise_sd > 0:
-        img = img + rng.normal(0.0, scene.noise_sd, img.shape).astype(np.float32)
-    return cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+        img += rng.normal(0.0, scene.noise_sd, img.shape).astype(np.float32)
+    return cv2.cvtColor(np.clip(img, 0, 255, out=img).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+
+
+@lru_cache(maxsize=8)
+def _room(w: int, h: int) -> np.ndarray:
+    """The room without the beacon: a wall brightening upwards above the horizon, a darker floor below."""
+    cy = h / 2.0
+    rows = np.arange(h, dtype=np.float32)[:, None]
+    room = np.where(rows < cy, 70.0 + 60.0 * (cy - rows) / cy, 55.0 + 20.0 * (rows - cy) / cy)
+    img = np.broadcast_to(room, (h, w)).astype(np.float32)
+    img.flags.writeable = False  # shared: each frame copies it
+    return img

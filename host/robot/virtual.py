@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .body import RobotGeometry
-from .camera import SyntheticSource
+from .camera import BareFloorCensus, BareFloorFrame, SyntheticSource
 from .controller import FIRMWARE_PARAM_KEYS
 from .render import (BEACON_RADIUS_CM, BeaconScene, FrontCamera, Lighting, PlacedTag, beacon_frame,
                      floor_frame, floor_texture)
@@ -77,16 +77,36 @@ class World:
         return max(2.0, d - BEACON_RADIUS_CM)
 
 
+# Of the frames with no tag in the footprint, the share still rendered for the robot's decoder (seeded,
+# on a stream of its own): enough to count false reads (none in n decoded: the rate is below 3/n at
+# 95 %), few enough to cost little.
+BARE_DECODE_FRACTION = 0.03
+DOWN_LIGHTING = Lighting(blur_sigma=0.5, gain=0.95)  # the textures carry the grain
+
+
 class DownView:
-    """The down camera: the floor patch ahead of the robot, with the tags that lie in it."""
+    """The down camera: the floor patch ahead of the robot, with the tags that lie in it.
+
+    A frame with no tag in the footprint (visible() gives none) is bare floor: the one exposure of the
+    frame's texture, the same pixels each time (the exposure draws nothing at random). It is handed on
+    as a BareFloorFrame, rendered once per texture, and the robot's body skips its decoder on it, but
+    for a seeded sample of BARE_DECODE_FRACTION (`sample_rng`, a stream of its own, so the sample
+    changes no other draw). `decode_every_frame` hands every bare frame to the decoder instead,
+    rendered afresh as before: the same trial, slower (the check that the skip changes nothing)."""
 
     def __init__(self, world: World, body: Body, geometry: RobotGeometry, rng: np.random.Generator,
-                 width: int = 640, height: int = 480):
+                 width: int = 640, height: int = 480, sample_rng: np.random.Generator | None = None,
+                 decode_every_frame: bool = False):
         self.world, self.body, self.g, self.rng = world, body, geometry, rng
         self.width, self.height = width, height
         self.textures = [floor_texture(rng, width, height) for _ in range(4)]
         self.half_w, self.half_h = width / 2 / geometry.down_px_per_cm, height / 2 / geometry.down_px_per_cm
         self._n = 0
+        self.sample_rng = sample_rng if sample_rng is not None else np.random.default_rng(
+            np.random.SeedSequence(0, spawn_key=(3,)))
+        self.decode_every_frame = decode_every_frame
+        self.census = BareFloorCensus()
+        self._bare: dict[int, np.ndarray] = {}  # texture index → its exposure, read-only
 
     def visible(self):
         """(tag id, its angle, cm right of and ahead of the patch's centre, whole) for every tag any
@@ -122,15 +142,32 @@ class DownView:
     def render(self, visible: list | None = None) -> np.ndarray:
         """The frame; `visible` is this frame's visible() when the caller has it already."""
         b, g = self.body, self.g
-        visible = self.visible() if visible is None else visible
+        visible = list(self.visible()) if visible is None else visible
+        self._n += 1
+        index = self._n % len(self.textures)
+        self.census.frames += 1
+        if not visible:
+            self.census.bare += 1
+            if not self.decode_every_frame:
+                return self._bare_frame(index, decode=bool(self.sample_rng.uniform() < BARE_DECODE_FRACTION))
         placed = [PlacedTag(tag_id, (self.width / 2 + right * g.down_px_per_cm, self.height / 2 - forward * g.down_px_per_cm),
                             TAG_CM * g.down_px_per_cm, angle - b.facing,
                             legible=self.legible(tag_id, right, forward, whole))
                   for tag_id, angle, right, forward, whole in visible]
-        self._n += 1
-        texture = self.textures[self._n % len(self.textures)]
-        return floor_frame(placed, self.rng, self.width, self.height,
-                           Lighting(blur_sigma=0.5, gain=0.95), texture=texture)  # the textures carry grain
+        frame = floor_frame(placed, self.rng, self.width, self.height, DOWN_LIGHTING, texture=self.textures[index])
+        if not visible:  # decode_every_frame: rendered as before, decoded and counted
+            frame = frame.view(BareFloorFrame)
+            frame.decode, frame.census = True, self.census
+        return frame
+
+    def _bare_frame(self, index: int, decode: bool) -> "BareFloorFrame":
+        if index not in self._bare:
+            exposed = floor_frame([], self.rng, self.width, self.height, DOWN_LIGHTING, texture=self.textures[index])
+            exposed.flags.writeable = False  # shared by every bare frame of this texture
+            self._bare[index] = exposed
+        frame = self._bare[index].view(BareFloorFrame)
+        frame.decode, frame.census = decode, self.census
+        return frame
 
 
 class FrontView:
