@@ -77,6 +77,10 @@ def register(sub) -> None:
     p.add_argument("--decode-every-frame", action="store_true",
                    help="decode every down-camera frame, those with no tag in view too (default: a seeded 3%% of "
                         "those; the trial is the same, slower: the check that the skip changes nothing)")
+    p.add_argument("--durability", choices=("power-loss", "crash"), default="power-loss",
+                   help="what the virtual robots' outboxes and the nest's database survive: power-loss (default: "
+                        "every commit fsynced, as on a real robot and nest) or crash (a commit survives a killed app "
+                        "or nest, the trial's faults, not the machine's power loss; faster on disk; the same trial)")
     p.set_defaults(func=cmd_trial)
     tsub = p.add_subparsers(dest="trial_command", metavar="report")
     r = tsub.add_parser("report", help="the report of a run from the nest's database (a real trial)")
@@ -184,6 +188,7 @@ def cmd_trial(args) -> int:
                            prediction_runs=args.prediction_runs, firmware=args.firmware, profile=profile,
                            calibration=args.calibration, hold_s=args.hold_seconds,
                            calibration_rounds=args.calibration_rounds, decode_every_frame=args.decode_every_frame,
+                           durability=args.durability,
                            on_start=lambda t: print(f"nest server at {t.url}, run {t.run_name!r}; the dashboard:\n"
                                                     f"  {t.dashboard}", flush=True))
     trial = Trial(options)

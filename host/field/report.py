@@ -501,7 +501,7 @@ def write_trial_outputs(trial) -> dict:
              "strategy_conditions": trial.strategy.conditions, "faults": trial.fault_log,
              "restarts": dict(zip(trial.names, trial.restarts)), "errors": trial.errors,
              "lost": trial.lost or {}, "complete": not trial.lost,
-             "down_camera": _down_camera(trial),
+             "down_camera": _down_camera(trial), "durability": o.durability,
              "dashboard": trial.dashboard if trial.server is not None else None}
     return write_report(o.out, records, o.plan, prediction, extra, truth=trial.truth, db_path=trial.db_path,
                         on_plan=on_plan, fence=trial.fence)

@@ -44,6 +44,7 @@ MAX_ROBOTS = 64
 # iAnt): the run takes them on three times the floor, not only on the 10 m square the tags lie on.
 RUN_ARENA = {"width_m": 30.0, "height_m": 30.0}
 MIN_TRIAL_S = 30.0  # the shortest trial: the report's clock counts whole 0.5 s ticks, a robot's first trip takes ~10 s
+DURABILITY = {"power-loss": "full", "crash": "normal"}  # → the SQLite files' sync (host.nest.db.connect)
 DRAIN_TRIES = 3  # flushes of a robot's outbox at the trial's end before what is left counts as lost
 
 
@@ -127,6 +128,10 @@ class TrialOptions:
     hold_s: float = 0.0  # a calibrating robot's pause at each stop (the virtual operator marks at once)
     calibration_rounds: int | None = 20  # per robot (the paper's 20 trials); None: until `minutes`
     decode_every_frame: bool = False  # the down cameras' bare frames decoded too (host.robot.virtual.DownView)
+    # What the robots' outboxes and the nest's database survive: "power-loss" (fsynced commits, as a real
+    # robot's and a real nest's) or "crash" (a commit reaches the operating system: it survives a killed
+    # app or nest, the faults a trial applies, but not the power loss of the trial's machine)
+    durability: str = "power-loss"
 
     def check(self) -> None:
         if not 1 <= self.robots <= MAX_ROBOTS:
@@ -148,6 +153,8 @@ class TrialOptions:
         if self.firmware == "emulated" and not self.profile.moves_exactly:
             raise UserError(f"--robot-profile {self.profile.name}: its wheel, drive and compass errors need the "
                             "stand-in firmware (the emulated robot's motion is simavr's); use --robot-profile ideal")
+        if self.durability not in DURABILITY:
+            raise UserError(f"--durability {self.durability!r}: {' or '.join(DURABILITY)}")
         if self.calibration_rounds is not None and not 1 <= self.calibration_rounds <= 10_000:
             raise UserError("--calibration-rounds must be 1…10000")
         if not (math.isfinite(self.hold_s) and 0 <= self.hold_s <= 600):
@@ -219,6 +226,11 @@ class Trial:
         finally:
             conn.close()
 
+    @property
+    def sync(self) -> str:
+        """The robots' outboxes' and the nest's commits (TrialOptions.durability)."""
+        return DURABILITY[self.o.durability]
+
     def nest_clock(self) -> float:
         return self.epoch + self.clock.now
 
@@ -226,7 +238,7 @@ class Trial:
         from host.nest.inprocess import InProcessServer
 
         port = self.server.port if self.server is not None else self.o.port
-        self.server = InProcessServer(self.db_path, port, clock=self.nest_clock).start()
+        self.server = InProcessServer(self.db_path, port, clock=self.nest_clock, sync=self.sync).start()
 
     @property
     def url(self) -> str:
@@ -269,7 +281,7 @@ class Trial:
         options = AppOptions(port=port, down=robot.down, front=robot.front,
                              calibration=virtual_calibration(), nest_url=self.url, token=self.tokens[name],
                              outbox=self.out / "robots" / name / "outbox.sqlite", seed=seed,
-                             clock=self.clock, start_pose=start_pose)
+                             clock=self.clock, start_pose=start_pose, outbox_sync=self.sync)
         lines: list[str] = []
 
         def part():
@@ -457,7 +469,8 @@ class Trial:
             path = self.out / "robots" / name / "outbox.sqlite"
             if not path.exists():
                 continue
-            client = NestClient(self.url, self.tokens[name], path, robot=name, clock=self.clock.monotonic)
+            client = NestClient(self.url, self.tokens[name], path, robot=name, clock=self.clock.monotonic,
+                                sync=self.sync)
             try:
                 for _ in range(DRAIN_TRIES):
                     client.flush(force=True)

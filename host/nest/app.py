@@ -41,10 +41,10 @@ REVOCATION_CHECK_SECONDS = 1.0  # a revoked token stops working within this time
 class Nest:
     """What the app's handlers share: the writer, read connections, the clock, the token cache."""
 
-    def __init__(self, path: Path, clock: Callable[[], float]):
+    def __init__(self, path: Path, clock: Callable[[], float], sync: str = "full"):
         self.path = Path(path)
         self.clock = clock
-        self.writer = Writer(self.path)  # creates and migrates the database first
+        self.writer = Writer(self.path, sync=sync)  # creates and migrates the database first
         self._local = threading.local()
         self._tokens: dict[str, Principal] = {}  # token hash → principal
         self._revocation_mark = None
@@ -106,12 +106,13 @@ def _printable(value):
 
 
 def create_app(db_path: Path | str, *, open_view: bool = False, max_body: int = DEFAULT_MAX_BODY,
-               clock: Callable[[], float] = time.time) -> "NestApp":
+               clock: Callable[[], float] = time.time, sync: str = "full") -> "NestApp":
     """The nest's app on the database at db_path. open_view: viewers' routes need no token.
-    max_body: the largest request body in bytes. clock: the time the runs are kept in."""
+    max_body: the largest request body in bytes. clock: the time the runs are kept in. sync: the
+    writer's commits (host.nest.db.connect: "full", fsynced; "normal" for a virtual trial's nest)."""
     @asynccontextmanager
     async def lifespan(app):
-        app.state.nest = Nest(Path(db_path), clock)
+        app.state.nest = Nest(Path(db_path), clock, sync)
         try:
             yield
         finally:

@@ -123,8 +123,17 @@ MIGRATIONS: tuple[str, ...] = (
 SCHEMA_VERSION = len(MIGRATIONS)
 
 
-def connect(path: Path | str, *, create: bool = True) -> sqlite3.Connection:
-    """A connection in autocommit mode (transactions are explicit), migrated to SCHEMA_VERSION."""
+SYNC_MODES = ("full", "normal")
+
+
+def connect(path: Path | str, *, create: bool = True, sync: str = "full") -> sqlite3.Connection:
+    """A connection in autocommit mode (transactions are explicit), migrated to SCHEMA_VERSION.
+
+    sync="full" (the nest's): a commit is fsynced before it returns. "normal" (a virtual trial's
+    nest, on the trial's own machine): a commit reaches the operating system before it returns, so it
+    survives the server's crash (kill -9) but not the machine's power loss."""
+    if sync not in SYNC_MODES:
+        raise ValueError(f"sync must be one of {SYNC_MODES}, got {sync!r}")
     path = Path(path)
     if not create and not path.exists():
         raise UserError(f"{path}: no such nest database (start `harvester nest serve --db {path}` "
@@ -133,7 +142,7 @@ def connect(path: Path | str, *, create: bool = True) -> sqlite3.Connection:
         path.parent.mkdir(parents=True, exist_ok=True)
         conn = sqlite3.connect(path, isolation_level=None, check_same_thread=False, timeout=30.0)
         conn.execute("PRAGMA journal_mode=WAL")
-        conn.execute("PRAGMA synchronous=FULL")
+        conn.execute(f"PRAGMA synchronous={sync.upper()}")
         conn.execute("PRAGMA foreign_keys=ON")
         conn.execute("PRAGMA busy_timeout=30000")
         migrate(conn)

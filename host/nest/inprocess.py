@@ -19,9 +19,10 @@ def free_loopback_port() -> int:
 
 
 class InProcessServer:
-    def __init__(self, db_path: Path, port: int = 0, clock=None):
+    def __init__(self, db_path: Path, port: int = 0, clock=None, sync: str = "full"):
         self.db_path = Path(db_path)
         self.clock = clock  # unix seconds; a virtual trial's runs follow its simulated clock
+        self.sync = sync  # the writer's commits (host.nest.db.connect)
         self.port = port or free_loopback_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self._server = self._thread = None
@@ -31,7 +32,7 @@ class InProcessServer:
 
         from host.nest.app import create_app
 
-        self._server = uvicorn.Server(uvicorn.Config(create_app(self.db_path, **({"clock": self.clock} if self.clock else {})), host="127.0.0.1", port=self.port,
+        self._server = uvicorn.Server(uvicorn.Config(create_app(self.db_path, sync=self.sync, **({"clock": self.clock} if self.clock else {})), host="127.0.0.1", port=self.port,
                                                      log_level="warning", lifespan="on"))
         self._thread = threading.Thread(target=self._server.run, name="nest-server", daemon=True)
         self._thread.start()

@@ -38,9 +38,31 @@ MAX_EVENT_DATA = 4096
 MAX_DEPTH = 32  # nesting of a body's JSON (event data is the only free-form part)
 
 
+def _safe(value, depth: int = 0) -> bool:
+    """unsafe_value's question without naming where: True when nothing is unsafe (the common case,
+    answered without building a field's name for every value)."""
+    if depth > MAX_DEPTH:
+        return False
+    if isinstance(value, str):
+        try:
+            value.encode("utf-8")
+        except UnicodeEncodeError:
+            return False
+        return True
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, dict):
+        return all((not isinstance(k, str) or _safe(k, depth + 1)) and _safe(v, depth + 1) for k, v in value.items())
+    if isinstance(value, (list, tuple)):
+        return all(_safe(v, depth + 1) for v in value)
+    return True
+
+
 def unsafe_value(value, where: str = "", depth: int = 0) -> str | None:
     """Where a request's raw JSON holds what no field may: a non-finite number (NaN, ±Infinity,
     1e999 read as infinity), a lone surrogate in any text or key, too deep a nesting."""
+    if depth == 0 and _safe(value):
+        return None
     if depth > MAX_DEPTH:
         return f"{where or 'body'}: nested more than {MAX_DEPTH} deep"
     if isinstance(value, float) and not math.isfinite(value):

@@ -54,6 +54,7 @@ class AppOptions:
     controller_clock: Callable[[], float] | None = None  # the CPFA's time, when not clock.monotonic
     start_pose: Pose = field(default_factory=lambda: Pose(0.0, 0.0, 0.0))
     reconnect_timeout: float = 60.0  # a robot in the field may be unplugged for a while
+    outbox_sync: str = "full"  # host.robot.nest_client.Outbox: "normal" only for a virtual robot
 
 
 def same_parameters(a: dict, b: dict) -> bool:
@@ -131,7 +132,7 @@ class RobotApp:
         self.link = Link(o.port, reconnect_timeout=o.reconnect_timeout, clock=o.clock)
         self.info = self.link.open()
         firmware = params_from_firmware(self.link.params())
-        self.client = NestClient(o.nest_url, o.token, o.outbox, clock=o.clock.monotonic)
+        self.client = NestClient(o.nest_url, o.token, o.outbox, clock=o.clock.monotonic, sync=o.outbox_sync)
         run = None
         try:
             self.client.connect()

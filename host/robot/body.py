@@ -12,6 +12,7 @@ standing.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import time
@@ -244,6 +245,12 @@ class RobotBody:
         if self.nest is not None:
             self.nest.event(self.elapsed, kind, data or {})
 
+    def together(self):
+        """A block whose records for the nest are queued as one (the nest client's outbox writes them in
+        one transaction): for those the robot makes at one moment, never around a motion."""
+        group = getattr(self.nest, "together", None)
+        return group() if group is not None else contextlib.nullcontext()
+
     def flush(self, force: bool = False) -> None:
         """Delivers what is queued for the nest: when forced, or flush_every_s after the last."""
         now = self.elapsed
@@ -306,8 +313,9 @@ class RobotBody:
 
     def avoid(self) -> None:
         """Spec §6: rotate until clear, drive 30 cm; the next leg re-aligns."""
-        self.enter("avoid")
-        self.event("obstacle", {"x": self.pose.x / 100.0, "y": self.pose.y / 100.0})
+        with self.together():
+            self.enter("avoid")
+            self.event("obstacle", {"x": self.pose.x / 100.0, "y": self.pose.y / 100.0})
         for _ in range(8):
             self.turn(45.0)
             if self.link.range_cm() > OBSTACLE_CLEAR_CM:

@@ -237,7 +237,12 @@ class Controller:
         return find
 
     def _at_nest(self, find: Find | None):
-        """Delivery and the nest decisions (spec §2.6); returns the next trip's target."""
+        """Delivery and the nest decisions (spec §2.6); returns the next trip's target. Its records
+        are made at one moment, the robot standing still: queued as one."""
+        with self.body.together():
+            return self._decide_at_nest(find)
+
+    def _decide_at_nest(self, find: Find | None):
         b = self.body
         b.enter("at_nest")
         if find is not None:

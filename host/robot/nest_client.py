@@ -45,6 +45,7 @@ import sqlite3
 import threading
 import time
 import uuid
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -110,17 +111,39 @@ CREATE TABLE IF NOT EXISTS settled (
 """
 
 
-class Outbox:
-    """Queued records in a SQLite file: FIFO, durable per record, counters that survive restarts."""
+SYNC_MODES = ("full", "normal")
 
-    def __init__(self, path: Path):
+
+class Outbox:
+    """Queued records in a SQLite file: FIFO, durable per record, counters that survive restarts.
+
+    A put returns once its record is on disk (WAL, synchronous=FULL: the log fsynced), so a crash or a
+    power cut loses nothing queued. What costs an fsync, and what does not:
+    - a record and the sequence number it carries are one transaction (`put(…, counter="pose")`);
+    - records queued together (`with outbox.together():`, where the robot makes several at one moment)
+      are one transaction, on disk when the block ends, or before anything reads the outbox within it;
+    - a delivery's settle (the delivered records removed, the answers kept) has no fsync of its own: the
+      next commit's fsync carries it (the log is one file, written in order), and if the power goes
+      first, the records come back and are delivered again, which the nest takes without a second
+      effect (a seq or request id it holds already).
+
+    sync="normal" (a virtual robot, whose computer is the trial's) commits without fsync: a record
+    survives the app's crash (kill -9: it is with the operating system) but not the machine's power loss.
+    """
+
+    def __init__(self, path: Path, sync: str = "full"):
+        if sync not in SYNC_MODES:
+            raise ValueError(f"sync must be one of {SYNC_MODES}, got {sync!r}")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._lock = threading.Lock()
+        self._sync = sync.upper()
+        self._staged: list | None = None  # records queued in a together() block, not yet written
+        self._checked: set[int] = set()  # ids this outbox queued, checked with the models as it did
         try:
             self._db = sqlite3.connect(str(self.path), isolation_level=None, check_same_thread=False)
             self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.execute("PRAGMA synchronous=FULL")
+            self._db.execute(f"PRAGMA synchronous={self._sync}")
             self._db.executescript(_SCHEMA)
             columns = [r[1] for r in self._db.execute("PRAGMA table_info(outbox)")]
             if "made_at" not in columns:  # written by a version that did not stamp its records
@@ -129,71 +152,147 @@ class Outbox:
             raise UserError(f"{self.path}: cannot use it as the robot's outbox ({exc})") from None
 
     def close(self) -> None:
+        with self._lock:
+            self._write_staged()
         self._db.close()
 
     def next_counter(self, name: str) -> int:
         with self._lock:
+            self._write_staged()
             self._db.execute("BEGIN IMMEDIATE")
-            row = self._db.execute("SELECT value FROM counters WHERE name = ?", (name,)).fetchone()
-            value = 0 if row is None else row[0] + 1
-            self._db.execute("INSERT OR REPLACE INTO counters (name, value) VALUES (?, ?)", (name, value))
+            value = self._next(name)
             self._db.execute("COMMIT")
             return value
 
-    def put(self, kind: str, run: str | None, body: dict, made_at: float | None = None) -> int | None:
+    def _next(self, name: str) -> int:
+        """The counter's next value, in the open transaction."""
+        row = self._db.execute("SELECT value FROM counters WHERE name = ?", (name,)).fetchone()
+        value = 0 if row is None else row[0] + 1
+        self._db.execute("INSERT OR REPLACE INTO counters (name, value) VALUES (?, ?)", (name, value))
+        return value
+
+    def put(self, kind: str, run: str | None, body: dict, made_at: float | None = None,
+            counter: str | None = None) -> int | None:
         """Queues a record the server's models accept, made at `made_at` on the client's clock
-        (None: unknown, sent as made on arrival); sets any other aside (logged) and returns None."""
-        why = invalid(kind, body)
-        if why is not None:
-            log.error("a %s was not queued, it could never be delivered (%s); set aside in %s",
-                      kind, why, self.path)
-            self.set_aside_unsent(kind, run, body, why)
-            return None
+        (None: unknown, sent as made on arrival); sets any other aside (logged). `counter`: the
+        name of a counter whose next value is the record's `seq`, taken in the same transaction.
+        Returns the record's id; None when it was set aside, or when it waits for its together() block."""
+        record = (kind, run, body, made_at, counter)
         with self._lock:
-            cur = self._db.execute("INSERT INTO outbox (kind, run, body, queued_at, made_at) VALUES (?, ?, ?, ?, ?)",
-                                   (kind, run, json.dumps(body, allow_nan=False), time.time(), made_at))
-            return cur.lastrowid
+            if self._staged is not None:
+                self._staged.append(record)
+                return None
+            return self._write([record])[0]
+
+    @contextmanager
+    def together(self):
+        """Records put within the block are written as one transaction when it ends (one fsync);
+        reading the outbox within it (a delivery) writes those put so far first."""
+        with self._lock:
+            if self._staged is not None:  # within a block already: one group
+                nested = True
+            else:
+                nested, self._staged = False, []
+        try:
+            yield self
+        finally:
+            if not nested:
+                with self._lock:
+                    self._write_staged()
+                    self._staged = None
+
+    def _write_staged(self) -> None:
+        """Writes what a together() block has queued so far (under the lock)."""
+        if self._staged:
+            staged, self._staged[:] = list(self._staged), []
+            self._write(staged)
+
+    def _write(self, records: list) -> list[int | None]:
+        """The records in one transaction (under the lock); the ids, None for one set aside."""
+        ids: list[int | None] = []
+        self._db.execute("BEGIN IMMEDIATE")
+        try:
+            for kind, run, body, made_at, counter in records:
+                if counter is not None:
+                    body = {"seq": self._next(counter), **body}
+                why = invalid(kind, body)
+                if why is not None:
+                    log.error("a %s was not queued, it could never be delivered (%s); set aside in %s",
+                              kind, why, self.path)
+                    self._settled_unsent(kind, run, body, why)
+                    ids.append(None)
+                    continue
+                cur = self._db.execute("INSERT INTO outbox (kind, run, body, queued_at, made_at) VALUES (?, ?, ?, ?, ?)",
+                                       (kind, run, json.dumps(body, allow_nan=False), time.time(), made_at))
+                ids.append(cur.lastrowid)
+            self._db.execute("COMMIT")
+        except BaseException:
+            self._db.execute("ROLLBACK")
+            raise
+        self._checked.update(i for i in ids if i is not None)
+        return ids
+
+    def checked(self, record_id: int) -> bool:
+        """Whether this outbox queued the record itself, checked with the server's models then (one
+        queued by an older version, or by another process, is not)."""
+        return record_id in self._checked
+
+    def _settled_unsent(self, kind: str, run: str | None, body, why: str) -> None:
+        self._db.execute("INSERT INTO settled (kind, run, body, status, answer, settled_at) VALUES (?, ?, ?, 0, ?, ?)",
+                         (kind, run, json.dumps(body), json.dumps({"detail": why}), time.time()))
 
     def set_aside_unsent(self, kind: str, run: str | None, body, why: str, ids: list[int] = ()) -> None:
         """Keeps a record that cannot be sent in the settled log with status 0 (and drops it
         from the queue when it was queued)."""
         with self._lock:
+            self._write_staged()
             self._db.execute("BEGIN IMMEDIATE")
-            self._db.execute("INSERT INTO settled (kind, run, body, status, answer, settled_at) "
-                             "VALUES (?, ?, ?, 0, ?, ?)",
-                             (kind, run, json.dumps(body), json.dumps({"detail": why}), time.time()))
+            self._settled_unsent(kind, run, body, why)
             for i in ids:
                 self._db.execute("DELETE FROM outbox WHERE id = ?", (i,))
+                self._checked.discard(i)
             self._db.execute("COMMIT")
 
     def head(self, limit: int) -> list[tuple[int, str, str | None, dict, float | None]]:
         """The oldest records: (id, kind, run, body, made_at)."""
         with self._lock:
+            self._write_staged()
             rows = self._db.execute("SELECT id, kind, run, body, made_at FROM outbox ORDER BY id LIMIT ?",
                                     (limit,)).fetchall()
         return [(i, k, r, json.loads(b), m) for i, k, r, b, m in rows]
 
     def settle(self, ids: list[int], status: int, answer: dict) -> None:
-        """Removes delivered records, keeping the server's answer (a claim's outcome, a refusal)."""
+        """Removes delivered records, keeping the server's answer (a claim's outcome, a refusal);
+        committed without an fsync of its own (the class's docstring says why that is safe)."""
         with self._lock:
-            self._db.execute("BEGIN IMMEDIATE")
-            for i in ids:
-                row = self._db.execute("SELECT kind, run, body FROM outbox WHERE id = ?", (i,)).fetchone()
-                if row is None:
-                    continue
-                if row[0] in ("claim", "pheromone") or status >= 400:
-                    self._db.execute("INSERT INTO settled (kind, run, body, status, answer, settled_at) "
-                                     "VALUES (?, ?, ?, ?, ?, ?)", (*row, status, json.dumps(answer), time.time()))
-                self._db.execute("DELETE FROM outbox WHERE id = ?", (i,))
-            self._db.execute("COMMIT")
+            self._write_staged()
+            if self._sync == "FULL":
+                self._db.execute("PRAGMA synchronous=NORMAL")
+            try:
+                self._db.execute("BEGIN IMMEDIATE")
+                for i in ids:
+                    row = self._db.execute("SELECT kind, run, body FROM outbox WHERE id = ?", (i,)).fetchone()
+                    if row is None:
+                        continue
+                    if row[0] in ("claim", "pheromone") or status >= 400:
+                        self._db.execute("INSERT INTO settled (kind, run, body, status, answer, settled_at) "
+                                         "VALUES (?, ?, ?, ?, ?, ?)", (*row, status, json.dumps(answer), time.time()))
+                    self._db.execute("DELETE FROM outbox WHERE id = ?", (i,))
+                    self._checked.discard(i)
+                self._db.execute("COMMIT")
+            finally:
+                if self._sync == "FULL":
+                    self._db.execute("PRAGMA synchronous=FULL")
 
     def __len__(self) -> int:
         with self._lock:
+            self._write_staged()
             return self._db.execute("SELECT COUNT(*) FROM outbox").fetchone()[0]
 
     def counts(self) -> dict[str, int]:
         """Records still queued, by kind."""
         with self._lock:
+            self._write_staged()
             return dict(self._db.execute("SELECT kind, COUNT(*) FROM outbox GROUP BY kind ORDER BY kind").fetchall())
 
     def set_aside(self) -> list[dict]:
@@ -202,6 +301,7 @@ class Outbox:
 
     def settled(self, kind: str | None = None) -> list[dict]:
         with self._lock:
+            self._write_staged()
             rows = self._db.execute("SELECT kind, run, body, status, answer FROM settled ORDER BY id").fetchall()
         return [{"kind": k, "run": r, "body": json.loads(b), "status": s, "answer": json.loads(a)}
                 for k, r, b, s, a in rows if kind is None or k == kind]
@@ -210,9 +310,9 @@ class Outbox:
 class NestClient:
     def __init__(self, url: str, token: str, outbox: Path, robot: str | None = None, timeout: float = 2.0,
                  transport: httpx.BaseTransport | None = None, backoff_s: float = 2.0, max_backoff_s: float = 30.0,
-                 clock=time.monotonic):
+                 clock=time.monotonic, sync: str = "full"):
         self.url = url.rstrip("/")
-        self.outbox = Outbox(outbox)
+        self.outbox = Outbox(outbox, sync=sync)  # sync: Outbox's (a virtual robot's may be "normal")
         self._http = httpx.Client(base_url=self.url, timeout=timeout, transport=transport,
                                   headers={"Authorization": f"Bearer {token}"})
         self.robot = robot
@@ -283,14 +383,18 @@ class NestClient:
 
     def pose(self, t: float, x_m: float, y_m: float, heading_deg: float, state: str) -> None:
         """Queues a pose; poses go out with the next flush (batched)."""
-        self.outbox.put("pose", self.run, {"seq": self.outbox.next_counter("pose"), "t": round(t, 3),
-                                           "x": round(x_m, 4), "y": round(y_m, 4),
+        self.outbox.put("pose", self.run, {"t": round(t, 3), "x": round(x_m, 4), "y": round(y_m, 4),
                                            "heading_deg": round(heading_deg % 360.0, 2), "state": state},
-                        self._clock())
+                        self._clock(), counter="pose")
 
     def event(self, t: float, kind: str, data: dict | None = None) -> None:
-        self.outbox.put("event", self.run, {"seq": self.outbox.next_counter("event"), "t": round(t, 3),
-                                            "kind": kind, "data": data or {}}, self._clock())
+        self.outbox.put("event", self.run, {"t": round(t, 3), "kind": kind, "data": data or {}}, self._clock(),
+                        counter="event")
+
+    def together(self):
+        """A block whose records are queued as one (Outbox.together): for records the robot makes at
+        one moment, with no motion between them."""
+        return self.outbox.together()
 
     def pheromone_choice(self) -> dict | None:
         """A waypoint chosen by the server (∝ strength), or None; NestUnavailable when unreachable."""
@@ -329,7 +433,7 @@ class NestClient:
                     self._backoff, self._next_try = 0.0, -float("inf")
                     return sent
                 first_id, kind, queued_run, body, made = head[0]
-                why = invalid(kind, body)
+                why = None if self.outbox.checked(first_id) else invalid(kind, body)
                 if why is not None:  # queued by an older version, say: never sendable
                     log.error("a queued %s can never be delivered (%s): set aside", kind, why)
                     self.outbox.set_aside_unsent(kind, queued_run, body, why, [first_id])
@@ -340,7 +444,9 @@ class NestClient:
                     # Consecutive telemetry of one run goes in one batch, still in order.
                     batch = [(i, k, self._stamped(b, m, r)) for i, k, r, b, m in _prefix(
                         head, lambda k, r: k in ("pose", "event") and (r or run) == run)]
-                    batch = [item for item in batch if invalid(item[1], item[2]) is None] or batch[:1]
+                    # (a record this outbox queued was checked then; its age keeps it valid)
+                    batch = [item for item in batch
+                             if self.outbox.checked(item[0]) or invalid(item[1], item[2]) is None] or batch[:1]
                     if first_id <= self._one_by_one_until:
                         batch = batch[:1]
                     payload = {"poses": [b for _, k, b in batch if k == "pose"],

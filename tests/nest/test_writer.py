@@ -76,3 +76,55 @@ def test_a_closed_writer_refuses_new_work(writer):
     w.close()
     with pytest.raises(RuntimeError):
         w.submit(insert("late")).result(timeout=5)
+
+
+def _batch_of(w, log):
+    """A request that notes the batch it ran in (the batches committed before it)."""
+    def fn(conn):
+        log.append(w.batches)
+    return fn
+
+
+def test_a_batch_takes_in_the_requests_that_arrive_while_it_runs(tmp_path):
+    w = Writer(tmp_path / "nest.db", max_batch_s=30.0)
+    try:
+        gate = threading.Event()
+        log = []
+        first = w.submit(lambda conn: (gate.wait(30), log.append(w.batches)))
+        later = [w.submit(_batch_of(w, log)) for _ in range(20)]  # queued while the first one runs
+        gate.set()
+        for f in [first, *later]:
+            f.result(timeout=30)
+        assert len(set(log)) == 1 and w.requests == 21  # one batch, one commit (it was two)
+    finally:
+        w.close()
+
+
+def test_the_latency_bound_ends_a_batch(tmp_path):
+    import time
+
+    w = Writer(tmp_path / "nest.db", max_batch_s=0.05)
+    try:
+        gate = threading.Event()
+        log = []
+        w.submit(lambda conn: gate.wait(30))  # holds the writer while the rest queue
+        slow = [w.submit(lambda conn: (time.sleep(0.02), log.append(w.batches))) for _ in range(12)]
+        gate.set()
+        for f in slow:
+            f.result(timeout=30)
+        sizes = [log.count(b) for b in sorted(set(log))]
+        # a request joins while the batch's work has lasted under 50 ms: at most 3 of 20 ms each
+        # (a sleep never ends early)
+        assert sum(sizes) == 12 and max(sizes) <= 3 and len(sizes) >= 4
+    finally:
+        w.close()
+
+
+def test_one_request_at_a_time_is_answered_after_its_own_commit(tmp_path):
+    w = Writer(tmp_path / "nest.db")
+    try:
+        for i in range(5):
+            w.submit(lambda conn: None).result(timeout=30)
+        assert (w.batches, w.requests) == (5, 5)  # none waited for a request that had not come
+    finally:
+        w.close()

@@ -106,3 +106,80 @@ def test_virtual_calibration_matches_the_virtual_camera():
         s = detector.detect(beacon_frame(BeaconScene(d, -12.0), rng))
         assert abs(s.distance_cm - d) / d < 0.05
         assert math.isclose(s.bearing_deg, -12.0, abs_tol=1.0)
+
+
+def _full_frame_cast(scene: BeaconScene, rng: np.random.Generator, camera: FrontCamera = FrontCamera()) -> np.ndarray:
+    """The ray cast over every pixel of the frame: beacon_frame's own definition, before it cast only
+    the beacon's band of columns."""
+    import cv2
+
+    w, h, f = camera.width, camera.height, camera.focal_px
+    cy = h / 2.0
+    rows = np.arange(h, dtype=np.float32)[:, None]
+    room = np.where(rows < cy, 70.0 + 60.0 * (cy - rows) / cy, 55.0 + 20.0 * (rows - cy) / cy)
+    img = np.broadcast_to(room, (h, w)).astype(np.float32).copy()
+    u = (np.arange(w, dtype=np.float64) + 0.5 - w / 2.0) / f
+    v = (np.arange(h, dtype=np.float64) + 0.5 - h / 2.0) / f
+    b = math.radians(scene.bearing_deg)
+    bx, bz = scene.distance_cm * math.sin(b), scene.distance_cm * math.cos(b)
+    r = 8.9
+    qa, qb, qc = u * u + 1.0, -2.0 * (u * bx + bz), bx * bx + bz * bz - r * r
+    disc = qb * qb - 4.0 * qa * qc
+    hit = (disc >= 0) & (bz > r)
+    t = np.where(hit, (-qb - np.sqrt(np.where(hit, disc, 0.0))) / (2.0 * qa), np.inf)
+    y_world = camera.height_cm - np.outer(v, t)
+    beacon = (y_world >= 0.0) & (y_world <= 33.0) & hit[None, :]
+    mirror = (y_world < 0.0) & (y_world >= -33.0) & hit[None, :]
+    shade = np.ones(w)
+    if hit.any():
+        xs = u[hit] * t[hit] - bx
+        shade[hit] = 0.97 + 0.03 * np.sqrt(np.clip(1.0 - (xs / r) ** 2, 0.0, 1.0))
+    img[mirror] = (scene.beacon_level * scene.reflectivity * shade[None, :].repeat(h, 0))[mirror]
+    img[beacon] = (scene.beacon_level * shade[None, :].repeat(h, 0))[beacon]
+    for light in scene.lights:
+        cv2.ellipse(img, (int(round(light.center[0])), int(round(light.center[1]))),
+                    (int(round(light.axes[0])), int(round(light.axes[1]))), 0, 0, 360,
+                    float(light.level), thickness=-1, lineType=cv2.LINE_AA)
+    img = cv2.GaussianBlur(img, (0, 0), 0.7)
+    if scene.noise_sd > 0:
+        img = img + rng.normal(0.0, scene.noise_sd, img.shape).astype(np.float32)
+    return cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+
+
+def test_the_cast_on_the_beacons_columns_is_the_full_frames_pixel_for_pixel():
+    """Near, far, beside, behind (no beacon in the picture), with lamps, at two resolutions: the same
+    pixels, and the same draws taken from the generator."""
+    g = np.random.default_rng(11)
+    for i in range(120):
+        lights = () if i % 3 else (Light((float(g.uniform(0, 640)), float(g.uniform(0, 480))), (6.0, 3.0)),)
+        scene = BeaconScene(float(g.uniform(5, 800)), float(g.uniform(-180, 180) if i % 2 else g.uniform(-35, 35)),
+                            reflectivity=float(g.uniform(0.5, 1.0)), lights=lights, noise_sd=float(g.choice([0.0, 2.0])))
+        camera = FrontCamera() if i % 4 else FrontCamera(192, 144, 50.0, 12.0)
+        a, b = np.random.default_rng(i), np.random.default_rng(i)
+        assert np.array_equal(beacon_frame(scene, a, camera), _full_frame_cast(scene, b, camera)), scene
+        assert a.uniform() == b.uniform()
+
+
+@pytest.mark.parametrize("mask_below", ["calibration", None, 0.3])
+def test_the_sighting_from_the_rows_above_the_horizon_is_the_whole_masks(calibration, mask_below):
+    """The detector looks only at the rows its mask keeps: the blob, its area, centroid and box are
+    those of the whole frame's bright mask (the masked rows all 0)."""
+    import cv2
+
+    detector = BeaconDetector(calibration, mask_below=mask_below)
+    rng = np.random.default_rng(13)
+    seen = 0
+    for _ in range(40):
+        frame = beacon_frame(_cluttered_scene(rng, float(rng.uniform(30, 600)), float(rng.uniform(-40, 40))), rng)
+        sighting = detector.detect(frame)
+        mask = detector.bright_mask(frame)
+        n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        if sighting is None:
+            assert n <= 1 or stats[1:, cv2.CC_STAT_AREA].max() < detector.min_area_px
+            continue
+        seen += 1
+        best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        assert sighting.area_px == stats[best, cv2.CC_STAT_AREA]
+        assert sighting.centroid == tuple(float(c) for c in centroids[best])
+        assert sighting.bbox == tuple(int(stats[best, k]) for k in range(4))
+    assert seen >= 30
