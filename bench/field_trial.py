@@ -1,84 +1,191 @@
 """Virtual field trials at full length: wall time, CPU, memory, and collection against the
-simulator's prediction.
+simulator's prediction; and what the trial's speed-ups change (nothing but the time).
 
     .venv/bin/python bench/field_trial.py [--robots 6] [--minutes 60] [--distributions clustered,powerlaw,random]
-                                          [--seeds 1] [--out runs/bench-field] [--firmware standin|emulated]
+                                          [--seeds 1] [--repeat 1] [--out runs/bench-field]
+                                          [--firmware standin|emulated] [--durability power-loss|crash|both]
+                                          [--compare-skip] [--before CHECKOUT]
 
-For each distribution and seed: one `harvester trial --virtual` (stand-in firmware, --speed
-max) in this process; prints the wall time, the simulated-to-wall ratio, the process CPU time,
-the peak resident memory (ru_maxrss, the whole process: apps, stand-ins, nest server, renderer)
-and per robot, tags collected against the prediction (ratio), the plan's tags beyond the fence,
-and the crossings of the fence with the farthest true distance. The load average is printed
-beside, since the machine may be shared. A markdown table is printed at the end.
+Each trial is one `harvester trial --virtual` (--speed max, on disk under --out) in a process of its
+own, so its CPU time (user + system, every thread: apps, stand-ins, nest server, renderer) and peak
+memory are its own. For each distribution and seed it prints the trial's wall time (the robots'
+hour, without the prediction and the report) and the whole command's, the simulated-to-wall ratio,
+the CPU time, the peak resident memory, tags collected against the prediction, the plan's tags
+beyond the fence, the crossings of the fence with the farthest true distance, the down cameras'
+frames (bare: no tag in the footprint; decoded of those; false reads), and the load average at the
+start and the end, since the machine may be shared.
+
+Variants, run in turn for each repeat (so a load that comes and goes is shared between them):
+- the trial as `harvester trial --virtual` runs it (power-loss durability: every commit fsynced);
+- with --durability crash (or both): the outboxes and the nest commit without fsync;
+- with --compare-skip: once per seed with --decode-every-frame (every bare frame decoded);
+- with --before CHECKOUT: the same trial run by another checkout's code (e.g. a git worktree of an
+  earlier commit: `git worktree add /tmp/before COMMIT`), for a before/after ratio measured under the
+  same load.
+Every variant of a seed must give the same claims and poses (a digest of the nest's claims and
+poses tables); the bench says whether they do. Medians over --repeat runs, then markdown tables.
 """
 from __future__ import annotations
 
 import argparse
-import logging
+import hashlib
+import json
 import os
 import resource
+import shutil
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
 
-from host.field.plan import make_plan  # noqa: E402
-from host.field.trial import Trial, TrialOptions  # noqa: E402
+
+def child(spec: dict) -> None:
+    """One trial, in this process, by the code at spec["code"]; prints one JSON line."""
+    sys.path.insert(0, spec["code"])
+    import logging
+    import sqlite3
+
+    from host.field.plan import make_plan
+    from host.field.trial import Trial, TrialOptions
+
+    logging.basicConfig(level=logging.CRITICAL)
+    out = Path(spec["out"])
+    if out.exists():
+        shutil.rmtree(out)
+    extra = spec.get("options", {})  # only what differs from the defaults: an older checkout may not know it
+    wall0 = time.monotonic()
+    trial = Trial(TrialOptions(robots=spec["robots"], plan=make_plan(spec["distribution"], spec["seed"]),
+                               seed=spec["seed"], minutes=spec["minutes"], out=out, progress=False,
+                               firmware=spec["firmware"], **extra))
+    rec = trial.run()
+    total = time.monotonic() - wall0
+    with sqlite3.connect(out / "nest.db") as conn:
+        claims = conn.execute("SELECT tag, robot, tick, x, y FROM claims ORDER BY id").fetchall()
+        poses = conn.execute("SELECT robot, seq, t, tick, x, y, heading_deg, state FROM poses ORDER BY robot, seq").fetchall()
+    digest = hashlib.sha256(json.dumps([claims, poses]).encode()).hexdigest()[:12]
+    print(json.dumps({"wall_s": trial.wall_seconds, "total_s": total, "collected": rec["collected"],
+                      "predicted": rec["sim_prediction"]["mean"], "sd": rec["sim_prediction"]["sd"],
+                      "ratio": rec["ratio"], "on_plan": rec["sim_prediction_on_plan"]["mean"],
+                      "ratio_on_plan": rec["ratio_on_plan"], "beyond_fence": rec["tags_beyond_fence"],
+                      "crossings": rec["ground_truth"]["fence_crossing_count"],
+                      "farthest_cm": max(rec["ground_truth"]["farthest_cm"].values()),
+                      "down_camera": {k: v for k, v in rec.get("down_camera", {}).items() if k != "per_robot"},
+                      "claims": len(claims), "poses": len(poses), "digest": digest,
+                      "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}), flush=True)
+
+
+def run_one(spec: dict) -> dict:
+    """A trial in a child process: its record, with its CPU time and the load average around it."""
+    load0 = os.getloadavg()[0]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    proc = subprocess.run([sys.executable, __file__, "--child", json.dumps(spec)], capture_output=True, text=True)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if proc.returncode != 0:
+        sys.stderr.write(proc.stderr[-3000:])
+        raise SystemExit(f"the trial failed: {spec}")
+    row = json.loads(proc.stdout.strip().splitlines()[-1])
+    row["user_s"] = after.ru_utime - before.ru_utime
+    row["sys_s"] = after.ru_stime - before.ru_stime
+    row["cpu_s"] = row["user_s"] + row["sys_s"]
+    row["load"] = (load0, os.getloadavg()[0])
+    return row
 
 
 def main() -> int:
+    if len(sys.argv) == 3 and sys.argv[1] == "--child":
+        child(json.loads(sys.argv[2]))
+        return 0
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--robots", type=int, default=6)
     ap.add_argument("--minutes", type=float, default=60.0)
     ap.add_argument("--distributions", default="clustered,powerlaw,random")
     ap.add_argument("--seeds", default="1")
+    ap.add_argument("--repeat", type=int, default=1, help="runs of each variant (medians)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench-field"))
     ap.add_argument("--firmware", choices=("standin", "emulated"), default="standin")
+    ap.add_argument("--durability", choices=("power-loss", "crash", "both"), default="power-loss")
+    ap.add_argument("--compare-skip", action="store_true", help="also once per seed with --decode-every-frame")
+    ap.add_argument("--before", type=Path, help="a checkout of earlier code to run the same trials with")
     args = ap.parse_args()
-    logging.basicConfig(level=logging.CRITICAL)
-    rows = []
+    if not 1 <= args.repeat <= 100:
+        raise SystemExit("--repeat must be 1…100")
+    variants = []  # (name, code, options, runs)
+    if args.before is not None:
+        variants.append(("before", str(args.before.resolve()), {}, args.repeat))
+    if args.durability in ("power-loss", "both"):
+        variants.append(("after", str(ROOT), {}, args.repeat))
+    if args.durability in ("crash", "both"):
+        variants.append(("after, crash", str(ROOT), {"durability": "crash"}, args.repeat))
+    if args.compare_skip:
+        variants.append(("after, every frame", str(ROOT), {"decode_every_frame": True}, 1))
+    results: dict[tuple, list[dict]] = {}
     for dist in args.distributions.split(","):
         for seed in (int(s) for s in args.seeds.split(",")):
-            out = args.out / f"{dist}-{args.robots}-{seed}"
-            if out.exists():
-                import shutil
-
-                shutil.rmtree(out)
-            load0 = os.getloadavg()[0]
-            cpu0 = time.process_time()
-            trial = Trial(TrialOptions(robots=args.robots, plan=make_plan(dist, seed), seed=seed, minutes=args.minutes,
-                                       out=out, progress=sys.stderr.isatty(), firmware=args.firmware))
-            rec = trial.run()
-            cpu = time.process_time() - cpu0
-            rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-            row = {"firmware": args.firmware, "distribution": dist, "seed": seed, "robots": args.robots, "minutes": args.minutes,
-                   "wall_s": trial.wall_seconds, "x_real_time": args.minutes * 60.0 / trial.wall_seconds,
-                   "cpu_s": cpu, "peak_rss_mb": rss_mb, "rss_per_robot_mb": rss_mb / args.robots,
-                   "collected": rec["collected"], "predicted": rec["sim_prediction"]["mean"],
-                   "sd": rec["sim_prediction"]["sd"], "ratio": rec["ratio"],
-                   "on_plan": rec["sim_prediction_on_plan"]["mean"], "ratio_on_plan": rec["ratio_on_plan"],
-                   "beyond_fence": rec["tags_beyond_fence"],
-                   "crossings": rec["ground_truth"]["fence_crossing_count"],
-                   "farthest_cm": max(rec["ground_truth"]["farthest_cm"].values()),
-                   "load": f"{load0:.1f}→{os.getloadavg()[0]:.1f}"}
-            rows.append(row)
-            print(" ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True)
-    print()
-    print("| firmware | distribution | seed | robots | minutes | wall (s) | × real time | CPU (s) | peak RSS (MB) | collected | "
-          "predicted (± sd) | ratio | predicted on the plan | ratio on the plan | tags beyond the fence | "
-          "crossings of the fence | farthest true (cm) | load average |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['firmware']} | {r['distribution']} | {r['seed']} | {r['robots']} | {r['minutes']:g} | {r['wall_s']:.0f} | "
-              f"{r['x_real_time']:.0f} | {r['cpu_s']:.0f} | {r['peak_rss_mb']:.0f} | {r['collected']} | "
-              f"{r['predicted']:.1f} ± {r['sd']:.1f} | {r['ratio']:.2f} | {r['on_plan']:.1f} | {r['ratio_on_plan']:.2f} | "
-              f"{r['beyond_fence']} | {r['crossings']} | {r['farthest_cm']:.0f} | {r['load']} |")
-    if len(rows) > 1:
-        print(f"\nmedian wall {statistics.median(r['wall_s'] for r in rows):.0f} s, "
-              f"median ratio {statistics.median(r['ratio'] for r in rows):.2f}")
+            for rep in range(args.repeat):
+                for name, code, options, runs in variants:
+                    if rep >= runs:
+                        continue
+                    spec = {"code": code, "options": options, "robots": args.robots, "minutes": args.minutes,
+                            "distribution": dist, "seed": seed, "firmware": args.firmware,
+                            "out": str((args.out / f"{dist}-{args.robots}-{seed}-{name.replace(', ', '-')}").resolve())}
+                    row = run_one(spec)
+                    results.setdefault((dist, seed, name), []).append(row)
+                    print(f"{dist} seed {seed} {name} #{rep + 1}: trial {row['wall_s']:.1f} s "
+                          f"(×{args.minutes * 60 / row['wall_s']:.1f}), whole {row['total_s']:.1f} s, "
+                          f"CPU {row['cpu_s']:.1f} s (user {row['user_s']:.1f}, sys {row['sys_s']:.1f}), "
+                          f"collected {row['collected']}, digest {row['digest']}, "
+                          f"load {row['load'][0]:.1f}→{row['load'][1]:.1f}", flush=True)
+    report(args, variants, results)
     return 0
+
+
+def _median(rows, key):
+    return statistics.median(r[key] for r in rows)
+
+
+def report(args, variants, results) -> None:
+    print("\n| distribution | seed | variant | runs | trial wall (s, median) | × real time | whole command (s) | "
+          "CPU user+sys (s, median) | peak RSS (MB) | collected | claims, poses | the same as the first variant | "
+          "down camera: frames, bare, decoded of those, false reads | load average |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for (dist, seed, name), rows in results.items():
+        first = results[(dist, seed, variants[0][0])][0]
+        wall = _median(rows, "wall_s")
+        cam = rows[0]["down_camera"]
+        cam_text = (f"{cam['frames']}, {cam['bare']}, {cam['bare_decoded']}, {cam['false_reads']}" if cam else "—")
+        loads = [x for r in rows for x in r["load"]]
+        same = all(r["digest"] == first["digest"] and r["collected"] == first["collected"] for r in rows)
+        print(f"| {dist} | {seed} | {name} | {len(rows)} | {wall:.0f} | {args.minutes * 60 / wall:.0f} | "
+              f"{_median(rows, 'total_s'):.0f} | {_median(rows, 'cpu_s'):.0f} | {_median(rows, 'peak_rss_mb'):.0f} | "
+              f"{rows[0]['collected']} | {rows[0]['claims']}, {rows[0]['poses']} | {'yes' if same else 'NO'} | "
+              f"{cam_text} | {min(loads):.1f}–{max(loads):.1f} |")
+    base = variants[0][0]
+    if len(variants) > 1:
+        print(f"\nratios to {base!r} (medians, the same seeds):")
+        for (dist, seed, name), rows in results.items():
+            if name == base:
+                continue
+            ref = results[(dist, seed, base)]
+            print(f"  {dist} seed {seed} {name}: trial wall ×{_median(rows, 'wall_s') / _median(ref, 'wall_s'):.2f}, "
+                  f"whole ×{_median(rows, 'total_s') / _median(ref, 'total_s'):.2f}, "
+                  f"CPU ×{_median(rows, 'cpu_s') / _median(ref, 'cpu_s'):.2f}")
+    print("\n| distribution | wall (s) | × real time | process CPU (s) | peak RSS (MB, whole process) | collected | "
+          "simulator (± sd, 100 fresh layouts, fence 500 cm) | ratio | simulator on the plan's layout | ratio on the "
+          "plan | the plan's tags beyond the fence | crossings of the fence | farthest true distance (cm) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    main_variant = "after" if any(v[0] == "after" for v in variants) else variants[0][0]
+    for (dist, seed, name), rows in results.items():
+        if name != main_variant:
+            continue
+        r = rows[0]
+        wall = _median(rows, "wall_s")
+        print(f"| {dist} | {wall:.0f} | {args.minutes * 60 / wall:.0f} | {_median(rows, 'cpu_s'):.0f} | "
+              f"{r['peak_rss_mb']:.0f} ({r['peak_rss_mb'] / args.robots:.0f} a robot) | {r['collected']} | "
+              f"{r['predicted']:.1f} ± {r['sd']:.1f} | {r['ratio']:.2f} | {r['on_plan']:.1f} | {r['ratio_on_plan']:.2f} | "
+              f"{r['beyond_fence']} | {r['crossings']} | {r['farthest_cm']:.0f} |")
 
 
 if __name__ == "__main__":
