@@ -201,6 +201,11 @@ class Outbox:
                     self._write_staged()
                     self._staged = None
 
+    def write_pending(self) -> None:
+        """Writes now what a together() block has queued so far (before the robot waits on anything)."""
+        with self._lock:
+            self._write_staged()
+
     def _write_staged(self) -> None:
         """Writes what a together() block has queued so far (under the lock)."""
         if self._staged:
@@ -334,6 +339,7 @@ class NestClient:
     # ------------------------------------------------------------------ HTTP
 
     def _call(self, method: str, path: str, body: dict | None = None) -> httpx.Response:
+        self.outbox.write_pending()  # a group's records are on disk before the robot waits for the nest
         try:
             r = self._http.request(method, API + path, json=body)
         except httpx.TransportError as exc:
@@ -393,7 +399,7 @@ class NestClient:
 
     def together(self):
         """A block whose records are queued as one (Outbox.together): for records the robot makes at
-        one moment, with no motion between them."""
+        one moment, with no motion between them; written before any request to the nest within it."""
         return self.outbox.together()
 
     def pheromone_choice(self) -> dict | None:

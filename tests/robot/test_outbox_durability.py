@@ -183,3 +183,18 @@ def test_every_record_put_survives_the_app_killed_with_sigkill(tmp_path, sync):
 def test_a_bad_sync_mode_is_refused(tmp_path):
     with pytest.raises(ValueError, match="sync"):
         Outbox(tmp_path / "o.sqlite", sync="off")
+
+
+def test_a_groups_records_are_on_disk_before_the_robot_waits_for_the_nest(tmp_path, nest_server):
+    nest_server.start_run()
+    client = NestClient(nest_server.url, nest_server.robots["r1"], tmp_path / "o.sqlite", timeout=10.0)
+    client.connect()
+    with client.together():
+        client.pose(0.0, 0.0, 0.0, 0.0, "at_nest")
+        client.event(0.0, "deliver", {"tag": "T001", "count": 1})
+        other = sqlite3.connect(tmp_path / "o.sqlite")
+        assert other.execute("SELECT COUNT(*) FROM outbox").fetchone()[0] == 0  # not yet
+        assert client.pheromone_choice() is None  # a question to the nest: the group is written first
+        assert other.execute("SELECT COUNT(*) FROM outbox").fetchone()[0] == 2
+        other.close()
+    client.close()
