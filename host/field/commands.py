@@ -113,6 +113,13 @@ def register(sub) -> None:
     p.add_argument("--foxglove-host", default="127.0.0.1", metavar="ADDRESS",
                    help="with --foxglove: the address to listen on (default 127.0.0.1, loopback only; 0.0.0.0 "
                         "shows the trial to the whole network)")
+    p.add_argument("--decode-every-frame", action="store_true",
+                   help="decode every down-camera frame, those with no tag in view too (default: a seeded 3%% of "
+                        "those; the trial is the same, slower: the check that the skip changes nothing)")
+    p.add_argument("--durability", choices=("power-loss", "crash"), default="power-loss",
+                   help="what the virtual robots' outboxes and the nest's database survive: power-loss (default: "
+                        "every commit fsynced, as on a real robot and nest) or crash (a commit survives a killed app "
+                        "or nest, the trial's faults, not the machine's power loss; faster on disk; the same trial)")
     p.set_defaults(func=cmd_trial)
     # Hidden from the usage line, where `report ...` looked required: the usage shows every form.
     tsub = p.add_subparsers(dest="trial_command", metavar="report|export", help=argparse.SUPPRESS)
@@ -275,7 +282,8 @@ def cmd_trial(args) -> int:
                            firmware=args.firmware, profile=profile,
                            calibration=args.calibration, hold_s=args.hold_seconds,
                            calibration_rounds=args.calibration_rounds, run_name=args.run, foxglove=args.foxglove,
-                           foxglove_host=args.foxglove_host, on_start=_started)
+                           foxglove_host=args.foxglove_host, decode_every_frame=args.decode_every_frame,
+                           durability=args.durability, on_start=_started)
     trial = Trial(options)
     rec = trial.run()
     pred = rec["sim_prediction"]
@@ -292,7 +300,7 @@ def cmd_trial(args) -> int:
         print("robot apps that ended with an error: " + "; ".join(rec["errors"]))
     if rec.get("lost"):
         print("incomplete: records that never reached the nest: "
-              + ", ".join(f"{kind} {n}" for kind, n in rec["lost"].items()) + f" (trial.json: lost)")
+              + ", ".join(f"{kind} {n}" for kind, n in rec["lost"].items()) + " (trial.json: lost)")
     if "calibration" in rec:
         cal = rec["calibration"]
         fitted = (f"the fit: {out / 'robot.toml'} and robot.png" if cal["fit"].get("model")

@@ -44,6 +44,7 @@ MAX_ROBOTS = 64
 # iAnt): the run takes them on three times the floor, not only on the 10 m square the tags lie on.
 RUN_ARENA = {"width_m": 30.0, "height_m": 30.0}
 MIN_TRIAL_S = 30.0  # the shortest trial: the report's clock counts whole 0.5 s ticks, a robot's first trip takes ~10 s
+DURABILITY = {"power-loss": "full", "crash": "normal"}  # → the SQLite files' sync (host.nest.db.connect)
 DRAIN_TRIES = 3  # flushes of a robot's outbox at the trial's end before what is left counts as lost
 
 
@@ -132,6 +133,11 @@ class TrialOptions:
     foxglove: int | None = None  # a port: stream the trial live on a Foxglove WebSocket (host.field.live)
     foxglove_host: str = "127.0.0.1"  # loopback only, unless asked
     run_name: str | None = None  # the run's name in the nest and the report; None: --out's folder name
+    decode_every_frame: bool = False  # the down cameras' bare frames decoded too (host.robot.virtual.DownView)
+    # What the robots' outboxes and the nest's database survive: "power-loss" (fsynced commits, as a real
+    # robot's and a real nest's) or "crash" (a commit reaches the operating system: it survives a killed
+    # app or nest, the faults a trial applies, but not the power loss of the trial's machine)
+    durability: str = "power-loss"
 
     def check(self) -> None:
         if not 1 <= self.robots <= MAX_ROBOTS:
@@ -157,6 +163,8 @@ class TrialOptions:
         if self.firmware == "emulated" and not self.profile.moves_exactly:
             raise UserError(f"--robot-profile {self.profile.name}: its wheel, drive and compass errors need the "
                             "stand-in firmware (the emulated robot's motion is simavr's); use --robot-profile ideal")
+        if self.durability not in DURABILITY:
+            raise UserError(f"--durability {self.durability!r}: {' or '.join(DURABILITY)}")
         if self.calibration_rounds is not None and not 1 <= self.calibration_rounds <= 10_000:
             raise UserError("--calibration-rounds must be 1…10000")
         if not (math.isfinite(self.hold_s) and 0 <= self.hold_s <= 600):
@@ -232,6 +240,11 @@ class Trial:
         finally:
             conn.close()
 
+    @property
+    def sync(self) -> str:
+        """The robots' outboxes' and the nest's commits (TrialOptions.durability)."""
+        return DURABILITY[self.o.durability]
+
     def nest_clock(self) -> float:
         return self.epoch + self.clock.now
 
@@ -239,7 +252,7 @@ class Trial:
         from host.nest.inprocess import InProcessServer
 
         port = self.server.port if self.server is not None else self.o.port
-        self.server = InProcessServer(self.db_path, port, clock=self.nest_clock).start()
+        self.server = InProcessServer(self.db_path, port, clock=self.nest_clock, sync=self.sync).start()
 
     @property
     def url(self) -> str:
@@ -258,9 +271,11 @@ class Trial:
             start = (START_RING_CM * math.sin(math.radians(a)), START_RING_CM * math.cos(math.radians(a)), a)
             rng = np.random.default_rng(self.seeds[i].spawn(1)[0])
             noise_rng = np.random.default_rng(np.random.SeedSequence(self.o.seed, spawn_key=(2, i)))
+            sample_rng = np.random.default_rng(np.random.SeedSequence(self.o.seed, spawn_key=(5, i)))
             # the stand-in's banner carries the header's hash, as the flashed firmware's does
             robot = FieldRobot(name, self.field, self.clock, rng, params, self.strategy.header_hash, start,
-                               profile=self.o.profile, noise_rng=noise_rng, standin=self.o.firmware == "standin")
+                               profile=self.o.profile, noise_rng=noise_rng, standin=self.o.firmware == "standin",
+                               sample_rng=sample_rng, decode_every_frame=self.o.decode_every_frame)
             self.robots.append(robot)
         if self.o.firmware == "emulated":
             from .emulated import EmulatedField, build
@@ -280,7 +295,7 @@ class Trial:
         options = AppOptions(port=port, down=robot.down, front=robot.front,
                              calibration=virtual_calibration(), nest_url=self.url, token=self.tokens[name],
                              outbox=self.out / "robots" / name / "outbox.sqlite", seed=seed,
-                             clock=self.clock, start_pose=start_pose)
+                             clock=self.clock, start_pose=start_pose, outbox_sync=self.sync)
         lines: list[str] = []
 
         def part():
@@ -476,7 +491,8 @@ class Trial:
             path = self.out / "robots" / name / "outbox.sqlite"
             if not path.exists():
                 continue
-            client = NestClient(self.url, self.tokens[name], path, robot=name, clock=self.clock.monotonic)
+            client = NestClient(self.url, self.tokens[name], path, robot=name, clock=self.clock.monotonic,
+                                sync=self.sync)
             try:
                 for _ in range(DRAIN_TRIES):
                     client.flush(force=True)

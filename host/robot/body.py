@@ -12,6 +12,7 @@ standing.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import time
@@ -23,7 +24,7 @@ import numpy as np
 from harvester_common.units import FENCE_CM, SPEED_CM_S
 
 from . import board
-from .camera import CameraError
+from .camera import BareFloorFrame, CameraError
 from .link import MotionLost
 from .localisation import Pose, distance_to_fence, nest_fix, ranger_blocked, turn_between
 from .tags import tag_candidates
@@ -242,6 +243,12 @@ class RobotBody:
         if self.nest is not None:
             self.nest.event(self.elapsed, kind, data or {})
 
+    def together(self):
+        """A block whose records for the nest are queued as one (the nest client's outbox writes them in
+        one transaction): for those the robot makes at one moment, never around a motion."""
+        group = getattr(self.nest, "together", None)
+        return group() if group is not None else contextlib.nullcontext()
+
     def flush(self, force: bool = False) -> None:
         """Delivers what is queued for the nest: when forced, or flush_every_s after the last."""
         now = self.elapsed
@@ -304,8 +311,9 @@ class RobotBody:
 
     def avoid(self) -> None:
         """Spec §6: rotate until clear, drive 30 cm; the next leg re-aligns."""
-        self.enter("avoid")
-        self.event("obstacle", {"x": self.pose.x / 100.0, "y": self.pose.y / 100.0})
+        with self.together():
+            self.enter("avoid")
+            self.event("obstacle", {"x": self.pose.x / 100.0, "y": self.pose.y / 100.0})
         for _ in range(8):
             self.turn(45.0)
             if self.link.range_cm() > OBSTACLE_CLEAR_CM:
@@ -334,8 +342,14 @@ class RobotBody:
             self.link.stop()
             raise
         self._down_size = frame.shape[1], frame.shape[0]
+        if isinstance(frame, BareFloorFrame) and not frame.decode:
+            # A simulated camera's bare floor: nothing to read, no paper to align on (_candidate).
+            self._last_frame, self._last_tags = None, []
+            return []
         self._last_frame = frame
         self._last_tags = self.tags.detect(frame)
+        if isinstance(frame, BareFloorFrame):
+            frame.reads(self._last_tags)  # a bare frame sampled for the decoder: a read is a false one
         return self._last_tags
 
     def look_ahead(self) -> "BeaconSighting | None":
