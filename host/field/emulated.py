@@ -16,7 +16,6 @@ strategy is the trial's, and the app says so when they differ.
 from __future__ import annotations
 
 import json
-import os
 import select
 import subprocess
 from pathlib import Path
@@ -26,24 +25,15 @@ from harvester_common.errors import UserError
 from .clock import SimClock
 from .serialport import register, unregister
 
-ROOT = Path(__file__).resolve().parents[2]
-BUILD = ROOT / "build" / "emulator"
-
-
 def build() -> tuple[Path, Path]:
-    """The harness and the firmware image, built as the emulator tests build them."""
-    proc = subprocess.run(["make", "-s", "-C", str(ROOT / "tests" / "emulator" / "harness"), f"OUT={BUILD}"],
-                          capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise UserError("--firmware emulated: the simavr harness did not build (tools/setup.sh test installs "
-                        f"simavr): {proc.stderr.strip()[-300:]}")
-    elf = Path(os.environ.get("HARVESTER_FIRMWARE_ELF") or ROOT / ".pio" / "build" / "uno" / "firmware.elf")
-    if "HARVESTER_FIRMWARE_ELF" not in os.environ:
-        proc = subprocess.run([str(ROOT / "tools" / "platformio" / "pio"), "run", "-e", "uno"], cwd=ROOT,
-                              capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise UserError(f"--firmware emulated: the firmware did not build: {proc.stdout.strip()[-300:]}")
-    return BUILD / "robot_sim", elf
+    """The harness and the firmware image, built as the emulator tests build them (once for their
+    sources: host/field/firmware_build.py)."""
+    from . import firmware_build
+
+    try:
+        return firmware_build.harness(), firmware_build.firmware_elf()
+    except UserError as exc:
+        raise UserError(f"--firmware emulated: {exc}") from None
 
 
 class Harness:

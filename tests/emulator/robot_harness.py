@@ -21,9 +21,12 @@ from pathlib import Path
 
 import pytest
 
+from harvester_common.errors import UserError
+from host.field import firmware_build
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
-BUILD = ROOT / "build" / "emulator"
+BUILD = firmware_build.BUILD
 BAUD = 115200
 
 
@@ -37,8 +40,8 @@ def _toolchain_missing(*programs: str) -> str | None:
 
 
 def _make(directory: Path, *args: str) -> None:
-    proc = subprocess.run(["make", "-s", "-C", str(directory), *args],
-                          capture_output=True, text=True)
+    with firmware_build.build_lock():  # two test processes never build into build/ at once
+        proc = subprocess.run(["make", "-s", "-C", str(directory), *args], capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"make in {directory} failed:\n{proc.stdout}\n{proc.stderr}")
 
@@ -65,18 +68,15 @@ def build_probe() -> Path:
 
 def build_firmware() -> Path:
     """The robot firmware's Uno image, built with the project's PlatformIO set-up
-    (`tools/platformio/pio run -e uno`); HARVESTER_FIRMWARE_ELF names a prebuilt one."""
-    prebuilt = os.environ.get("HARVESTER_FIRMWARE_ELF")
-    if prebuilt:
-        return Path(prebuilt)
-    pio = ROOT / "tools" / "platformio" / "pio"
-    if not pio.exists():
+    (`tools/platformio/pio run -e uno`) only when its sources changed since the last build, by
+    whichever process came first (host/field/firmware_build.py); HARVESTER_FIRMWARE_ELF names a
+    prebuilt one."""
+    if not os.environ.get("HARVESTER_FIRMWARE_ELF") and not firmware_build.PIO.exists():
         pytest.skip("tools/platformio/pio not found")
-    proc = subprocess.run([str(pio), "run", "-e", "uno"], cwd=ROOT, capture_output=True,
-                          text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"pio run -e uno failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}")
-    return ROOT / ".pio" / "build" / "uno" / "firmware.elf"
+    try:
+        return firmware_build.firmware_elf()
+    except UserError as exc:
+        raise RuntimeError(str(exc)) from None
 
 
 class HarnessError(RuntimeError):

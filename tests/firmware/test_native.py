@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import configparser
+import contextlib
 import csv
 import os
 import re
@@ -13,6 +14,8 @@ import sys
 from pathlib import Path
 
 import pytest
+
+from host.field.firmware_build import build_lock
 
 ROOT = Path(__file__).resolve().parents[2]
 PIO = ROOT / "tools" / "platformio" / "pio"
@@ -28,8 +31,10 @@ def _need(*programs: str) -> None:
 
 
 def _pio(*args: str, cwd: Path = ROOT, timeout: float = 600) -> subprocess.CompletedProcess:
-    return subprocess.run([str(PIO), *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=timeout)
+    # the repository's .pio/ takes one build at a time (the emulator's tests build there too)
+    with build_lock() if cwd == ROOT else contextlib.nullcontext():
+        return subprocess.run([str(PIO), *args], cwd=cwd, capture_output=True, text=True,
+                              timeout=timeout)
 
 
 def _budgets() -> tuple[int, int]:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from host.field.firmware_build import build_lock
 from host.robot.protocol import crc8
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -25,8 +26,9 @@ def test_watchdog_resets_a_hung_loop():
     if missing or not (ROOT / ".pio-core").is_dir():
         pytest.skip(f"{', '.join(missing) or 'PlatformIO stand-ins'} missing "
                     "(run tools/setup.sh test)")
-    build = subprocess.run([str(PIO), "run", "-e", "uno_watchdog_test"], cwd=ROOT,
-                           capture_output=True, text=True, timeout=600)
+    with build_lock():  # the repository's .pio/ takes one build at a time
+        build = subprocess.run([str(PIO), "run", "-e", "uno_watchdog_test"], cwd=ROOT,
+                               capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stdout[-4000:]
     elf = ROOT / ".pio" / "build" / "uno_watchdog_test" / "firmware.elf"
     # simavr's command line prints the UART on its stdout
