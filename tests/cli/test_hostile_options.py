@@ -14,6 +14,7 @@ parser costs milliseconds once its modules are imported), each from an empty fol
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import signal
 import socket
@@ -117,8 +118,15 @@ def _argv(path, parser, dest, value, where: Path) -> list[str]:
     return argv
 
 
+@functools.cache
+def _parsers() -> dict:
+    """The tree's leaf parsers, built once for the module: the cases only read them (each case's
+    own `main` builds its parser afresh, as a command does)."""
+    return dict(leaf_commands(build_parser()))
+
+
 def _parser_of(path):
-    return dict(leaf_commands(build_parser()))[path]
+    return _parsers()[path]
 
 
 class CaseTimeout(Exception):

@@ -93,9 +93,9 @@ def test_a_million_observations_fit_in_seconds(tmp_path, capsys):
     folder.mkdir()
     d = rng.uniform(30, 470, n)
     e = rng.normal(0, 0.1 * d + 2.0)
-    for kind, columns in POSITIONAL_COLUMNS.items():
-        rows = np.column_stack([d.round(2), e.round(3), e[::-1].round(3)])
-        body = "\n".join(f"r1,{i},T001,{a},{b},{c},0,0,0,0" for i, (a, b, c) in enumerate(rows.tolist()))
+    rows = np.column_stack([d.round(2), e.round(3), e[::-1].round(3)])
+    body = "\n".join(f"r1,{i},T001,{a},{b},{c},0,0,0,0" for i, (a, b, c) in enumerate(rows.tolist()))
+    for kind, columns in POSITIONAL_COLUMNS.items():  # the same rows under each kind's header
         (folder / f"{kind}.csv").write_text(",".join(columns) + "\n" + body + "\n")
     for kind, columns in DETECTION_COLUMNS.items():
         body = "\n".join(f"r1,{i},T001,1,{i % 2}" for i in range(1000))
