@@ -21,7 +21,10 @@ import subprocess
 import threading
 from pathlib import Path
 
+from harvester_common.errors import UserError
 from harvester_common.firmware import SOURCE_ROOT
+
+from . import firmware_build
 
 HARNESS_DIR = SOURCE_ROOT / "tests" / "emulator" / "harness"
 BUILD = SOURCE_ROOT / "build" / "emulator"
@@ -38,8 +41,10 @@ class HarnessError(RuntimeError):
 
 
 def make(directory: Path, *args: str) -> None:
-    """`make -s -C directory args…` (make decides whether anything changed)."""
-    proc = subprocess.run(["make", "-s", "-C", str(directory), *args], capture_output=True, text=True)
+    """`make -s -C directory args…` (make decides whether anything changed), never two processes
+    building into build/ at once."""
+    with firmware_build.build_lock():
+        proc = subprocess.run(["make", "-s", "-C", str(directory), *args], capture_output=True, text=True)
     if proc.returncode != 0:
         raise HarnessError(f"make in {directory} failed:\n{proc.stdout}\n{proc.stderr}", proc.stdout, proc.stderr)
 
@@ -52,15 +57,12 @@ def build_harness() -> Path:
 
 def build_firmware() -> Path:
     """The firmware's Uno image, built with the project's PlatformIO set-up (`tools/platformio/pio
-    run -e uno`); HARVESTER_FIRMWARE_ELF names a prebuilt one instead."""
-    prebuilt = os.environ.get("HARVESTER_FIRMWARE_ELF")
-    if prebuilt:
-        return Path(prebuilt)
-    proc = subprocess.run([str(PIO), "run", "-e", "uno"], cwd=SOURCE_ROOT, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise HarnessError(f"pio run -e uno failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}",
-                           proc.stdout, proc.stderr)
-    return FIRMWARE_ELF
+    run -e uno`) only when its sources changed (host/field/firmware_build.py);
+    HARVESTER_FIRMWARE_ELF names a prebuilt one instead."""
+    try:
+        return firmware_build.firmware_elf()
+    except UserError as exc:
+        raise HarnessError(str(exc), str(exc), "") from None
 
 
 _live: set["HarnessProcess"] = set()
