@@ -108,7 +108,8 @@ def test_the_body_skips_the_decoder_on_bare_floor_but_for_the_sampled_frames_who
 
 def _run(out, every: bool):
     trial = Trial(TrialOptions(robots=2, plan=make_plan("powerlaw", 3), seed=3, minutes=2.0, out=out,
-                               progress=False, prediction_runs=2, decode_every_frame=every))
+                               progress=False, prediction_runs=2, decode_every_frame=every,
+                               run_name="trial-3"))
     rec = trial.run()
     with (out / "export" / "poses.csv").open() as f:
         poses = [(r["robot"], r["seq"], r["tick"], r["x_m"], r["y_m"], r["heading_deg"], r["state"])
@@ -124,7 +125,7 @@ def test_a_trial_is_the_same_with_the_skip_and_without_it(tmp_path):
     assert skip[2] and skip[2] == every[2]  # claims: tag, robot, tick, where
     assert len(skip[1]) > 100 and skip[1] == every[1]  # poses
     cam_skip, cam_every = skip[0].pop("down_camera"), every[0].pop("down_camera")
-    strip = lambda r: {k: v for k, v in r.items() if k not in ("wall_seconds", "dashboard")}
+    strip = lambda r: {k: v for k, v in r.items() if k not in ("wall_seconds", "dashboard", "clock")}
     assert strip(skip[0]) == strip(every[0])
     # the same frames; without the skip every bare one was decoded and nothing read on it, which is
     # what makes skipping it change nothing; with it, a sample

@@ -35,7 +35,7 @@ def trial(tmp_path_factory):
     """2 robots for 2 simulated minutes, with a hidden beacon for 10 s (a fault to log)."""
     out = tmp_path_factory.mktemp("mcap-trial")
     Trial(TrialOptions(robots=2, plan=make_plan("clustered", 2), seed=2, minutes=2, out=out, progress=False,
-                       prediction_runs=5, faults=[Fault.parse("hide-beacon@30+10", 2)])).run()
+                       prediction_runs=5, faults=[Fault.parse("hide-beacon@30+10", 2)], run_name="trial-2")).run()
     return out
 
 

@@ -25,6 +25,9 @@ def test_api_evaluate_is_evaluate_csv(repo_root, tmp_path):
 
     cli = pd.read_csv(tmp_path / "e.csv")
     mine = api.evaluate(api.load_strategy(strategy), api.world("clustered", robots=3), runs=6, seed=4)
+    for col in mine.columns:  # a CSV's empty cell reads back as NaN: the API's empty text
+        if pd.api.types.is_string_dtype(mine[col]) and (mine[col] == "").all():
+            cli[col] = cli[col].astype(object).fillna("")
     pd.testing.assert_frame_equal(mine, cli, check_dtype=False)
 
 
