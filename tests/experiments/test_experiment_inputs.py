@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from sim.experiments.commands import run_experiment
 
 TINY = {"population": 4, "generations": 1, "evaluations": 1, "repeats": 1, "runs": 2}
@@ -24,6 +26,7 @@ def records(root: Path) -> dict[str, bytes]:
     return {n: (root / "records" / f"{n}.jsonl").read_bytes() for n in ("evaluations", "generations", "strategies")}
 
 
+@pytest.mark.slow
 def test_a_moved_distribution_file_does_not_break_resume(tmp_path):
     src = tmp_path / "mine" / "two-piles.toml"
     src.parent.mkdir()

@@ -83,6 +83,7 @@ EXPECTED = {
 
 
 @pytest.mark.parametrize("study", sorted(EXPECTED))
+@pytest.mark.slow
 def test_report_has_every_table_and_figure(done, study):
     root = done[study]
     text = (root / "report.md").read_text()
@@ -110,6 +111,7 @@ def test_report_has_every_table_and_figure(done, study):
 
 
 @pytest.mark.parametrize("study", ["error-tolerance", "flexibility"])
+@pytest.mark.slow
 def test_quick_report_prints_the_paper_beside_the_measured(done, study):
     text = (done[study] / "report.md").read_text()
     head = [line for line in text.splitlines() if line.startswith("| ") and "paper" in line]
@@ -124,6 +126,7 @@ def test_quick_report_prints_the_paper_beside_the_measured(done, study):
 
 
 @pytest.mark.parametrize("study", sorted(EXPECTED))
+@pytest.mark.slow
 def test_records_match_the_plan(done, study):
     """One evaluation record per planned hour, one strategy per evolution, generations of each."""
     root = done[study]
@@ -144,6 +147,7 @@ def test_records_match_the_plan(done, study):
         assert (folder(root, u) / "cpfa_params.h").is_file()
 
 
+@pytest.mark.slow
 def test_error_tolerance_conditions(done):
     ev = jsonl(done["error-tolerance"] / "records" / "evaluations.jsonl")
     # evolved with and without error, always measured with error, 6 robots, 3 distributions
@@ -161,6 +165,7 @@ def test_error_tolerance_conditions(done):
     assert cells[3] == f"{100 * (e2 - e1) / e1:.0f}%"
 
 
+@pytest.mark.slow
 def test_flexibility_covers_every_pair(done):
     ev = jsonl(done["flexibility"] / "records" / "evaluations.jsonl")
     pairs = {(r["evolved_distribution"], r["distribution"]) for r in ev}
@@ -172,6 +177,7 @@ def test_flexibility_covers_every_pair(done):
         assert [c.strip() for c in line.strip("|").split("|")][1 + i] == "100%"
 
 
+@pytest.mark.slow
 def test_scalability_curves(done):
     ev = jsonl(done["scalability"] / "records" / "evaluations.jsonl")
     large = [r for r in ev if r["part"] == "large"]
@@ -304,6 +310,7 @@ def test_every_unit_has_its_own_seed():
     assert unit_seed(1, keys[0]) == unit_seed(1, keys[0]) != unit_seed(2, keys[0])
 
 
+@pytest.mark.slow
 def test_resume_after_interruptions_gives_identical_records(done, tmp_path):
     """Stopped after some units, then in the middle of an evolution, then resumed twice."""
     root = tmp_path / "et"
@@ -326,6 +333,7 @@ def test_resume_after_interruptions_gives_identical_records(done, tmp_path):
     assert len(data["sessions"]) == 3 and data["sessions"][-1]["units_skipped"] > 0
 
 
+@pytest.mark.slow
 def test_killed_command_resumes_to_the_same_records(done, tmp_path):
     """SIGKILL of the real command while it works, then `--resume`."""
     root = tmp_path / "flex"
@@ -345,6 +353,7 @@ def test_killed_command_resumes_to_the_same_records(done, tmp_path):
     assert read_records(root) == read_records(done["flexibility"])
 
 
+@pytest.mark.slow
 def test_a_unit_gives_the_same_records_alone_and_on_dask(done, tmp_path):
     """One distribution only, on a local Dask cluster: its units are those of the full run."""
     root = tmp_path / "dask"
@@ -357,6 +366,7 @@ def test_a_unit_gives_the_same_records_alone_and_on_dask(done, tmp_path):
     assert "Dask" in json.loads((root / "experiment.json").read_text())["sessions"][0]["executor"]
 
 
+@pytest.mark.slow
 def test_plot_redraws_every_figure_from_the_records(done, tmp_path):
     root = done["scalability"]
     names = EXPECTED["scalability"][1]
@@ -391,6 +401,7 @@ def test_bad_input_gets_a_clear_error(tmp_path, args, message):
     assert not (tmp_path / "x" / "units").exists()
 
 
+@pytest.mark.slow
 def test_distribution_files_name_their_units(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "a/../b"\ngrid = [60, 60]\npiles = [[4, 5]]\n')
@@ -402,6 +413,7 @@ def test_distribution_files_name_their_units(tmp_path):
         assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 def test_refuses_to_mix_experiments_or_settings(done, tmp_path):
     root = done["error-tolerance"]
     before = read_records(root)
@@ -442,6 +454,7 @@ def test_paper_preset_is_the_spec():
     assert Settings.from_json(s.to_json()) == s
 
 
+@pytest.mark.slow
 def test_readings_are_recorded_and_the_defaults_change_nothing(done, tmp_path):
     root = tmp_path / "readings"
     harvester("experiment", "error-tolerance", "--out", root, *TINY, "--distributions", "random",

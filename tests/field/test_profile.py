@@ -123,6 +123,7 @@ def _view_with_tag_at(forward_cm: float, right_cm: float, seed: int, profile: Ro
 
 
 @pytest.mark.parametrize("forward, expected", [(0.0, 0.6), (3.2, 0.6 - 0.4 * 3.2 / 3.3)])
+@pytest.mark.slow
 def test_the_down_camera_reads_by_where_the_tag_lies(forward, expected):
     """At the centre a look reads with the centre's probability, at the edge of the whole-tag view
     with the edge's; one draw per encounter, so a second look agrees."""

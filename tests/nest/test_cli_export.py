@@ -178,6 +178,7 @@ def test_a_new_migration_upgrades_an_existing_file_and_keeps_its_data(tmp_path, 
     assert principals.lookup(conn, tokens.robots["r1"]).name == "r1"
 
 
+@pytest.mark.slow
 def test_the_documented_operator_flow_works_end_to_end(tmp_path, server_factory):
     """README's quick start: tokens from the commands, a served run, the export."""
     path = tmp_path / "nest.db"

@@ -7,10 +7,12 @@ import asyncio
 import sqlite3
 
 import httpx
+import pytest
 
 from nest_helpers import Tokens, make_db
 
 
+@pytest.mark.slow
 def test_100_concurrent_claims_of_one_tag_have_exactly_one_winner(tmp_path, server_factory):
     tokens = make_db(tmp_path / "nest.db", n_robots=100)
     server = server_factory(tokens.path)

@@ -8,6 +8,7 @@ import sqlite3
 import time
 
 import httpx
+import pytest
 
 from nest_helpers import Tokens, make_db
 
@@ -15,6 +16,7 @@ ROBOTS = 16
 BATCH = 5
 
 
+@pytest.mark.slow
 def test_every_acknowledged_write_survives_sigkill(tmp_path, server_factory):
     tokens = make_db(tmp_path / "nest.db", n_robots=ROBOTS)
     server = server_factory(tokens.path)

@@ -21,6 +21,7 @@ def post(server, path, token, body):
     return r.json()
 
 
+@pytest.mark.slow
 def test_robots_appear_move_and_collect_on_the_live_map(tmp_path, server_factory, browser_page):
     tokens = make_db(tmp_path / "nest.db", n_robots=2)
     server = server_factory(tokens.path)
@@ -68,6 +69,7 @@ def test_robots_appear_move_and_collect_on_the_live_map(tmp_path, server_factory
     assert not violations, violations
 
 
+@pytest.mark.slow
 def test_the_dashboard_shows_nothing_without_a_viewer_token(tmp_path, server_factory, browser_page):
     tokens = make_db(tmp_path / "nest.db", n_robots=1)
     server = server_factory(tokens.path)

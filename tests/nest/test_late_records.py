@@ -173,6 +173,7 @@ def test_after_the_stop_the_claim_made_first_gets_the_tag_whatever_arrives_first
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(reads=st.lists(st.tuples(st.sampled_from(["r1", "r2", "r3"]), st.integers(0, 40)), min_size=1, max_size=8),
        order=st.randoms(use_true_random=False))
+@pytest.mark.slow
 def test_the_record_after_the_stop_does_not_depend_on_the_order_of_delivery(tmp_path_factory, reads, order):
     """Claims of one tag, read at ticks 0…40 of a run stopped at tick 40, delivered after the
     stop in any order: the tag is the earliest reader's (the first delivered among equals), at

@@ -65,6 +65,7 @@ def test_only_live_waypoints_are_listed_as_older_ones_expire(client, tokens, clo
     assert [w["id"] for w in live(client, tokens)] == ids[2:]
 
 
+@pytest.mark.slow
 def test_choice_frequencies_follow_strength(client, tokens, clock):
     """N choices among waypoints of strengths s_i: each count within 4.5 binomial sd of N·s_i/Σs."""
     start_run(client, tokens, rate_pheromone_decay=LAMBDA, seed=42)

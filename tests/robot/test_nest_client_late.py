@@ -131,6 +131,7 @@ def test_a_record_queued_before_any_run_goes_without_an_age(timed_nest, tmp_path
 
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(made=st.floats(-1e12, 1e12), now=st.floats(-1e12, 1e12))
+@pytest.mark.slow
 def test_the_age_sent_is_never_negative_never_longer_than_the_wait_and_always_valid(tmp_path_factory, made, now):
     """A clock that went back (a reboot) gives age 0; an age is never more than the clock's own
     difference, so a record is never taken as made earlier than it was; the models accept it."""

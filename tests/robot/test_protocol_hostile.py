@@ -1,6 +1,7 @@
 """The host's frame parser under any bytes the serial line can bring (noise, a reset's
 bootloader output, a flood, a hostile device): a frame, an ignored line, or a FrameError."""
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -46,6 +47,7 @@ _words = st.lists(st.one_of(st.from_regex(r"\A[0-9]{1,8}\Z"), st.sampled_from(["
 
 @settings(max_examples=1000, deadline=None)
 @given(st.sampled_from([b"<", b"!"]), _words)
+@pytest.mark.slow
 def test_any_correctly_sealed_frame_parses_or_is_refused(lead, words):
     line = seal(lead + " ".join(words).encode("ascii", "replace"))
     _parse(line)

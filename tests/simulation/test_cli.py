@@ -44,6 +44,7 @@ def test_evolve_resume_of_a_finished_run_changes_nothing(run_dir):
     assert (run_dir / "strategy.json").read_text() == before
 
 
+@pytest.mark.slow
 def test_evaluate_prints_mean_and_sd_and_writes_csv(run_dir, tmp_path):
     p = harvester("evaluate", run_dir / "strategy.json", "--distribution", "powerlaw", "--robots", "4",
                   "--error", "iant", "--runs", "5", "--seed", "2", "--csv", tmp_path / "runs.csv")
@@ -81,6 +82,7 @@ def test_header_compiles_and_d_overrides(run_dir, tmp_path):
             assert abs(float(printed[0]) - s["parameters"]["rate_pheromone_decay"]) < 1e-6
 
 
+@pytest.mark.slow
 def test_plot_and_render(run_dir, tmp_path):
     harvester("plot", run_dir, "-o", tmp_path / "fit.png")
     harvester("render", run_dir / "strategy.json", "--distribution", "powerlaw", "--seed", "2",
@@ -140,6 +142,7 @@ def test_unknown_command_and_no_command():
     assert harvester(check=False).returncode == 2
 
 
+@pytest.mark.slow
 def test_evolve_on_dask_local_equals_local_threads(tmp_path):
     common = ["--distribution", "random", "--population", "6", "--generations", "2", "--evaluations", "2",
               "--seed", "9"]

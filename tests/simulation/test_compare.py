@@ -79,6 +79,7 @@ def test_compare_is_paired_with_evaluate_and_random_walk_uses_no_information():
     assert d.mean == pytest.approx(float((c.counts["random-walk"] - counts).mean()))
 
 
+@pytest.mark.slow
 def test_compare_two_copies_finds_exactly_no_difference(tmp_path, repo_root):
     p = harvester("compare", DEFAULT, DEFAULT, "--runs", "10", "--seed", "3", "--robots", "3",
                   "-o", tmp_path / "c.png", "--csv", tmp_path / "c.csv", "--workers", "2", cwd=repo_root)
@@ -95,6 +96,7 @@ def test_compare_two_copies_finds_exactly_no_difference(tmp_path, repo_root):
         assert r["distribution"] == "clustered" and r["error"] == "iant" and r["ticks"] == "7200"
 
 
+@pytest.mark.slow
 def test_readme_quotes_what_compare_against_the_random_walk_finds(repo_root, tmp_path):
     """The README's example is the command's own output (its numbers are rerun here)."""
     text = (repo_root / "README.md").read_text()

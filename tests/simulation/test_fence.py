@@ -162,6 +162,7 @@ def test_the_fence_is_recorded_in_the_worlds_description_and_read_back():
     assert world_from_json(old).fence_cm is None and WorldConfig().fence_cells == 0.0
 
 
+@pytest.mark.slow
 def test_evaluate_and_compare_take_the_fence_and_record_it(tmp_path):
     strategy = "firmware/default_strategy.json"
     out = harvester("evaluate", strategy, "--runs", "5", "--seed", "2", "--fence-cm", "500",
@@ -191,6 +192,7 @@ def test_a_bad_fence_option_is_a_one_line_error(tmp_path, value):
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "fence" in proc.stderr
 
 
+@pytest.mark.slow
 def test_an_evolution_records_its_fence_and_a_resume_keeps_it(tmp_path):
     out = tmp_path / "run"
     harvester("evolve", "--robots", "2", "--population", "4", "--generations", "1", "--evaluations", "1",

@@ -71,6 +71,7 @@ def _cases(tmp_path):
     ]
 
 
+@pytest.mark.slow
 def test_bad_inputs_end_in_one_line_and_status_2_leaving_nothing(tmp_path):
     work = tmp_path / "work"
     work.mkdir()

@@ -1,9 +1,11 @@
 """examples/tour.ipynb runs headless from start to end (its cells assert what they show)."""
 
 import nbformat
+import pytest
 from nbclient import NotebookClient
 
 
+@pytest.mark.slow
 def test_the_tour_notebook_runs(repo_root):
     nb = nbformat.read(repo_root / "examples" / "tour.ipynb", as_version=4)
     NotebookClient(nb, timeout=600, kernel_name="python3",

@@ -151,6 +151,7 @@ def test_an_interrupted_and_resumed_sweep_writes_the_uninterrupted_table(tmp_pat
     assert (tmp_path / "cut" / "runs.parquet").read_bytes() == (tmp_path / "whole" / "runs.parquet").read_bytes()
 
 
+@pytest.mark.slow
 def test_the_command_resumes_after_a_kill(tmp_path):
     out = tmp_path / "s"
     args = ["sweep", "--set", "probability_switch_to_search=0.2:0.8:3", "--distributions", "clustered,random",
@@ -204,6 +205,7 @@ def test_one_swept_setting_draws_a_line(tmp_path):
     assert np.allclose([p["uninformed_search_variation"] for p in data["points"]], np.linspace(0.1, 1.5, 4))
 
 
+@pytest.mark.slow
 def test_a_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path):
     """SIGKILL of the real command while it works, then `--resume` (and the same on Dask)."""
     import os

@@ -19,6 +19,7 @@ def run_dir(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_evaluate_defaults_to_the_strategys_conditions_and_its_csv_says_so(run_dir, tmp_path):
     p = harvester("evaluate", run_dir / "strategy.json", "--runs", "4", "--seed", "5", "--csv", tmp_path / "e.csv")
     assert p.stdout.startswith("powerlaw, 3 robots, error iant"), p.stdout
