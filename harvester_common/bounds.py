@@ -16,15 +16,19 @@ import math
 from dataclasses import dataclass
 
 from .errors import UserError
+from .units import TICKS_PER_HOUR
 
 MAX_SEED = 2**63 - 1  # numpy's SeedSequence takes any non-negative int; the nest stores a signed 64-bit one
 MAX_ROBOTS = 10_000  # 13 times the largest swarm studied (768); the arena holds no more than a few thousand
 MAX_RUNS = 100_000  # the paper measures with 100; 1,000 times that is still under a day
-MAX_TICKS = 7200 * 24 * 7  # a simulated week of 0.5 s ticks per run
+MAX_TICKS = TICKS_PER_HOUR * 24 * 7  # a simulated week of ticks per run
 # A day of 2 cores at 50 M robot-ticks/s, rounded down: the work of one command at most.
 MAX_ROBOT_TICKS = 8 * 10**12
 MAX_SWEEP_POINTS = 100_000  # a sweep's grid or sample: its points and their results are held in memory
 MAX_GRID_CELLS = 4096 * 4096  # a distribution's grid: 16 M cells, the 'large' arena (250²) 268 times over
+# A batch of virtual field trials: a week of 2 cores at the shortest trials (half a minute, about
+# 10 s each); an hour-long trial takes a minute or more.
+MAX_TRIALS = 10_000
 
 
 @dataclass(frozen=True)
@@ -55,6 +59,8 @@ BOUNDS: dict[str, Bound] = {
     "tournament_size": Bound(1, 100_000),
     "elitism": Bound(0, 100_000),
     "repeats": Bound(1, 10_000),
+    "repeat": Bound(1, MAX_TRIALS, "trials"),
+    "trials": Bound(1, MAX_TRIALS, "trials"),  # experiment field-tolerance: per distribution and strategy
     "reference_size": Bound(1, MAX_ROBOTS),
     "workers": Bound(1, 1024),
     "dask_local": Bound(1, 1024),
@@ -63,6 +69,7 @@ BOUNDS: dict[str, Bound] = {
     "trips": Bound(1, 1_000_000),
     "calibration_rounds": Bound(1, 10_000),
     "port": Bound(0, 65535, what="a TCP port"),
+    "foxglove": Bound(1, 65535, what="a TCP port"),
     "max_body": Bound(1024, 2**31 - 1, "bytes"),
     "max_connections": Bound(16, 1_000_000),
     "threshold": Bound(0, 255, "grey levels"),
@@ -140,7 +147,7 @@ def check_work(what: str, robot_ticks: float) -> None:
                         f"allows ({MAX_ROBOT_TICKS:.0e}): ask for fewer runs, robots or ticks")
 
 
-def check_port_free(port: int, host: str = "127.0.0.1") -> None:
+def check_port_free(port: int, host: str = "127.0.0.1", option: str = "--port", host_option: str = "--host") -> None:
     """A TCP port a command will listen on must be free: refused in one line before anything is
     written (a server that cannot bind fails later, after its database or folder is made)."""
     import socket
@@ -150,11 +157,11 @@ def check_port_free(port: int, host: str = "127.0.0.1") -> None:
     try:
         infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
     except (socket.gaierror, UnicodeError) as exc:
-        raise UserError(f"--host {host!r}: not an address to listen on ({exc})") from None
+        raise UserError(f"{host_option} {host!r}: not an address to listen on ({exc})") from None
     family, kind, proto, _, address = infos[0]
     with socket.socket(family, kind, proto) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server does: a TIME_WAIT port is free
         try:
             s.bind(address)
         except OSError as exc:
-            raise UserError(f"--port {port}: cannot listen on {host}:{port} ({exc.strerror or exc})") from None
+            raise UserError(f"{option} {port}: cannot listen on {host}:{port} ({exc.strerror or exc})") from None

@@ -35,8 +35,8 @@ import numpy as np
 from .errormodel import IANT, PAPER, ErrorModel, load_error_model
 from harvester_common.errors import UserError
 from harvester_common.storage import write_text_atomic
+from harvester_common.units import CELL_CM
 
-CELL_CM = 8.0
 POSITIONAL_COLUMNS = {
     "localisation": ("robot", "round", "tag", "distance_cm", "error_x_cm", "error_y_cm",
                      "true_x_cm", "true_y_cm", "recorded_x_cm", "recorded_y_cm"),
@@ -399,7 +399,7 @@ def register(sub) -> None:
     esub = p.add_subparsers(dest="errormodel_command", metavar="COMMAND", required=True)
     f = esub.add_parser("fit", help="fit the --error FILE model from calibration folders (robot.toml, robot.png)",
                         description="Fits the localisation and travel sigma against distance (slope, offset, R², p, "
-                                    "95 %% CIs) and the detection rates (Wilson 95 %% intervals) from the "
+                                    "95 % CIs) and the detection rates (Wilson 95 % intervals) from the "
                                     "observations of one or more calibration trials, and writes the simulator's "
                                     "--error FILE format and a figure.")
     f.add_argument("folders", nargs="+", type=Path, metavar="TRIAL_DIR",

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 from pathlib import Path
 
 from harvester_common.errors import UserError
+from harvester_common.units import TICK_S
 
 
 def register(sub) -> None:
@@ -31,6 +33,9 @@ def register(sub) -> None:
     q.add_argument("--clear-cm", type=float, default=None, metavar="CM",
                    help="nothing within this of the beacon: its cylinder and the ring the robots are set down on, "
                         "50 cm out, under their 12 cm chassis (default 62)")
+    q.add_argument("--paper", choices=("a4", "letter", "a3"), default="a4",
+                   help="the paper plan.pdf is printed on, at 100 %% (actual size): each page states its scale "
+                        "(default a4)")
     q.set_defaults(func=cmd_field_plan)
 
     p = sub.add_parser("trial", help="a field trial: N robots against one nest (--virtual: without hardware), "
@@ -43,14 +48,37 @@ def register(sub) -> None:
     p.add_argument("--virtual", action="store_true", help="run a virtual trial (required: a real trial is run "
                                                          "with the nest server and each robot's app)")
     p.add_argument("--robots", type=int, default=6, help="robots in the swarm (default 6)")
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--plan", type=Path, help="plan.csv from harvester field plan")
-    where.add_argument("--distribution", help="clustered, powerlaw, random or a file: a plan is made with --seed")
-    p.add_argument("--seed", type=int, default=1, help="the trial's seed (the layout, every robot's draws) (default 1)")
+    p.add_argument("--plan", type=Path, help="plan.csv from harvester field plan (its plan.json beside it says "
+                                              "what it was made from)")
+    p.add_argument("--distribution", help="clustered, powerlaw, random or a file: without --plan a plan is made "
+                                          "with --seed; with --plan, the plan's distribution (checked against its "
+                                          "plan.json), for the prediction on fresh layouts")
+    p.add_argument("--seed", type=int, default=None,
+                   help="the trial's seed: every robot's draws, and the layout when the trial makes its plan; with "
+                        "--plan the plan fixes the layout (default 1); with --repeat the first seed")
+    p.add_argument("--run", metavar="NAME", help="the run's name in the nest and the report (default: --out's "
+                                                 "folder name)")
+    many = p.add_mutually_exclusive_group()
+    many.add_argument("--seeds", metavar="A:B[,C…]",
+                      help="a batch: one trial per seed, A:B (both included), single seeds or a comma-separated mix "
+                           "(1:10, 1:5,9), each in its own folder OUT/seed-S, all in the table OUT/trials.csv; run "
+                           "again with the same options, it skips the trials that finished")
+    many.add_argument("--repeat", type=int, metavar="N",
+                      help="a batch of N trials on the seeds --seed … --seed + N − 1 (as --seeds)")
+    ex = p.add_mutually_exclusive_group()
+    ex.add_argument("--workers", type=int, default=None,
+                    help="with --seeds or --repeat: trials at once on this machine, each in its own process "
+                         "(default: all cores)")
+    ex.add_argument("--dask-scheduler", metavar="ADDR",
+                    help="with --seeds or --repeat: run the trials on a running Dask cluster, tcp://HOST:PORT "
+                         "(--out a folder every worker sees at the same path)")
+    ex.add_argument("--dask-local", type=int, metavar="K",
+                    help="with --seeds or --repeat: start a local Dask cluster of K workers for the trials")
     p.add_argument("--minutes", type=float, default=60.0, help="simulated minutes (default 60, as the paper's trials)")
     p.add_argument("--speed", default="max", help="simulated seconds per wall second, or max (default max); "
                                                   "the result is the same at any speed")
-    p.add_argument("--out", type=Path, help="the trial's folder (default runs/trial-SEED)")
+    p.add_argument("--out", type=Path, help="the trial's folder (default runs/trial-SEED); a batch's folder "
+                                             "(required with --seeds or --repeat)")
     p.add_argument("--strategy", type=Path, help="strategy.json the robots' firmware carries and the run runs "
                                                  "(default firmware/default_strategy.json)")
     p.add_argument("--firmware", choices=("standin", "emulated"), default="standin",
@@ -61,6 +89,11 @@ def register(sub) -> None:
                         "e.g. kill-app@120+30:2 (repeatable)")
     p.add_argument("--port", type=int, default=0, help="the nest server's loopback port (default: a free one)")
     p.add_argument("--prediction-runs", type=int, default=100, help="simulated hours behind the prediction (default 100)")
+    p.add_argument("--prediction-model", default="auto", metavar="auto|paper|PROFILE",
+                   help="the prediction's model: paper (the iant error, none of the field's effects), a profile's "
+                        "field reading (every field effect and the error model fitted from its calibration: "
+                        "iant-2015), or auto (default): the robots' profile's reading where it was measured, "
+                        "else paper")
     p.add_argument("--robot-profile", metavar="NAME|FILE.toml",
                    help="the virtual robots' physical error: a named profile (ideal, iant-2015, …) or a profile "
                         "file (README: the virtual iAnt; default iant-2015 with the stand-in firmware, ideal with "
@@ -74,50 +107,107 @@ def register(sub) -> None:
     p.add_argument("--hold-seconds", type=float, default=0.0,
                    help="with --calibration: how long a robot holds still at each stop (default 0 in a virtual "
                         "trial, whose operator measures at once)")
+    p.add_argument("--foxglove", type=int, metavar="PORT",
+                   help="stream the trial live on a Foxglove WebSocket at this port, the same topics as trial export "
+                        "(open it in Foxglove: Open connection, Foxglove WebSocket, ws://127.0.0.1:PORT)")
+    p.add_argument("--foxglove-host", default="127.0.0.1", metavar="ADDRESS",
+                   help="with --foxglove: the address to listen on (default 127.0.0.1, loopback only; 0.0.0.0 "
+                        "shows the trial to the whole network)")
+    p.add_argument("--decode-every-frame", action="store_true",
+                   help="decode every down-camera frame, those with no tag in view too (default: a seeded 3%% of "
+                        "those; the trial is the same, slower: the check that the skip changes nothing)")
+    p.add_argument("--durability", choices=("power-loss", "crash"), default="power-loss",
+                   help="what the virtual robots' outboxes and the nest's database survive: power-loss (default: "
+                        "every commit fsynced, as on a real robot and nest) or crash (a commit survives a killed app "
+                        "or nest, the trial's faults, not the machine's power loss; faster on disk; the same trial)")
     p.set_defaults(func=cmd_trial)
-    tsub = p.add_subparsers(dest="trial_command", metavar="report")
+    # Hidden from the usage line, where `report ...` looked required: the usage shows every form.
+    tsub = p.add_subparsers(dest="trial_command", metavar="report|export", help=argparse.SUPPRESS)
     r = tsub.add_parser("report", help="the report of a run from the nest's database (a real trial)")
     r.add_argument("--run", required=True, help="the run's name")
     r.add_argument("--db", type=Path, required=True, help="the nest's database file")
-    r.add_argument("--plan", type=Path, required=True, help="the plan.csv the tags were laid from")
+    r.add_argument("--plan", type=Path, required=True, help="the plan.csv the tags were laid from (with its "
+                                                             "plan.json, if it has one)")
     r.add_argument("-o", "--out", type=Path, required=True, help="the report's folder")
     r.add_argument("--strategy", type=Path, help="strategy.json for the simulator's prediction "
                                                  "(default: the run's own parameters)")
     r.add_argument("--distribution", help="the plan's distribution, for the prediction on fresh layouts "
-                                          "(default: the run's; otherwise the plan's own layout)")
+                                          "(default: its plan.json's, checked against this; else the run's; "
+                                          "otherwise the plan's own layout)")
     r.add_argument("--prediction-runs", type=int, default=100)
+    r.add_argument("--prediction-model", default="paper", metavar="paper|PROFILE",
+                   help="the prediction's model: paper (default: the iant error, none of the field's effects) or a "
+                        "profile's field reading (iant-2015)")
     r.set_defaults(func=cmd_trial_report)
+    e = tsub.add_parser("export", help="a virtual trial's folder as one MCAP file, for Foxglove (README: the trial "
+                                       "in Foxglove)",
+                        description="Writes the trial's record (the nest's nest.db, with the folder's plan.csv, "
+                                    "truth.csv and trial.json) as one MCAP file of Foxglove's well-known schemas: each "
+                                    "robot's estimated and true pose, the tags read and unread, the pheromone "
+                                    "waypoints, the beacon and the fence, claims, events and faults as log messages. "
+                                    "Times are the run clock (simulated seconds) from the run's start. A real run: "
+                                    "harvester nest export RUN --format mcap.")
+    e.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="the trial's folder (trial --virtual --out)")
+    e.add_argument("--format", choices=("mcap",), default="mcap", help="the file's format (default mcap)")
+    e.add_argument("-o", "--output", type=Path, help="the file to write (default RUN_DIR/trial.mcap)")
+    e.add_argument("--plan", type=Path, help="plan.csv for the tags (default RUN_DIR/plan.csv, when there)")
+    e.add_argument("--run", help="the nest's run (default: trial.json's, else the database's only run)")
+    e.set_defaults(func=cmd_trial_export)
+    p.usage = "\n       ".join(_usage(q) for q in (p, r, e))
+    p.epilog = ("harvester trial report --help: the options of the report of a real run; harvester trial export "
+                "--help: the trial as one MCAP file.")
+
+
+def _usage(parser) -> str:
+    """parser's own usage line, without its 'usage: '."""
+    return parser.format_usage().removeprefix("usage: ").strip()
 
 
 MAX_PLAN_SIDE = 512  # cells (8 cm) a side of a plan's distribution: the fence spans 125, the standard arena
 
 
-def _make_plan(distribution: str, seed: int, **kwargs):
-    """make_plan, for a distribution whose grid a field can hold: placing piles works on the whole
+def check_distribution(distribution: str):
+    """The distribution, if a field plan can hold its grid: placing piles works on the whole
     grid, and a 20000 × 20000 one took 3 GB and minutes for a floor of 125 × 125 cells."""
     from sim.worlds import get_distribution
-
-    from .plan import make_plan
 
     dist = get_distribution(distribution)
     if max(dist.width, dist.height) > MAX_PLAN_SIDE:
         raise UserError(f"{dist.name}: a grid of {dist.width} × {dist.height} cells is larger than a field plan "
                         f"takes ({MAX_PLAN_SIDE} a side; the 5 m fence spans 125 cells of 8 cm)")
+    return dist
+
+
+def _make_plan(distribution: str, seed: int, **kwargs):
+    from .plan import make_plan
+
+    check_distribution(distribution)
     return make_plan(distribution, seed, **kwargs)
 
 
-def _plan_for(args):
-    from .plan import FENCED_CLEAR_CM, PLAN_RADIUS_CM, load_plan
+def plan_for(plan_path, distribution: str | None, seed: int, calibration: bool = False):
+    """A trial's floor: the plan file (with what its plan.json says it was made from; --distribution
+    is checked against it), or the distribution's plan made from the trial's seed."""
+    import sys
 
-    if args.plan is not None:
-        plan = load_plan(args.plan)
+    from .plan import FENCED_CLEAR_CM, PLAN_RADIUS_CM
+
+    if plan_path is not None:
+        from .origin import resolve_plan
+
+        plan, _, notes = resolve_plan(plan_path, distribution)
+        for note in notes:
+            print(f"note: {note}", file=sys.stderr)
         return plan
-    if getattr(args, "calibration", False):
+    if calibration:
         # the calibration rounds' floor (their targets lie within the fence in any case), on which
         # its benchmark and known answers were drawn (plan.fenced_plan)
-        return _make_plan(args.distribution or "clustered", args.seed, radius_cm=PLAN_RADIUS_CM,
-                          clear_cm=FENCED_CLEAR_CM)
-    return _make_plan(args.distribution or "clustered", args.seed)
+        return _make_plan(distribution or "clustered", seed, radius_cm=PLAN_RADIUS_CM, clear_cm=FENCED_CLEAR_CM)
+    return _make_plan(distribution or "clustered", seed)
+
+
+def _plan_for(args):
+    return plan_for(args.plan, args.distribution, args.seed, getattr(args, "calibration", False))
 
 
 def cmd_field_plan(args) -> int:
@@ -129,7 +219,7 @@ def cmd_field_plan(args) -> int:
     if not math.isfinite(clear_cm) or clear_cm <= 0:
         raise UserError("--clear-cm must be a positive number")
     plan = _make_plan(args.distribution, args.seed, radius_cm=args.radius_cm, clear_cm=clear_cm)
-    files = write_plan(plan, args.out)
+    files = write_plan(plan, args.out, paper=args.paper)
     moved = "" if plan.moved is None else \
         f" ({plan.moved} slid out of it from where the simulator's layout of this seed has them)"
     print(f"{len(plan)} tags of {plan.distribution} (seed {args.seed}) {plan.floor_words()}{moved}; "
@@ -156,9 +246,19 @@ def cmd_trial(args) -> int:
 
     if getattr(args, "trial_command", None):
         return args.func(args)
+    if args.seeds is not None or args.repeat is not None:
+        return cmd_trial_batch(args)
+    if args.workers is not None or args.dask_scheduler is not None or args.dask_local is not None:
+        raise UserError("--workers, --dask-scheduler and --dask-local go with a batch (--seeds or --repeat)")
+    if args.seed is None:
+        args.seed = 1
     from harvester_common.bounds import check_port_free
 
     check_port_free(args.port)
+    if args.foxglove is not None:
+        check_port_free(args.foxglove, args.foxglove_host, "--foxglove", "--foxglove-host")
+    elif args.foxglove_host != "127.0.0.1":
+        raise UserError("--foxglove-host goes with --foxglove PORT")
     if not args.virtual:
         raise UserError("give --virtual for a virtual trial; a real trial runs with `harvester nest serve` and each "
                         "robot's `harvester robot` (README: a real trial step by step), then `harvester trial report`")
@@ -178,41 +278,103 @@ def cmd_trial(args) -> int:
     options = TrialOptions(robots=args.robots, plan=plan, seed=args.seed, minutes=args.minutes, out=out,
                            speed=_speed(args.speed), strategy_path=args.strategy,
                            faults=[Fault.parse(f, args.robots) for f in args.fault], port=args.port,
-                           prediction_runs=args.prediction_runs, firmware=args.firmware, profile=profile,
+                           prediction_runs=args.prediction_runs, prediction_model=args.prediction_model,
+                           firmware=args.firmware, profile=profile,
                            calibration=args.calibration, hold_s=args.hold_seconds,
-                           calibration_rounds=args.calibration_rounds,
-                           on_start=lambda t: print(f"nest server at {t.url}, run {t.run_name!r}; the dashboard:\n"
-                                                    f"  {t.dashboard}", flush=True))
+                           calibration_rounds=args.calibration_rounds, run_name=args.run, foxglove=args.foxglove,
+                           foxglove_host=args.foxglove_host, decode_every_frame=args.decode_every_frame,
+                           durability=args.durability, on_start=_started)
     trial = Trial(options)
     rec = trial.run()
     pred = rec["sim_prediction"]
-    print(f"{rec['collected']} tags collected by {rec['robots']} robots in {rec['minutes']:g} min "
-          f"(per robot: {', '.join(f'{k} {v}' for k, v in rec['collected_per_robot'].items())}); "
-          f"the simulator predicts {pred['mean']:.1f} ± {pred['sd']:.1f}: ratio {rec['ratio']}")
-    print(f"{trial.wall_seconds:.1f} s of wall time; report: {out / 'report.md'}")
+    if pred is not None:
+        from .report import interval_words, two_digits
+
+        print(f"{rec['collected']} tags collected by {rec['robots']} robots in {rec['minutes']:g} simulated min "
+              f"(per robot: {', '.join(f'{k} {v}' for k, v in rec['collected_per_robot'].items())}); "
+              f"the simulator predicts {pred['mean']:.1f} ± {pred['sd']:.1f} ({pred['model']}): ratio "
+              f"{two_digits(rec['ratio'])} (95 % interval {interval_words(rec['ratio_interval_95'])})")
+    print(f"{rec['minutes']:g} simulated minutes in {trial.wall_seconds:.1f} s of wall time; run {rec['run']!r}; "
+          f"report: {out / 'report.md'}")
     if rec["errors"]:
         print("robot apps that ended with an error: " + "; ".join(rec["errors"]))
     if rec.get("lost"):
         print("incomplete: records that never reached the nest: "
-              + ", ".join(f"{kind} {n}" for kind, n in rec["lost"].items()) + f" (trial.json: lost)")
+              + ", ".join(f"{kind} {n}" for kind, n in rec["lost"].items()) + " (trial.json: lost)")
     if "calibration" in rec:
         cal = rec["calibration"]
+        fitted = (f"the fit: {out / 'robot.toml'} and robot.png" if cal["fit"].get("model")
+                  else f"no fit: {cal['fit']['error']}")
         print(f"calibration: {cal['rounds']} rounds; observations: "
-              + ", ".join(f"{k} {n}" for k, n in cal["observations"].items())
-              + f"; next: harvester errormodel fit {out} -o robot.toml")
+              + ", ".join(f"{k} {n}" for k, n in cal["observations"].items()) + f"; {fitted}")
     return 1 if rec.get("lost") else 0
 
 
+def batch_specs(args) -> list:
+    """The trials of `trial --virtual --seeds …` (or --repeat), one TrialSpec per seed."""
+    from .batch import TrialSpec, parse_seeds, repeat_seeds
+
+    if not args.virtual:
+        raise UserError("give --virtual: a batch runs virtual trials")
+    if args.seeds is not None and args.seed is not None:
+        raise UserError("--seeds names every seed: leave out --seed (or give --seed S --repeat N)")
+    if args.port:
+        raise UserError("--port: each trial of a batch takes a free port of its own; leave --port out")
+    if args.foxglove is not None or args.foxglove_host != "127.0.0.1":
+        raise UserError("--foxglove: a batch streams none of its trials live; watch one with "
+                        "harvester trial --virtual --seed S --foxglove PORT")
+    if args.out is None:
+        raise UserError("a batch needs --out: the folder its trials and its table go to")
+    seeds = parse_seeds(args.seeds) if args.seeds is not None else repeat_seeds(
+        1 if args.seed is None else args.seed, args.repeat)
+    if args.hold_seconds and not args.calibration:
+        raise UserError("--hold-seconds goes with --calibration")
+    speed = _speed(args.speed)
+    return [TrialSpec(seed=s, robots=args.robots, minutes=args.minutes, distribution=args.distribution,
+                      plan=None if args.plan is None else str(args.plan),
+                      strategy=None if args.strategy is None else str(args.strategy),
+                      robot_profile=args.robot_profile, firmware=args.firmware, speed=speed,
+                      prediction_runs=args.prediction_runs, faults=tuple(args.fault), calibration=args.calibration,
+                      calibration_rounds=args.calibration_rounds, hold_seconds=args.hold_seconds) for s in seeds]
+
+
+def cmd_trial_batch(args) -> int:
+    from sim.executors import open_executor
+    from sim.progress import bar
+
+    from .batch import check_specs, run_batch, summary
+
+    specs = batch_specs(args)
+    check_specs(specs)  # every problem in one line before a folder or a cluster is made
+    with open_executor(args.workers, args.dask_scheduler, args.dask_local) as executor, \
+            bar(len(specs), "trials", unit="trial") as progress:
+        rows = run_batch(specs, args.out, executor, progress=progress.update, uniform=True)
+    extra = " (trials.parquet beside it)" if (args.out / "trials.parquet").exists() else ""
+    print(summary(rows))
+    print(f"table: {args.out / 'trials.csv'}{extra}")
+    return 0 if all(r["status"] == "ok" for r in rows) else 1
+
+
+def _started(t) -> None:
+    print(f"nest server at {t.url}, run {t.run_name!r}; the dashboard:\n  {t.dashboard}", flush=True)
+    if t.live is not None:
+        print(f"Foxglove: {t.live.url} (Foxglove: Open connection, Foxglove WebSocket)", flush=True)
+
+
 def cmd_trial_report(args) -> int:
+    import sys
+
     from harvester_common.params import as_vector
     from sim.strategy import load_strategy
+    from sim.worlds import BUILTIN
 
-    from .plan import load_plan
-    from .report import predict, read_run, write_report
+    from host.nest.export import run_clock
+
+    from .origin import resolve_plan
+    from .report import predict, prediction_model, read_run, write_report
 
     if not 1 <= args.prediction_runs <= 10_000:
         raise UserError("--prediction-runs must be 1…10000")
-    plan = load_plan(args.plan)
     records = read_run(args.db, args.run)
     run = records["run"]
     if args.strategy:
@@ -224,21 +386,50 @@ def cmd_trial_report(args) -> int:
     if not records["stopped"]:
         raise UserError(f"run {args.run!r} has not been stopped, so it has no length yet: stop it first "
                         f"(harvester nest stop-run --db {args.db} {args.run})")
-    distribution = args.distribution or run["distribution"]
-    plan.distribution = distribution
-    sim_distribution = distribution
-    if args.distribution is not None:
-        from sim.worlds import get_distribution
-
-        sim_distribution = get_distribution(args.distribution)  # a broken file is refused, not ignored
-    minutes = round(records["ticks"] * 0.5 / 60.0, 3)
+    # the plan's distribution: its plan.json's (--distribution checked against it), else
+    # --distribution, else the run's when it is a built-in one, else a custom plan
+    plan, sim_distribution, notes = resolve_plan(args.plan, args.distribution)
+    if sim_distribution is None and run["distribution"] in BUILTIN:
+        plan, sim_distribution, notes = resolve_plan(args.plan, run["distribution"])
+        notes = [n.replace("(--distribution)", "(the run's)") for n in notes]
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
+    distribution = plan.distribution
+    minutes = round(records["ticks"] * TICK_S / 60.0, 3)
     robots = max(1, len(records["robots"]))
-    prediction = predict(vector, sim_distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs) \
-        if minutes > 0 else None
+    if args.prediction_model == "auto":
+        raise UserError("--prediction-model auto needs the robots' profile, which a real run does not know: "
+                        "give paper or a profile")
+    prediction_model(args.prediction_model)  # an unknown model is refused before anything runs
+    prediction = predict(vector, sim_distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs,
+                         model=args.prediction_model) if minutes > 0 else None
     on_plan = predict(vector, sim_distribution, plan, robots, minutes, int(run["seed"]), args.prediction_runs,
-                      on_plan=True) if minutes > 0 else None
+                      on_plan=True, model=args.prediction_model) if minutes > 0 else None
     rec = write_report(args.out, records, plan, prediction,
                        {"robots": robots, "minutes": minutes, "distribution": distribution, "seed": run["seed"],
-                        "firmware": "real"}, on_plan=on_plan)
+                        "firmware": "real", "clock": {**run_clock(run.get("notes")), "started_at": run["started_at"],
+                                                      "stopped_at": run["stopped_at"]}}, on_plan=on_plan)
     print(f"{rec['collected']} tags collected by {robots} robots in {minutes:g} min; report: {args.out / 'report.md'}")
+    return 0
+
+
+def cmd_trial_export(args) -> int:
+    from host.nest.scene import export_mcap, summary
+
+    from .record import plan_tags, read_trial, read_truth
+
+    folder = args.run_dir
+    if not folder.is_dir():
+        raise UserError(f"{folder}: no such trial folder")
+    db = folder / "nest.db"
+    if not db.is_file():
+        raise UserError(f"{folder}: holds no nest.db, so it is not a virtual trial's folder (a real run: "
+                        "harvester nest export RUN --format mcap)")
+    trial = read_trial(folder / "trial.json") if (folder / "trial.json").exists() else None
+    plan = args.plan or (folder / "plan.csv" if (folder / "plan.csv").exists() else None)
+    truth = read_truth(folder / "truth.csv") if (folder / "truth.csv").exists() else None
+    out = args.output or folder / "trial.mcap"
+    result = export_mcap(db, out, args.run or (trial.run if trial else None), plan_tags(plan) if plan else None,
+                         truth, trial.faults if trial else None, source="virtual trial")
+    print(summary(result))
     return 0

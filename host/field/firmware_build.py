@@ -20,9 +20,10 @@ from pathlib import Path
 from typing import Iterator
 
 from harvester_common.errors import UserError
+from harvester_common.firmware import SOURCE_ROOT
 from harvester_common.storage import write_text_atomic
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = SOURCE_ROOT  # the repository (harvester_common.firmware finds it)
 BUILD = ROOT / "build" / "emulator"
 HARNESS_SOURCE = ROOT / "tests" / "emulator" / "harness"
 PIO = ROOT / "tools" / "platformio" / "pio"

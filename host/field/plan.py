@@ -31,8 +31,9 @@ import numpy as np
 
 from harvester_common.errors import UserError
 from harvester_common.storage import write_text_atomic
+from harvester_common.units import CELL_CM, FENCE_CM, STANDARD_CELLS
 
-from host.robot.body import FENCE_CM, Settings
+from host.robot.body import Settings
 from host.robot.tags import parse_qr_payload, qr_number, qr_payload
 
 PLAN_RADIUS_CM = FENCE_CM * (1.0 - Settings.fence_margin)  # 470: the fence less the robots' 6 % margin
@@ -44,10 +45,7 @@ CLEAR_CM = 62.0
 # The floor `field plan` laid before it took the simulator's arena: within PLAN_RADIUS_CM of the
 # beacon, this clear of it. The calibration's benchmark and known answers were drawn on it.
 FENCED_CLEAR_CM = 30.0
-# The simulator's cell and standard arena (sim.worlds.CELL_CM, STANDARD; not imported at the top:
-# sim.worlds loads numba, and reading a plan must not; tests/field/test_plan.py holds them equal).
-CELL_CM = 8.0
-FLOOR_HALF_CM = 125 / 2 * CELL_CM  # 500: a tag lies on the 10 m square floor round the beacon
+FLOOR_HALF_CM = STANDARD_CELLS / 2 * CELL_CM  # 500: a tag lies on the 10 m square floor round the beacon
 MAX_TAGS = 10_000
 COLUMNS = ("tag", "x_cm", "y_cm")
 
@@ -79,6 +77,9 @@ class Plan:
     radius_cm: float | None = None
     clear_cm: float | None = None
     moved: int | None = None
+    # The distribution it was made from (host.field.origin.distribution_source: name, built in or
+    # a file with its SHA-256, grid and piles): known when made here or read from its plan.json.
+    source: dict | None = None
 
     def __len__(self) -> int:
         return len(self.tags)
@@ -117,12 +118,15 @@ def make_plan(distribution: str, seed: int, radius_cm: float | None = None, clea
     simulator's whole arena (radius_cm None, the default), or only within radius_cm of the beacon."""
     from sim.worlds import get_distribution  # heavy (numba): imported when a plan is made, not when one is read
 
+    from .origin import distribution_source
+
     dist = get_distribution(distribution)
     if not (math.isfinite(clear_cm) and 0 < clear_cm):
         raise UserError(f"the beacon's clearance must be a positive number of cm, got {clear_cm:g}")
-    if radius_cm is None:
-        return _arena_plan(dist, int(seed), clear_cm)
-    return _disc_plan(dist, int(seed), radius_cm, clear_cm)
+    plan = _arena_plan(dist, int(seed), clear_cm) if radius_cm is None else \
+        _disc_plan(dist, int(seed), radius_cm, clear_cm)
+    plan.source = distribution_source(str(distribution), dist)
+    return plan
 
 
 def fenced_plan(distribution: str, seed: int) -> Plan:
@@ -145,17 +149,18 @@ def _placement(sizes, seed: int):
     return off_x, off_y, simrng.seed_words(np.random.SeedSequence(seed))
 
 
-def _place_piles(grid, nx, ny, sizes, seed: int, failure: str) -> list[list[tuple[int, int]]]:
+def _place_piles(grid, nx, ny, sizes, seed: int, failure: str):
     """Every pile by the simulator's rule, one at a time on grid (so which cells make each pile is
-    known); UserError(failure) when one does not fit."""
-    off_x, off_y, state = _placement(sizes, seed)
+    known); UserError(failure) when one does not fit. Returns the piles' cells and the placement
+    (offsets, the generator's state run on), for a pile placed afresh later."""
+    placement = _placement(sizes, seed)
     piles = []
     for size in sizes:
-        cells = _placed_pile(grid, nx, ny, int(size), off_x, off_y, state)
+        cells = _placed_pile(grid, nx, ny, int(size), *placement)
         if cells is None:
             raise UserError(failure)
         piles.append(cells)
-    return piles
+    return piles, placement
 
 
 def _placed_pile(grid, nx, ny, size, off_x, off_y, state) -> list[tuple[int, int]] | None:
@@ -191,8 +196,8 @@ def _arena_plan(dist, seed: int, clear_cm: float) -> Plan:
     _check_tags(dist)
     grid = np.zeros((dist.width, dist.height), dtype=np.uint8)
     sizes = dist.pile_sizes()
-    piles = _place_piles(grid, nx, ny, sizes, seed,
-                         f"{dist.name}: could not place every pile without overlap; make the piles fewer")
+    piles, placement = _place_piles(grid, nx, ny, sizes, seed,
+                                    f"{dist.name}: could not place every pile without overlap; make the piles fewer")
     # That is make_layout(dist, seed). Now the piles in the beacon's clearance, largest first.
     near = [k for k, cells in enumerate(piles) if (_distances_cm(dist, cells) < clear_cm).any()]
     xs, ys = np.mgrid[0:dist.width, 0:dist.height]
@@ -204,7 +209,7 @@ def _arena_plan(dist, seed: int, clear_cm: float) -> Plan:
     for k in near:
         cells = _slid_out(grid, nx, ny, piles[k])
         if cells is None:  # (no room on its line: placed afresh, by the simulator's generator)
-            cells = _placed_pile(grid, nx, ny, len(piles[k]), off_x, off_y, state)
+            cells = _placed_pile(grid, nx, ny, len(piles[k]), *placement)
         if cells is None:
             raise UserError(f"{dist.name}: could not place every pile clear of the beacon ({clear_cm:g} cm) "
                             "without touching; make the piles fewer or smaller")
@@ -252,9 +257,9 @@ def _disc_plan(dist, seed: int, radius_cm: float, clear_cm: float) -> Plan:
     _check_tags(dist)
     grid = np.where(floor, 0, 2).astype(np.uint8)  # 2: off the robots' floor, taken before placement
     sizes = dist.pile_sizes()
-    piles = _place_piles(grid, nx, ny, sizes, seed,
-                         f"{dist.name}: could not place every pile within {radius_cm:g} cm of the beacon "
-                         "without touching; make the piles fewer or smaller")
+    piles, _ = _place_piles(grid, nx, ny, sizes, seed,
+                            f"{dist.name}: could not place every pile within {radius_cm:g} cm of the beacon "
+                            "without touching; make the piles fewer or smaller")
     plan = _plan_of(dist, seed, piles)
     plan.radius_cm, plan.clear_cm = float(radius_cm), float(clear_cm)
     return plan
@@ -320,19 +325,27 @@ def load_plan(path: Path) -> Plan:
     return Plan(tags)
 
 
-def write_plan(plan: Plan, out: Path, pdfs: bool = True) -> list[Path]:
+def write_plan(plan: Plan, out: Path, pdfs: bool = True, paper: str = "a4") -> list[Path]:
+    """plan.csv, and beside it plan.json (what it was made from: host.field.origin), the map
+    (plan.pdf) and the tag sheet (tags.pdf) on `paper`; each written atomically."""
+    from .origin import write_plan_json
+
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UserError(f"{out}: cannot make the plan's folder ({exc.strerror or exc})") from None
+    text = plan.csv_text()
     written = [out / "plan.csv"]
-    write_text_atomic(written[0], plan.csv_text())
+    write_text_atomic(written[0], text)
+    written.append(write_plan_json(plan, text, out / "plan.json", paper if pdfs else None))
     if pdfs:
         from host.robot.tagsheet import write_sheet
 
-        written.append(draw_plan(plan, out / "plan.pdf"))
-        written += write_sheet(out / "tags.pdf", [t.tag_id for t in plan.tags])
+        from .planmap import draw_plan
+
+        written.append(draw_plan(plan, out / "plan.pdf", paper))
+        written += write_sheet(out / "tags.pdf", [t.tag_id for t in plan.tags], paper=paper)
     return written
 
 
@@ -354,95 +367,3 @@ def plan_piles(plan: Plan) -> list[list[PlanTag]]:
     for t, (i, j) in zip(plan.tags, ij - lo):
         groups.setdefault(int(labels[i, j]), []).append(t)
     return sorted(groups.values(), key=lambda g: -len(g))
-
-
-def draw_plan(plan: Plan, path: Path) -> Path:
-    """A printable map: an overview on a 1 m grid (every single tag's id, every pile's id range),
-    then a page per pile with each tag's id on its 8 cm cell. PDF: all pages; PNG: the overview."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.backends.backend_pdf import PdfPages
-    from matplotlib.patches import Circle, Rectangle
-
-    piles = plan_piles(plan)
-    fig, ax = plt.subplots(figsize=(11.69, 16.54))  # A3 portrait, inches
-    m = FENCE_CM / 100.0 + 0.25
-    ax.set_xlim(-m, m)
-    ax.set_ylim(-m, m)
-    ax.set_aspect("equal")
-    ticks = np.arange(-5, 6)
-    ax.set_xticks(ticks)
-    ax.set_yticks(ticks)
-    ax.grid(True, color="0.75", linewidth=0.6)
-    ax.add_patch(Circle((0, 0), FENCE_CM / 100.0, fill=False, linestyle="--", color="tab:red", linewidth=1.2,
-                        label=f"the robots' fence ({FENCE_CM / 100:g} m)"))
-    if plan.radius_cm is None:
-        h = FLOOR_HALF_CM / 100.0
-        ax.add_patch(Rectangle((-h, -h), 2 * h, 2 * h, fill=False, linestyle=":", color="0.3", linewidth=1.0,
-                               label=f"the simulator's arena ({2 * h:g} m square)"))
-    if plan.clear_cm is not None:
-        ax.add_patch(Circle((0, 0), plan.clear_cm / 100.0, fill=False, linestyle=":", color="tab:orange",
-                            linewidth=1.0, label=f"kept clear: the beacon and the robots' start ring "
-                                                 f"({plan.clear_cm:g} cm)"))
-    ax.add_patch(Circle((0, 0), 0.089, color="gold", ec="k", zorder=3, label="beacon (r 8.9 cm)"))
-    x = np.array([t.x_cm for t in plan.tags]) / 100.0
-    y = np.array([t.y_cm for t in plan.tags]) / 100.0
-    out = np.hypot(x, y) > FENCE_CM / 100.0
-    ax.scatter(x[~out], y[~out], s=6, marker="s", color="k", zorder=4, label=f"tag ({int((~out).sum())})")
-    if out.any():
-        ax.scatter(x[out], y[out], s=6, marker="s", color="tab:red", zorder=4,
-                   label=f"tag beyond the fence ({int(out.sum())}: the robots do not go there)")
-    for k, pile in enumerate(piles):
-        px = np.mean([t.x_cm for t in pile]) / 100.0
-        py = max(t.y_cm for t in pile) / 100.0
-        text = pile[0].tag if len(pile) == 1 else f"pile {k + 1}: {pile[0].tag}–{pile[-1].tag} ({len(pile)})"
-        ax.annotate(text, (px, py), xytext=(0, 4), textcoords="offset points", ha="center",
-                    fontsize=5 if len(pile) == 1 else 7, zorder=5)
-    ax.set_xlabel("x (m, east of the beacon)")
-    ax.set_ylabel("y (m, north of the beacon)")
-    title = f"field plan: {plan.distribution}, {len(plan)} tags in {len(piles)} piles"
-    if plan.seed is not None:
-        title += f", seed {plan.seed}"
-    title += f", {plan.floor_words()}"
-    ax.set_title(title + "\n1 m grid; the beacon at (0, 0); y points north; each pile on a page of its own",
-                 fontsize=10)
-    ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp")
-    if path.suffix.lower() == ".pdf":
-        with PdfPages(tmp) as pdf:
-            pdf.savefig(fig)
-            plt.close(fig)
-            for k, pile in enumerate(p for p in piles if len(p) > 1):
-                page = _pile_page(plan, pile, k + 1)
-                pdf.savefig(page)
-                plt.close(page)
-    else:
-        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", dpi=60)
-        plt.close(fig)
-    tmp.replace(path)
-    return path
-
-
-def _pile_page(plan: Plan, pile: list[PlanTag], number: int):
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8.27, 11.69))  # A4
-    xs = [t.x_cm for t in pile]
-    ys = [t.y_cm for t in pile]
-    for t in pile:
-        ax.add_patch(plt.Rectangle((t.x_cm - CELL_CM / 2, t.y_cm - CELL_CM / 2), CELL_CM, CELL_CM,
-                                   fill=False, lw=0.4, color="0.6"))
-        ax.text(t.x_cm, t.y_cm, t.tag, ha="center", va="center", fontsize=6 if len(pile) > 30 else 8)
-    pad = CELL_CM
-    ax.set_xlim(min(xs) - pad, max(xs) + pad)
-    ax.set_ylim(min(ys) - pad, max(ys) + pad)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (cm, east of the beacon)")
-    ax.set_ylabel("y (cm, north of the beacon)")
-    ax.set_title(f"pile {number}: {len(pile)} tags, {pile[0].tag}–{pile[-1].tag}; one tag at the centre of "
-                 f"each 8 cm cell\nits south-west tag at ({min(xs):g}, {min(ys):g}) cm from the beacon")
-    fig.tight_layout()
-    return fig

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +25,7 @@ import numpy as np
 
 from harvester_common.errors import UserError
 from harvester_common.params import as_dict
-from sim.strategy import Strategy, load_strategy
+from sim.strategy import DEFAULT_STRATEGY, Strategy, load_strategy
 
 from .clock import Killed, SimClock
 from .fence import FenceWatch
@@ -34,7 +35,6 @@ from .world import Field, FieldRobot
 
 log = logging.getLogger(__name__)
 
-DEFAULT_STRATEGY = Path(__file__).resolve().parents[2] / "firmware" / "default_strategy.json"
 START_RING_CM = 50.0  # robots start on a ring this far from the beacon, facing out
 TRUTH_EVERY_S = 1.0  # how often the ground truth (true poses) is sampled
 PREDICTION_RUNS = 100
@@ -44,6 +44,7 @@ MAX_ROBOTS = 64
 # iAnt): the run takes them on three times the floor, not only on the 10 m square the tags lie on.
 RUN_ARENA = {"width_m": 30.0, "height_m": 30.0}
 MIN_TRIAL_S = 30.0  # the shortest trial: the report's clock counts whole 0.5 s ticks, a robot's first trip takes ~10 s
+DURABILITY = {"power-loss": "full", "crash": "normal"}  # → the SQLite files' sync (host.nest.db.connect)
 DRAIN_TRIES = 3  # flushes of a robot's outbox at the trial's end before what is left counts as lost
 
 
@@ -118,6 +119,9 @@ class TrialOptions:
     faults: list[Fault] = field(default_factory=list)
     progress: bool = True
     prediction_runs: int = PREDICTION_RUNS
+    # the prediction's model (host.field.report.prediction_model): auto, the profile's field reading
+    # when it was measured (else paper); paper: the `iant` error and none of the field's effects; or a profile's reading
+    prediction_model: str = "auto"
     port: int = 0  # the nest server's loopback port (0: any free one)
     on_start: object = None  # callable(trial) once the nest serves (tests, the dashboard)
     firmware: str = "standin"  # or "emulated": the real Uno image in simavr, one harness per robot
@@ -126,6 +130,14 @@ class TrialOptions:
     calibration: bool = False  # the calibration rounds (host.calibration) instead of foraging
     hold_s: float = 0.0  # a calibrating robot's pause at each stop (the virtual operator marks at once)
     calibration_rounds: int | None = 20  # per robot (the paper's 20 trials); None: until `minutes`
+    foxglove: int | None = None  # a port: stream the trial live on a Foxglove WebSocket (host.field.live)
+    foxglove_host: str = "127.0.0.1"  # loopback only, unless asked
+    run_name: str | None = None  # the run's name in the nest and the report; None: --out's folder name
+    decode_every_frame: bool = False  # the down cameras' bare frames decoded too (host.robot.virtual.DownView)
+    # What the robots' outboxes and the nest's database survive: "power-loss" (fsynced commits, as a real
+    # robot's and a real nest's) or "crash" (a commit reaches the operating system: it survives a killed
+    # app or nest, the faults a trial applies, but not the power loss of the trial's machine)
+    durability: str = "power-loss"
 
     def check(self) -> None:
         if not 1 <= self.robots <= MAX_ROBOTS:
@@ -136,6 +148,10 @@ class TrialOptions:
             raise UserError("--speed must be a positive number or max")
         if not 0 <= self.seed < 2**63:
             raise UserError("--seed must be a non-negative integer")
+        if self.prediction_model not in ("auto", "paper"):
+            from sim.field_effects import field_reading
+
+            field_reading(self.prediction_model)  # a profile without a field reading is refused here
         if not 0 <= self.port <= 65535:
             raise UserError(f"--port must be 0 (any free one) or 1…65535, got {self.port}")
         if self.firmware not in ("standin", "emulated"):
@@ -147,10 +163,14 @@ class TrialOptions:
         if self.firmware == "emulated" and not self.profile.moves_exactly:
             raise UserError(f"--robot-profile {self.profile.name}: its wheel, drive and compass errors need the "
                             "stand-in firmware (the emulated robot's motion is simavr's); use --robot-profile ideal")
+        if self.durability not in DURABILITY:
+            raise UserError(f"--durability {self.durability!r}: {' or '.join(DURABILITY)}")
         if self.calibration_rounds is not None and not 1 <= self.calibration_rounds <= 10_000:
             raise UserError("--calibration-rounds must be 1…10000")
         if not (math.isfinite(self.hold_s) and 0 <= self.hold_s <= 600):
             raise UserError("--hold-seconds must be 0…600")
+        if self.foxglove is not None and not 1 <= self.foxglove <= 65535:
+            raise UserError(f"--foxglove must be a TCP port 1…65535, got {self.foxglove}")
         for f in self.faults:
             f.check(self.robots)
             if self.firmware == "emulated" and f.kind == "unplug":
@@ -177,16 +197,18 @@ class Trial:
         self.restarts = [0] * options.robots
         self.errors: list[str] = []
         self.truth: dict[str, list[tuple[float, float, float]]] = {n: [] for n in self.names}
+        self.truth_facing: dict[str, list[float]] = {n: [] for n in self.names}  # where each truth sample faced
         self.fence: FenceWatch | None = None  # every crossing of the fence, from the true poses
         self.fault_log: list[dict] = []
         self.server = None
         self.tokens: dict[str, str] = {}
         self.epoch = float(int(time.time()))  # whole seconds: run-clock ticks come out the same at any epoch
-        self.run_name = f"trial-{options.seed}"
+        self.run_name = run_name(options)
         self.wall_seconds = None
         self.lost: dict[str, int] | None = None  # records that never reached the nest, by kind (set at the end)
         self.emulated = None
         self.operator = None
+        self.live = None  # the live Foxglove view (--foxglove), once the nest serves
         if options.calibration:
             from host.calibration.virtual import VirtualOperator
 
@@ -218,6 +240,11 @@ class Trial:
         finally:
             conn.close()
 
+    @property
+    def sync(self) -> str:
+        """The robots' outboxes' and the nest's commits (TrialOptions.durability)."""
+        return DURABILITY[self.o.durability]
+
     def nest_clock(self) -> float:
         return self.epoch + self.clock.now
 
@@ -225,7 +252,7 @@ class Trial:
         from host.nest.inprocess import InProcessServer
 
         port = self.server.port if self.server is not None else self.o.port
-        self.server = InProcessServer(self.db_path, port, clock=self.nest_clock).start()
+        self.server = InProcessServer(self.db_path, port, clock=self.nest_clock, sync=self.sync).start()
 
     @property
     def url(self) -> str:
@@ -244,9 +271,11 @@ class Trial:
             start = (START_RING_CM * math.sin(math.radians(a)), START_RING_CM * math.cos(math.radians(a)), a)
             rng = np.random.default_rng(self.seeds[i].spawn(1)[0])
             noise_rng = np.random.default_rng(np.random.SeedSequence(self.o.seed, spawn_key=(2, i)))
+            sample_rng = np.random.default_rng(np.random.SeedSequence(self.o.seed, spawn_key=(5, i)))
             # the stand-in's banner carries the header's hash, as the flashed firmware's does
             robot = FieldRobot(name, self.field, self.clock, rng, params, self.strategy.header_hash, start,
-                               profile=self.o.profile, noise_rng=noise_rng, standin=self.o.firmware == "standin")
+                               profile=self.o.profile, noise_rng=noise_rng, standin=self.o.firmware == "standin",
+                               sample_rng=sample_rng, decode_every_frame=self.o.decode_every_frame)
             self.robots.append(robot)
         if self.o.firmware == "emulated":
             from .emulated import EmulatedField, build
@@ -266,7 +295,7 @@ class Trial:
         options = AppOptions(port=port, down=robot.down, front=robot.front,
                              calibration=virtual_calibration(), nest_url=self.url, token=self.tokens[name],
                              outbox=self.out / "robots" / name / "outbox.sqlite", seed=seed,
-                             clock=self.clock, start_pose=start_pose)
+                             clock=self.clock, start_pose=start_pose, outbox_sync=self.sync)
         lines: list[str] = []
 
         def part():
@@ -339,7 +368,10 @@ class Trial:
                     for name, robot in zip(self.names, self.robots):
                         b = robot.body
                         self.truth[name].append((round(now, 3), round(b.x, 2), round(b.y, 2)))
+                        # the chassis's true bearing (the compass reads `heading`, off it by its error)
+                        self.truth_facing[name].append(round(b.facing, 2))
                     next_truth += TRUTH_EVERY_S
+                    self._stream(now)
                 while actions and actions[0][0] <= now and actions[0][0] < end:
                     _, _, fault, phase = actions.pop(0)
                     self._apply(fault, phase)
@@ -350,6 +382,11 @@ class Trial:
             if bar is not None:
                 bar.close()
         self._finish()
+        self._stream(self.clock.now)  # the records delivered at the end
+
+    def _stream(self, now: float) -> None:
+        if self.live is not None:
+            self.live.step(now, self.truth, self.truth_facing, self.fault_log)
 
     def _calibration_done(self) -> bool:
         """Every calibrating robot has done its rounds: the trial ends then, not at its last minute."""
@@ -454,7 +491,8 @@ class Trial:
             path = self.out / "robots" / name / "outbox.sqlite"
             if not path.exists():
                 continue
-            client = NestClient(self.url, self.tokens[name], path, robot=name, clock=self.clock.monotonic)
+            client = NestClient(self.url, self.tokens[name], path, robot=name, clock=self.clock.monotonic,
+                                sync=self.sync)
             try:
                 for _ in range(DRAIN_TRIES):
                     client.flush(force=True)
@@ -472,9 +510,16 @@ class Trial:
 
     # ------------------------------------------------------------------ running it
 
-    def run(self) -> dict:
-        from .report import write_trial_outputs
+    def _write_floor_and_truth(self) -> None:
+        """What only the trial knows, beside its nest.db: the floor it ran on (plan.csv) and the
+        robots' true poses (truth.csv), so the folder alone replays the trial (trial export)."""
+        from .plan import write_plan
+        from .record import write_truth
 
+        write_plan(self.o.plan, self.out, pdfs=False)
+        write_truth(self.out / "truth.csv", self.truth, self.truth_facing)
+
+    def run(self) -> dict:
         from harvester_common.bounds import check_port_free
 
         check_port_free(self.o.port)  # a busy --port before anything is written
@@ -493,8 +538,23 @@ class Trial:
             for suffix in ("", "-wal", "-shm"):
                 Path(f"{self.db_path}{suffix}").unlink(missing_ok=True)
             raise UserError(f"--port {self.o.port or 'any'}: {exc}") from None
+        try:
+            return self._run_and_record()
+        finally:
+            if self.live is not None:  # open until the outputs are written: the last messages reach the viewers
+                self.live.close()
+
+    def _run_and_record(self) -> dict:
+        from .report import write_trial_outputs
+
         wall0 = time.monotonic()
         try:
+            if self.o.foxglove is not None:
+                from .live import LiveView
+                from .record import plan_tags_of
+
+                self.live = LiveView(self.o.foxglove, self.o.foxglove_host, self.db_path, self.run_name,
+                                     self.names, plan_tags_of(self.o.plan))
             if self.o.on_start is not None:
                 self.o.on_start(self)
             self._make_robots()
@@ -515,21 +575,38 @@ class Trial:
                 self.emulated.close()
             if self.server is not None:
                 self.server.stop()
+        self._write_floor_and_truth()
         rec = write_trial_outputs(self)
         if self.operator is not None:
             from host.calibration.virtual import write_calibration
 
             from harvester_common.storage import write_json_atomic
 
+            from .report import calibration_report
+
             rec["calibration"] = write_calibration(self)
+            rec["calibration"]["fit"] = calibration_report(self.out, rec)
             write_json_atomic(self.out / "trial.json", rec)
         return rec
 
 
+def run_name(options: TrialOptions) -> str:
+    """The run's name: options.run_name (checked as the nest checks it), else the trial folder's
+    name made into one (trial-3, trial-3-kill and trial-3-hide stay apart), else trial-SEED."""
+    from host.nest.principals import NAME_PATTERN
+
+    if options.run_name is not None:
+        if not re.fullmatch(NAME_PATTERN.strip("^$"), options.run_name):
+            raise UserError(f"--run {options.run_name[:70]!r}: a run's name is 1–64 of A-Z a-z 0-9 _ . - "
+                            "beginning with a letter or a digit")
+        return options.run_name
+    name = re.sub(r"[^A-Za-z0-9_.-]+", "-", Path(options.out).resolve().name)
+    name = re.sub(r"^[^A-Za-z0-9]+", "", name)[:64]
+    return name or f"trial-{options.seed}"
+
+
 def _run_distribution(name: str) -> str:
     """The nest's distribution field takes [a-z0-9_]{1,32}."""
-    import re
-
     text = re.sub(r"[^a-z0-9_]", "_", str(name).lower())[:32]
     return text or "custom"
 

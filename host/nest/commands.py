@@ -12,6 +12,8 @@ import time
 from pathlib import Path
 
 from harvester_common.errors import UserError
+from harvester_common.params import BY_NAME
+from harvester_common.units import ARENA_M, TICK_S
 
 DEFAULT_DB = Path("runs/nest.db")
 
@@ -74,10 +76,11 @@ def register(sub: argparse._SubParsersAction, prog: str | None = None) -> None:
                                           "for, else unspecified)")
     p.add_argument("--strategy", type=Path, help="strategy.json whose parameters the robots run; the run takes "
                                                  "its conditions (distribution, robots, error) from it")
-    p.add_argument("--rate-pheromone-decay", type=float,
-                   help="λ_pd per tick, when the robots run their own parameters")
-    p.add_argument("--arena", type=float, nargs=2, default=(10.0, 10.0), metavar=("WIDTH_M", "HEIGHT_M"))
-    p.add_argument("--tick-seconds", type=float, default=0.5)
+    decay = BY_NAME["rate_pheromone_decay"]
+    p.add_argument(decay.cli_option, type=float,
+                   help=f"{decay.symbol} per tick, when the robots run their own parameters")
+    p.add_argument("--arena", type=float, nargs=2, default=(ARENA_M, ARENA_M), metavar=("WIDTH_M", "HEIGHT_M"))
+    p.add_argument("--tick-seconds", type=float, default=TICK_S)
     p.add_argument("--seed", type=int, default=0,
                    help="the run's seed, from which the server draws its pheromone choices (default 0)")
     p.set_defaults(func=checked_start_run)
@@ -86,11 +89,18 @@ def register(sub: argparse._SubParsersAction, prog: str | None = None) -> None:
     p.add_argument("name")
     p.set_defaults(func=cmd_stop_run)
 
-    p = with_db(nsub.add_parser("export", help="write a run's full log as CSV and JSON lines"))
+    p = with_db(nsub.add_parser("export", help="write a run's full log as CSV and JSON lines, or as one MCAP file "
+                                               "for Foxglove (--format mcap)"))
     p.add_argument("run", help="the run's name")
-    p.add_argument("-o", "--output", type=Path, help="output directory (default runs/nest-export/RUN)")
+    p.add_argument("--format", choices=("csv", "mcap"), default="csv",
+                   help="csv: a folder of CSV, JSON lines and the trace (default); mcap: one MCAP file of Foxglove's "
+                        "well-known schemas (README: the trial in Foxglove)")
+    p.add_argument("-o", "--output", type=Path, help="output directory (default runs/nest-export/RUN); with --format "
+                                                     "mcap the file (default runs/nest-export/RUN.mcap)")
     p.add_argument("--png", action="store_true",
                    help="also draw the run with the simulator's picture of an hour (run.png)")
+    p.add_argument("--plan", type=Path, help="with --format mcap: the plan.csv the tags were laid from, so the file "
+                                             "shows the unread tags too (without it: the tags read, where read)")
     p.set_defaults(func=cmd_export)
 
     p = nsub.add_parser("openapi", help="write the API's OpenAPI schema (JSON)")
@@ -166,7 +176,7 @@ def settle_memory() -> None:
 
     import numpy as np
 
-    from sim.decisions import pheromone_lifetime, pheromone_strength, weighted_choice
+    from harvester_common.rules import pheromone_lifetime, pheromone_strength, weighted_choice
     pheromone_strength(0.1, 1.0)
     pheromone_lifetime(0.1)
     weighted_choice(np.ones(2), 2, 0.5)
@@ -246,10 +256,9 @@ def cmd_start_run(args) -> int:
     principals.check_name(args.name, "run name")
     parameters, distribution, notes = None, args.distribution, ""
     if args.strategy:
-        from harvester_common.params import as_dict
         from sim.strategy import load_strategy
         strategy = load_strategy(args.strategy)
-        parameters = as_dict(strategy.vector)
+        parameters = strategy.parameters
         c = strategy.conditions
         evolved = str(c.get("distribution", ""))
         if distribution is None and re.fullmatch(r"[a-z0-9_]{1,32}", evolved):
@@ -303,6 +312,10 @@ def cmd_stop_run(args) -> int:
 
 
 def cmd_export(args) -> int:
+    if args.format == "mcap":
+        return cmd_export_mcap(args)
+    if args.plan is not None:
+        raise UserError("--plan goes with --format mcap")
     from .export import export_run
     out = args.output or Path("runs/nest-export") / args.run
     written = export_run(open_db(args.db, create=False), args.run, out)
@@ -312,6 +325,18 @@ def cmd_export(args) -> int:
         written.append(out / "run.png")
     for path in written:
         print(f"wrote {path}")
+    return 0
+
+
+def cmd_export_mcap(args) -> int:
+    if args.png:
+        raise UserError("--png goes with --format csv")
+    from host.field.record import plan_tags
+
+    from .scene import export_mcap, summary
+    tags = plan_tags(args.plan) if args.plan is not None else None
+    out = args.output or Path("runs/nest-export") / f"{args.run}.mcap"
+    print(summary(export_mcap(args.db, out, args.run, tags, source="nest")))
     return 0
 
 

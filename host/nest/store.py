@@ -19,13 +19,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from harvester_common.params import as_dict, as_vector, parameter_hash
-from sim.decisions import PHEROMONE_FLOOR, pheromone_lifetime, pheromone_strength, weighted_choice
+from harvester_common.units import ARENA_M, TICK_S
+from harvester_common.rules import PHEROMONE_FLOOR, pheromone_lifetime, pheromone_strength, weighted_choice
 
 from .errors import NestError
 from .principals import iso
 
-DEFAULT_ARENA = {"width_m": 10.0, "height_m": 10.0}  # the standard arena, nest at the centre
-DEFAULT_TICK_SECONDS = 0.5
+DEFAULT_ARENA = {"width_m": ARENA_M, "height_m": ARENA_M}  # the standard arena, nest at the centre
+DEFAULT_TICK_SECONDS = TICK_S
 # A record made at the run's start comes out a hair before it: unix seconds near 2e9 are floats
 # good to 2e-7 s, and robots floor their ages to the microsecond. Nothing as small is a real
 # record of before.
@@ -49,6 +50,7 @@ class Run:
         self.notes = row["notes"]
         self.started_at = row["started_at"]
         self.stopped_at = row["stopped_at"]
+        self.started_by = row["started_by"]  # "trial": a virtual trial's, whose run clock is simulated
 
     @property
     def running(self) -> bool:
@@ -60,7 +62,9 @@ class Run:
         if not (isinstance(self.tick_seconds, (int, float)) and self.tick_seconds > 0
                 and math.isfinite(self.tick_seconds)):
             return 0.0  # a row written before start-run checked its input: still listable
-        return max(0.0, (end - self.started_at) / self.tick_seconds)
+        # The elapsed time to the microsecond: unix seconds (~1.7e9) carry up to ~2.4e-7 s of float
+        # rounding each, which would otherwise show as ticks like 61.90000009536743 in the records.
+        return max(0.0, round(end - self.started_at, 6) / self.tick_seconds)
 
     def after_stop(self, made: "Made") -> bool:
         return self.stopped_at is not None and (not made.stamped or made.at > self.stopped_at)

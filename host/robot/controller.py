@@ -32,10 +32,12 @@ from typing import Callable
 
 import numpy as np
 
+from harvester_common import rules as decisions  # the shared rules, as the simulator compiles them
 from harvester_common.params import NAMES
-from sim import decisions
 
-from .body import (SEARCH_STEP_CM, BeaconFinder, Find, FrameSource, NestServer, Record, RobotBody, RobotGeometry,
+from harvester_common.units import SEARCH_STEP_CM
+
+from .body import (BeaconFinder, Find, FrameSource, NestServer, Record, RobotBody, RobotGeometry,
                    RobotLink, Settings, TagDetector)
 from .camera import CameraError
 from .command_table import params_keys
@@ -237,7 +239,12 @@ class Controller:
         return find
 
     def _at_nest(self, find: Find | None):
-        """Delivery and the nest decisions (spec §2.6); returns the next trip's target."""
+        """Delivery and the nest decisions (spec §2.6); returns the next trip's target. Its records
+        are made at one moment, the robot standing still: queued as one."""
+        with self.body.together():
+            return self._decide_at_nest(find)
+
+    def _decide_at_nest(self, find: Find | None):
         b = self.body
         b.enter("at_nest")
         if find is not None:

@@ -9,6 +9,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from harvester_common.errors import UserError
+from harvester_common.units import TICK_S, TICKS_PER_HOUR
 
 from .settings import PRESETS, QUICK_CHANGES, with_overrides
 
@@ -47,13 +48,16 @@ def _common(p: argparse.ArgumentParser, study: str) -> None:
                           "(population 20, generations 22, evaluations 4, repeats 3)")
     p.add_argument("--resume", action="store_true",
                    help="continue the experiment in --out, skipping finished units (keeps its settings)")
+    p.add_argument("--render", action="store_true",
+                   help="rewrite report.md and the figures of the finished experiment in --out from its records "
+                        "(records/*.jsonl or .jsonl.gz, so also a packed folder without units/), running nothing")
     g = p.add_argument_group("GA and measurement (override the preset)")
     g.add_argument("--repeats", type=int, help="independent evolutions per condition (paper 10)")
     g.add_argument("--population", type=int, help="swarms per generation (paper 100)")
     g.add_argument("--generations", type=int, help="generations (paper 100)")
     g.add_argument("--evaluations", type=int, help="hours per swarm per generation (paper 8)")
     g.add_argument("--runs", type=int, help="hours on new layouts measuring each final strategy (paper 100)")
-    g.add_argument("--ticks", type=int, help="ticks of 0.5 s per hour-long run (default 7200)")
+    g.add_argument("--ticks", type=int, help=f"ticks of {TICK_S:g} s per hour-long run (default {TICKS_PER_HOUR})")
     g.add_argument("--seed", type=int, help="the root seed of every unit (default 1)")
     g.add_argument("--tournament-size", type=int, help="default 2")
     g.add_argument("--crossover-rate", type=float, help="default 1.0")
@@ -96,7 +100,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("experiment", help="run one of the paper's studies and write its report",
                        description="The three studies of Hecker & Moses (2015), each a list of resumable "
                                    "evolutions and measurements, with a report (report.md, figures, "
-                                   "raw records) in --out.")
+                                   "raw records) in --out. The host part adds field-tolerance: the paper's "
+                                   "physical result (Fig. 6b) in the virtual field.")
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
     studies = p.add_subparsers(dest="study", metavar="STUDY")
     helps = {"error-tolerance": "strategies evolved with and without the iAnt error, measured with error",
@@ -106,6 +111,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         q = studies.add_parser(name, help=text, description=text + ".")
         _common(q, name)
         q.set_defaults(func=cmd_experiment)
+
+
+def study_parsers(sub: argparse._SubParsersAction) -> argparse._SubParsersAction | None:
+    """The `experiment` command's own subparsers, for a part outside the simulator to add a study
+    of its own there (the host's field-tolerance: sim never imports host, so host adds itself);
+    None when `experiment` is not registered."""
+    p = sub.choices.get("experiment")
+    if p is None:
+        return None
+    return next((a for a in p._actions if isinstance(a, argparse._SubParsersAction)), None)
 
 
 def overrides_from_args(args) -> dict:
@@ -131,13 +146,28 @@ def _describe_executor(executor, args) -> str:
     return f"{workers} local thread{'s' if workers != 1 else ''}"
 
 
+def render_experiment(study: str, out: Path, preset: str | None = None, overrides: dict | None = None) -> Path:
+    """Rewrites report.md and the figures of a finished experiment from its records alone (they
+    may be gzip-packed, the units/ left out): nothing runs and no session is added."""
+    from . import records, report
+
+    out = Path(out)
+    if preset is not None or overrides:
+        raise UserError("--render takes no preset or setting: it renders the experiment's own")
+    data = report.read_experiment(out)
+    if data["study"] != study:
+        raise UserError(f"{out} holds a {data['study']} experiment, not {study}")
+    plan = report.STUDIES[study].plan(report.settings_of(data, out))
+    return report.write_report(out, data, plan, records.load(out))
+
+
 def run_experiment(study: str, out: Path, preset: str | None = None, overrides: dict | None = None,
                    resume: bool = False, executor=None, executor_label: str = "in-process",
                    stop_after: int | None = None, log=print) -> Path | None:
     """Plans, runs (skipping finished units), gathers the records and writes the report.
     Returns report.md, or None when stopped early by stop_after (used to test resuming)."""
     from . import inputs, records, report
-    from .units import RunSummary, check_plan, run_units
+    from .units import RunSummary, check_plan, run_units, unit_seconds
 
     out = Path(out)
     overrides = dict(overrides or {})
@@ -189,6 +219,8 @@ def run_experiment(study: str, out: Path, preset: str | None = None, overrides: 
     if len(summary.ran) + len(summary.skipped) < len(plan):
         return None
     recs = records.gather(out, plan)
+    data["unit_seconds"] = unit_seconds(out, plan)  # so a packed copy (no units/) still reports them
+    report.write_experiment(out, data)
     return report.write_report(out, data, plan, recs)
 
 
@@ -196,6 +228,12 @@ def cmd_experiment(args) -> int:
     from ..executors import open_executor
 
     overrides = overrides_from_args(args)
+    if args.render:
+        if args.resume:
+            raise UserError("--render and --resume exclude each other: --render runs nothing")
+        path = render_experiment(args.study, args.out, args.preset, overrides)
+        print(f"wrote {path} (figures beside it) from its records")
+        return 0
     with open_executor(args.workers, args.dask_scheduler, args.dask_local) as executor:
         path = run_experiment(args.study, args.out, args.preset, overrides, args.resume, executor,
                               _describe_executor(executor, args))

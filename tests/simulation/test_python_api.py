@@ -25,6 +25,9 @@ def test_api_evaluate_is_evaluate_csv(repo_root, tmp_path):
 
     cli = pd.read_csv(tmp_path / "e.csv")
     mine = api.evaluate(api.load_strategy(strategy), api.world("clustered", robots=3), runs=6, seed=4)
+    for col in mine.columns:  # a CSV's empty cell reads back as NaN: the API's empty text
+        if pd.api.types.is_string_dtype(mine[col]) and (mine[col] == "").all():
+            cli[col] = cli[col].astype(object).fillna("")
     pd.testing.assert_frame_equal(mine, cli, check_dtype=False)
 
 
@@ -53,3 +56,17 @@ def test_api_refuses_bad_input_with_user_errors():
         api.sweep("random-walk", {"robots": []}, w)
     with pytest.raises(api.UserError, match="unknown setting"):
         api.sweep("random-walk", {"p_q": [1]}, w)
+
+
+def test_the_default_strategy_loads_by_name_from_any_folder(tmp_path, monkeypatch, repo_root):
+    from sim import api
+    from sim.strategy import load_strategy
+
+    by_file = load_strategy(repo_root / "firmware" / "default_strategy.json")
+    monkeypatch.chdir(tmp_path)  # no firmware/ here
+    for s in (api.load_strategy("default"), load_strategy("default")):
+        assert s.hash == by_file.hash and s.conditions == by_file.conditions
+    (tmp_path / "default").write_text("not a strategy")  # a name means the same in any folder
+    assert api.load_strategy("default").hash == by_file.hash
+    with pytest.raises(api.UserError, match="no such strategy file nor baseline"):
+        api.load_strategy("defaults")
