@@ -137,7 +137,7 @@ def _alarm(signum, frame):
     raise CaseTimeout(f"still running after {CASE_SECONDS:g} s")
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")  # one per process: cheap, so the cases share out over every worker
 def busy_port():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
