@@ -42,7 +42,8 @@ def shared_fixture_group(item: pytest.Item) -> str | None:
             params.append(f"{name}={callspec.indices[name]}")
     if not shares:
         return None
-    return module + (f"[{','.join(sorted(params))}]" if params else "")
+    # (no "]" or "@" in the name: xdist reads a node id's group after its last "@" past any "]")
+    return module + "".join(f":{p}" for p in sorted(params))
 
 
 def _durations(config: pytest.Config) -> dict[str, float]:
