@@ -232,6 +232,7 @@ def test_the_report_has_the_fig7_section_and_figure(tiny):
     assert json.loads((tiny / "experiment.json").read_text())["unit_seconds"]["evolution"] > 0
 
 
+@pytest.mark.slow
 def test_render_rewrites_a_packed_report_from_its_records(tiny, tmp_path):
     packed = tmp_path / "packed"
     shutil.copytree(tiny, packed, ignore=shutil.ignore_patterns("units"))
@@ -261,6 +262,7 @@ def test_render_refuses_settings(tiny, args, message):
     assert p.returncode == 2 and message in p.stderr and "Traceback" not in p.stderr, p.stderr
 
 
+@pytest.mark.slow
 def test_render_needs_a_finished_experiment(tiny, tmp_path):
     p = harvester("experiment", "error-tolerance", "--out", tmp_path / "nothing", "--render")
     assert p.returncode == 2 and "not an experiment's folder" in p.stderr

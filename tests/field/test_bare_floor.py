@@ -62,6 +62,7 @@ def test_a_frame_with_a_tag_in_view_is_rendered_for_the_decoder_whole_cut_or_sme
     assert tag_candidates(frame)  # its paper shows: the alignment has a square to centre on
 
 
+@pytest.mark.slow
 def test_the_sample_decoded_is_seeded_on_its_own_stream_and_near_its_fraction():
     n = 3000
     sampled, every = _view(seed=4), _view(seed=4, decode_every_frame=True)

@@ -57,6 +57,7 @@ def test_the_same_seed_gives_the_same_plan_and_another_seed_another():
     assert a.tags == b.tags and a.tags != c.tags
 
 
+@pytest.mark.slow
 def test_files_round_trip_and_the_tag_sheet_holds_exactly_the_plans_tags(tmp_path):
     from host.robot.tags import make_detector
     from host.robot.tagsheet import page_array, render_pages
@@ -233,6 +234,7 @@ def test_a_plan_beyond_the_fence_is_read_back_and_a_grid_larger_than_the_floor_i
         make_plan("large", 1)
 
 
+@pytest.mark.slow
 def test_field_plan_prints_the_floor_and_the_count_beyond_the_fence(tmp_path, capsys):
     from sim.cli import main
 

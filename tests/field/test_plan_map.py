@@ -117,6 +117,7 @@ def test_no_two_texts_of_a_page_overlap_and_each_page_states_its_true_scale_and_
     assert n == len(plan_pages(plan, paper))
 
 
+@pytest.mark.slow
 def test_the_pdf_pages_are_the_paper_and_the_plan_json_says_what_it_was_made_from(tmp_path):
     import hashlib
     import json

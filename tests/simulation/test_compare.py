@@ -129,6 +129,7 @@ def test_compare_bad_input(tmp_path, repo_root, args, message):
     assert len(p.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_the_csvs_name_an_error_model_file_by_its_path_and_hash(tmp_path, repo_root):
     """A fitted model is mostly called "robot": the tables name its file and SHA-256, so a row says
     which exact model it ran with; a built-in model leaves both empty."""

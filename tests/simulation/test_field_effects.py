@@ -53,6 +53,7 @@ def _rows(trace, robot, kinds):
     WorldConfig(BUILTIN["random"], switches=OFF),
     WorldConfig(BUILTIN["large"], robots=24, ticks=1200),
 ])
+@pytest.mark.slow
 def test_with_every_effect_off_the_kernel_is_the_one_without_them(w):
     """The kernel given an all-zero fx array and the kernel given none: every count, statistic and
     traced event the same."""
@@ -102,6 +103,7 @@ def _run(tree: Path, *args, cwd: Path):
     return proc.stdout
 
 
+@pytest.mark.slow
 def test_with_the_effects_off_a_small_evolve_and_evaluate_are_byte_for_byte_the_base_commits(tmp_path):
     """An evolution's folder (config, generations, strategy, header, and the checkpoint but for its
     wall times) and evaluate's printed line and per-run statistics and conditions (its CSV less the
@@ -361,6 +363,7 @@ def test_a_measured_file_of_any_content_is_values_or_a_one_line_error(tmp_path_f
         assert isinstance(preset.values, fe.FieldValues)
 
 
+@pytest.mark.slow
 def test_a_bad_preset_or_effect_is_a_one_line_error(tmp_path):
     for args in (["--field-effects", "collisions"], ["--field-effects", "all", "--field-preset", "nowhere"],
                  ["--field-reading", "ideal"], ["--field-reading", "iant-2015", "--error", "iant"],
@@ -382,6 +385,7 @@ def test_the_effects_are_recorded_in_the_worlds_description_and_read_back():
     assert world_from_json(WorldConfig().describe()).field_effects == fe.FieldEffects()
 
 
+@pytest.mark.slow
 def test_evaluate_and_compare_take_the_effects_and_record_them(tmp_path):
     strategy = "firmware/default_strategy.json"
     out = harvester("evaluate", strategy, "--runs", "5", "--seed", "2", "--field-effects", "motion,congestion",
@@ -400,6 +404,7 @@ def test_evaluate_and_compare_take_the_effects_and_record_them(tmp_path):
     assert {r["error"] for r in rows} == {model.name}
 
 
+@pytest.mark.slow
 def test_an_evolution_records_its_effects_and_a_resume_keeps_them(tmp_path):
     out = tmp_path / "run"
     harvester("evolve", "--robots", "2", "--population", "4", "--generations", "1", "--evaluations", "1",
@@ -430,6 +435,7 @@ def test_a_run_without_effects_refuses_them_on_resume(tmp_path):
     assert proc.returncode == 2 and "differs from the run's 'none'" in proc.stderr
 
 
+@pytest.mark.slow
 def test_a_sweep_over_the_effects_records_them_and_refuses_another_plan_on_resume(tmp_path):
     out = tmp_path / "sw"
     harvester("sweep", "firmware/default_strategy.json", "--set", "field_effects=none,congestion+motion,all",
@@ -448,6 +454,7 @@ def test_a_sweep_over_the_effects_records_them_and_refuses_another_plan_on_resum
     assert list(csv.DictReader((out / "runs.csv").open())) == rows
 
 
+@pytest.mark.slow
 def test_a_sweep_plan_from_before_the_effects_resumes(tmp_path):
     """A plan.json written before the settings existed lacks them: it resumes as none."""
     out = tmp_path / "sw"
