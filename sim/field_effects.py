@@ -44,7 +44,7 @@ from __future__ import annotations
 import functools
 import json
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -227,6 +227,11 @@ class FieldEffects:
 
     def has(self, effect: str) -> bool:
         return effect in self.effects
+
+    def without(self, *names: str) -> "FieldEffects":
+        """The same values with the named effects off (an ablation: what each one costs)."""
+        drop = parse_effects(list(names)) if names else ()
+        return replace(self, effects=tuple(e for e in self.effects if e not in drop))
 
     def as_array(self) -> np.ndarray:
         """The kernel's fx array (all zeros when every effect is off); a fresh copy."""

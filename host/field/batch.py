@@ -59,6 +59,7 @@ IDENTITY_OPTIONS = {
     "strategy": "--strategy", "robot_profile": "--robot-profile", "robot_profile_settings": "--robot-profile",
     "firmware": "--firmware", "prediction_runs": "--prediction-runs", "faults": "--fault",
     "calibration": "--calibration", "calibration_rounds": "--calibration-rounds", "hold_seconds": "--hold-seconds",
+    "robots_pass_through": "--robots-pass-through",
 }
 COLUMNS = ("trial", "seed", "strategy", "robot_profile", "robots", "distribution", "plan", "minutes", "speed",
            "firmware", "faults", "collected", "prediction_mean", "prediction_sd", "prediction_runs", "ratio",
@@ -135,6 +136,7 @@ class TrialSpec:
     calibration: bool = False
     calibration_rounds: int = 20
     hold_seconds: float = 0.0
+    robots_pass_through: bool = False  # the ablation of the field's congestion (trial --robots-pass-through)
     name: str | None = None  # the trial's folder in the batch's (default seed-SEED)
 
     @property
@@ -193,6 +195,8 @@ class TrialSpec:
             bad("faults must be a list of texts such as 'kill-app@120+30:2'")
         if not isinstance(self.calibration, bool):
             bad("calibration must be True or False")
+        if not isinstance(self.robots_pass_through, bool):
+            bad("robots_pass_through must be True or False")
 
     def options(self, out: Path, plan=None):
         """The trial's TrialOptions (the plan made here unless given), checked."""
@@ -208,7 +212,8 @@ class TrialSpec:
                          speed=self.speed, strategy_path=None if self.strategy is None else Path(self.strategy),
                          faults=faults, progress=False, prediction_runs=self.prediction_runs, port=0,
                          firmware=self.firmware, profile=profile, calibration=self.calibration,
-                         hold_s=self.hold_seconds, calibration_rounds=self.calibration_rounds)
+                         hold_s=self.hold_seconds, calibration_rounds=self.calibration_rounds,
+                         robots_pass_through=self.robots_pass_through)
         o.check()
         return o
 
@@ -248,7 +253,9 @@ def identity(spec: TrialSpec) -> dict:
             "firmware": spec.firmware, "prediction_runs": spec.prediction_runs,
             "faults": [f.describe() for f in o.faults], "calibration": spec.calibration,
             "calibration_rounds": spec.calibration_rounds if spec.calibration else None,
-            "hold_seconds": float(spec.hold_seconds) if spec.calibration else None}
+            "hold_seconds": float(spec.hold_seconds) if spec.calibration else None,
+            # only when on: a batch from before the setting keeps its identity
+            **({"robots_pass_through": True} if spec.robots_pass_through else {})}
 
 
 def _difference(old: dict, new: dict) -> str | None:

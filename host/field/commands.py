@@ -120,6 +120,9 @@ def register(sub) -> None:
                    help="what the virtual robots' outboxes and the nest's database survive: power-loss (default: "
                         "every commit fsynced, as on a real robot and nest) or crash (a commit survives a killed app "
                         "or nest, the trial's faults, not the machine's power loss; faster on disk; the same trial)")
+    p.add_argument("--robots-pass-through", action="store_true",
+                   help="an ablation: the robots' rangers see the beacon but not one another, so robots never meet "
+                        "(the field without its congestion); the prediction leaves congestion out too")
     p.set_defaults(func=cmd_trial)
     # Hidden from the usage line, where `report ...` looked required: the usage shows every form.
     tsub = p.add_subparsers(dest="trial_command", metavar="report|export", help=argparse.SUPPRESS)
@@ -283,7 +286,8 @@ def cmd_trial(args) -> int:
                            calibration=args.calibration, hold_s=args.hold_seconds,
                            calibration_rounds=args.calibration_rounds, run_name=args.run, foxglove=args.foxglove,
                            foxglove_host=args.foxglove_host, decode_every_frame=args.decode_every_frame,
-                           durability=args.durability, on_start=_started)
+                           durability=args.durability, robots_pass_through=args.robots_pass_through,
+                           on_start=_started)
     trial = Trial(options)
     rec = trial.run()
     pred = rec["sim_prediction"]
@@ -335,7 +339,8 @@ def batch_specs(args) -> list:
                       strategy=None if args.strategy is None else str(args.strategy),
                       robot_profile=args.robot_profile, firmware=args.firmware, speed=speed,
                       prediction_runs=args.prediction_runs, faults=tuple(args.fault), calibration=args.calibration,
-                      calibration_rounds=args.calibration_rounds, hold_seconds=args.hold_seconds) for s in seeds]
+                      calibration_rounds=args.calibration_rounds, hold_seconds=args.hold_seconds,
+                      robots_pass_through=args.robots_pass_through) for s in seeds]
 
 
 def cmd_trial_batch(args) -> int:

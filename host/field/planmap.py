@@ -436,7 +436,6 @@ def _draw_overview(plan: Plan, page: Page, pages: list[Page], layout: Layout):
     _draw_labels(ax, labels, page.region, page.scale, colour=lambda text: "tab:blue" if text.startswith("p.")
                  else "k")
     n_piles = sum(p.kind == "pile" for p in pages)
-    n_single_pages = sum(p.kind == "singles" for p in pages)
     singles = sum(len(p.tags) for p in pages if p.kind == "singles")
     lines = [f"{plan.distribution}: {len(plan)} tags, in {n_piles} piles of more than one tag (P1 … P{n_piles}, "
              f"pages 2–{n_piles + 1}) and {singles} single tags (pages {n_piles + 2}–{len(pages)}: the blue squares)",

@@ -45,15 +45,19 @@ PREDICTION_KEYS = ("mean", "sd", "runs", "model", "error", "field_effects", "ci9
 PAPER_MODEL = "paper"  # the prediction's model without the field's effects: the `iant` error
 
 
-def prediction_model(name: str):
+def prediction_model(name: str, without: tuple[str, ...] = ()):
     """(the model's name, the world's field effects, its error model) for a prediction: `paper`, or
-    a measured profile's field reading."""
+    a measured profile's field reading; `without`: those field effects off (an ablation, or a
+    trial whose robots pass through one another: no congestion to predict)."""
     from sim.errormodel import IANT
     from sim.field_effects import FieldEffects, field_reading
 
     if name == PAPER_MODEL:
         return PAPER_MODEL, FieldEffects(), IANT
     effects, error = field_reading(name)
+    if without:
+        effects = effects.without(*without)
+        return f"field reading {name} without {' and '.join(without)}", effects, error
     return f"field reading {name}", effects, error
 
 
@@ -135,17 +139,19 @@ def per_robot(records: dict) -> dict[str, dict]:
 # ----------------------------------------------------------------------------- the simulator's prediction
 
 def predict(strategy_vector, distribution: str | None, plan: Plan, robots: int, minutes: float, seed: int,
-            runs: int, on_plan: bool = False, fence_cm: float | None = FENCE_CM, model: str = PAPER_MODEL) -> dict:
+            runs: int, on_plan: bool = False, fence_cm: float | None = FENCE_CM, model: str = PAPER_MODEL,
+            without: tuple[str, ...] = ()) -> dict:
     """The simulator's collection over the same minutes: mean, sd, the mean's 95 % CI (ci95), the
     2.5–97.5 % range of the runs (range95: where one trial is expected), and the curve over time;
     on fresh layouts of the distribution, or (on_plan, or a plan without a named distribution) on
     the plan's own layout; in a world with the robots' fence (fence_cm None: the paper's,
-    without); with `model` (prediction_model: paper, or a profile's field reading)."""
+    without); with `model` (prediction_model: paper, or a profile's field reading) and the field
+    effects `without` off."""
     from sim import engine, kernel
     from sim.compare import mean_ci
     from sim.worlds import BUILTIN
 
-    model_name, effects, error = prediction_model(model)
+    model_name, effects, error = prediction_model(model, without)
 
     ticks = max(1, int(round(minutes * 60.0 / TICK_S)))
     points = np.unique(np.linspace(ticks / CURVE_POINTS, ticks, CURVE_POINTS).round().astype(int).clip(1, None))
@@ -560,7 +566,8 @@ def report_markdown(rec: dict, virtual: bool, out: Path | None = None) -> str:
 def _model_words(pred: dict) -> str:
     """The prediction's model and intervals, in the report (a record from before them: its error)."""
     model = pred.get("model") or "paper"
-    words = f"{pred['error']} error" if model == "paper" else f"{model}: error {pred['error']}, every field effect"
+    effects = "every field effect" if pred.get("field_effects") in (None, "all") else f"field effects {pred['field_effects']}"
+    words = f"{pred['error']} error" if model == "paper" else f"{model}: error {pred['error']}, {effects}"
     return words + _interval_words(pred)
 
 
@@ -661,11 +668,13 @@ def write_trial_outputs(trial) -> dict:
     dist = sim_distribution(o.plan.source) if o.plan.source else None
     model = auto_model(o.profile.name) if o.prediction_model == "auto" else o.prediction_model
     prediction = on_plan = None
+    # robots that pass through one another meet no congestion: none is predicted (a paper prediction has none)
+    without = ("congestion",) if o.robots_pass_through and model != PAPER_MODEL else ()
     if not o.calibration:  # a calibration run forages for nothing: there is no collection to predict
         prediction = predict(trial.strategy.vector, dist, o.plan, o.robots, o.minutes, o.seed, o.prediction_runs,
-                             model=model)
+                             model=model, without=without)
         on_plan = predict(trial.strategy.vector, dist, o.plan, o.robots, o.minutes, o.seed, o.prediction_runs,
-                          on_plan=True, model=model)
+                          on_plan=True, model=model, without=without)
     run = records["run"]
     wall = None if trial.wall_seconds is None else round(trial.wall_seconds, 2)
     extra = {"robots": o.robots, "minutes": o.minutes, "distribution": o.plan.distribution, "seed": o.seed,
@@ -681,6 +690,7 @@ def write_trial_outputs(trial) -> dict:
              "restarts": dict(zip(trial.names, trial.restarts)), "errors": trial.errors,
              "lost": trial.lost or {}, "complete": not trial.lost,
              "down_camera": _down_camera(trial), "durability": o.durability,
+             "robots_pass_through": o.robots_pass_through,
              "dashboard": trial.dashboard if trial.server is not None else None}
     return write_report(o.out, records, o.plan, prediction, extra, truth=trial.truth, db_path=trial.db_path,
                         on_plan=on_plan, fence=trial.fence, report=not o.calibration)

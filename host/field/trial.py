@@ -138,6 +138,9 @@ class TrialOptions:
     # robot's and a real nest's) or "crash" (a commit reaches the operating system: it survives a killed
     # app or nest, the faults a trial applies, but not the power loss of the trial's machine)
     durability: str = "power-loss"
+    # An ablation, virtual only: the robots' rangers do not see one another, so they never meet or
+    # avoid one another (the field without its congestion; the beacon is still seen)
+    robots_pass_through: bool = False
 
     def check(self) -> None:
         if not 1 <= self.robots <= MAX_ROBOTS:
@@ -190,7 +193,7 @@ class Trial:
         self.names = [f"r{i + 1}" for i in range(options.robots)]
         self.clock = SimClock(speed=options.speed)
         self.seeds = np.random.SeedSequence(options.seed).spawn(options.robots + 1)
-        self.field = Field(options.plan.world_tags(options.seed))
+        self.field = Field(options.plan.world_tags(options.seed), pass_through=options.robots_pass_through)
         self.robots: list[FieldRobot] = []
         self.parts: dict[int, object] = {}
         self.apps: dict[int, object] = {}

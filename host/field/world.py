@@ -30,15 +30,19 @@ _CONE_RAD = math.radians(RANGER_CONE_DEG)
 
 
 class Field(World):
-    """Tags by id at (x, y, angle) in cm around the beacon, and the robots' bodies."""
+    """Tags by id at (x, y, angle) in cm around the beacon, and the robots' bodies. pass_through:
+    the rangers see the beacon only, so robots never meet (an ablation of the field's congestion)."""
 
-    def __init__(self, tags: dict[int, tuple[float, float, float]]):
+    def __init__(self, tags: dict[int, tuple[float, float, float]], pass_through: bool = False):
         super().__init__(dict(tags))
         self.bodies: list[Body] = []
+        self.pass_through = pass_through
 
     def ranger(self, body: Body, radius_cm: float) -> float:
         """The beacon's surface or the nearest other robot in the ranger's cone, else 300."""
         best = super().ranger(body, radius_cm)
+        if self.pass_through:
+            return best
         h = math.radians(body.facing)
         sin_h, cos_h = math.sin(h), math.cos(h)
         fx, fy = body.x + radius_cm * sin_h, body.y + radius_cm * cos_h
