@@ -20,8 +20,8 @@ calibration) on the plan's own layout, over --prediction-runs simulated hours.
   they never meet: the field without its congestion). The field's other effects — the turning and
   step time, the time to localise at the beacon, the camera's and the survey's footprint — are the
   robot's own body and procedure: the field cannot switch them off, so for them only the
-  simulator's cost is measured. A cost is the tags an hour the effect takes (all on − it off),
-  a mean over the seeds with its 95 % interval.
+  simulator's cost is measured. A cost is the tags an hour the effect takes (collected with it
+  off − with every effect on), a mean over the seeds with its 95 % interval.
 
 What collected is a result: nothing here is tuned to it. The field effects' values are inputs,
 measured by bench/field_effects.py from the field's ground truth (results/field-effects/).
@@ -168,7 +168,7 @@ def ablation(trials: list[dict], sim_rows: list[dict], minutes: float) -> list[d
     for n, d in cells:
         for e in EFFECTS:
             rows = [r for r in sim_rows if (r["robots"], r["distribution"], r["effect"]) == (n, d, e)]
-            sim_cost = [(r["prediction_all"] - r["prediction_without"]) * per_hour for r in rows]
+            sim_cost = [(r["prediction_without"] - r["prediction_all"]) * per_hour for r in rows]
             row = {"robots": n, "distribution": d, "effect": e, "seeds": len(rows),
                    "sim_cost": summary(sim_cost).mean, "sim_low": ci95(sim_cost)[0], "sim_high": ci95(sim_cost)[1],
                    "field_cost": None, "field_low": None, "field_high": None, "field_seeds": 0,
@@ -180,7 +180,7 @@ def ablation(trials: list[dict], sim_rows: list[dict], minutes: float) -> list[d
                     off = by_name.get(trial_name(n, d, r["seed"], True))
                     if on and off and on["collected"] is not None and off["collected"] is not None \
                             and off["status"] != "failed":
-                        pairs.append((float(on["collected"]) - float(off["collected"])) * per_hour)
+                        pairs.append((float(off["collected"]) - float(on["collected"])) * per_hour)
                 if pairs:
                     lo, hi = ci95(pairs)
                     row.update(field_cost=summary(pairs).mean, field_low=lo, field_high=hi, field_seeds=len(pairs))
@@ -199,11 +199,11 @@ def missing_effect(cell: dict, abl: list[dict]) -> str:
     for r in abl:
         if (r["robots"], r["distribution"]) != (cell["robots"], cell["distribution"]) or r["field_cost"] is None:
             continue
-        # the field pays field_cost for the effect, the simulator sim_cost: a difference d explains a gap −d
+        # the field loses field_cost to the effect, the simulator sim_cost: a difference d explains a gap −d
         mismatch = r["field_cost"] - r["sim_cost"]
         if mismatch * gap < 0 and abs(mismatch) >= 0.5 * abs(gap):
-            words.append(f"{r['effect']}: the field pays {abs(mismatch):.1f} tags an hour "
-                         f"{'more' if mismatch > 0 else 'less'} than the simulator")
+            words.append(f"{r['effect']}: the field loses {abs(mismatch):.1f} tags an hour "
+                         f"{'more' if mismatch > 0 else 'less'} to it than the simulator")
     if words:
         return "; ".join(words)
     side = "more" if gap > 0 else "fewer"
@@ -234,8 +234,8 @@ def tables(agree: list[dict], abl: list[dict], meta: dict) -> str:
     within = sum(1 for c in agree if c["within"])
     lines += ["", f"{within} of {len(agree)} ratios lie within 0.85–1.15.", ""]
     if abl:
-        lines += ["**Ablation** — what each field effect costs, in tags an hour (all effects on − this one off; "
-                  "mean over the seeds, 95 % interval):", "",
+        lines += ["**Ablation** — what each field effect costs, in tags an hour (collected with it off − with every "
+                  "effect on; mean over the seeds, 95 % interval):", "",
                   "| robots | distribution | effect | simulator | 95 % interval | field | 95 % interval | how the field switches it off |",
                   "|---|---|---|---|---|---|---|---|"]
         for r in abl:
