@@ -65,6 +65,10 @@ def child(spec: dict) -> None:
     with sqlite3.connect(out / "nest.db") as conn:
         claims = conn.execute("SELECT tag, robot, tick, x, y FROM claims ORDER BY id").fetchall()
         poses = conn.execute("SELECT robot, seq, t, tick, x, y, heading_deg, state FROM poses ORDER BY robot, seq").fetchall()
+    # ticks to 1e-4: before the trial's speed-ups (2329b82) the nest stored them as float32-rounded doubles
+    # (6.900000095367432, now 6.9); the same tick either way
+    claims = [(tag, robot, round(tick, 4), x, y) for tag, robot, tick, x, y in claims]
+    poses = [(r, seq, t, round(tick, 4), x, y, h, st) for r, seq, t, tick, x, y, h, st in poses]
     digest = hashlib.sha256(json.dumps([claims, poses]).encode()).hexdigest()[:12]
     print(json.dumps({"wall_s": trial.wall_seconds, "total_s": total, "collected": rec["collected"],
                       "predicted": rec["sim_prediction"]["mean"], "sd": rec["sim_prediction"]["sd"],
