@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run as a file: this checkout's packages
     sys.path.insert(0, str(ROOT))
 
-from harvester_common.errors import UserError  # noqa: E402
+from harvester_common.errors import UserError
 
 HARVESTER = [sys.executable, "-m", "sim.cli"]
 IANT_STRATEGY = ROOT / "firmware" / "default_strategy.json"
@@ -67,7 +67,7 @@ def run(argv: list, log: list[str], done: bool = False) -> str:
         return ""
     print(line, flush=True)
     t = time.monotonic()
-    res = subprocess.run(HARVESTER + argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    res = subprocess.run(HARVESTER + argv, check=False, cwd=ROOT, capture_output=True, text=True)
     if res.returncode != 0:
         sys.stderr.write(res.stderr)
         raise UserError(f"step failed (exit {res.returncode}): {line}")
@@ -126,9 +126,9 @@ def _check_evolution(evo: Path, a, error_sha: str | None, error_name: str, effec
     want = {"population": a.population, "generations": a.generations, "evaluations": a.evaluations,
             "seed": a.seed, "robots": a.robots, "distribution": a.distribution, "error": error_sha or error_name,
             "field effects": effects, "field preset": a.field_preset if effects else None}
-    for key in want:
-        if got[key] != want[key]:
-            _refuse(evo, f"{key} {got[key]}, not {want[key]}")
+    for key, value in want.items():
+        if got[key] != value:
+            _refuse(evo, f"{key} {got[key]}, not {value}")
 
 
 def evolve(a, name: str, error: Path | str, field: list, work: Path, log: list[str]) -> Path:
@@ -335,8 +335,8 @@ def options_words(data: dict) -> str:
     same = c["fitted_is_field_reading_model"]
     tail = ("" if same is None else
             f" The fitted model is {'the same model as' if same else 'not the same model as'} the field reading's "
-            f"(`results/field-effects/{c['profile']}/{c['profile']}-fitted.toml`, from the same calibration "
-            f"protocol), so {'this world is' if same else 'this world differs from'} `--field-reading {c['profile']}`.")
+            f"(`results/field-effects/{c['profile']}/{c['profile']}-fitted.toml`, fitted from the profile's own "
+            f"calibration), so {'this world is' if same else 'this world differs from'} `--field-reading {c['profile']}`.")
     return (f"The fitted strategy was evolved, and the simulator's first view runs, with `--error "
             f"{c['model']} --field-effects all --field-preset {c['field_preset']}`: this "
             f"calibration's fitted model as the error, every field effect with the values of "
@@ -405,17 +405,17 @@ def summary_md(data: dict) -> str:
               + f"; the `iant` strategy is the committed one (population {iant_c.get('population')}, "
               f"{iant_c.get('generations')} generations, {iant_c.get('evaluations_per_generation')} evaluations, "
               f"seed 1, error `iant`)" + ("." if same_ga else ": another GA size than the two evolved here."),
-              "", f"Calibration: {c['calibration_robots']} robots, at most {c['calibration_rounds']} rounds each, "
-              f"{c['calibration_minutes']:g} simulated minutes, powerlaw plan, seed 1 (`robot.toml`, `robot.png`, "
-              "`observations/`)."]
+              "", (f"Calibration: {c['calibration_robots']} robots, at most {c['calibration_rounds']} rounds each, "
+                   f"{c['calibration_minutes']:g} simulated minutes, powerlaw plan, seed 1 (`robot.toml`, "
+                   "`robot.png`, `observations/`).")]
     if c["incomplete_trials"]:
         lines += ["", "Incomplete trials (records that never reached the nest; their counts are the nest's): "
                   + ", ".join(c["incomplete_trials"]) + "."]
     lines += ["", "The simulator's output:", "", "```", "under " + sim_words["fitted"] + ":",
               data["texts"]["fitted"], "", "under " + sim_words["iant"] + ":", data["texts"]["iant"], "```", "",
-              "Files: `trials.csv` (collected and pheromones laid per trial), `trials-batch.csv` (the batch's table), "
-              "`simulated-fitted.csv` and `simulated-iant.csv` (compare's per-hour tables), `loop.json` (every number "
-              "here), `loop.png`.", "", "Commands:", "", "```sh", *data["log"], "```", ""]
+              ("Files: `trials.csv` (collected and pheromones laid per trial), `trials-batch.csv` (the batch's "
+               "table), `simulated-fitted.csv` and `simulated-iant.csv` (compare's per-hour tables), `loop.json` "
+               "(every number here), `loop.png`."), "", "Commands:", "", "```sh", *data["log"], "```", ""]
     return "\n".join(lines)
 
 
@@ -446,8 +446,8 @@ def readme_block(data: dict) -> str:
                      f"pairs; {verdict(f)}). In the simulator, {sim_words['fitted']}: {difference_words(sm['fitted'])}; "
                      f"under {sim_words['iant']}: {difference_words(sm['iant'])}.")
     lines += ["", laying_words(data), "",
-              "Reproduce: `.venv/bin/python tools/calibration_loop.py --readme` (`results/calibration/summary.md` "
-              "lists every command it ran)."]
+              ("Reproduce: `.venv/bin/python tools/calibration_loop.py --readme` (`results/calibration/summary.md` "
+               "lists every command it ran).")]
     return "\n".join(lines)
 
 
@@ -458,16 +458,15 @@ def write_readme(block: str, readme: Path) -> None:
 
     body = readme.read_text()
     new, k = re.subn(re.escape(README_BEGIN) + r"\n.*?\n" + re.escape(README_END),
-                     lambda m: f"{README_BEGIN}\n{block}\n{README_END}", body, flags=re.S)
+                     lambda m: f"{README_BEGIN}\n{block}\n{README_END}", body, flags=re.DOTALL)
     if k != 1:
         raise UserError(f"{readme}: no {README_BEGIN} … {README_END} block")
     write_text_atomic(readme, new)
 
 
 def figure(data: dict, rows: list[dict], path: Path) -> None:
-    import numpy as np
-
     import matplotlib  # heavy: only when the loop writes its figure
+    import numpy as np
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -492,6 +491,8 @@ def figure(data: dict, rows: list[dict], path: Path) -> None:
         if all(math.isfinite(v) for v in (st["low"], st["high"])):
             ax[1].axhspan(st["low"], st["high"], color=colour, alpha=0.12)
     ax[1].axhline(0, color="k", lw=0.8)
+    for axis in ax:
+        axis.set_xticks(seeds)
     ax[1].set_xlabel("plan and seed")
     ax[1].set_ylabel("paired difference (tags)")
     ax[1].legend(fontsize=7)

@@ -25,7 +25,7 @@ PAIRS = (("fitted", "iant"), ("fitted", "no-error"))
 
 def _loop(repo_root, work, out, extra=()):
     return subprocess.run([sys.executable, str(repo_root / "tools" / "calibration_loop.py"), "--work", str(work),
-                           "--out", str(out), *TINY, *extra], capture_output=True, text=True, timeout=900,
+                           "--out", str(out), *TINY, *extra], check=False, capture_output=True, text=True, timeout=900,
                           cwd=repo_root)
 
 
@@ -43,6 +43,11 @@ def script(repo_root):
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def _table(path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
 
 
 def _interval(x: np.ndarray) -> tuple[float, float, float]:
@@ -70,9 +75,9 @@ def test_the_loop_writes_its_outputs_and_its_summary_agrees_with_the_trials(loop
                  *(f"strategy-{n}.json" for n in ("fitted", "no-error", "iant")),
                  *(f"cpfa_params-{n}.h" for n in ("fitted", "no-error", "iant"))):
         assert (out / name).is_file(), name
-    rows = list(csv.DictReader(open(out / "trials.csv")))
+    rows = _table(out / "trials.csv")
     assert [int(r["seed"]) for r in rows] == [1, 2]
-    batch = list(csv.DictReader(open(out / "trials-batch.csv")))
+    batch = _table(out / "trials-batch.csv")
     assert sorted(r["trial"] for r in batch) == sorted(f"{n}-{s}" for n in ("fitted", "no-error", "iant")
                                                        for s in (1, 2))
     assert {r["minutes"] for r in batch} == {"2.0"} and {r["robot_profile"] for r in batch} == {"iant-2015"}
@@ -96,7 +101,7 @@ def test_the_simulators_differences_are_those_of_its_hours(loop):
     out = tmp / "out"
     summary = (out / "summary.md").read_text()
     for column, world in ((4, "fitted"), (5, "iant")):
-        rows = list(csv.DictReader(open(out / f"simulated-{world}.csv")))
+        rows = _table(out / f"simulated-{world}.csv")
         labels = list(dict.fromkeys(r["strategy"] for r in rows))
         assert [label.rsplit("/", 1)[-1] for label in labels] == [f"strategy-{n}.json" for n in
                                                                    ("fitted", "no-error", "iant")]
@@ -162,10 +167,10 @@ def test_report_only_rewrites_the_summary_from_loop_json(loop, repo_root):
     before = (out / "summary.md").read_text()
     (out / "summary.md").unlink()
     done = subprocess.run([sys.executable, str(repo_root / "tools" / "calibration_loop.py"), "--out", str(out),
-                           "--report-only"], capture_output=True, text=True, timeout=300, cwd=repo_root)
+                           "--report-only"], check=False, capture_output=True, text=True, timeout=300, cwd=repo_root)
     assert done.returncode == 0, done.stderr[-2000:]
     assert (out / "summary.md").read_text() == before
     missing = subprocess.run([sys.executable, str(repo_root / "tools" / "calibration_loop.py"), "--out",
-                              str(tmp / "nowhere"), "--report-only"], capture_output=True, text=True, timeout=300,
+                              str(tmp / "nowhere"), "--report-only"], check=False, capture_output=True, text=True, timeout=300,
                              cwd=repo_root)
     assert missing.returncode == 2 and "no loop.json" in missing.stderr and "Traceback" not in missing.stderr
