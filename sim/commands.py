@@ -135,6 +135,20 @@ def _resumed_value(saved: dict, key: str):
     return world.get(key)
 
 
+def _same_error_file(saved: dict, given: str) -> bool:
+    """--error FILE on a resume names the run's own model when the file's content is the one the
+    run read (the record keeps the model's name, its file and that file's SHA-256)."""
+    import hashlib
+
+    recorded = saved.get("world", {}).get("error_model", {}).get("sha256")
+    if not recorded or given in ("none", "iant", "paper"):
+        return False
+    try:
+        return hashlib.sha256(Path(given).read_bytes()).hexdigest() == recorded
+    except OSError:
+        return False
+
+
 def _check_resume_options(args, ga_keys) -> None:
     """With --resume the run's own settings apply; refuse options that would contradict them."""
     from .resume import json_object, read_saved
@@ -147,6 +161,8 @@ def _check_resume_options(args, ga_keys) -> None:
              if getattr(args, k, None) is not None}
     for key in sorted(given):
         have = _resumed_value(saved, key)
+        if key == "error" and _same_error_file(saved, args.error):
+            continue
         if have is not None and have != (field_given(key, getattr(args, key)) if key in FIELD_OPTIONS
                                          else getattr(args, key)):
             raise UserError(f"--{key.replace('_', '-')} {getattr(args, key)} differs from the run's "

@@ -4,6 +4,7 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from PIL import Image
@@ -177,3 +178,18 @@ def test_resume_refuses_a_world_setting_that_contradicts_the_run(run_dir, option
 def test_resume_accepts_the_run_own_turn(run_dir):
     p = harvester("evolve", "--out", run_dir, "--resume", "--turn", "clip", "--neighbour-detection", "0.43")
     assert "best fitness" in p.stdout
+
+
+def test_resume_takes_the_runs_own_error_file_and_refuses_another(tmp_path):
+    model = tmp_path / "robot.toml"
+    model.write_text((Path(__file__).resolve().parents[2] / "results" / "calibration" / "robot.toml").read_text())
+    out = tmp_path / "run"
+    common = ["--population", "4", "--evaluations", "1", "--seed", "3"]
+    harvester("evolve", *common, "--generations", "1", "--error", model, "--out", out)
+    # the same file: the run's own model (the record names the model, its file and its SHA-256)
+    p = harvester("evolve", "--out", out, "--resume", "--error", model)
+    assert "best fitness" in p.stdout
+    other = tmp_path / "other.toml"
+    other.write_text(model.read_text().replace("0.", "0.0", 1))  # another model, the same name
+    p = harvester("evolve", "--out", out, "--resume", "--error", other, check=False)
+    assert p.returncode == 2 and f"--error {other} differs from the run's 'robot'" in p.stderr
