@@ -46,7 +46,6 @@ def child(spec: dict) -> None:
     """One trial, in this process, by the code at spec["code"]; prints one JSON line."""
     sys.path.insert(0, spec["code"])
     import logging
-    import sqlite3
 
     from host.field.plan import make_plan
     from host.field.trial import Trial, TrialOptions
@@ -62,10 +61,6 @@ def child(spec: dict) -> None:
                                firmware=spec["firmware"], **extra))
     rec = trial.run()
     total = time.monotonic() - wall0
-    with sqlite3.connect(out / "nest.db") as conn:
-        claims = conn.execute("SELECT tag, robot, tick, x, y FROM claims ORDER BY id").fetchall()
-        poses = conn.execute("SELECT robot, seq, t, tick, x, y, heading_deg, state FROM poses ORDER BY robot, seq").fetchall()
-    digest = hashlib.sha256(json.dumps([claims, poses]).encode()).hexdigest()[:12]
     print(json.dumps({"wall_s": trial.wall_seconds, "total_s": total, "collected": rec["collected"],
                       "predicted": rec["sim_prediction"]["mean"], "sd": rec["sim_prediction"]["sd"],
                       "ratio": rec["ratio"], "on_plan": rec["sim_prediction_on_plan"]["mean"],
@@ -73,8 +68,30 @@ def child(spec: dict) -> None:
                       "crossings": rec["ground_truth"]["fence_crossing_count"],
                       "farthest_cm": max(rec["ground_truth"]["farthest_cm"].values()),
                       "down_camera": {k: v for k, v in rec.get("down_camera", {}).items() if k != "per_robot"},
-                      "claims": len(claims), "poses": len(poses), "digest": digest,
                       "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}), flush=True)
+
+
+CLAIM_COLUMNS = ("tag", "robot", "tick", "x", "y")
+POSE_COLUMNS = ("robot", "seq", "t", "tick", "x", "y", "heading_deg", "state")
+
+
+def digest(db_path: Path) -> dict:
+    """The trial's claims (in the order stored) and poses (each robot's in its order), counted and
+    digested: read here, by this checkout's reader of the nest's records, whichever code ran the trial."""
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    from host.nest import records
+
+    conn = records.open_readonly(db_path, finished=True)
+    try:
+        with records.snapshot(conn, db_path):
+            rid = records.run(conn).id
+            claims = [[r[c] for c in CLAIM_COLUMNS] for r in records.claims(conn, rid, order="stored")]
+            poses = [[r[c] for c in POSE_COLUMNS] for r in records.poses(conn, rid, order="robot")]
+    finally:
+        conn.close()
+    return {"claims": len(claims), "poses": len(poses),
+            "digest": hashlib.sha256(json.dumps([claims, poses]).encode()).hexdigest()[:12]}
 
 
 def run_one(spec: dict) -> dict:
@@ -87,6 +104,7 @@ def run_one(spec: dict) -> dict:
         sys.stderr.write(proc.stderr[-3000:])
         raise SystemExit(f"the trial failed: {spec}")
     row = json.loads(proc.stdout.strip().splitlines()[-1])
+    row.update(digest(Path(spec["out"]) / "nest.db"))
     row["user_s"] = after.ru_utime - before.ru_utime
     row["sys_s"] = after.ru_stime - before.ru_stime
     row["cpu_s"] = row["user_s"] + row["sys_s"]

@@ -31,7 +31,7 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from host.nest import db, principals, store  # noqa: E402
+from host.nest import db, principals, records, store  # noqa: E402
 from host.nest.inprocess import free_loopback_port  # noqa: E402
 
 
@@ -82,12 +82,19 @@ def streams(tmp: Path, poses: int, n: int) -> None:
     viewers = [principals.add(conn, f"wall{i}", "viewer") for i in range((n + 7) // 8)]
     store.start_run(conn, time.time(), name="empty", started_by="op", rate_pheromone_decay=0.1)
     store.stop_run(conn, time.time(), "empty")
-    run = store.start_run(conn, time.time(), name="big", started_by="op", rate_pheromone_decay=0.1)
-    conn.executemany("INSERT INTO poses (run_id, robot, seq, tick, x, y, heading_deg, state)"
-                     " VALUES (?, ?, ?, ?, 0.5, 0.5, 0.0, 'search')",
-                     ((run.id, f"r{i % 6}", i // 6, i / 6) for i in range(poses)))
+    # the big run began long enough ago for its poses, six robots' a tick (pose i at tick i / 6),
+    # stored through the nest's own telemetry write, 500 of a robot's at a time
+    now = time.time()
+    start = now - poses / 6 * store.DEFAULT_TICK_SECONDS - 1.0
+    run = store.start_run(conn, start, name="big", started_by="op", rate_pheromone_decay=0.1)
+    for first in range(0, poses, 6 * 500):
+        for robot in range(6):
+            batch = [{"seq": i // 6, "x": 0.5, "y": 0.5, "heading_deg": 0.0, "state": "search",
+                      "age_s": now - (start + i / 6 * store.DEFAULT_TICK_SECONDS)}
+                     for i in range(first + robot, min(poses, first + 6 * 500), 6)]
+            store.add_telemetry(conn, now, "big", f"r{robot}", batch, [])
     conn.execute("COMMIT")
-    last = conn.execute("SELECT MAX(id) FROM poses").fetchone()[0]
+    last = records.last_id(conn, "poses", run.id)
     now = time.time()
     print(f"SQL cost of one poll (VM steps): empty run {vm_steps(conn, lambda: poll(conn, now, 'empty', 0, 0))}, "
           f"{poses:,}-pose run idle {vm_steps(conn, lambda: poll(conn, now, 'big', last, 0))}, "

@@ -18,7 +18,6 @@ import asyncio
 import json
 import os
 import random
-import sqlite3
 import statistics
 import subprocess
 import sys
@@ -31,7 +30,7 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from host.nest import db, principals  # noqa: E402
+from host.nest import db, principals, records  # noqa: E402
 from host.nest.inprocess import free_loopback_port  # noqa: E402
 
 
@@ -162,7 +161,9 @@ def main(argv=None) -> int:
         finally:
             proc.terminate()
             proc.wait(timeout=30)
-        stored = sqlite3.connect(path).execute("SELECT COUNT(*) FROM poses").fetchone()[0]
+        reader = records.open_readonly(path)
+        stored = records.counts(reader, records.run(reader, "bench").id)["poses"]
+        reader.close()
 
     lat = [x for r in robots for x in r.latencies]
     svc = [x for r in robots for x in r.service]

@@ -107,6 +107,47 @@ def test_the_nest_takes_its_rules_picture_and_version_from_the_shared_package():
     assert from_sim <= {"sim.strategy", "sim.strategy.load_strategy"}, from_sim
 
 
+# ----------------------------------------------------------------------------- the nest's tables
+
+NEST_DB = "host/nest/db.py"
+SQL_SCANNED = ("host", "sim", "bench", "tools")  # but host/nest/, the tables' owner
+
+
+def nest_tables() -> set[str]:
+    """The tables the nest's migrations create (read from db.py's text)."""
+    return set(re.findall(r"CREATE TABLE (\w+)", (ROOT / NEST_DB).read_text(encoding="utf-8")))
+
+
+def sql_over(source: str, tables: set[str]) -> list[str]:
+    """Each `FROM|JOIN|INTO|UPDATE|TABLE <table>` of SQL (its keywords in capitals, as the project
+    writes SQL) over one of the tables, as 'line N: the words'."""
+    pattern = re.compile(r"\b(?:FROM|JOIN|INTO|UPDATE|TABLE)\s+[\"'`\[]?(?:%s)\b" % "|".join(sorted(tables)))
+    return [f"line {source.count(chr(10), 0, m.start()) + 1}: {m.group(0)}" for m in pattern.finditer(source)]
+
+
+@pytest.mark.parametrize("source", ['c.execute("SELECT x FROM poses WHERE robot = ?")',
+                                    'sql = ("SELECT robot, kind"\n       " FROM events ORDER BY id")',
+                                    'c.executemany("INSERT INTO claims (tag) VALUES (?)")',
+                                    'c.execute("UPDATE runs SET notes = ?")', "SELECT name FROM principals"])
+def test_the_sql_reader_sees_a_query_of_a_nest_table(source):
+    assert sql_over(source, nest_tables())
+
+
+def test_the_sql_reader_leaves_words_and_other_tables_alone():
+    tables = nest_tables()
+    assert {"runs", "poses", "events", "claims", "pheromones", "principals"} <= tables
+    assert sql_over("# read from poses, the events and the runs\nSELECT kind FROM outbox", tables) == []
+
+
+def test_no_sql_over_the_nests_tables_outside_the_nest():
+    """A run's record is read through host/nest/records.py (and written by the nest), never by SQL
+    of another part's own."""
+    tables = nest_tables()
+    paths = [p for p in modules(*SQL_SCANNED) if not p.is_relative_to(ROOT / "host" / "nest")]
+    found = {str(p.relative_to(ROOT)): hits for p in paths if (hits := sql_over(p.read_text(encoding="utf-8"), tables))}
+    assert found == {}
+
+
 # ----------------------------------------------------------------------------- units
 
 # fact: (the names' pattern, its values, its name in harvester_common.units)

@@ -254,7 +254,7 @@ def register(sub) -> None:
 
 def cmd_extract(args) -> int:
     from host.field.plan import load_plan
-    from host.field.report import read_run
+    from host.nest.records import read_run
 
     plan = load_plan(args.plan)
     sheet = read_operator_csv(args.operator)

@@ -136,11 +136,11 @@ class VirtualOperator:
 
 def write_calibration(trial) -> dict:
     """The operator's sheet, the observations and the ground truth's, in TRIAL/calibration/."""
-    from host.field.report import read_run
+    from host.nest.records import read_run
 
     folder = Path(trial.out) / "calibration"
     folder.mkdir(parents=True, exist_ok=True)
-    events = read_run(trial.db_path, trial.run_name)["events"]
+    events = read_run(trial.db_path, trial.run_name, finished=True)["events"]
     notes = calibration_notes(events)
     op = trial.operator
     write_text_atomic(folder / "plan.csv", trial.o.plan.csv_text())  # for `harvester calibration extract`

@@ -369,9 +369,10 @@ def cmd_trial_report(args) -> int:
     from sim.worlds import BUILTIN
 
     from host.nest.export import run_clock
+    from host.nest.records import read_run
 
     from .origin import resolve_plan
-    from .report import predict, prediction_model, read_run, write_report
+    from .report import predict, prediction_model, write_report
 
     if not 1 <= args.prediction_runs <= 10_000:
         raise UserError("--prediction-runs must be 1…10000")

@@ -23,7 +23,6 @@ import hashlib
 import json
 import math
 import os
-import sqlite3
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +30,8 @@ import numpy as np
 from harvester_common.errors import UserError
 from harvester_common.storage import write_json_atomic, write_text_atomic
 from harvester_common.units import CELL_CM, TICK_S
+from host.nest import records as nest_records
+from host.nest.export import export_run
 
 from . import faultcost
 from .fence import FenceWatch, with_estimates
@@ -64,44 +65,7 @@ def auto_model(profile: str | None) -> str:
     return profile if profile in readings() else PAPER_MODEL
 
 
-# ----------------------------------------------------------------------------- the nest's records
-
-def read_run(db_path: Path, run_name: str) -> dict:
-    """Everything the report needs of one run, read in one snapshot."""
-    from host.nest import db, store
-
-    db_path = Path(db_path)
-    if not db_path.is_file():
-        raise UserError(f"{db_path}: no such nest database")
-    try:
-        conn = db.connect(db_path, create=False)
-    except (sqlite3.Error, UserError) as exc:
-        raise UserError(f"{db_path}: cannot open the nest database ({exc})") from None
-    try:
-        conn.execute("BEGIN")
-        try:
-            run = store.get_run(conn, run_name)
-        except store.NestError as exc:
-            raise UserError(exc.detail) from None
-        rid = run.id
-        claims = [dict(r) for r in conn.execute(
-            "SELECT tag, robot, tick, x, y FROM claims WHERE run_id = ? ORDER BY tick, id", (rid,))]
-        poses = [tuple(r) for r in conn.execute(
-            "SELECT robot, tick, x, y FROM poses WHERE run_id = ? ORDER BY robot, seq", (rid,))]
-        pheromones = [dict(r) for r in conn.execute(
-            "SELECT robot, x, y, count, laid_tick FROM pheromones WHERE run_id = ? ORDER BY id", (rid,))]
-        events = [(r[0], r[1], json.loads(r[2] or "{}")) for r in conn.execute(
-            "SELECT robot, kind, data FROM events WHERE run_id = ? ORDER BY id", (rid,))]
-        robots = sorted({r[0] for r in poses} | {c["robot"] for c in claims} | {e[0] for e in events})
-        info = run.to_json(run.stopped_at if run.stopped_at is not None else run.started_at)
-        conn.execute("COMMIT")
-    except sqlite3.DatabaseError as exc:
-        raise UserError(f"{db_path}: the nest database cannot be read ({exc})") from None
-    finally:
-        conn.close()
-    return {"run": info, "stopped": run.stopped_at is not None, "ticks": run.tick(run.stopped_at or run.started_at),
-            "claims": claims, "poses": poses, "pheromones": pheromones, "events": events, "robots": robots}
-
+# ----------------------------------------------------------------------------- the nest's records (host.nest.records.read_run)
 
 def per_robot(records: dict) -> dict[str, dict]:
     rows = {name: {"claims": 0, "trips": 0, "finds": 0, "pheromones_laid": 0, "localisation_failures": 0,
@@ -604,12 +568,10 @@ def plan_record(plan: Plan) -> dict:
 
 def write_report(out: Path, records: dict, plan: Plan, prediction: dict | None, extra: dict,
                  truth: dict | None = None, db_path: Path | None = None, on_plan: dict | None = None,
-                 fence: FenceWatch | None = None, report: bool = True) -> dict:
+                 fence: FenceWatch | None = None, report: bool = True, finished: bool = False) -> dict:
     """trial.json, the nest's export, the figures and report.md (report False: a calibration
-    run's, whose report calibration_report writes)."""
-    from host.nest import db
-    from host.nest.export import export_run
-
+    run's, whose report calibration_report writes). finished: the nest's database has no writer
+    left (a virtual trial's, at its end: host.nest.records.open_readonly)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     plan_info = plan_record(plan)
@@ -625,9 +587,9 @@ def write_report(out: Path, records: dict, plan: Plan, prediction: dict | None, 
     if windows:
         rec["fault_costs"] = faultcost.costs(rec, windows, end_s, faultcost.fault_free_sibling(out, rec))
     if db_path is not None:
-        conn = db.connect(db_path, create=False)
+        conn = nest_records.open_readonly(db_path, finished=finished)
         try:
-            export_run(conn, records["run"]["name"], out / "export", clock=rec.get("clock"))
+            export_run(conn, records["run"]["name"], out / "export", clock=rec.get("clock"), where=db_path)
         finally:
             conn.close()
     title = None
@@ -656,7 +618,7 @@ def write_trial_outputs(trial) -> dict:
     is written after its observations, by calibration_report)."""
     from .origin import sim_distribution
 
-    records = read_run(trial.db_path, trial.run_name)
+    records = nest_records.read_run(trial.db_path, trial.run_name, finished=True)
     o = trial.o
     dist = sim_distribution(o.plan.source) if o.plan.source else None
     model = auto_model(o.profile.name) if o.prediction_model == "auto" else o.prediction_model
@@ -683,7 +645,7 @@ def write_trial_outputs(trial) -> dict:
              "down_camera": _down_camera(trial), "durability": o.durability,
              "dashboard": trial.dashboard if trial.server is not None else None}
     return write_report(o.out, records, o.plan, prediction, extra, truth=trial.truth, db_path=trial.db_path,
-                        on_plan=on_plan, fence=trial.fence, report=not o.calibration)
+                        on_plan=on_plan, fence=trial.fence, report=not o.calibration, finished=True)
 
 
 # ----------------------------------------------------------------------------- a calibration run's report

@@ -416,13 +416,12 @@ class Trial:
     def _last_reported_pose(self, name: str):
         """Where the operator restarts a robot's app: the last pose the nest has of it (what a
         real operator can read off the dashboard)."""
-        from host.nest import db
+        from host.nest import records
         from host.robot.localisation import Pose
 
-        conn = db.connect(self.db_path, create=False)
+        conn = records.open_readonly(self.db_path)
         try:
-            row = conn.execute("SELECT x, y, heading_deg FROM poses WHERE robot = ? ORDER BY id DESC LIMIT 1",
-                               (name,)).fetchone()
+            row = records.last_pose(conn, name)
         finally:
             conn.close()
         return Pose(0.0, 0.0, 0.0) if row is None else Pose(row[0] * 100.0, row[1] * 100.0, row[2])

@@ -316,9 +316,14 @@ def cmd_export(args) -> int:
         return cmd_export_mcap(args)
     if args.plan is not None:
         raise UserError("--plan goes with --format mcap")
+    from . import records
     from .export import export_run
     out = args.output or Path("runs/nest-export") / args.run
-    written = export_run(open_db(args.db, create=False), args.run, out)
+    conn = records.open_readonly(args.db)
+    try:
+        written = export_run(conn, args.run, out, where=args.db)
+    finally:
+        conn.close()
     if args.png:
         from .export import render_export
         render_export(out, out / "run.png")

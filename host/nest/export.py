@@ -18,7 +18,7 @@ from harvester_common.storage import atomic_file
 from harvester_common.trace import TR_FIND, TR_PHEROMONE, TR_STEP
 from harvester_common.units import CELL_M, TICK_S
 
-from . import store
+from . import records
 
 TRACE_HEADER = ["tick", "robot", "x", "y", "kind"]  # the trace columns of harvester_common.trace
 
@@ -49,64 +49,51 @@ def run_clock(notes: str | None) -> dict:
     return dict(SIMULATED_CLOCK if (notes or "").startswith(VIRTUAL_NOTES) else WALL_CLOCK)
 
 
-def export_run(conn, run_name: str, out: Path, clock: dict | None = None) -> list[Path]:
-    """The run's records as files in out; run.json says which clock its times are on (clock, or
-    the run's own: run_clock)."""
-    try:
-        run = store.get_run(conn, run_name)
-    except store.NestError as exc:
-        raise UserError(exc.detail) from None
+# Each CSV: the record table it is read from, (its column, the header's name) in the file's order.
+CSV_TABLES = {
+    "poses": [("tick", "tick"), ("robot", "robot"), ("seq", "seq"), ("t", "t"), ("x", "x_m"), ("y", "y_m"),
+              ("heading_deg", "heading_deg"), ("state", "state")],
+    "events": [("tick", "tick"), ("robot", "robot"), ("seq", "seq"), ("t", "t"), ("kind", "kind"), ("data", "data")],
+    "claims": [("tick", "tick"), ("robot", "robot"), ("tag", "tag"), ("x", "x_m"), ("y", "y_m"),
+               ("request_id", "request_id")],
+    "pheromones": [("laid_tick", "tick"), ("robot", "robot"), ("id", "id"), ("x", "x_m"), ("y", "y_m"),
+                   ("count", "count")],
+    "pheromone_choices": [("tick", "tick"), ("robot", "robot"), ("pheromone_id", "pheromone_id"), ("u", "u")],
+}
+SPATIAL = {"poses", "claims", "pheromones"}  # with the cell columns
+# The robots run.json lists (and trace.csv numbers): those with a pose, an event, a claim or a pheromone.
+ROBOT_TABLES = ("poses", "events", "claims", "pheromones")
+
+
+def export_run(conn, run_name: str, out: Path, clock: dict | None = None, where: Path | str = "the nest database"
+               ) -> list[Path]:
+    """The run's records (read through host.nest.records, on `conn`) as files in out; run.json says
+    which clock its times are on (clock, or the run's own: run_clock). where: the database's name
+    for a message when it cannot be read."""
+    run = records.run(conn, run_name)
     out = Path(out)
     grid = Grid(run.arena)
-    conn.execute("BEGIN")  # one consistent snapshot, even while the server is writing
-    try:
-        robots = [r[0] for r in conn.execute(
-            "SELECT robot FROM poses WHERE run_id = ? UNION SELECT robot FROM events WHERE run_id = ?"
-            " UNION SELECT robot FROM claims WHERE run_id = ? UNION SELECT robot FROM pheromones"
-            " WHERE run_id = ? ORDER BY 1", (run.id,) * 4)]
+    with records.snapshot(conn, where):  # one consistent snapshot, even while the server is writing
+        robots = records.robots(conn, run.id, ROBOT_TABLES)
         index = {name: i for i, name in enumerate(robots)}
         written = []
-        tables = {
-            "poses": ("SELECT tick, robot, seq, t, x, y, heading_deg, state FROM poses WHERE run_id = ?"
-                      " ORDER BY id", ["tick", "robot", "seq", "t", "x_m", "y_m", "heading_deg", "state"]),
-            "events": ("SELECT tick, robot, seq, t, kind, data FROM events WHERE run_id = ? ORDER BY id",
-                       ["tick", "robot", "seq", "t", "kind", "data"]),
-            "claims": ("SELECT tick, robot, tag, x, y, request_id FROM claims WHERE run_id = ? ORDER BY id",
-                       ["tick", "robot", "tag", "x_m", "y_m", "request_id"]),
-            "pheromones": ("SELECT laid_tick, robot, id, x, y, count FROM pheromones WHERE run_id = ?"
-                           " ORDER BY id", ["tick", "robot", "id", "x_m", "y_m", "count"]),
-            "pheromone_choices": ("SELECT tick, robot, pheromone_id, u FROM pheromone_choices"
-                                  " WHERE run_id = ? ORDER BY id", ["tick", "robot", "pheromone_id", "u"]),
-        }
-        spatial = {"poses", "claims", "pheromones"}
-        for name, (sql, header) in tables.items():
+        for name, columns in CSV_TABLES.items():
+            header = [h for _, h in columns]
             path = out / f"{name}.csv"
             with atomic_file(path, "w") as f:
                 w = csv.writer(f)
-                w.writerow(header + (["x_cell", "y_cell"] if name in spatial else []))
-                for row in conn.execute(sql, (run.id,)):
-                    row = list(row)
-                    if name in spatial:
-                        row += grid.cell(row[header.index("x_m")], row[header.index("y_m")])
+                w.writerow(header + (["x_cell", "y_cell"] if name in SPATIAL else []))
+                for r in records.rows(conn, name, run.id, order="stored"):
+                    row = [r[c] for c, _ in columns]
+                    if name in SPATIAL:
+                        row += grid.cell(r["x"], r["y"])
                     w.writerow(row)
             written.append(path)
 
         # Every record, ordered by the run clock (ties: the order they were stored in).
         path = out / "log.jsonl"
         with atomic_file(path, "w") as f:
-            rows = conn.execute(
-                "SELECT tick, 0 AS k, id, 'pose' AS type, robot, json_object('seq', seq, 't', t,"
-                " 'x', x, 'y', y, 'heading_deg', heading_deg, 'state', state) FROM poses WHERE run_id = ?1"
-                " UNION ALL SELECT tick, 1, id, 'event', robot, json_object('seq', seq, 't', t,"
-                " 'kind', kind, 'data', json(data)) FROM events WHERE run_id = ?1"
-                " UNION ALL SELECT tick, 2, id, 'claim', robot, json_object('tag', tag, 'x', x, 'y', y,"
-                " 'request_id', request_id) FROM claims WHERE run_id = ?1"
-                " UNION ALL SELECT laid_tick, 3, id, 'pheromone', robot, json_object('id', id, 'x', x,"
-                " 'y', y, 'count', count) FROM pheromones WHERE run_id = ?1"
-                " UNION ALL SELECT tick, 4, id, 'pheromone_choice', robot, json_object('pheromone_id',"
-                " pheromone_id, 'u', u) FROM pheromone_choices WHERE run_id = ?1"
-                " ORDER BY 1, 2, 3", (run.id,))
-            for tick, _, _, kind, robot, fields in rows:
+            for tick, _, _, kind, robot, fields in records.timeline(conn, run.id):
                 f.write(json.dumps({"type": kind, "tick": tick, "robot": robot, **json.loads(fields)})
                         + "\n")
         written.append(path)
@@ -116,12 +103,7 @@ def export_run(conn, run_name: str, out: Path, clock: dict | None = None) -> lis
         with atomic_file(path, "w") as f:
             w = csv.writer(f)
             w.writerow(TRACE_HEADER)
-            rows = conn.execute(
-                "SELECT tick, robot, x, y, ?2 FROM poses WHERE run_id = ?1"
-                " UNION ALL SELECT tick, robot, x, y, ?3 FROM claims WHERE run_id = ?1"
-                " UNION ALL SELECT laid_tick, NULL, x, y, ?4 FROM pheromones WHERE run_id = ?1"
-                " ORDER BY 1", (run.id, TR_STEP, TR_FIND, TR_PHEROMONE))
-            for tick, robot, x, y, kind in rows:
+            for tick, robot, x, y, kind in records.places(conn, run.id, (TR_STEP, TR_FIND, TR_PHEROMONE)):
                 w.writerow([int(math.floor(tick)), index[robot] if robot is not None else -1,
                             *grid.cell(x, y), kind])
         written.append(path)
@@ -129,11 +111,8 @@ def export_run(conn, run_name: str, out: Path, clock: dict | None = None) -> lis
         meta = {"run": run.to_json(time.time()), "clock": clock or run_clock(run.notes), "robots": robots,
                 "grid": {"width": grid.width, "height": grid.height, "nest": list(grid.nest),
                          "cell_m": CELL_M},
-                "counts": {name: conn.execute(f"SELECT COUNT(*) FROM {name} WHERE run_id = ?",
-                                              (run.id,)).fetchone()[0] for name in tables},
+                "counts": records.counts(conn, run.id),
                 "files": [p.name for p in written]}
-    finally:
-        conn.execute("COMMIT")
     path = out / "run.json"
     with atomic_file(path, "w") as f:
         f.write(json.dumps(meta, indent=2, ensure_ascii=False) + "\n")

@@ -237,13 +237,13 @@ class LocalNest:
 
     def __init__(self, db_path: Path, robot: str = "virtual-1", run: str | None = None, port: int = 0,
                  rate_pheromone_decay: float = 0.01, strategy: dict | None = None):
-        from host.nest import db, principals
+        from host.nest import db, principals, records
         from host.nest.inprocess import InProcessServer
 
         self.db_path = Path(db_path)
         conn = db.connect(self.db_path)
         conn.execute("BEGIN")
-        existing = {r[0] for r in conn.execute("SELECT name FROM principals")}
+        existing = records.principal_names(conn)  # in the transaction that adds the new ones
         suffix = 1
         name = robot
         while name in existing:  # a reused database keeps its principals; make fresh ones

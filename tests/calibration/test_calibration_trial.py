@@ -107,7 +107,7 @@ def test_the_robot_command_runs_the_same_rounds_on_its_own_robot(tmp_path, capsy
     assert "round 0: stopped at its target" in out and "set the robot down facing the nearest tag" in out
     assert "done: 1 calibration rounds" in out
     from host.calibration.records import calibration_notes
-    from host.field.report import read_run
+    from host.nest.records import read_run
     import sqlite3
 
     with sqlite3.connect(tmp_path / "nest.db") as conn:

@@ -40,7 +40,7 @@ def test_find_position_errors_grow_with_the_distance_from_the_beacon(iant_trial)
     assert sum(b["n"] for b in bands) == rec["ground_truth"]["claim_position_error_cm"]["n"] == rec["collected"]
     # The same errors by hand, near against far: a one-sided F test on the per-axis variances.
     from host.field.plan import load_plan
-    from host.field.report import read_run
+    from host.nest.records import read_run
 
     plan = {t.tag: t for t in make_plan("powerlaw", 3).tags}
     records = read_run(out / "nest.db", rec["run"])

@@ -105,3 +105,49 @@ def test_a_file_name_with_uri_characters_opens_as_itself(tmp_path):
     assert records.run(ro).name == "t1"
     with pytest.raises(sqlite3.OperationalError, match="readonly"):  # '?mode=rw' in the name changed nothing
         ro.execute("DELETE FROM runs")
+
+
+def test_each_order_is_one_of_the_tables_own(tmp_path):
+    path = tmp_path / "nest.db"
+    writer, (rid,) = _nest(path)
+    for seq, (robot, tick) in enumerate([("r2", 9.0), ("r1", 3.0), ("r1", 7.5), ("r2", 3.0)]):
+        _pose(writer, rid, robot, seq, tick)
+    ro = records.open_readonly(path)
+    assert [r["id"] for r in records.poses(ro, rid, order="stored")] == [1, 2, 3, 4]
+    assert [(r["robot"], r["seq"]) for r in records.poses(ro, rid, order="robot")] == [
+        ("r1", 1), ("r1", 2), ("r2", 0), ("r2", 3)]
+    with pytest.raises(ValueError, match="no order 'robot'"):
+        records.claims(ro, rid, order="robot")
+    with pytest.raises(ValueError, match="not a table of a run's record"):
+        records.rows(ro, "principals", rid)
+    assert records.last_id(ro, "poses", rid) == 4 and records.last_id(ro, "claims", rid) == 0
+    assert tuple(records.last_pose(ro, "r2")) == (0.5, -0.25, 90.0) and records.last_pose(ro, "r9") is None
+
+
+def test_the_principals_names_are_read_on_any_connection(tmp_path):
+    from host.nest import principals
+
+    path = tmp_path / "nest.db"
+    writer, _ = _nest(path)
+    writer.execute("BEGIN IMMEDIATE")
+    principals.add(writer, "scout-1", "robot")
+    assert records.principal_names(writer) == {"scout-1"}  # inside the writer's own transaction
+    writer.execute("COMMIT")
+    principals.add(writer, "wall", "viewer")
+    assert records.principal_names(records.open_readonly(path)) == {"scout-1", "wall"}
+
+
+def test_a_finished_file_is_read_without_leaving_wal_files(tmp_path):
+    path = tmp_path / "nest.db"
+    writer, (rid,) = _nest(path)
+    _pose(writer, rid, "r1", 0, 4.0)
+    writer.close()  # the last writer: its WAL is checkpointed and removed
+    beside = lambda: sorted(p.name for p in tmp_path.iterdir())  # noqa: E731
+    assert beside() == ["nest.db"]
+    record = records.read_run(path, "t1", finished=True)
+    assert record["poses"] == [("r1", 4.0, 0.5, -0.25)] and record["robots"] == ["r1"] and record["stopped"]
+    assert beside() == ["nest.db"]
+    records.read_run(path, "t1").keys()  # a reader that cannot know leaves the WAL index there
+    assert beside() == ["nest.db", "nest.db-shm", "nest.db-wal"]
+    with pytest.raises(UserError, match="no run named 'x'"):
+        records.read_run(path, "x")
