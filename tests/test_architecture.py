@@ -107,6 +107,89 @@ def test_the_nest_takes_its_rules_picture_and_version_from_the_shared_package():
     assert from_sim <= {"sim.strategy", "sim.strategy.load_strategy"}, from_sim
 
 
+# ----------------------------------------------------------------------------- field and calibration
+
+CALIBRATION, FIELD = "host.calibration", "host.field"
+CALIBRATION_TAKES = {"host.field.plan"}  # from the field: its plans, from the module that owns them
+FIELD_CALLS = {"host.calibration.virtual"}  # the trial's one entry point (VirtualCalibration)
+
+
+def _inside(name: str, package: str) -> bool:
+    return name == package or name.startswith(package + ".")
+
+
+def import_graph(*folders: str) -> dict[str, set[str]]:
+    """module → the modules of the same folders it imports (`from a import b` names a.b only
+    where a.b is a module), at any depth of the file."""
+    paths = modules(*folders)
+    names = {module_name(p) for p in paths}
+    return {module_name(p): {m for m in imported(p) if m in names} for p in paths}
+
+
+def reach(graph: dict[str, set[str]], start: str) -> set[str]:
+    seen, todo = set(), [start]
+    while todo:
+        for m in graph.get(todo.pop(), ()):
+            if m not in seen:
+                seen.add(m)
+                todo.append(m)
+    return seen
+
+
+def test_the_import_graph_reads_imports_inside_functions():
+    graph = import_graph("host")
+    assert "host.field.plan" in graph["host.calibration.records"]
+    assert "host.calibration.virtual" in graph["host.field.trial"]
+
+
+def test_calibration_and_the_field_meet_at_one_seam_each_way():
+    """Calibration takes plans from host/field/plan.py alone (its records from host/nest/records.py,
+    never from the field's report); the field calls calibration through the trial's one entry point."""
+    graph = import_graph("host")
+    takes = {m for name, deps in graph.items() if _inside(name, CALIBRATION) for m in deps if _inside(m, FIELD)}
+    calls = {(name, m) for name, deps in graph.items() if _inside(name, FIELD) for m in deps if _inside(m, CALIBRATION)}
+    assert takes == CALIBRATION_TAKES
+    assert {m for _, m in calls} == FIELD_CALLS and {name for name, _ in calls} == {"host.field.trial"}
+
+
+def circles_between(graph: dict[str, set[str]], one: str, other: str) -> list[str]:
+    """'a → b → a' for each module a of one package and b of the other that import each other,
+    directly or through any chain of imports."""
+    out = []
+    for name in sorted(graph):
+        for own, far in ((one, other), (other, one)):
+            if _inside(name, own):
+                out += [f"{name} → {m} → {name}" for m in sorted(reach(graph, name))
+                        if _inside(m, far) and name in reach(graph, m)]
+    return out
+
+
+def test_calibration_and_the_field_do_not_import_each_other_both_ways():
+    """No import chain runs from a module of one into the other and back to where it began (the
+    trial reaches host.calibration.virtual, which reaches host.field.plan, which reaches neither
+    the trial nor calibration)."""
+    assert circles_between(import_graph("host"), CALIBRATION, FIELD) == []
+
+
+def test_the_circle_check_finds_the_circle_there_was():
+    """Before: the trial imported calibration, whose extraction read the field's report, which the trial imports."""
+    graph = {"host.field.trial": {"host.calibration.virtual", "host.field.report"},
+             "host.calibration.virtual": {"host.field.report", "host.field.plan"}, "host.field.report": set()}
+    assert circles_between(graph, CALIBRATION, FIELD) == []  # a chain one way only is no circle
+    graph["host.field.report"] = {"host.calibration.records"}
+    graph["host.calibration.records"] = {"host.field.plan"}
+    graph["host.field.plan"] = {"host.calibration.virtual"}
+    assert "host.calibration.virtual → host.field.plan → host.calibration.virtual" in circles_between(
+        graph, CALIBRATION, FIELD)
+
+
+def test_the_robot_app_imports_neither_calibration_nor_the_field():
+    """`harvester robot --calibration-plan` is calibration's, registered by it (host.robot.commands.add_app_mode)."""
+    graph = import_graph("host")
+    robot = {m for name, deps in graph.items() if _inside(name, "host.robot") for m in deps}
+    assert {m for m in robot if _inside(m, CALIBRATION) or _inside(m, FIELD)} == set()
+
+
 # ----------------------------------------------------------------------------- the nest's tables
 
 NEST_DB = "host/nest/db.py"

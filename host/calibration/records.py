@@ -34,16 +34,17 @@ import math
 import re
 from pathlib import Path
 
-from sim.errormodel_fit import DETECTION_COLUMNS, POSITIONAL_COLUMNS
 from harvester_common.errors import UserError
 from harvester_common.storage import write_text_atomic
-
 from harvester_common.units import FENCE_CM
-from host.field.plan import Plan
+from host.field.plan import Plan, load_plan
+from host.nest.records import read_run
 from host.robot.body import RobotGeometry
+from host.robot.commands import add_app_mode
 from host.robot.tags import parse_qr_payload
+from sim.errormodel_fit import DETECTION_COLUMNS, POSITIONAL_COLUMNS
 
-from .rounds import NOTE
+from .rounds import NOTE, calibrate_app
 
 OPERATOR_COLUMNS = ("robot", "round", "stop_x_cm", "stop_y_cm", "placed_tag", "tag_centred", "survey_x_cm",
                     "survey_y_cm")
@@ -239,7 +240,33 @@ def write_observations(folder: Path, tables: dict[str, list[list]]) -> dict[str,
 # ----------------------------------------------------------------------------- the command
 
 
+class RobotRounds:
+    """`harvester robot --calibration-plan PLAN.csv`: the rounds (host.calibration.rounds) on a real
+    robot's app instead of foraging (host.robot.commands.add_app_mode)."""
+
+    @staticmethod
+    def add_arguments(p) -> None:
+        p.add_argument("--calibration-plan", type=Path, metavar="PLAN.csv",
+                       help="calibration rounds over the tags of this plan instead of foraging (README: calibration)")
+        p.add_argument("--hold-seconds", type=float, default=20.0,
+                       help="with --calibration-plan: how long the robot holds still at each stop for the operator "
+                            "to mark it (default 20)")
+
+    @staticmethod
+    def run(app, args, seed: int) -> int | None:
+        if args.calibration_plan is None:
+            return None
+        if not (math.isfinite(args.hold_seconds) and 0 <= args.hold_seconds <= 600):
+            raise UserError("--hold-seconds must be 0…600")
+        done = calibrate_app(app, load_plan(args.calibration_plan), seed, args.hold_seconds,
+                             rounds=args.trips, minutes=args.minutes)
+        print(f"done: {done} calibration rounds; {len(app.client.outbox)} records still queued")
+        return 0
+
+
 def register(sub) -> None:
+    if "robot" in sub.choices:  # the robot's app runs the rounds too (host.cli registers the robot first)
+        add_app_mode(sub.choices["robot"], RobotRounds)
     p = sub.add_parser("calibration", help="a calibration run's observations, from the nest and the operator's sheet")
     csub = p.add_subparsers(dest="calibration_command", metavar="COMMAND", required=True)
     e = csub.add_parser("extract", help="write the four observation CSVs of a calibration run (a real trial)")
@@ -253,9 +280,6 @@ def register(sub) -> None:
 
 
 def cmd_extract(args) -> int:
-    from host.field.plan import load_plan
-    from host.nest.records import read_run
-
     plan = load_plan(args.plan)
     sheet = read_operator_csv(args.operator)
     records = read_run(args.db, args.run)

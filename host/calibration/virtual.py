@@ -3,7 +3,8 @@ only a virtual trial has), does what a person at the floor does — marks where 
 (to the centimetre, as a tape measure gives it), sets it down before a tag for a detection trial
 (by hand: a couple of cm and a few degrees off), notes whether the tag lay under its camera — and
 then runs the same extraction a real run gets (host.calibration.records) on that sheet and the
-nest's records.
+nest's records (host.nest.records). VirtualCalibration is what a virtual trial (host.field.trial)
+calls: the operator, each robot's rounds and the files at the end.
 
 It also writes the ground truth's own tables (`calibration/truth/`): travel and localisation from
 the exact true positions, and for the detection rates the read probability the robot's camera
@@ -19,12 +20,14 @@ from pathlib import Path
 import numpy as np
 
 from harvester_common.storage import write_json_atomic, write_text_atomic
+from harvester_common.units import CELL_CM, FENCE_CM
+from host.nest.records import read_run
+from host.robot.body import SURVEY_STEP_DEG, SURVEY_STEPS
 
 from .records import (SURVEY_RING_CM, as_point, calibration_notes, footprint, observations, operator_csv_text,
                       read_operator_csv, table_text, write_observations)
-from harvester_common.units import CELL_CM, FENCE_CM
-
-from .rounds import PLACE_CM
+from .report import calibration_report
+from .rounds import PLACE_CM, calibrate_app
 
 HAND_CM, HAND_DEG = 2.0, 5.0  # how far off a person sets a robot down (uniform, either way)
 
@@ -75,8 +78,6 @@ class VirtualOperator:
         """Each footprint tag's read probability at its best look of the survey: the survey's 36
         looks come after turns of 10° each, ending where it began, so the operator knows where the
         view lay at each (the tag must lie wholly in it to be read)."""
-        from host.robot.body import SURVEY_STEP_DEG, SURVEY_STEPS
-
         centre = (body.x, body.y)
         tags = footprint(self.plan, centre, {found} if found else set())
         g = view.g
@@ -134,25 +135,53 @@ class VirtualOperator:
                 "neighbour_detection": {"n": len(neighbours), "p": float(np.mean(neighbours)) if neighbours else None}}
 
 
-def write_calibration(trial) -> dict:
-    """The operator's sheet, the observations and the ground truth's, in TRIAL/calibration/."""
-    from host.nest.records import read_run
-
-    folder = Path(trial.out) / "calibration"
+def write_calibration(out: Path, db_path: Path, run_name: str, operator: VirtualOperator, plan,
+                      profile: dict) -> dict:
+    """The operator's sheet, the observations and the ground truth's, in OUT/calibration/; the
+    run's record read from its finished nest database (host.nest.records)."""
+    folder = Path(out) / "calibration"
     folder.mkdir(parents=True, exist_ok=True)
-    events = read_run(trial.db_path, trial.run_name, finished=True)["events"]
+    events = read_run(db_path, run_name, finished=True)["events"]
     notes = calibration_notes(events)
-    op = trial.operator
-    write_text_atomic(folder / "plan.csv", trial.o.plan.csv_text())  # for `harvester calibration extract`
+    write_text_atomic(folder / "plan.csv", plan.csv_text())  # for `harvester calibration extract`
     sheet_path = folder / "operator.csv"
-    write_text_atomic(sheet_path, operator_csv_text(op.sheet()))
+    write_text_atomic(sheet_path, operator_csv_text(operator.sheet()))
     sheet = read_operator_csv(sheet_path)  # the sheet as a real operator's is read
-    counts = write_observations(folder, observations(events, trial.o.plan, sheet))
-    rates = op.expected_rates()
+    counts = write_observations(folder, observations(events, plan, sheet))
+    rates = operator.expected_rates()
     (folder / "truth").mkdir(exist_ok=True)
-    for kind, rows in op.truth_tables(events).items():
+    for kind, rows in operator.truth_tables(events).items():
         write_text_atomic(folder / "truth" / f"{kind}.csv", table_text(kind, rows))
     write_json_atomic(folder / "truth" / "rates.json", rates)
     return {"rounds": len(notes), "observations": counts, "folder": str(folder),
-            "profile": trial.o.profile.to_json(), "true_rates": rates,
+            "profile": profile, "true_rates": rates,
             "survey_ring_cm": list(SURVEY_RING_CM)}
+
+
+class VirtualCalibration:
+    """A virtual trial's calibration, the trial's one entry point into calibration: the operator
+    who watches the floor, each robot's rounds (the protocol a real robot runs, with the operator
+    as its witness), and at the end the sheet, the observations, their fit and the report.
+
+    plan: a host.field.plan.Plan; rounds per robot (None: until `minutes`); hold_s: a robot's
+    pause at each stop."""
+
+    def __init__(self, plan, seed: int, hold_s: float, rounds: int | None, minutes: float):
+        self.plan = plan
+        self.hold_s = hold_s
+        self.rounds = rounds
+        self.minutes = minutes
+        self.operator = VirtualOperator(plan, seed)
+
+    def run_robot(self, app, name: str, robot, seed: int) -> int:
+        """One robot's rounds on its opened app (host.robot.app.RobotApp); returns the rounds done."""
+        return calibrate_app(app, self.plan, seed, self.hold_s, rounds=self.rounds, minutes=self.minutes,
+                             witness=self.operator.witness(name, robot))
+
+    def finish(self, out: Path, db_path: Path, run_name: str, profile: dict, rec: dict, plan_words: str,
+               clock_words: str) -> dict:
+        """After the trial's record (rec, trial.json's): the calibration's files and report.md;
+        returns trial.json's `calibration` (with the fit's record as `fit`)."""
+        cal = write_calibration(out, db_path, run_name, self.operator, self.plan, profile)
+        cal["fit"] = calibration_report(out, {**rec, "calibration": cal}, plan_words, clock_words)
+        return cal

@@ -25,6 +25,7 @@ import numpy as np
 
 from harvester_common.errors import UserError
 from harvester_common.params import as_dict
+from host.calibration.virtual import VirtualCalibration
 from sim.strategy import DEFAULT_STRATEGY, Strategy, load_strategy
 
 from .clock import Killed, SimClock
@@ -207,12 +208,11 @@ class Trial:
         self.wall_seconds = None
         self.lost: dict[str, int] | None = None  # records that never reached the nest, by kind (set at the end)
         self.emulated = None
-        self.operator = None
+        self.calibration = None  # the calibration rounds' (host.calibration), with --calibration
         self.live = None  # the live Foxglove view (--foxglove), once the nest serves
         if options.calibration:
-            from host.calibration.virtual import VirtualOperator
-
-            self.operator = VirtualOperator(options.plan, options.seed)
+            self.calibration = VirtualCalibration(options.plan, options.seed, options.hold_s,
+                                                  options.calibration_rounds, options.minutes)
 
     # ------------------------------------------------------------------ the nest
 
@@ -303,8 +303,8 @@ class Trial:
             self.apps[i] = app
             try:
                 app.open()
-                if self.operator is not None:
-                    self._calibrate(i, app, seed)
+                if self.calibration is not None:  # the same rounds as `harvester robot --calibration-plan`
+                    self.calibration.run_robot(app, name, robot, seed)
                 else:
                     app.forage(minutes=max(0.0, self.o.minutes - self.clock.now / 60.0) + 10.0)
             except Killed:
@@ -324,13 +324,6 @@ class Trial:
                 self._write_lines(name, lines)
 
         return part
-
-    def _calibrate(self, i: int, app, seed: int) -> None:
-        """The calibration rounds, the same code as `harvester robot --calibration-plan` on a real robot."""
-        from host.calibration.rounds import calibrate_app
-
-        calibrate_app(app, self.o.plan, seed, self.o.hold_s, rounds=self.o.calibration_rounds, minutes=self.o.minutes,
-                      witness=self.operator.witness(self.names[i], self.robots[i]))
 
     def _write_lines(self, name: str, lines: list[str]) -> None:
         path = self.out / "robots" / name / "app.log"
@@ -390,7 +383,7 @@ class Trial:
 
     def _calibration_done(self) -> bool:
         """Every calibrating robot has done its rounds: the trial ends then, not at its last minute."""
-        return (self.operator is not None and bool(self.parts)
+        return (self.calibration is not None and bool(self.parts)
                 and not any(part.alive for part in self.parts.values()))
 
     def _apply(self, f: Fault, phase: str) -> None:
@@ -576,15 +569,13 @@ class Trial:
                 self.server.stop()
         self._write_floor_and_truth()
         rec = write_trial_outputs(self)
-        if self.operator is not None:
-            from host.calibration.virtual import write_calibration
-
+        if self.calibration is not None:
             from harvester_common.storage import write_json_atomic
 
-            from .report import calibration_report
+            from .report import clock_words, plan_words
 
-            rec["calibration"] = write_calibration(self)
-            rec["calibration"]["fit"] = calibration_report(self.out, rec)
+            rec["calibration"] = self.calibration.finish(self.out, self.db_path, self.run_name, self.o.profile.to_json(),
+                                                         rec, plan_words(rec), clock_words(rec))
             write_json_atomic(self.out / "trial.json", rec)
         return rec
 

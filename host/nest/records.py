@@ -26,8 +26,6 @@ from urllib.parse import quote
 
 from harvester_common.errors import UserError
 
-from .store import Run
-
 # The tables a run's record is read from; a file without them is not a nest's database.
 TABLES = ("runs", "poses", "events", "claims", "pheromones", "pheromone_choices")
 RECORD_TABLES = TABLES[1:]  # the run's records, each row with its robot
@@ -90,8 +88,12 @@ def snapshot(conn: sqlite3.Connection, path: Path | str) -> Iterator[sqlite3.Con
 
 # ----------------------------------------------------------------------------- runs and principals
 
-def run(conn: sqlite3.Connection, name: str | None = None) -> Run:
+def run(conn: sqlite3.Connection, name: str | None = None):
     """The run named `name` (a host.nest.store.Run); with no name, the file's only run."""
+    # heavy: host.nest.store takes numba with the shared rules (harvester_common.rules); a reader
+    # imported where the CLI is built (calibration's commands) stays light
+    from .store import Run
+
     if name is None:
         rows = conn.execute("SELECT * FROM runs ORDER BY id").fetchall()
         if len(rows) != 1:

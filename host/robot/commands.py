@@ -335,11 +335,6 @@ def _register_robot(sub) -> None:
                                                "(default runs/robot/outbox.sqlite)")
     p.add_argument("--trips", type=int, help="stop after this many trips (default: run until Ctrl-C)")
     p.add_argument("--minutes", type=float, help="stop after this many minutes of the robot's clock")
-    p.add_argument("--calibration-plan", type=Path, metavar="PLAN.csv",
-                   help="calibration rounds over the tags of this plan instead of foraging (README: calibration)")
-    p.add_argument("--hold-seconds", type=float, default=20.0,
-                   help="with --calibration-plan: how long the robot holds still at each stop for the operator "
-                        "to mark it (default 20)")
     p.add_argument("--seed", type=int, default=None, help="random seed of the CPFA's draws (and the virtual world)")
     g = p.add_argument_group("robot geometry (cm, from the centre of rotation)")
     g.add_argument("--robot-radius-cm", type=float, default=10.0, help="to the ranger and front camera (default 10)")
@@ -354,7 +349,16 @@ def _register_robot(sub) -> None:
     v.add_argument("--db", type=Path, default=Path("runs/virtual/nest.db"),
                    help="the local nest server's database (default runs/virtual/nest.db)")
     v.add_argument("--keep-serving", action="store_true", help="keep the local nest and its dashboard up afterwards")
-    p.set_defaults(func=checked_robot)
+    p.set_defaults(func=checked_robot, app_modes=())
+
+
+def add_app_mode(robot_parser: argparse.ArgumentParser, mode) -> None:
+    """Another way to run the robot's app than foraging, added by the part that owns it (the
+    calibration's rounds, host.calibration.records.register): mode.add_arguments(parser) adds its
+    options to `harvester robot`, and mode.run(app, args, seed) runs it on the opened app when its
+    options ask for it (returning the exit status), else returns None and the robot forages."""
+    mode.add_arguments(robot_parser)
+    robot_parser.set_defaults(app_modes=robot_parser.get_default("app_modes") + (mode,))
 
 
 def checked_robot(args) -> int:
@@ -407,16 +411,10 @@ def cmd_robot(args) -> int:
                              controller_clock=rig.controller_clock)
         app = RobotApp(options).open()
         stack.callback(close_quietly, app.close)
-        if args.calibration_plan is not None:  # the protocol of host.calibration.rounds
-            from host.calibration.rounds import calibrate_app
-            from host.field.plan import load_plan
-
-            if not (math.isfinite(args.hold_seconds) and 0 <= args.hold_seconds <= 600):
-                raise UserError("--hold-seconds must be 0…600")
-            done = calibrate_app(app, load_plan(args.calibration_plan), seed, args.hold_seconds,
-                                 rounds=args.trips, minutes=args.minutes)
-            print(f"done: {done} calibration rounds; {len(app.client.outbox)} records still queued")
-            return 0
+        for mode in getattr(args, "app_modes", ()):  # e.g. --calibration-plan: host.calibration's rounds
+            status = mode.run(app, args, seed)
+            if status is not None:
+                return status
         record = app.forage(trips=args.trips, minutes=args.minutes)
         print(f"done: {record.trips} trips, {len(record.finds)} finds, {len(record.fixes)} fixes, "
               f"{record.localisation_failures} localisation failures, {len(app.client.outbox)} records still queued")
