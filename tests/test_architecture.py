@@ -9,7 +9,13 @@ What is checked, exactly:
   * harvester_common/ imports nothing of sim/ or host/;
   * the firmware's Python (firmware/protocol/*.py, firmware/scripts/*.py) imports nothing of host/;
   * the nest (host/nest/) imports nothing of sim/ but sim.strategy (start-run reads a strategy file):
-    its rules, picture and version are harvester_common's.
+    its rules, picture and version are harvester_common's;
+  * calibration imports of the field only host.field.plan; the field imports of calibration only
+    host.calibration.virtual, in host/field/trial.py; no chain of imports runs from a module of
+    one into the other and back to it; host/robot/ imports neither.
+- SQL: no source of host/ (but host/nest/), sim/, bench/ or tools/ holds `FROM`, `JOIN`, `INTO`,
+  `UPDATE` or `TABLE` (in capitals) before the name of a table the nest's migrations create
+  (host/nest/db.py): a run's record is read through host/nest/records.py.
 - units: a "binding" of a value to a name is an assignment (`NAME = v`, `NAME: T = v`, an
   attribute target counts by its attribute), a parameter's default (`def f(fence_cm=500.0)`), a
   keyword argument (`Settings(fence_cm=500.0)`), a string key of a dict literal

@@ -23,15 +23,31 @@ from pathlib import Path
 
 import numpy as np
 
+from harvester_common.bounds import check_port_free
 from harvester_common.errors import UserError
 from harvester_common.params import as_dict
+from harvester_common.storage import write_json_atomic
 from host.calibration.virtual import VirtualCalibration
+from host.nest import db, principals, records, store
+from host.nest.inprocess import InProcessServer
+from host.nest.principals import NAME_PATTERN
+from host.robot.app import AppOptions, RobotApp
+from host.robot.beacon import virtual_calibration
+from host.robot.localisation import Pose
+from host.robot.nest_client import NestClient
+from sim.field_effects import field_reading
+from sim.progress import quiet
 from sim.strategy import DEFAULT_STRATEGY, Strategy, load_strategy
+from tqdm import tqdm
 
 from .clock import Killed, SimClock
+from .emulated import EmulatedField, build
 from .fence import FenceWatch
+from .live import LiveView
+from .plan import Plan, write_plan
 from .profile import DEFAULT_PROFILE, IDEAL, RobotProfile, load_profile
-from .plan import Plan
+from .record import plan_tags_of, write_truth
+from .report import clock_words, plan_words, write_trial_outputs
 from .world import Field, FieldRobot
 
 log = logging.getLogger(__name__)
@@ -150,8 +166,6 @@ class TrialOptions:
         if not 0 <= self.seed < 2**63:
             raise UserError("--seed must be a non-negative integer")
         if self.prediction_model not in ("auto", "paper"):
-            from sim.field_effects import field_reading
-
             field_reading(self.prediction_model)  # a profile without a field reading is refused here
         if not 0 <= self.port <= 65535:
             raise UserError(f"--port must be 0 (any free one) or 1…65535, got {self.port}")
@@ -217,8 +231,6 @@ class Trial:
     # ------------------------------------------------------------------ the nest
 
     def _prepare_nest(self) -> None:
-        from host.nest import db, principals, store
-
         self.db_path = self.out / "nest.db"
         if self.db_path.exists():
             raise UserError(f"{self.out}: holds a trial already (nest.db); choose another --out")
@@ -249,8 +261,6 @@ class Trial:
         return self.epoch + self.clock.now
 
     def _start_server(self) -> None:
-        from host.nest.inprocess import InProcessServer
-
         port = self.server.port if self.server is not None else self.o.port
         self.server = InProcessServer(self.db_path, port, clock=self.nest_clock, sync=self.sync).start()
 
@@ -278,15 +288,10 @@ class Trial:
                                sample_rng=sample_rng, decode_every_frame=self.o.decode_every_frame)
             self.robots.append(robot)
         if self.o.firmware == "emulated":
-            from .emulated import EmulatedField, build
-
             harness, elf = build()
             self.emulated = EmulatedField(self.field, self.clock, self.robots, harness, elf, self.out / "robots")
 
     def _app_part(self, i: int, start_pose):
-        from host.robot.app import AppOptions, RobotApp
-        from host.robot.beacon import virtual_calibration
-
         name = self.names[i]
         robot = self.robots[i]
         # each start of robot i's app draws from its own stream, spawned from the trial's seed
@@ -333,8 +338,6 @@ class Trial:
                 f.write(line + "\n")
 
     def _start_app(self, i: int, start_pose=None) -> None:
-        from host.robot.localisation import Pose
-
         if start_pose is None:
             b = self.robots[i].body
             start_pose = Pose(b.x, b.y, b.heading)  # the operator sets it down where it stands
@@ -409,9 +412,6 @@ class Trial:
     def _last_reported_pose(self, name: str):
         """Where the operator restarts a robot's app: the last pose the nest has of it (what a
         real operator can read off the dashboard)."""
-        from host.nest import records
-        from host.robot.localisation import Pose
-
         conn = records.open_readonly(self.db_path)
         try:
             row = records.last_pose(conn, name)
@@ -424,8 +424,6 @@ class Trial:
         down comes back), the apps stop, every robot's outbox is delivered, and only then does the
         nest stop the run (records made after it are refused). What an outbox still holds then, or the
         nest refused, is counted as lost (self.lost)."""
-        from host.nest import db, store
-
         for f in self._open_faults():
             self._end_at_finish(f)
         if self.server is None or self.server._server is None:
@@ -476,8 +474,6 @@ class Trial:
     def _drain_outboxes(self) -> dict:
         """Delivers what each robot's outbox still holds (what its app would send at its next
         start); returns the records lost, by kind: those still queued and those the nest refused."""
-        from host.robot.nest_client import NestClient
-
         lost: dict[str, int] = {}
         for name in self.names:
             path = self.out / "robots" / name / "outbox.sqlite"
@@ -505,15 +501,10 @@ class Trial:
     def _write_floor_and_truth(self) -> None:
         """What only the trial knows, beside its nest.db: the floor it ran on (plan.csv) and the
         robots' true poses (truth.csv), so the folder alone replays the trial (trial export)."""
-        from .plan import write_plan
-        from .record import write_truth
-
         write_plan(self.o.plan, self.out, pdfs=False)
         write_truth(self.out / "truth.csv", self.truth, self.truth_facing)
 
     def run(self) -> dict:
-        from harvester_common.bounds import check_port_free
-
         check_port_free(self.o.port)  # a busy --port before anything is written
 
         try:
@@ -537,14 +528,9 @@ class Trial:
                 self.live.close()
 
     def _run_and_record(self) -> dict:
-        from .report import write_trial_outputs
-
         wall0 = time.monotonic()
         try:
             if self.o.foxglove is not None:
-                from .live import LiveView
-                from .record import plan_tags_of
-
                 self.live = LiveView(self.o.foxglove, self.o.foxglove_host, self.db_path, self.run_name,
                                      self.names, plan_tags_of(self.o.plan))
             if self.o.on_start is not None:
@@ -570,9 +556,6 @@ class Trial:
         self._write_floor_and_truth()
         rec = write_trial_outputs(self)
         if self.calibration is not None:
-            from harvester_common.storage import write_json_atomic
-
-            from .report import clock_words, plan_words
 
             rec["calibration"] = self.calibration.finish(self.out, self.db_path, self.run_name, self.o.profile.to_json(),
                                                          rec, plan_words(rec), clock_words(rec))
@@ -583,8 +566,6 @@ class Trial:
 def run_name(options: TrialOptions) -> str:
     """The run's name: options.run_name (checked as the nest checks it), else the trial folder's
     name made into one (trial-3, trial-3-kill and trial-3-hide stay apart), else trial-SEED."""
-    from host.nest.principals import NAME_PATTERN
-
     if options.run_name is not None:
         if not re.fullmatch(NAME_PATTERN.strip("^$"), options.run_name):
             raise UserError(f"--run {options.run_name[:70]!r}: a run's name is 1–64 of A-Z a-z 0-9 _ . - "
@@ -602,11 +583,8 @@ def _run_distribution(name: str) -> str:
 
 
 def _progress(total: float, enabled: bool):
-    from sim.progress import quiet
-
     if not enabled or quiet():
         return None
-    from tqdm import tqdm
 
     return tqdm(total=total, unit="sim s", desc="trial", dynamic_ncols=True,
                 bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]")
