@@ -9,7 +9,13 @@ What is checked, exactly:
   * harvester_common/ imports nothing of sim/ or host/;
   * the firmware's Python (firmware/protocol/*.py, firmware/scripts/*.py) imports nothing of host/;
   * the nest (host/nest/) imports nothing of sim/ but sim.strategy (start-run reads a strategy file):
-    its rules, picture and version are harvester_common's.
+    its rules, picture and version are harvester_common's;
+  * calibration imports of the field only host.field.plan; the field imports of calibration only
+    host.calibration.virtual, in host/field/trial.py; no chain of imports runs from a module of
+    one into the other and back to it; host/robot/ imports neither.
+- SQL: no source of host/ (but host/nest/), sim/, bench/ or tools/ holds `FROM`, `JOIN`, `INTO`,
+  `UPDATE` or `TABLE` (in capitals) before the name of a table the nest's migrations create
+  (host/nest/db.py): a run's record is read through host/nest/records.py.
 - units: a "binding" of a value to a name is an assignment (`NAME = v`, `NAME: T = v`, an
   attribute target counts by its attribute), a parameter's default (`def f(fence_cm=500.0)`), a
   keyword argument (`Settings(fence_cm=500.0)`), a string key of a dict literal
@@ -105,6 +111,130 @@ def test_the_nest_takes_its_rules_picture_and_version_from_the_shared_package():
     paths = modules("host/nest")
     from_sim = {m for p in paths for m in imported(p) if m == "sim" or m.startswith("sim.")}
     assert from_sim <= {"sim.strategy", "sim.strategy.load_strategy"}, from_sim
+
+
+# ----------------------------------------------------------------------------- field and calibration
+
+CALIBRATION, FIELD = "host.calibration", "host.field"
+CALIBRATION_TAKES = {"host.field.plan"}  # from the field: its plans, from the module that owns them
+FIELD_CALLS = {"host.calibration.virtual"}  # the trial's one entry point (VirtualCalibration)
+
+
+def _inside(name: str, package: str) -> bool:
+    return name == package or name.startswith(package + ".")
+
+
+def import_graph(*folders: str) -> dict[str, set[str]]:
+    """module → the modules of the same folders it imports (`from a import b` names a.b only
+    where a.b is a module), at any depth of the file."""
+    paths = modules(*folders)
+    names = {module_name(p) for p in paths}
+    return {module_name(p): {m for m in imported(p) if m in names} for p in paths}
+
+
+def reach(graph: dict[str, set[str]], start: str) -> set[str]:
+    seen, todo = set(), [start]
+    while todo:
+        for m in graph.get(todo.pop(), ()):
+            if m not in seen:
+                seen.add(m)
+                todo.append(m)
+    return seen
+
+
+def test_the_import_graph_reads_imports_inside_functions():
+    graph = import_graph("host")
+    assert "host.field.plan" in graph["host.calibration.records"]
+    assert "host.calibration.virtual" in graph["host.field.trial"]
+
+
+def test_calibration_and_the_field_meet_at_one_seam_each_way():
+    """Calibration takes plans from host/field/plan.py alone (its records from host/nest/records.py,
+    never from the field's report); the field calls calibration through the trial's one entry point."""
+    graph = import_graph("host")
+    takes = {m for name, deps in graph.items() if _inside(name, CALIBRATION) for m in deps if _inside(m, FIELD)}
+    calls = {(name, m) for name, deps in graph.items() if _inside(name, FIELD) for m in deps if _inside(m, CALIBRATION)}
+    assert takes == CALIBRATION_TAKES
+    assert {m for _, m in calls} == FIELD_CALLS and {name for name, _ in calls} == {"host.field.trial"}
+
+
+def circles_between(graph: dict[str, set[str]], one: str, other: str) -> list[str]:
+    """'a → b → a' for each module a of one package and b of the other that import each other,
+    directly or through any chain of imports."""
+    out = []
+    for name in sorted(graph):
+        for own, far in ((one, other), (other, one)):
+            if _inside(name, own):
+                out += [f"{name} → {m} → {name}" for m in sorted(reach(graph, name))
+                        if _inside(m, far) and name in reach(graph, m)]
+    return out
+
+
+def test_calibration_and_the_field_do_not_import_each_other_both_ways():
+    """No import chain runs from a module of one into the other and back to where it began (the
+    trial reaches host.calibration.virtual, which reaches host.field.plan, which reaches neither
+    the trial nor calibration)."""
+    assert circles_between(import_graph("host"), CALIBRATION, FIELD) == []
+
+
+def test_the_circle_check_finds_the_circle_there_was():
+    """Before: the trial imported calibration, whose extraction read the field's report, which the trial imports."""
+    graph = {"host.field.trial": {"host.calibration.virtual", "host.field.report"},
+             "host.calibration.virtual": {"host.field.report", "host.field.plan"}, "host.field.report": set()}
+    assert circles_between(graph, CALIBRATION, FIELD) == []  # a chain one way only is no circle
+    graph["host.field.report"] = {"host.calibration.records"}
+    graph["host.calibration.records"] = {"host.field.plan"}
+    graph["host.field.plan"] = {"host.calibration.virtual"}
+    assert "host.calibration.virtual → host.field.plan → host.calibration.virtual" in circles_between(
+        graph, CALIBRATION, FIELD)
+
+
+def test_the_robot_app_imports_neither_calibration_nor_the_field():
+    """`harvester robot --calibration-plan` is calibration's, registered by it (host.robot.commands.add_app_mode)."""
+    graph = import_graph("host")
+    robot = {m for name, deps in graph.items() if _inside(name, "host.robot") for m in deps}
+    assert {m for m in robot if _inside(m, CALIBRATION) or _inside(m, FIELD)} == set()
+
+
+# ----------------------------------------------------------------------------- the nest's tables
+
+NEST_DB = "host/nest/db.py"
+SQL_SCANNED = ("host", "sim", "bench", "tools")  # but host/nest/, the tables' owner
+
+
+def nest_tables() -> set[str]:
+    """The tables the nest's migrations create (read from db.py's text)."""
+    return set(re.findall(r"CREATE TABLE (\w+)", (ROOT / NEST_DB).read_text(encoding="utf-8")))
+
+
+def sql_over(source: str, tables: set[str]) -> list[str]:
+    """Each `FROM|JOIN|INTO|UPDATE|TABLE <table>` of SQL (its keywords in capitals, as the project
+    writes SQL) over one of the tables, as 'line N: the words'."""
+    pattern = re.compile(r"\b(?:FROM|JOIN|INTO|UPDATE|TABLE)\s+[\"'`\[]?(?:%s)\b" % "|".join(sorted(tables)))
+    return [f"line {source.count(chr(10), 0, m.start()) + 1}: {m.group(0)}" for m in pattern.finditer(source)]
+
+
+@pytest.mark.parametrize("source", ['c.execute("SELECT x FROM poses WHERE robot = ?")',
+                                    'sql = ("SELECT robot, kind"\n       " FROM events ORDER BY id")',
+                                    'c.executemany("INSERT INTO claims (tag) VALUES (?)")',
+                                    'c.execute("UPDATE runs SET notes = ?")', "SELECT name FROM principals"])
+def test_the_sql_reader_sees_a_query_of_a_nest_table(source):
+    assert sql_over(source, nest_tables())
+
+
+def test_the_sql_reader_leaves_words_and_other_tables_alone():
+    tables = nest_tables()
+    assert {"runs", "poses", "events", "claims", "pheromones", "principals"} <= tables
+    assert sql_over("# read from poses, the events and the runs\nSELECT kind FROM outbox", tables) == []
+
+
+def test_no_sql_over_the_nests_tables_outside_the_nest():
+    """A run's record is read through host/nest/records.py (and written by the nest), never by SQL
+    of another part's own."""
+    tables = nest_tables()
+    paths = [p for p in modules(*SQL_SCANNED) if not p.is_relative_to(ROOT / "host" / "nest")]
+    found = {str(p.relative_to(ROOT)): hits for p in paths if (hits := sql_over(p.read_text(encoding="utf-8"), tables))}
+    assert found == {}
 
 
 # ----------------------------------------------------------------------------- units

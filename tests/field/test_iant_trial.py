@@ -4,7 +4,6 @@ finds' position errors grow with the distance from the beacon, as a fix by the b
 
 from __future__ import annotations
 
-import json
 import math
 
 import pytest
@@ -39,8 +38,7 @@ def test_find_position_errors_grow_with_the_distance_from_the_beacon(iant_trial)
     bands = rec["ground_truth"]["claim_position_error_by_distance"]
     assert sum(b["n"] for b in bands) == rec["ground_truth"]["claim_position_error_cm"]["n"] == rec["collected"]
     # The same errors by hand, near against far: a one-sided F test on the per-axis variances.
-    from host.field.plan import load_plan
-    from host.field.report import read_run
+    from host.nest.records import read_run
 
     plan = {t.tag: t for t in make_plan("powerlaw", 3).tags}
     records = read_run(out / "nest.db", rec["run"])
