@@ -32,9 +32,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from host.field.plan import fenced_plan  # noqa: E402
 from host.field.profile import load_profile  # noqa: E402
 from host.field.trial import Trial, TrialOptions  # noqa: E402
+from host.plan.layout import fenced_plan  # noqa: E402
 from sim.errormodel import PAPER  # noqa: E402
 from sim.errormodel_fit import fit_folders, fit_sigma_line, read_observations  # noqa: E402
 

@@ -45,9 +45,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from harvester_common.units import CELL_CM, TICK_S  # noqa: E402
-from host.field.plan import make_plan  # noqa: E402
 from host.field.profile import load_profile  # noqa: E402
 from host.field.trial import Trial, TrialOptions  # noqa: E402
+from host.plan.layout import make_plan  # noqa: E402
 from host.robot import body as body_module  # noqa: E402
 from host.robot import controller as controller_module  # noqa: E402
 from host.robot.body import NEST_CM, RobotGeometry  # noqa: E402

@@ -20,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from host.field.plan import FENCE_CM, PLAN_RADIUS_CM, make_plan  # noqa: E402
+from host.plan.layout import FENCE_CM, PLAN_RADIUS_CM, make_plan  # noqa: E402
 from sim.worlds import BUILTIN, CELL_CM, make_layout  # noqa: E402
 
 DISTRIBUTIONS = ("clustered", "powerlaw", "random")

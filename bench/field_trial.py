@@ -47,8 +47,8 @@ def child(spec: dict) -> None:
     sys.path.insert(0, spec["code"])
     import logging
 
-    from host.field.plan import make_plan
     from host.field.trial import Trial, TrialOptions
+    from host.plan.layout import make_plan
 
     logging.basicConfig(level=logging.CRITICAL)
     out = Path(spec["out"])

@@ -109,8 +109,8 @@ def run_trials(a, specs) -> list[dict]:
 def sim_ablation(a, trials: list[dict]) -> list[dict]:
     """Each field effect off in turn, predicted on the plans of the ablation's trials (cached in
     --work, so a re-run predicts only what is missing)."""
-    from host.field.plan import load_plan
     from host.field.report import predict
+    from host.plan.layout import load_plan
     from sim.progress import bar
     from sim.strategy import load_strategy
 

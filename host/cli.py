@@ -17,6 +17,9 @@ import importlib.util
 
 from harvester_common.errors import UserError
 
+from host.nest.commands import take_plan_reader
+from host.plan.layout import plan_tags
+
 # Each part, the commands it adds (for the message when its dependencies are missing), and the
 # host extra's modules its commands are built on: the robot's commands handle camera images
 # (OpenCV); calibration reads the robot's body (its cameras and serial link). The nest's and the
@@ -71,3 +74,7 @@ def register(sub) -> None:
             if name.startswith(exc.name or "?"):  # the part itself is absent
                 continue
             _add_placeholders(sub, commands, exc.name)
+    # The parts meet here where a lower one needs a higher one's reader: the nest's export draws a
+    # plan's tags, and the plan stands above the nest.
+    if "nest" in sub.choices:
+        take_plan_reader(sub, plan_tags)

@@ -10,9 +10,9 @@ What is checked, exactly:
   * the firmware's Python (firmware/protocol/*.py, firmware/scripts/*.py) imports nothing of host/;
   * the nest (host/nest/) imports nothing of sim/ but sim.strategy (start-run reads a strategy file):
     its rules, picture and version are harvester_common's;
-  * calibration imports of the field only host.field.plan; the field imports of calibration only
-    host.calibration.virtual, in host/field/trial.py; no chain of imports runs from a module of
-    one into the other and back to it; host/robot/ imports neither.
+  * calibration imports nothing of the field (its plans are host/plan/'s, below both); the field
+    imports of calibration only host.calibration.virtual, in host/field/trial.py; no chain of
+    imports runs from a module of one into the other and back to it; host/robot/ imports neither.
 - SQL: no source of host/ (but host/nest/), sim/, bench/ or tools/ holds `FROM`, `JOIN`, `INTO`,
   `UPDATE` or `TABLE` (in capitals) before the name of a table the nest's migrations create
   (host/nest/db.py): a run's record is read through host/nest/records.py.
@@ -34,53 +34,18 @@ from __future__ import annotations
 
 import ast
 import re
+import sys
 from functools import lru_cache
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # tools/ is the project's, not an installed package
+from tools.imports import (HOST_FLOORS, CycleError, arrows_up, circles, floors, host_graph, import_graph, imported,  # noqa: E402
+                           importers, imports_of, inside, modules, reach)
 LIBRARY = ("sim", "host", "harvester_common")
 UNITS = "harvester_common/units.py"
-
-
-def modules(*folders: str) -> list[Path]:
-    return sorted(p for f in folders for p in (ROOT / f).rglob("*.py") if "__pycache__" not in p.parts)
-
-
-def module_name(path: Path) -> str:
-    parts = list(path.relative_to(ROOT).with_suffix("").parts)
-    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
-
-
-@lru_cache(maxsize=None)
-def imported(path: Path) -> set[str]:
-    """Every module name the file imports (`from a import b` gives a and a.b), relative ones resolved."""
-    name = module_name(path)
-    return imports_of(path.read_text(encoding="utf-8"), name if path.name == "__init__.py" else name.rpartition(".")[0])
-
-
-def imports_of(source: str, package: str) -> set[str]:
-    """The same for a module's source text, its package named."""
-    tree = ast.parse(source)
-    out: set[str] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            out |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package.split(".")[:len(package.split(".")) - (node.level - 1)]
-                source = ".".join(base + ([node.module] if node.module else []))
-            else:
-                source = node.module or ""
-            out.add(source)
-            out |= {f"{source}.{a.name}" for a in node.names}
-    return out
-
-
-def importers(target: str, paths: list[Path]) -> list[str]:
-    return [str(p.relative_to(ROOT)) for p in paths
-            if any(m == target or m.startswith(target + ".") for m in imported(p))]
 
 
 @pytest.mark.parametrize("source", ["def f():\n    from ..commands import world_from_args",
@@ -116,44 +81,22 @@ def test_the_nest_takes_its_rules_picture_and_version_from_the_shared_package():
 # ----------------------------------------------------------------------------- field and calibration
 
 CALIBRATION, FIELD = "host.calibration", "host.field"
-CALIBRATION_TAKES = {"host.field.plan"}  # from the field: its plans, from the module that owns them
+CALIBRATION_TAKES: set[str] = set()  # nothing of the field: plans are host/plan/'s, below both
 FIELD_CALLS = {"host.calibration.virtual"}  # the trial's one entry point (VirtualCalibration)
-
-
-def _inside(name: str, package: str) -> bool:
-    return name == package or name.startswith(package + ".")
-
-
-def import_graph(*folders: str) -> dict[str, set[str]]:
-    """module → the modules of the same folders it imports (`from a import b` names a.b only
-    where a.b is a module), at any depth of the file."""
-    paths = modules(*folders)
-    names = {module_name(p) for p in paths}
-    return {module_name(p): {m for m in imported(p) if m in names} for p in paths}
-
-
-def reach(graph: dict[str, set[str]], start: str) -> set[str]:
-    seen, todo = set(), [start]
-    while todo:
-        for m in graph.get(todo.pop(), ()):
-            if m not in seen:
-                seen.add(m)
-                todo.append(m)
-    return seen
 
 
 def test_the_import_graph_reads_imports_inside_functions():
     graph = import_graph("host")
-    assert "host.field.plan" in graph["host.calibration.records"]
+    assert "host.plan.origin" in graph["host.field.commands"]  # inside cmd_trial, as the command runs
     assert "host.calibration.virtual" in graph["host.field.trial"]
 
 
 def test_calibration_and_the_field_meet_at_one_seam_each_way():
-    """Calibration takes plans from host/field/plan.py alone (its records from host/nest/records.py,
-    never from the field's report); the field calls calibration through the trial's one entry point."""
+    """Calibration takes nothing of the field (its plans from host/plan/, its records from
+    host/nest/records.py); the field calls calibration through the trial's one entry point."""
     graph = import_graph("host")
-    takes = {m for name, deps in graph.items() if _inside(name, CALIBRATION) for m in deps if _inside(m, FIELD)}
-    calls = {(name, m) for name, deps in graph.items() if _inside(name, FIELD) for m in deps if _inside(m, CALIBRATION)}
+    takes = {m for name, deps in graph.items() if inside(name, CALIBRATION) for m in deps if inside(m, FIELD)}
+    calls = {(name, m) for name, deps in graph.items() if inside(name, FIELD) for m in deps if inside(m, CALIBRATION)}
     assert takes == CALIBRATION_TAKES
     assert {m for _, m in calls} == FIELD_CALLS and {name for name, _ in calls} == {"host.field.trial"}
 
@@ -164,16 +107,16 @@ def circles_between(graph: dict[str, set[str]], one: str, other: str) -> list[st
     out = []
     for name in sorted(graph):
         for own, far in ((one, other), (other, one)):
-            if _inside(name, own):
+            if inside(name, own):
                 out += [f"{name} → {m} → {name}" for m in sorted(reach(graph, name))
-                        if _inside(m, far) and name in reach(graph, m)]
+                        if inside(m, far) and name in reach(graph, m)]
     return out
 
 
 def test_calibration_and_the_field_do_not_import_each_other_both_ways():
     """No import chain runs from a module of one into the other and back to where it began (the
-    trial reaches host.calibration.virtual, which reaches host.field.plan, which reaches neither
-    the trial nor calibration)."""
+    trial reaches host.calibration.virtual, which reaches host.plan and host.nest, which reach
+    neither the trial nor calibration)."""
     assert circles_between(import_graph("host"), CALIBRATION, FIELD) == []
 
 
@@ -192,8 +135,41 @@ def test_the_circle_check_finds_the_circle_there_was():
 def test_the_robot_app_imports_neither_calibration_nor_the_field():
     """`harvester robot --calibration-plan` is calibration's, registered by it (host.robot.commands.add_app_mode)."""
     graph = import_graph("host")
-    robot = {m for name, deps in graph.items() if _inside(name, "host.robot") for m in deps}
-    assert {m for m in robot if _inside(m, CALIBRATION) or _inside(m, FIELD)} == set()
+    robot = {m for name, deps in graph.items() if inside(name, "host.robot") for m in deps}
+    assert {m for m in robot if inside(m, CALIBRATION) or inside(m, FIELD)} == set()
+
+
+# ----------------------------------------------------------------------------- host's floors
+
+def test_hosts_parts_import_down_their_floors_without_a_circle():
+    """host/'s packages and the floors below them, as the README states them (tools/imports.py
+    HOST_FLOORS; tools/import_drawing.py draws them): no circle, and every arrow runs down."""
+    graph = host_graph()
+    assert set(graph) == {name for names in HOST_FLOORS for name in names}  # every part has its floor
+    assert circles(graph) == []
+    assert arrows_up(graph) == []
+    assert floors(graph)[:3] == [["harvester_common"], ["sim"], ["host.nest"]]
+
+
+def test_the_floor_checks_find_a_circle_and_an_arrow_up():
+    graph = {"host.field": {"host.plan": 8, "host.nest": 15}, "host.plan": {"host.robot": 5},
+             "host.robot": {"host.nest": 6}, "host.nest": {}}
+    assert circles(graph) == [] and arrows_up(graph) == []
+    assert floors(graph) == [["host.nest"], ["host.robot"], ["host.plan"], ["host.field"]]
+    graph["host.nest"] = {"host.plan": 1}  # the nest's export reading plans itself, as it did
+    assert circles(graph) == [["host.nest", "host.plan", "host.robot"]]
+    assert arrows_up(graph) == ["host.nest → host.plan"]
+    with pytest.raises(CycleError):
+        floors(graph)
+    assert arrows_up({"host.field": {"host.calibration": 1}, "host.calibration": {"host.field": 1}}) == [
+        "host.calibration → host.field"]
+
+
+def test_the_entry_points_stand_above_the_parts():
+    """host/cli.py and python -m host.nest hand the nest the plan's reader; the nest itself imports no plan."""
+    graph = host_graph()
+    assert "host.plan" in graph["host.cli"] and "host.plan" in graph["host.nest.__main__"]
+    assert "host.plan" not in graph["host.nest"]
 
 
 # ----------------------------------------------------------------------------- the nest's tables

@@ -37,8 +37,8 @@ from pathlib import Path
 from harvester_common.errors import UserError
 from harvester_common.storage import write_text_atomic
 from harvester_common.units import FENCE_CM
-from host.field.plan import Plan, load_plan
 from host.nest.records import read_run
+from host.plan.layout import Plan, load_plan
 from host.robot.body import RobotGeometry
 from host.robot.commands import add_app_mode
 from host.robot.tags import parse_qr_payload

@@ -163,7 +163,7 @@ class VirtualCalibration:
     who watches the floor, each robot's rounds (the protocol a real robot runs, with the operator
     as its witness), and at the end the sheet, the observations, their fit and the report.
 
-    plan: a host.field.plan.Plan; rounds per robot (None: until `minutes`); hold_s: a robot's
+    plan: a host.plan.layout.Plan; rounds per robot (None: until `minutes`); hold_s: a robot's
     pause at each stop."""
 
     def __init__(self, plan, seed: int, hold_s: float, rounds: int | None, minutes: float):

@@ -229,10 +229,10 @@ def identity(spec: TrialSpec) -> dict:
     """What decides a trial's result, with each file by its content: two trials with the same
     identity are the same trial (the result depends on these, never on --speed or the machine)."""
     from sim.strategy import load_strategy
+    from host.plan.layout import load_plan
     from sim.worlds import BUILTIN
 
     from .commands import check_distribution
-    from .plan import load_plan
     from .trial import DEFAULT_STRATEGY
 
     if not 1 <= spec.prediction_runs <= 10_000:

@@ -182,7 +182,7 @@ def check_distribution(distribution: str):
 
 
 def _make_plan(distribution: str, seed: int, **kwargs):
-    from .plan import make_plan
+    from host.plan.layout import make_plan
 
     check_distribution(distribution)
     return make_plan(distribution, seed, **kwargs)
@@ -193,10 +193,10 @@ def plan_for(plan_path, distribution: str | None, seed: int, calibration: bool =
     is checked against it), or the distribution's plan made from the trial's seed."""
     import sys
 
-    from .plan import FENCED_CLEAR_CM, PLAN_RADIUS_CM
+    from host.plan.layout import FENCED_CLEAR_CM, PLAN_RADIUS_CM
 
     if plan_path is not None:
-        from .origin import resolve_plan
+        from host.plan.origin import resolve_plan
 
         plan, _, notes = resolve_plan(plan_path, distribution)
         for note in notes:
@@ -214,7 +214,8 @@ def _plan_for(args):
 
 
 def cmd_field_plan(args) -> int:
-    from .plan import CLEAR_CM, FENCE_CM, write_plan
+    from host.plan.folder import write_plan
+    from host.plan.layout import CLEAR_CM, FENCE_CM
 
     if args.radius_cm is not None and not math.isfinite(args.radius_cm):
         raise UserError("--radius-cm must be a number")
@@ -375,8 +376,8 @@ def cmd_trial_report(args) -> int:
 
     from host.nest.export import run_clock
     from host.nest.records import read_run
+    from host.plan.origin import resolve_plan
 
-    from .origin import resolve_plan
     from .report import predict, prediction_model, write_report
 
     if not 1 <= args.prediction_runs <= 10_000:
@@ -421,8 +422,9 @@ def cmd_trial_report(args) -> int:
 
 def cmd_trial_export(args) -> int:
     from host.nest.scene import export_mcap, summary
+    from host.plan.layout import plan_tags
 
-    from .record import plan_tags, read_trial, read_truth
+    from .record import read_trial, read_truth
 
     folder = args.run_dir
     if not folder.is_dir():

@@ -4,7 +4,7 @@
   (t_s since the trial's start, x_cm and y_cm from the beacon, y north, facing_deg a compass
   bearing: degrees clockwise from north, where the chassis really faces);
 - trial.json's faults (each begin and end, at simulated seconds) and its run name;
-- plan.csv: the floor it ran on (host.field.plan).
+- plan.csv: the floor it ran on (host.plan.layout).
 
 A real run has neither: its record is the nest's database alone.
 """
@@ -84,18 +84,6 @@ def read_truth(path: Path) -> list[TruePose]:
     except csv.Error as exc:
         raise UserError(f"{path}: not a CSV file ({exc})") from None
     return out
-
-
-def plan_tags(path: Path) -> list[tuple[str, float, float]]:
-    """A plan.csv's tags as (name, x m, y m): the floor's tags in the nest's frame."""
-    from .plan import load_plan
-
-    return plan_tags_of(load_plan(path))
-
-
-def plan_tags_of(plan) -> list[tuple[str, float, float]]:
-    """A Plan's tags as (name, x m, y m)."""
-    return [(t.tag, t.x_cm / 100.0, t.y_cm / 100.0) for t in plan.tags]
 
 
 @dataclass(frozen=True)

@@ -33,7 +33,7 @@ from host.nest.export import export_run
 
 from . import faultcost
 from .fence import FenceWatch, with_estimates
-from .plan import FENCE_CM, Plan
+from host.plan.layout import FENCE_CM, Plan
 
 CURVE_POINTS = 12
 # Which clock a time is on: a virtual trial's run clock is its simulated one (the nest's too);
@@ -430,7 +430,7 @@ def plan_words(rec: dict) -> str:
     source = plan.get("source")
     if source is None:
         return "a custom plan (no plan.json: the prediction is on its own layout only)"
-    from .origin import describe
+    from host.plan.origin import describe
 
     seed = "" if plan.get("seed") is None else f", layout seed {plan['seed']}"
     return f"a plan of {describe(source)}{seed} (its plan.json)"
@@ -621,7 +621,7 @@ def _down_camera(trial) -> dict:
 def write_trial_outputs(trial) -> dict:
     """The end of a virtual trial: its record, the nest's export, the report (a calibration run's
     is written after its observations, by host.calibration)."""
-    from .origin import sim_distribution
+    from host.plan.origin import sim_distribution
 
     records = nest_records.read_run(trial.db_path, trial.run_name, finished=True)
     o = trial.o

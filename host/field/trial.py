@@ -31,6 +31,8 @@ from host.calibration.virtual import VirtualCalibration
 from host.nest import db, principals, records, store
 from host.nest.inprocess import InProcessServer
 from host.nest.principals import NAME_PATTERN
+from host.plan.folder import write_plan
+from host.plan.layout import Plan, plan_tags_of
 from host.robot.app import AppOptions, RobotApp
 from host.robot.beacon import virtual_calibration
 from host.robot.localisation import Pose
@@ -44,9 +46,8 @@ from .clock import Killed, SimClock
 from .emulated import EmulatedField, build
 from .fence import FenceWatch
 from .live import LiveView
-from .plan import Plan, write_plan
 from .profile import DEFAULT_PROFILE, IDEAL, RobotProfile, load_profile
-from .record import plan_tags_of, write_truth
+from .record import write_truth
 from .report import clock_words, plan_words, write_trial_outputs
 from .world import Field, FieldRobot
 

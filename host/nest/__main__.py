@@ -7,9 +7,12 @@ import argparse
 import sqlite3
 import sys
 
+from harvester_common.bounds import check_args
 from harvester_common.errors import UserError, as_user_error
 
-from .commands import register
+from host.plan.layout import plan_tags
+
+from .commands import register, take_plan_reader
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -18,10 +21,9 @@ def main(argv: list[str] | None = None) -> int:
     # the one command, `nest`, is implied: its usage and its commands' usages read
     # `python -m host.nest serve …`, which is what is typed
     register(sub, prog="python -m host.nest")
+    take_plan_reader(sub, plan_tags)  # an entry point, above the plan as host/cli.py is
     args = parser.parse_args(["nest", *(sys.argv[1:] if argv is None else argv)])
     try:
-        from harvester_common.bounds import check_args
-
         check_args(args)  # the same ranges as `harvester nest …`
         return int(args.func(args) or 0)
     except (UserError, OSError, sqlite3.DatabaseError, RecursionError) as exc:

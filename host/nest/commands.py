@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from harvester_common.errors import UserError
@@ -333,13 +334,24 @@ def cmd_export(args) -> int:
     return 0
 
 
+def take_plan_reader(sub: argparse._SubParsersAction, plan_tags: Callable[[Path], list]) -> None:
+    """Gives `nest export --format mcap --plan` its reader of a plan's tags (host.plan.layout.plan_tags).
+    The plan stands above the nest (its tags' ids and sheet are the robot's, whose client is built on
+    the nest), so the nest does not import it: the entry points that build the command line hand it
+    over (host/cli.py, host/nest/__main__.py)."""
+    sub.choices["nest"].set_defaults(plan_tags=plan_tags)
+
+
 def cmd_export_mcap(args) -> int:
     if args.png:
         raise UserError("--png goes with --format csv")
-    from host.field.record import plan_tags
-
     from .scene import export_mcap, summary
-    tags = plan_tags(args.plan) if args.plan is not None else None
+    tags = None
+    if args.plan is not None:
+        read = getattr(args, "plan_tags", None)
+        if read is None:  # a parser built from register() alone, without take_plan_reader
+            raise UserError("--plan: this command line was built without the plan's reader")
+        tags = read(args.plan)
     out = args.output or Path("runs/nest-export") / f"{args.run}.mcap"
     print(summary(export_mcap(args.db, out, args.run, tags, source="nest")))
     return 0

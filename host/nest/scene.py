@@ -37,7 +37,7 @@ PHEROMONE_M = 0.12
 BEACON_RADIUS_M = 0.089  # host.robot.render.BEACON_RADIUS_CM (not imported: it loads the renderer)
 BEACON_HEIGHT_M = 0.33  # host.robot.render.BEACON_HEIGHT_CM
 FENCE_M = 5.0  # host.robot.body.FENCE_CM
-FLOOR_HALF_M = 5.0  # host.field.plan.FLOOR_HALF_CM: the 10 m square the tags lie on
+FLOOR_HALF_M = 5.0  # host.plan.layout.FLOOR_HALF_CM: the 10 m square the tags lie on
 FENCE_SEGMENTS = 120
 
 # topic → (its Foxglove schema, what it holds); NAME: each robot's name

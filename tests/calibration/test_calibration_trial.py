@@ -12,9 +12,9 @@ import json
 import numpy as np
 import pytest
 
-from host.field.plan import fenced_plan
 from host.field.profile import load_profile
 from host.field.trial import Trial, TrialOptions
+from host.plan.layout import fenced_plan
 from sim.cli import main
 from sim.errormodel_fit import KINDS, fit_folders, fit_sigma_line, read_observations
 

@@ -14,8 +14,8 @@ import sqlite3
 import numpy as np
 import pytest
 
-from host.field.plan import make_plan
 from host.field.trial import Trial, TrialOptions
+from host.plan.layout import make_plan
 from host.robot.body import RobotBody, RobotGeometry
 from host.robot.camera import BareFloorFrame, SyntheticSource
 from host.robot.render import floor_frame

@@ -295,7 +295,7 @@ def test_a_huge_range_is_refused_before_it_is_built():
 
 @pytest.mark.slow
 def test_a_trial_that_fails_is_a_row_that_says_why_and_is_run_again_later(tmp_path):
-    from host.field.plan import make_plan
+    from host.plan.layout import make_plan
 
     plan = tmp_path / "plan.csv"
     plan.write_text(make_plan("clustered", 4).csv_text())

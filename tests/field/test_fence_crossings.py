@@ -13,8 +13,8 @@ import pytest
 
 from host.field.fence import FenceWatch, with_estimates
 from host.field.profile import IDEAL, RobotProfile
-from host.field.plan import make_plan
 from host.field.trial import Trial, TrialOptions
+from host.plan.layout import make_plan
 
 
 @dataclass

@@ -9,10 +9,10 @@ import math
 import pytest
 from scipy import stats
 
-from host.field.plan import make_plan
 from host.field.profile import load_profile
 from host.field.report import recorded_finds
 from host.field.trial import Trial, TrialOptions
+from host.plan.layout import make_plan
 
 pytestmark = pytest.mark.slow
 

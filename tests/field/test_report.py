@@ -89,8 +89,8 @@ def test_the_cost_against_a_fault_free_sibling(tmp_path):
 
 
 def test_a_run_name_is_the_folder_or_named_and_checked(tmp_path):
-    from host.field.plan import Plan, PlanTag
     from host.field.trial import TrialOptions, run_name
+    from host.plan.layout import Plan, PlanTag
 
     plan = Plan([PlanTag("T000", 100.0, 0.0)])
     assert run_name(TrialOptions(robots=1, plan=plan, seed=3, minutes=1, out=tmp_path / "trial-3-kill")) == \

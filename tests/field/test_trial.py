@@ -12,8 +12,8 @@ import sqlite3
 import httpx
 import pytest
 
-from host.field.plan import make_plan
 from host.field.trial import Fault, Trial, TrialOptions
+from host.plan.layout import make_plan
 from sim.cli import main
 
 pytestmark = pytest.mark.slow

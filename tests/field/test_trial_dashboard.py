@@ -9,8 +9,8 @@ import time
 import httpx
 import pytest
 
-from host.field.plan import make_plan
 from host.field.trial import Trial, TrialOptions
+from host.plan.layout import make_plan
 
 pytestmark = pytest.mark.slow
 

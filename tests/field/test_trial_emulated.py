@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from host.field.plan import make_plan
 from host.field.trial import Trial, TrialOptions
+from host.plan.layout import make_plan
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[2]

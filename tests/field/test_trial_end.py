@@ -11,8 +11,8 @@ import sqlite3
 
 import pytest
 
-from host.field.plan import make_plan
 from host.field.trial import Fault, Trial, TrialOptions
+from host.plan.layout import make_plan
 from host.robot.nest_client import Outbox
 from sim.cli import main
 

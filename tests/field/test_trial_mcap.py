@@ -18,9 +18,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from harvester_common.errors import UserError
-from host.field.plan import load_plan, make_plan
 from host.field.record import read_trial, read_truth
 from host.field.trial import Fault, Trial, TrialOptions
+from host.nest.__main__ import main as nest_main
+from host.plan.layout import load_plan, make_plan
 from sim.cli import main
 from sim.decisions import PHEROMONE_FLOOR
 
@@ -226,6 +227,11 @@ def test_a_real_runs_export_from_the_nest_has_no_truth(trial, tmp_path, capsys):
     assert main(["nest", "export", "trial-2", "--db", str(db), "--format", "mcap", "-o", str(out),
                  "--plan", str(trial / "plan.csv")]) == 0
     assert Counter(t for t, *_ in read_mcap(out)["messages"])["/tags"] == claims + 1
+    # `python -m host.nest` is the same command: its entry point hands the nest the plan's reader too
+    again = tmp_path / "again.mcap"
+    assert nest_main(["export", "trial-2", "--db", str(db), "--format", "mcap", "-o", str(again),
+                      "--plan", str(trial / "plan.csv")]) == 0
+    assert again.read_bytes() == out.read_bytes()
 
 
 def _one_line_error(capsys):

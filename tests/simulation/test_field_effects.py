@@ -479,8 +479,8 @@ def test_a_field_reading_is_every_effect_with_the_fitted_error_model():
 
 
 def test_the_trials_prediction_names_its_model_and_carries_intervals():
-    from host.field.plan import make_plan
     from host.field.report import auto_model, predict
+    from host.plan.layout import make_plan
 
     plan = make_plan("powerlaw", 2)
     paper = predict(DEFAULT, "powerlaw", plan, 3, 10.0, 2, 12, on_plan=True, model="paper")

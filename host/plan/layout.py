@@ -22,6 +22,7 @@ from, `tags.pdf` the sheet of exactly those tags.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import math
 from dataclasses import dataclass
@@ -30,7 +31,6 @@ from pathlib import Path
 import numpy as np
 
 from harvester_common.errors import UserError
-from harvester_common.storage import write_text_atomic
 from harvester_common.units import CELL_CM, FENCE_CM, STANDARD_CELLS
 
 from host.robot.body import Settings
@@ -77,7 +77,7 @@ class Plan:
     radius_cm: float | None = None
     clear_cm: float | None = None
     moved: int | None = None
-    # The distribution it was made from (host.field.origin.distribution_source: name, built in or
+    # The distribution it was made from (distribution_source: name, built in or
     # a file with its SHA-256, grid and piles): known when made here or read from its plan.json.
     source: dict | None = None
 
@@ -113,12 +113,28 @@ class Plan:
         return out.getvalue()
 
 
+def distribution_source(argument: str, dist) -> dict:
+    """The distribution a plan is made from: a built-in name, or a file with its SHA-256; its
+    definition either way (what sim.worlds.distribution_from_dict reads)."""
+    from sim.worlds import BUILTIN  # heavy (numba): imported when a plan is made
+
+    builtin = argument in BUILTIN
+    source = {"name": dist.name, "builtin": builtin, "file": None, "sha256": None,
+              "grid": [int(dist.width), int(dist.height)], "piles": [[int(s), int(c)] for s, c in dist.piles]}
+    if not builtin:
+        path = Path(argument)
+        source["file"] = str(path)
+        try:
+            source["sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
+        except OSError as exc:
+            raise UserError(f"{path}: cannot read the distribution file ({exc.strerror or exc})") from None
+    return source
+
+
 def make_plan(distribution: str, seed: int, radius_cm: float | None = None, clear_cm: float = CLEAR_CM) -> Plan:
     """The tags of a distribution, placed by the simulator's own generator from seed: on the
     simulator's whole arena (radius_cm None, the default), or only within radius_cm of the beacon."""
     from sim.worlds import get_distribution  # heavy (numba): imported when a plan is made, not when one is read
-
-    from .origin import distribution_source
 
     dist = get_distribution(distribution)
     if not (math.isfinite(clear_cm) and 0 < clear_cm):
@@ -325,34 +341,10 @@ def load_plan(path: Path) -> Plan:
     return Plan(tags)
 
 
-def write_plan(plan: Plan, out: Path, pdfs: bool = True, paper: str = "a4") -> list[Path]:
-    """plan.csv, and beside it plan.json (what it was made from: host.field.origin), the map
-    (plan.pdf) and the tag sheet (tags.pdf) on `paper`; each written atomically."""
-    from .origin import write_plan_json
-
-    out = Path(out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"{out}: cannot make the plan's folder ({exc.strerror or exc})") from None
-    text = plan.csv_text()
-    written = [out / "plan.csv"]
-    write_text_atomic(written[0], text)
-    written.append(write_plan_json(plan, text, out / "plan.json", paper if pdfs else None))
-    if pdfs:
-        from host.robot.tagsheet import write_sheet
-
-        from .planmap import draw_plan
-
-        written.append(draw_plan(plan, out / "plan.pdf", paper))
-        written += write_sheet(out / "tags.pdf", [t.tag_id for t in plan.tags], paper=paper)
-    return written
-
-
 def plan_piles(plan: Plan) -> list[list[PlanTag]]:
     """The plan's tags grouped into piles, largest first: as placed when the plan was made here,
     else as tags on touching 8 cm cells (a single tag may lie against a pile, as in the simulator)."""
-    from scipy import ndimage
+    from scipy import ndimage  # heavy: scipy, for a plan read without its piles
 
     if plan.piles is not None:
         return sorted(([plan.tags[i] for i in pile] for pile in plan.piles), key=lambda g: -len(g))
@@ -367,3 +359,13 @@ def plan_piles(plan: Plan) -> list[list[PlanTag]]:
     for t, (i, j) in zip(plan.tags, ij - lo):
         groups.setdefault(int(labels[i, j]), []).append(t)
     return sorted(groups.values(), key=lambda g: -len(g))
+
+
+def plan_tags(path: Path) -> list[tuple[str, float, float]]:
+    """A plan.csv's tags as (name, x m, y m): the floor's tags in the nest's frame."""
+    return plan_tags_of(load_plan(path))
+
+
+def plan_tags_of(plan: Plan) -> list[tuple[str, float, float]]:
+    """A Plan's tags as (name, x m, y m)."""
+    return [(t.tag, t.x_cm / 100.0, t.y_cm / 100.0) for t in plan.tags]

@@ -11,8 +11,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from harvester_common.errors import UserError
-from host.field.origin import read_plan_json, resolve_plan, sim_distribution
-from host.field.plan import make_plan, write_plan
+from host.plan.folder import write_plan
+from host.plan.layout import make_plan
+from host.plan.origin import read_plan_json, resolve_plan, sim_distribution
 from sim.cli import main
 from sim.worlds import BUILTIN
 

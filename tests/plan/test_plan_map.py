@@ -9,8 +9,9 @@ import re
 
 import pytest
 
-from host.field.plan import make_plan, write_plan
-from host.field.planmap import SCALES, check_anchor, page_figures, papers_mm, plan_pages
+from host.plan.folder import write_plan
+from host.plan.layout import make_plan
+from host.plan.planmap import SCALES, check_anchor, page_figures, papers_mm, plan_pages
 
 
 def _render(fig):
@@ -58,7 +59,7 @@ def test_every_tag_is_on_one_page_at_a_scale_that_fits_the_paper(name, seed, pap
 def test_an_anchor_that_is_not_a_tag_of_its_page_is_refused():
     from dataclasses import replace
 
-    from host.field.plan import PlanTag
+    from host.plan.layout import PlanTag
 
     plan = make_plan("powerlaw", 3)
     pages = plan_pages(plan)

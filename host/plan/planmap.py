@@ -24,7 +24,11 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .plan import CELL_CM, FENCE_CM, FLOOR_HALF_CM, Plan, PlanTag, plan_piles
+import numpy as np
+
+from harvester_common.errors import UserError
+
+from .layout import CELL_CM, FENCE_CM, FLOOR_HALF_CM, Plan, PlanTag, plan_piles
 
 # The scales a page may be drawn at (1:N); the largest at which its floor fits is taken.
 SCALES = (1, 2, 5, 10, 20, 25, 40, 50, 75, 100, 150, 200, 250, 500)
@@ -41,7 +45,7 @@ MAX_DEPTH = 6
 
 
 def papers_mm() -> dict[str, tuple[float, float]]:
-    from host.robot.tagsheet import PAPERS_MM
+    from host.robot.tagsheet import PAPERS_MM  # heavy: the tag sheet's module loads OpenCV
 
     return PAPERS_MM
 
@@ -99,8 +103,8 @@ def text_size_mm(text: str, fontsize: float, family: str = "sans-serif",
     """A text's width and height on paper, as matplotlib renders it."""
     key = (text, fontsize, family, weight)
     if key not in _SIZES:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
+        from matplotlib.backends.backend_agg import FigureCanvasAgg  # heavy: matplotlib, when a map is drawn
+        from matplotlib.figure import Figure  # heavy: matplotlib, when a map is drawn
 
         if "renderer" not in _SIZES:
             fig = Figure(dpi=100)
@@ -257,7 +261,6 @@ def _singles_pages(singles: list[PlanTag], others: list[PlanTag], layout: Layout
 def plan_pages(plan: Plan, paper: str = "a4") -> list[Page]:
     """The pages of plan.pdf, numbered: the overview, a page per pile, the pages of single tags."""
     if paper not in papers_mm():
-        from harvester_common.errors import UserError
 
         raise UserError(f"--paper {paper!r}: choose from {', '.join(papers_mm())}")
     piles = plan_piles(plan)
@@ -303,7 +306,7 @@ def _length_words(cm: float) -> str:
 
 
 def _figure(layout: Layout):
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # heavy: matplotlib, when a map is drawn
 
     return Figure(figsize=(layout.w / 25.4, layout.h / 25.4))
 
@@ -324,8 +327,6 @@ def _axes(fig, layout: Layout, box, region):
 
 def _ticks(ax, region, scale: int, unit_cm: float, label) -> None:
     """Ticks every whole multiple of unit_cm (a cell or a metre), far enough apart to read."""
-    import numpy as np
-
     step = unit_cm
     while step * 10.0 / scale < 12.0:
         step += unit_cm
@@ -363,8 +364,8 @@ def _header_footer(fig, layout: Layout, page: Page, total: int, title: str, line
     _mm_text(fig, layout, MARGIN_MM, y, f"Scale 1:{page.scale} printed on {layout.paper.upper()} at 100 % "
              f"(actual size, not \"fit to page\"): the bar is {_length_words(bar)} of floor, "
              f"{bar_mm:.1f} mm on paper.", fontsize=7.5, va="baseline")
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Rectangle
+    from matplotlib.lines import Line2D  # heavy: matplotlib, when a map is drawn
+    from matplotlib.patches import Rectangle  # heavy: matplotlib, when a map is drawn
 
     y_bar = y - 7
     fig.add_artist(Rectangle((MARGIN_MM / layout.w, y_bar / layout.h), bar_mm / layout.w, 1.6 / layout.h,
@@ -384,7 +385,7 @@ def _header_footer(fig, layout: Layout, page: Page, total: int, title: str, line
 
 
 def _draw_overview(plan: Plan, page: Page, pages: list[Page], layout: Layout):
-    from matplotlib.patches import Circle, Rectangle
+    from matplotlib.patches import Circle, Rectangle  # heavy: matplotlib, when a map is drawn
 
     fig = _figure(layout)
     box = _square_mm(page.scale, page.region, layout)
@@ -471,7 +472,7 @@ def _cell_font(scale: int, longest: str) -> float:
 
 
 def _draw_pile(plan: Plan, page: Page, pages: list[Page], layout: Layout):
-    from matplotlib.patches import Rectangle
+    from matplotlib.patches import Rectangle  # heavy: matplotlib, when a map is drawn
 
     fig = _figure(layout)
     box = _square_mm(page.scale, page.region, layout)
@@ -504,7 +505,7 @@ def _draw_pile(plan: Plan, page: Page, pages: list[Page], layout: Layout):
 
 
 def _draw_singles(plan: Plan, page: Page, pages: list[Page], layout: Layout):
-    from matplotlib.patches import Circle, Rectangle
+    from matplotlib.patches import Circle, Rectangle  # heavy: matplotlib, when a map is drawn
 
     fig = _figure(layout)
     box = _square_mm(page.scale, page.region, layout)
@@ -568,10 +569,10 @@ def page_figures(plan: Plan, paper: str = "a4"):
 
 def draw_plan(plan: Plan, path: Path, paper: str = "a4") -> Path:
     """plan.pdf (every page), or a .png of the overview; written atomically."""
-    import matplotlib
+    import matplotlib  # heavy: matplotlib, when a map is drawn
 
     matplotlib.use("Agg")
-    from matplotlib.backends.backend_pdf import PdfPages
+    from matplotlib.backends.backend_pdf import PdfPages  # heavy: matplotlib, when a map is drawn
 
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")

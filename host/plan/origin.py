@@ -26,10 +26,11 @@ import math
 import re
 from pathlib import Path
 
+from harvester_common import __version__
 from harvester_common.errors import UserError
 from harvester_common.storage import write_json_atomic
 
-from .plan import CELL_CM, FENCE_CM, FLOOR_HALF_CM, Plan, load_plan
+from .layout import CELL_CM, FENCE_CM, FLOOR_HALF_CM, Plan, distribution_source, load_plan
 
 FORMAT = 1
 PLACEMENT = "sim.worlds.place_resources (the simulator's generator), seeded by sim.rng from numpy's SeedSequence"
@@ -41,24 +42,6 @@ def sha256_text(text: str) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
-def distribution_source(argument: str, dist) -> dict:
-    """The distribution a plan is made from: a built-in name, or a file with its SHA-256; its
-    definition either way (what sim.worlds.distribution_from_dict reads)."""
-    from sim.worlds import BUILTIN
-
-    builtin = argument in BUILTIN
-    source = {"name": dist.name, "builtin": builtin, "file": None, "sha256": None,
-              "grid": [int(dist.width), int(dist.height)], "piles": [[int(s), int(c)] for s, c in dist.piles]}
-    if not builtin:
-        path = Path(argument)
-        source["file"] = str(path)
-        try:
-            source["sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
-        except OSError as exc:
-            raise UserError(f"{path}: cannot read the distribution file ({exc.strerror or exc})") from None
-    return source
-
-
 def describe(source: dict) -> str:
     """The distribution in words: 'powerlaw', or 'two-piles (file d.toml, sha256 1a2b3c4d…)'."""
     if source.get("builtin"):
@@ -67,8 +50,7 @@ def describe(source: dict) -> str:
 
 
 def plan_json(plan: Plan, csv_text: str, paper: str | None = None) -> dict:
-    from host.robot.tagsheet import TAG_SIZE_MM
-    from sim import __version__
+    from host.robot.tagsheet import TAG_SIZE_MM  # heavy: the tag sheet's module loads OpenCV
 
     return {
         "format": FORMAT,
@@ -168,7 +150,7 @@ def read_plan_json(path: Path, n_tags: int, csv_sha256: str | None = None) -> di
 
 def sim_distribution(source: dict, where: str = "plan.json"):
     """The simulator's Distribution of a plan's source, checked by the simulator's own reader."""
-    from sim.worlds import BUILTIN, distribution_from_dict
+    from sim.worlds import BUILTIN, distribution_from_dict  # heavy (numba): sim.worlds compiles its generator
 
     if source.get("builtin"):
         dist = BUILTIN.get(source["name"])
@@ -193,7 +175,7 @@ def resolve_plan(csv_path: Path, distribution: str | None = None) -> tuple[Plan,
     With plan.json beside it (and describing this very plan.csv) the plan carries its
     distribution, seed and piles; a --distribution that is not the plan's is refused. Without
     one, --distribution names the plan's distribution; without either it is custom."""
-    from sim.worlds import get_distribution
+    from sim.worlds import get_distribution  # heavy (numba): sim.worlds compiles its generator
 
     csv_path = Path(csv_path)
     plan = load_plan(csv_path)

@@ -16,8 +16,9 @@ from hypothesis import strategies as st
 from harvester_common.errors import UserError
 from sim.worlds import get_distribution
 
-from host.field.plan import (CLEAR_CM, FENCE_CM, FLOOR_HALF_CM, PLAN_RADIUS_CM, Plan, PlanTag, load_plan, make_plan,
-                             plan_piles, write_plan)
+from host.plan.folder import write_plan
+from host.plan.layout import (CLEAR_CM, FENCE_CM, FLOOR_HALF_CM, PLAN_RADIUS_CM, Plan, PlanTag, load_plan, make_plan,
+                              plan_piles)
 
 
 @pytest.mark.parametrize("name", ["clustered", "powerlaw", "random"])
