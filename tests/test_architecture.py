@@ -319,3 +319,18 @@ def test_each_unit_is_written_in_one_module(fact):
     assert where == ([] if fact in DERIVED else [UNITS])
     _, values, name = FACTS[fact]
     assert getattr(units, name) in values
+
+
+# ----------------------------------------------------------------------------- the drawing
+
+def test_the_drawing_is_written_whole_and_says_what_it_drew(tmp_path, capsys):
+    from tools import import_drawing
+
+    out = tmp_path / "imports.png"
+    assert import_drawing.main(["-o", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    graph = host_graph()
+    assert f"{len(graph)} parts, {sum(map(len, graph.values()))} arrows, 0 circles, 0 arrows" in capsys.readouterr().out
+    assert import_drawing.main(["-o", str(tmp_path / "no" / "such.png")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "no such folder" in err and "\n" not in err
