@@ -30,10 +30,14 @@ from harvester_common.storage import write_json_atomic, write_text_atomic
 from harvester_common.units import CELL_CM, TICK_S
 from host.nest import records as nest_records
 from host.nest.export import export_run
+from host.plan.layout import FENCE_CM, Plan
+from host.plan.origin import describe, sim_distribution
+from sim.compare import mean_ci
+from sim.errormodel import IANT
+from sim.field_effects import FieldEffects, field_reading, readings
 
 from . import faultcost
 from .fence import FenceWatch, with_estimates
-from host.plan.layout import FENCE_CM, Plan
 
 CURVE_POINTS = 12
 # Which clock a time is on: a virtual trial's run clock is its simulated one (the nest's too);
@@ -48,9 +52,6 @@ def prediction_model(name: str, without: tuple[str, ...] = ()):
     """(the model's name, the world's field effects, its error model) for a prediction: `paper`, or
     a measured profile's field reading; `without`: those field effects off (an ablation, or a
     trial whose robots pass through one another: no congestion to predict)."""
-    from sim.errormodel import IANT
-    from sim.field_effects import FieldEffects, field_reading
-
     if name == PAPER_MODEL:
         return PAPER_MODEL, FieldEffects(), IANT
     effects, error = field_reading(name)
@@ -62,8 +63,6 @@ def prediction_model(name: str, without: tuple[str, ...] = ()):
 
 def auto_model(profile: str | None) -> str:
     """The prediction's model for a trial of robots of this profile: its field reading when measured."""
-    from sim.field_effects import readings
-
     return profile if profile in readings() else PAPER_MODEL
 
 
@@ -109,8 +108,8 @@ def predict(strategy_vector, distribution: str | None, plan: Plan, robots: int, 
     the plan's own layout; in a world with the robots' fence (fence_cm None: the paper's,
     without); with `model` (prediction_model: paper, or a profile's field reading) and the field
     effects `without` off."""
+    # heavy: numba and scipy (the simulator's kernel and generator), when a prediction is made
     from sim import engine, kernel
-    from sim.compare import mean_ci
     from sim.worlds import BUILTIN
 
     model_name, effects, error = prediction_model(model, without)
@@ -164,7 +163,7 @@ def plan_grid(plan: Plan, size: int = 125) -> np.ndarray:
 
 
 def _grid_distribution(grid):
-    from sim.worlds import Distribution
+    from sim.worlds import Distribution  # heavy: numba and scipy, as above
 
     return Distribution("plan", grid.shape[0], grid.shape[1], ((1, int(grid.sum())),))
 
@@ -297,6 +296,7 @@ ROBOT_COLOURS = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple",
 
 def draw_trial(records: dict, plan: Plan, path: Path, truth: dict | None = None, faults: list[dict] | None = None,
                clock: str = "simulated", title: str | None = None) -> Path:
+    # heavy: matplotlib, and the shared rules (numba), when the picture is drawn
     import matplotlib
 
     matplotlib.use("Agg")
@@ -371,7 +371,7 @@ def draw_trial(records: dict, plan: Plan, path: Path, truth: dict | None = None,
 
 def draw_collection(records: dict, prediction: dict | None, path: Path, faults: list[dict] | None = None,
                     clock: str = "simulated") -> Path:
-    import matplotlib
+    import matplotlib  # heavy: matplotlib, when the curve is drawn
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -402,7 +402,7 @@ def draw_collection(records: dict, prediction: dict | None, path: Path, faults: 
 
 
 def _save(fig, path: Path) -> None:
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy: matplotlib (loaded already by whoever drew fig)
 
     tmp = path.with_name(path.name + ".tmp")
     fig.savefig(tmp, dpi=130, format=path.suffix.lstrip("."), bbox_inches="tight")
@@ -430,8 +430,6 @@ def plan_words(rec: dict) -> str:
     source = plan.get("source")
     if source is None:
         return "a custom plan (no plan.json: the prediction is on its own layout only)"
-    from host.plan.origin import describe
-
     seed = "" if plan.get("seed") is None else f", layout seed {plan['seed']}"
     return f"a plan of {describe(source)}{seed} (its plan.json)"
 
@@ -621,8 +619,6 @@ def _down_camera(trial) -> dict:
 def write_trial_outputs(trial) -> dict:
     """The end of a virtual trial: its record, the nest's export, the report (a calibration run's
     is written after its observations, by host.calibration)."""
-    from host.plan.origin import sim_distribution
-
     records = nest_records.read_run(trial.db_path, trial.run_name, finished=True)
     o = trial.o
     dist = sim_distribution(o.plan.source) if o.plan.source else None

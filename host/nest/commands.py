@@ -7,14 +7,30 @@ without the host extra installed.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
+import re
+import ssl
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
+from harvester_common.bounds import check_port_free
 from harvester_common.errors import UserError
 from harvester_common.params import BY_NAME
+from harvester_common.storage import write_text_atomic
 from harvester_common.units import ARENA_M, TICK_S
+from sim.strategy import load_strategy
+
+from . import db, principals, records
+from .db import check_intact
+from .errors import NestError
+from .export import export_run, render_export
+from .scene import export_mcap, summary
+from .serving import KEEP_ALIVE, connection_budget, guarded_protocol
 
 DEFAULT_DB = Path("runs/nest.db")
 
@@ -110,7 +126,6 @@ def register(sub: argparse._SubParsersAction, prog: str | None = None) -> None:
 
 
 def open_db(path: Path, create: bool = True):
-    from . import db
     return db.connect(path, create=create)
 
 
@@ -125,7 +140,6 @@ def cmd_serve(args) -> int:
         if path is not None and not path.is_file():
             raise UserError(f"{path}: no such file")
     if args.tls_cert is not None:
-        import ssl
         try:  # what uvicorn would do at start, where a bad file is a traceback
             ssl.create_default_context(ssl.Purpose.CLIENT_AUTH).load_cert_chain(args.tls_cert, args.tls_key)
         except (ssl.SSLError, OSError) as exc:
@@ -135,19 +149,15 @@ def cmd_serve(args) -> int:
         raise UserError("--request-timeout must be between 0.1 and 3600 seconds")
     if args.max_connections < 16:
         raise UserError("--max-connections must be at least 16")
-    from harvester_common.bounds import check_port_free
-
     check_port_free(args.port, args.host)  # a busy port is one line before the database is touched
     try:
-        import uvicorn
+        import uvicorn  # heavy: uvicorn, to serve
 
-        from .app import create_app
+        from .app import create_app  # heavy: FastAPI and pydantic, to serve
     except ImportError as exc:
         raise UserError(f"the nest server needs the host extra (pip install -e .[host]): {exc}") from None
-    from .serving import KEEP_ALIVE, connection_budget, guarded_protocol
     conn = open_db(args.db)  # fail here, plainly, on a bad file
     try:
-        from .db import check_intact
         check_intact(conn, args.db)
     finally:
         conn.close()
@@ -173,10 +183,7 @@ def settle_memory() -> None:
     Without this a full collection under load walked all of them and paused the server for
     up to a quarter of a second (measured with 768 robots), which was the whole p99 latency.
     """
-    import gc
-
-    import numpy as np
-
+    # heavy: the shared rules compile with numba, warmed here before serving
     from harvester_common.rules import pheromone_lifetime, pheromone_strength, weighted_choice
     pheromone_strength(0.1, 1.0)
     pheromone_lifetime(0.1)
@@ -188,7 +195,6 @@ def settle_memory() -> None:
 
 
 def cmd_add(args) -> int:
-    from . import principals
     principals.check_name(args.name)  # before the database file is made
     conn = open_db(args.db)
     conn.execute("BEGIN IMMEDIATE")
@@ -204,7 +210,6 @@ def cmd_add(args) -> int:
 
 
 def cmd_revoke(args) -> int:
-    from . import principals
     conn = open_db(args.db, create=False)
     principals.revoke(conn, args.name)
     print(f"revoked {args.name}")
@@ -212,7 +217,6 @@ def cmd_revoke(args) -> int:
 
 
 def cmd_principals(args) -> int:
-    from . import principals
     rows = principals.listing(open_db(args.db, create=False))
     for r in rows:
         print(f"{r['role']:9} {r['name']:24} created {r['created_at']}"
@@ -223,7 +227,7 @@ def cmd_principals(args) -> int:
 
 
 def cmd_runs(args) -> int:
-    from . import store
+    from . import store  # heavy: the store takes the shared rules (numba)
     now = time.time()
     runs = store.list_runs(open_db(args.db, create=False))
     for r in runs:
@@ -236,7 +240,6 @@ def cmd_runs(args) -> int:
 
 
 def in_transaction(conn, fn):
-    from .errors import NestError
     conn.execute("BEGIN IMMEDIATE")
     try:
         result = fn()
@@ -251,13 +254,10 @@ def in_transaction(conn, fn):
 
 
 def cmd_start_run(args) -> int:
-    import re
-
-    from . import principals, store
+    from . import store  # heavy: the store takes the shared rules (numba)
     principals.check_name(args.name, "run name")
     parameters, distribution, notes = None, args.distribution, ""
     if args.strategy:
-        from sim.strategy import load_strategy
         strategy = load_strategy(args.strategy)
         parameters = strategy.parameters
         c = strategy.conditions
@@ -289,7 +289,7 @@ def checked_start_run(args) -> int:
 def check_new_run(fields: dict) -> None:
     """The API's own model (POST /api/v1/runs) checks what start-run is given, so the CLI takes
     nothing the API would refuse; a refusal names the option."""
-    from pydantic import ValidationError
+    from pydantic import ValidationError  # heavy: pydantic, the API model
 
     from .models import NewRun
     try:
@@ -305,7 +305,7 @@ def check_new_run(fields: dict) -> None:
 
 
 def cmd_stop_run(args) -> int:
-    from . import store
+    from . import store  # heavy: the store takes the shared rules (numba)
     conn = open_db(args.db, create=False)
     run = in_transaction(conn, lambda: store.stop_run(conn, time.time(), args.name))
     print(f"run {run.name} stopped at tick {run.tick(time.time()):.1f}")
@@ -317,8 +317,6 @@ def cmd_export(args) -> int:
         return cmd_export_mcap(args)
     if args.plan is not None:
         raise UserError("--plan goes with --format mcap")
-    from . import records
-    from .export import export_run
     out = args.output or Path("runs/nest-export") / args.run
     conn = records.open_readonly(args.db)
     try:
@@ -326,7 +324,6 @@ def cmd_export(args) -> int:
     finally:
         conn.close()
     if args.png:
-        from .export import render_export
         render_export(out, out / "run.png")
         written.append(out / "run.png")
     for path in written:
@@ -345,7 +342,6 @@ def take_plan_reader(sub: argparse._SubParsersAction, plan_tags: Callable[[Path]
 def cmd_export_mcap(args) -> int:
     if args.png:
         raise UserError("--png goes with --format csv")
-    from .scene import export_mcap, summary
     tags = None
     if args.plan is not None:
         read = getattr(args, "plan_tags", None)
@@ -358,14 +354,11 @@ def cmd_export_mcap(args) -> int:
 
 
 def cmd_openapi(args) -> int:
-    import tempfile
-
-    from .app import create_app
+    from .app import create_app  # heavy: FastAPI and pydantic, for the schema
     with tempfile.TemporaryDirectory() as tmp:  # the schema does not depend on the data
         schema = create_app(Path(tmp) / "schema.db").openapi()
     text = json.dumps(schema, indent=2, ensure_ascii=False) + "\n"
     if args.output:
-        from harvester_common.storage import write_text_atomic
         write_text_atomic(args.output, text)
         print(f"wrote {args.output}")
     else:

@@ -3,10 +3,29 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import csv
+import logging
 import math
+import sys
+import time
 from pathlib import Path
 
+import numpy as np
+
 from harvester_common.errors import UserError
+from harvester_common.storage import write_bytes_atomic, write_text_atomic
+from sim.strategy import load_strategy
+
+from .beacon import (DEFAULT_HFOV_DEG, DEFAULT_MASK_BELOW, DEFAULT_THRESHOLD, BeaconCalibration, BeaconDetector,
+                     calibrate_from_images, on_axis_area, virtual_calibration)
+from .body import RobotGeometry
+from .link import FirmwareError, Link, MotionLost
+from .protocol import MOTION_COMMANDS, error_meaning
+from .render import BeaconScene, beacon_frame
+from .rig import close_quietly, open_rig
+from .tags import DEFAULT_DETECTOR, DETECTORS, FAMILIES, make_detector
+from .virtual_firmware import PtyPort, VirtualFirmware
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,8 +38,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 # ----------------------------------------------------------------------------- tags
 
 def _register_tags(sub) -> None:
-    from .tags import DEFAULT_DETECTOR, DETECTORS, FAMILIES
-
     p = sub.add_parser("tags", help="floor tags: print a sheet, read tags in images")
     tsub = p.add_subparsers(dest="tags_command", metavar="ACTION", required=True)
     r = tsub.add_parser("read", help="print the payload and position of every tag found in each image")
@@ -39,7 +56,7 @@ def _register_tags(sub) -> None:
 
 
 def read_image(path: Path):
-    import cv2
+    import cv2  # heavy: OpenCV, to read the images
 
     if not path.is_file():
         raise UserError(f"{path}: no such file")
@@ -50,8 +67,6 @@ def read_image(path: Path):
 
 
 def cmd_tags_read(args) -> int:
-    from .tags import make_detector
-
     detector = make_detector(args.detector)
     images = [(p, read_image(p)) for p in args.images]  # fail on a bad file before printing
     total = 0
@@ -68,7 +83,7 @@ def cmd_tags_read(args) -> int:
 
 
 def cmd_tags_print(args) -> int:
-    from .tagsheet import parse_ids, write_sheet
+    from .tagsheet import parse_ids, write_sheet  # heavy: OpenCV and Pillow draw the sheet
 
     ids = parse_ids(args.ids)
     files = write_sheet(args.output, ids, args.family, args.size_mm)
@@ -79,8 +94,6 @@ def cmd_tags_print(args) -> int:
 # ----------------------------------------------------------------------------- beacon
 
 def _register_beacon(sub) -> None:
-    from .beacon import DEFAULT_HFOV_DEG, DEFAULT_MASK_BELOW, DEFAULT_THRESHOLD
-
     p = sub.add_parser("beacon", help="nest beacon: fit the distance model, find the beacon in images")
     bsub = p.add_subparsers(dest="beacon_command", metavar="ACTION", required=True)
 
@@ -119,15 +132,11 @@ def _register_beacon(sub) -> None:
 
 
 def _detector(args, calibration=None):
-    from .beacon import BeaconDetector
-
     mask = "calibration" if args.mask_below is None else (None if args.mask_below >= 1.0 else args.mask_below)
     return BeaconDetector(calibration, threshold=args.threshold, hfov_deg=args.hfov, mask_below=mask)
 
 
 def _read_measurements(path: Path) -> list[tuple[Path, float]]:
-    import csv
-
     if not path.is_file():
         raise UserError(f"{path}: no such file")
     rows = []
@@ -147,15 +156,11 @@ def _read_measurements(path: Path) -> list[tuple[Path, float]]:
 
 
 def cmd_beacon_calibrate(args) -> int:
-    from .beacon import calibrate_from_images
-
     rows = _read_measurements(args.measurements)
     images = [read_image(p) for p, _ in rows]
     distances = [d for _, d in rows]
     cal, sightings = calibrate_from_images(images, distances, _detector(args))
     print(f"distance = {cal.a:.6g} * area^{cal.b:.6g} + {cal.c:.6g} cm  (area in px at {cal.width}x{cal.height})")
-    from .beacon import on_axis_area
-
     worst = 0.0
     for (path, d), s in zip(rows, sightings):
         fitted = cal.distance_cm(on_axis_area(s.area_px, s.bearing_deg), cal.width, cal.height)
@@ -168,8 +173,6 @@ def cmd_beacon_calibrate(args) -> int:
 
 
 def cmd_beacon_find(args) -> int:
-    from .beacon import BeaconCalibration, virtual_calibration
-
     cal = BeaconCalibration.load(args.calibration) if args.calibration else virtual_calibration()
     detector = _detector(args, cal)
     images = [(p, read_image(p)) for p in args.images]
@@ -185,12 +188,7 @@ def cmd_beacon_find(args) -> int:
 
 
 def cmd_beacon_render(args) -> int:
-    import cv2
-    import numpy as np
-
-    from harvester_common.storage import write_bytes_atomic, write_text_atomic
-
-    from .render import BeaconScene, beacon_frame
+    import cv2  # heavy: OpenCV, to write the frames
 
     try:
         distances = [float(x) for x in args.distances.split(",") if x.strip()]
@@ -231,9 +229,6 @@ def _register_link(sub) -> None:
 
 def _run_link_command(link, text: str, motion_timeout: float) -> bool:
     """Sends one command line and prints what came back; False when the firmware refused it."""
-    from .link import FirmwareError, MotionLost
-    from .protocol import MOTION_COMMANDS
-
     words = text.split()
     if not words:
         return True
@@ -247,8 +242,6 @@ def _run_link_command(link, text: str, motion_timeout: float) -> bool:
             print(f"{text}: {reply.raw.split(' ', 1)[1].rsplit('*', 1)[0]}")
         return True
     except FirmwareError as exc:
-        from .protocol import error_meaning
-
         print(f"{text}: ERR {exc.code} {exc.name} ({error_meaning(exc.code)})")
         return False
     except MotionLost as exc:
@@ -260,14 +253,8 @@ def _run_link_command(link, text: str, motion_timeout: float) -> bool:
 
 
 def cmd_link(args) -> int:
-    import sys
-
-    from .link import Link
-
     port_server = None
     if args.virtual:
-        from .virtual_firmware import PtyPort, VirtualFirmware
-
         port_server = PtyPort(VirtualFirmware()).start()
         port = str(port_server.path)
     else:
@@ -314,8 +301,6 @@ def cmd_link(args) -> int:
 # ----------------------------------------------------------------------------- robot
 
 def _register_robot(sub) -> None:
-    from .tags import DEFAULT_DETECTOR, DETECTORS
-
     p = sub.add_parser("robot", help="run the robot's companion app: the CPFA over the serial link, "
                                      "cameras and the nest server (--virtual: no hardware)",
                        description="Forages with the CPFA. The strategy is the one flashed in the firmware "
@@ -373,22 +358,13 @@ def checked_robot(args) -> int:
 def _strategy_params(path: Path | None):
     if path is None:
         return None, None
-    from sim.strategy import load_strategy
-
     s = load_strategy(path)
     return s.parameters, s.header_hash  # compared with the firmware's banner
 
 
 def cmd_robot(args) -> int:
     """Validation, the rig (real or virtual), the foraging loop, the report."""
-    import contextlib
-    import logging
-
-    import numpy as np
-
-    from .app import AppOptions, RobotApp
-    from .body import RobotGeometry
-    from .rig import close_quietly, open_rig
+    from .app import AppOptions, RobotApp  # heavy: the app loads the simulator kernel (numba) and httpx
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if args.trips is not None and args.trips < 1:
@@ -419,8 +395,6 @@ def cmd_robot(args) -> int:
         print(f"done: {record.trips} trips, {len(record.finds)} finds, {len(record.fixes)} fixes, "
               f"{record.localisation_failures} localisation failures, {len(app.client.outbox)} records still queued")
         if rig.local_nest is not None and args.keep_serving:
-            import time
-
             print("nest still serving; Ctrl-C ends")
             while True:
                 time.sleep(1)
