@@ -12,7 +12,12 @@ What is checked, exactly:
     its rules, picture and version are harvester_common's;
   * calibration imports nothing of the field (its plans are host/plan/'s, below both); the field
     imports of calibration only host.calibration.virtual, in host/field/trial.py; no chain of
-    imports runs from a module of one into the other and back to it; host/robot/ imports neither.
+    imports runs from a module of one into the other and back to it; host/robot/ imports neither;
+  * host/'s packages and the floors below (tools/imports.py host_graph: a module stands for its
+    package; host/cli.py and a package's __main__.py, the entry points, for themselves) have no
+    circle, and every arrow runs down the floors tools/imports.py HOST_FLOORS states;
+  * an import inside a function of host/ carries a `# heavy` comment (on its line, or above the
+    run of imports it is in): a heavy optional module, loaded where it is used.
 - SQL: no source of host/ (but host/nest/), sim/, bench/ or tools/ holds `FROM`, `JOIN`, `INTO`,
   `UPDATE` or `TABLE` (in capitals) before the name of a table the nest's migrations create
   (host/nest/db.py): a run's record is read through host/nest/records.py.
@@ -170,6 +175,55 @@ def test_the_entry_points_stand_above_the_parts():
     graph = host_graph()
     assert "host.plan" in graph["host.cli"] and "host.plan" in graph["host.nest.__main__"]
     assert "host.plan" not in graph["host.nest"]
+
+
+# ----------------------------------------------------------------------------- imports at the top
+
+# An import inside a function is a heavy optional module loaded on purpose, where it is used: a
+# `# heavy` comment says so on its line or above the run of imports it belongs to. The one other:
+# the tolerance experiment writes its report, which reads the experiment's settings.
+LAZY_NOT_HEAVY = {("host/field/tolerance.py", "host.field.tolerance_report")}
+_BETWEEN = re.compile(r"\s*(?:$|#|import |from |try:|matplotlib\.use\(|[\w., ]+\)?$)")
+
+
+def unmarked_lazy_imports(source: str, package: str) -> list[tuple[int, str]]:
+    """(line, module) of each import inside a function that no `# heavy` comment explains."""
+    lines = source.splitlines()
+    out = []
+    for fn in ast.walk(ast.parse(source)):
+        if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        for node in ast.walk(fn):
+            if not isinstance(node, (ast.Import, ast.ImportFrom)):
+                continue
+            k = node.lineno - 1
+            marked = "# heavy" in lines[k]
+            while not marked and k > fn.lineno and _BETWEEN.match(lines[k - 1]):
+                k -= 1
+                marked = "# heavy" in lines[k]
+            if not marked:
+                names = sorted(imports_of(ast.unparse(node), package))
+                out.append((node.lineno, names[0]))
+    return sorted(set(out))
+
+
+def test_the_lazy_import_reader_wants_a_reason():
+    source = ("def f():\n    import csv\n\n"
+              "def g():\n    # heavy: matplotlib, when drawn\n    import matplotlib\n\n    matplotlib.use('Agg')\n"
+              "    import matplotlib.pyplot as plt\n\n"
+              "def h():\n    x = 1\n    from .scene import summary\n")
+    assert unmarked_lazy_imports(source, "host.nest") == [(2, "csv"), (13, "host.nest.scene")]
+
+
+def test_hosts_imports_are_at_the_top_but_the_heavy_ones():
+    found = []
+    for path in modules("host"):
+        name = str(path.relative_to(ROOT))
+        package = ".".join(path.relative_to(ROOT).with_suffix("").parts[:-1])
+        found += [f"{name}:{line} {module}" for line, module in
+                  unmarked_lazy_imports(path.read_text(encoding="utf-8"), package)
+                  if (name, module) not in LAZY_NOT_HEAVY]
+    assert found == []
 
 
 # ----------------------------------------------------------------------------- the nest's tables

@@ -30,22 +30,32 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import fcntl
 import hashlib
 import io
 import json
+import logging
 import math
 import os
 import re
 import shutil
+import socket
 import subprocess
 import sys
 import threading
 import time
+from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from harvester_common.bounds import MAX_SEED, MAX_TRIALS
 from harvester_common.errors import UserError
+from harvester_common.storage import write_bytes_atomic, write_json_atomic, write_text_atomic
+from host.plan.choice import check_distribution, plan_for
+from host.plan.layout import load_plan
+from sim.strategy import load_strategy
+
+from .profile import load_profile
 
 BATCH_FORMAT = 1
 PARTIAL = ".partial"
@@ -145,7 +155,7 @@ class TrialSpec:
 
     def resolved(self) -> "TrialSpec":
         """The same spec with its files as absolute paths (a worker may start elsewhere)."""
-        from sim.worlds import BUILTIN
+        from sim.worlds import BUILTIN  # heavy: numba, sim.worlds compiles its generator
 
         def absolute(p):
             return None if p is None else str(Path(p).expanduser().resolve())
@@ -200,9 +210,7 @@ class TrialSpec:
 
     def options(self, out: Path, plan=None):
         """The trial's TrialOptions (the plan made here unless given), checked."""
-        from .commands import plan_for
-        from .profile import load_profile
-        from .trial import Fault, TrialOptions
+        from .trial import Fault, TrialOptions  # heavy: the trial runs the simulator (numba), httpx, the link
 
         faults = [Fault.parse(f, self.robots) for f in self.faults]
         profile = load_profile(self.robot_profile) if self.robot_profile is not None else None
@@ -228,11 +236,9 @@ def _sha(path: str) -> str:
 def identity(spec: TrialSpec) -> dict:
     """What decides a trial's result, with each file by its content: two trials with the same
     identity are the same trial (the result depends on these, never on --speed or the machine)."""
-    from sim.strategy import load_strategy
-    from host.plan.layout import load_plan
+    # heavy: numba (sim.worlds compiles its generator; the trial runs the simulator)
     from sim.worlds import BUILTIN
 
-    from .commands import check_distribution
     from .trial import DEFAULT_STRATEGY
 
     if not 1 <= spec.prediction_runs <= 10_000:
@@ -294,8 +300,6 @@ def _read_json(path: Path, fix: str = "remove its folder to run that trial again
 @contextlib.contextmanager
 def _batch_lock(out: Path):
     """One batch at a time in a folder (a second one would run the same trials twice)."""
-    import fcntl
-
     fd = os.open(out / ".batch.lock", os.O_RDWR | os.O_CREAT, 0o644)
     try:
         try:
@@ -309,8 +313,6 @@ def _batch_lock(out: Path):
 
 def _check_folder(out: Path, conditions: dict | None) -> None:
     """OUT is a new folder, an empty one, or this batch's: its batch.json agrees."""
-    from harvester_common.storage import write_json_atomic
-
     saved = _read_json(out / "batch.json", "remove it: the trials' folders are checked one by one")
     if saved is None:
         write_json_atomic(out / "batch.json", {"format": BATCH_FORMAT, "conditions": conditions})
@@ -377,15 +379,13 @@ def row(spec: TrialSpec, rec: dict | None, unit: dict, resumed: bool = False) ->
 
 def write_table(out: Path, rows: list[dict]) -> list[Path]:
     """trials.csv always; trials.parquet too when pyarrow is installed. Both written atomically."""
-    from harvester_common.storage import write_bytes_atomic, write_text_atomic
-
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
     w.writeheader()
     w.writerows({k: ("" if r.get(k) is None else r[k]) for k in COLUMNS} for r in rows)
     write_text_atomic(out / TABLE, buf.getvalue())
     written = [out / TABLE]
-    try:
+    try:  # heavy: pyarrow, optional (the parquet table is written where it is installed)
         import pyarrow as pa
         import pyarrow.parquet as pq
     except ImportError:
@@ -401,7 +401,7 @@ def write_table(out: Path, rows: list[dict]) -> list[Path]:
 
 def as_frame(rows: list[dict]):
     """The rows as a pandas DataFrame, the table's columns in order."""
-    import pandas as pd
+    import pandas as pd  # heavy: pandas, optional, for a DataFrame
 
     return pd.DataFrame(rows, columns=list(COLUMNS))
 
@@ -416,11 +416,6 @@ _STOPPING = threading.Event()  # set by an interrupted batch: no unit of it star
 def run_unit(spec_json: dict, ident: dict, out: str) -> dict:
     """Runs one trial in its own process, in OUT/.partial/NAME, then renames it to OUT/NAME; the
     row. Runs on a worker (a local thread or a Dask worker), so OUT must be a path it sees."""
-    import fcntl
-    import socket
-
-    from harvester_common.storage import write_json_atomic
-
     spec = TrialSpec.from_json(spec_json)
     out_dir = Path(out)
     final = out_dir / spec.folder
@@ -507,9 +502,7 @@ def _watch_stdin() -> None:
 
 def _child(partial: Path) -> int:
     """A trial's process: the spec in partial/spec.json, the trial written to partial."""
-    import logging
-
-    from .trial import Trial
+    from .trial import Trial  # heavy: the trial runs the simulator (numba), httpx, the serial link
 
     _watch_stdin()
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
@@ -563,8 +556,6 @@ def run_batch(specs: list[TrialSpec], out: Path, executor=None, progress=None, u
     the trials differ only by their seed (the command line's batch), and a re-run must give the
     same conditions even for trials not run yet; otherwise a mixed batch, checked trial by trial.
     on_row(row): called as each trial ends."""
-    from concurrent.futures import as_completed
-
     specs, identities = check_specs(specs)
     _STOPPING.clear()
     conditions = None

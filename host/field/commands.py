@@ -3,11 +3,28 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import math
 from pathlib import Path
 
+from harvester_common.bounds import check_port_free
 from harvester_common.errors import UserError
+from harvester_common.params import as_vector
 from harvester_common.units import TICK_S
+from host.nest.export import run_clock
+from host.nest.records import read_run
+from host.nest.scene import export_mcap
+from host.nest.scene import summary as mcap_summary
+from host.plan.choice import checked_plan, plan_for
+from host.plan.folder import write_plan
+from host.plan.layout import CLEAR_CM, FENCE_CM, plan_tags
+from host.plan.origin import resolve_plan
+from sim.strategy import load_strategy
+
+from .batch import TrialSpec, check_specs, parse_seeds, repeat_seeds, run_batch, summary
+from .profile import load_profile
+from .record import read_trial, read_truth
+from .report import interval_words, predict, prediction_model, two_digits, write_report
 
 
 def register(sub) -> None:
@@ -166,63 +183,17 @@ def _usage(parser) -> str:
     return parser.format_usage().removeprefix("usage: ").strip()
 
 
-MAX_PLAN_SIDE = 512  # cells (8 cm) a side of a plan's distribution: the fence spans 125, the standard arena
-
-
-def check_distribution(distribution: str):
-    """The distribution, if a field plan can hold its grid: placing piles works on the whole
-    grid, and a 20000 × 20000 one took 3 GB and minutes for a floor of 125 × 125 cells."""
-    from sim.worlds import get_distribution
-
-    dist = get_distribution(distribution)
-    if max(dist.width, dist.height) > MAX_PLAN_SIDE:
-        raise UserError(f"{dist.name}: a grid of {dist.width} × {dist.height} cells is larger than a field plan "
-                        f"takes ({MAX_PLAN_SIDE} a side; the 5 m fence spans 125 cells of 8 cm)")
-    return dist
-
-
-def _make_plan(distribution: str, seed: int, **kwargs):
-    from host.plan.layout import make_plan
-
-    check_distribution(distribution)
-    return make_plan(distribution, seed, **kwargs)
-
-
-def plan_for(plan_path, distribution: str | None, seed: int, calibration: bool = False):
-    """A trial's floor: the plan file (with what its plan.json says it was made from; --distribution
-    is checked against it), or the distribution's plan made from the trial's seed."""
-    import sys
-
-    from host.plan.layout import FENCED_CLEAR_CM, PLAN_RADIUS_CM
-
-    if plan_path is not None:
-        from host.plan.origin import resolve_plan
-
-        plan, _, notes = resolve_plan(plan_path, distribution)
-        for note in notes:
-            print(f"note: {note}", file=sys.stderr)
-        return plan
-    if calibration:
-        # the calibration rounds' floor (their targets lie within the fence in any case), on which
-        # its benchmark and known answers were drawn (plan.fenced_plan)
-        return _make_plan(distribution or "clustered", seed, radius_cm=PLAN_RADIUS_CM, clear_cm=FENCED_CLEAR_CM)
-    return _make_plan(distribution or "clustered", seed)
-
-
 def _plan_for(args):
     return plan_for(args.plan, args.distribution, args.seed, getattr(args, "calibration", False))
 
 
 def cmd_field_plan(args) -> int:
-    from host.plan.folder import write_plan
-    from host.plan.layout import CLEAR_CM, FENCE_CM
-
     if args.radius_cm is not None and not math.isfinite(args.radius_cm):
         raise UserError("--radius-cm must be a number")
     clear_cm = CLEAR_CM if args.clear_cm is None else args.clear_cm
     if not math.isfinite(clear_cm) or clear_cm <= 0:
         raise UserError("--clear-cm must be a positive number")
-    plan = _make_plan(args.distribution, args.seed, radius_cm=args.radius_cm, clear_cm=clear_cm)
+    plan = checked_plan(args.distribution, args.seed, radius_cm=args.radius_cm, clear_cm=clear_cm)
     files = write_plan(plan, args.out, paper=args.paper)
     moved = "" if plan.moved is None else \
         f" ({plan.moved} slid out of it from where the simulator's layout of this seed has them)"
@@ -246,6 +217,7 @@ def _speed(text: str) -> float | None:
 
 
 def cmd_trial(args) -> int:
+    # heavy: the trial runs the simulator (numba), httpx and the serial link
     from .trial import Fault, Trial, TrialOptions
 
     if getattr(args, "trial_command", None):
@@ -256,8 +228,6 @@ def cmd_trial(args) -> int:
         raise UserError("--workers, --dask-scheduler and --dask-local go with a batch (--seeds or --repeat)")
     if args.seed is None:
         args.seed = 1
-    from harvester_common.bounds import check_port_free
-
     check_port_free(args.port)
     if args.foxglove is not None:
         check_port_free(args.foxglove, args.foxglove_host, "--foxglove", "--foxglove-host")
@@ -270,8 +240,6 @@ def cmd_trial(args) -> int:
         raise UserError("--prediction-runs must be 1…10000")
     if args.robots < 1:
         raise UserError(f"--robots must be at least 1, got {args.robots}")
-    from .profile import load_profile
-
     if (args.calibration or args.hold_seconds) and not args.virtual:
         raise UserError("--calibration here needs --virtual; on real robots: harvester robot --calibration-plan")
     if args.hold_seconds and not args.calibration:
@@ -293,8 +261,6 @@ def cmd_trial(args) -> int:
     rec = trial.run()
     pred = rec["sim_prediction"]
     if pred is not None:
-        from .report import interval_words, two_digits
-
         print(f"{rec['collected']} tags collected by {rec['robots']} robots in {rec['minutes']:g} simulated min "
               f"(per robot: {', '.join(f'{k} {v}' for k, v in rec['collected_per_robot'].items())}); "
               f"the simulator predicts {pred['mean']:.1f} ± {pred['sd']:.1f} ({pred['model']}): ratio "
@@ -317,8 +283,6 @@ def cmd_trial(args) -> int:
 
 def batch_specs(args) -> list:
     """The trials of `trial --virtual --seeds …` (or --repeat), one TrialSpec per seed."""
-    from .batch import TrialSpec, parse_seeds, repeat_seeds
-
     if not args.virtual:
         raise UserError("give --virtual: a batch runs virtual trials")
     if args.seeds is not None and args.seed is not None:
@@ -345,10 +309,9 @@ def batch_specs(args) -> list:
 
 
 def cmd_trial_batch(args) -> int:
+    # heavy: the executors load the simulator (numba); tqdm for the bar
     from sim.executors import open_executor
     from sim.progress import bar
-
-    from .batch import check_specs, run_batch, summary
 
     specs = batch_specs(args)
     check_specs(specs)  # every problem in one line before a folder or a cluster is made
@@ -368,17 +331,7 @@ def _started(t) -> None:
 
 
 def cmd_trial_report(args) -> int:
-    import sys
-
-    from harvester_common.params import as_vector
-    from sim.strategy import load_strategy
-    from sim.worlds import BUILTIN
-
-    from host.nest.export import run_clock
-    from host.nest.records import read_run
-    from host.plan.origin import resolve_plan
-
-    from .report import predict, prediction_model, write_report
+    from sim.worlds import BUILTIN  # heavy: numba, sim.worlds compiles its generator
 
     if not 1 <= args.prediction_runs <= 10_000:
         raise UserError("--prediction-runs must be 1…10000")
@@ -421,11 +374,6 @@ def cmd_trial_report(args) -> int:
 
 
 def cmd_trial_export(args) -> int:
-    from host.nest.scene import export_mcap, summary
-    from host.plan.layout import plan_tags
-
-    from .record import read_trial, read_truth
-
     folder = args.run_dir
     if not folder.is_dir():
         raise UserError(f"{folder}: no such trial folder")
@@ -439,5 +387,5 @@ def cmd_trial_export(args) -> int:
     out = args.output or folder / "trial.mcap"
     result = export_mcap(db, out, args.run or (trial.run if trial else None), plan_tags(plan) if plan else None,
                          truth, trial.faults if trial else None, source="virtual trial")
-    print(summary(result))
+    print(mcap_summary(result))
     return 0

@@ -16,6 +16,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from harvester_common.units import TICK_S
 
 
@@ -149,9 +151,7 @@ def shade_tracks(ax, ws: list[dict], poses: list[tuple]) -> list:
     """Each fault's window on the map: the reported track of the robot it took (every robot's,
     for the nest or the beacon) during it, under a broad band of its colour; × where a robot's
     reports stopped and began again. Returns legend handles."""
-    from matplotlib.lines import Line2D
-
-    import numpy as np
+    from matplotlib.lines import Line2D  # heavy: matplotlib, when the figure is drawn
 
     handles = []
     for w in ws:

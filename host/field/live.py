@@ -12,6 +12,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from harvester_common.errors import UserError
+from host.nest import records
+from host.nest.scene import Scene
 
 from .record import TruePose
 
@@ -25,9 +27,7 @@ class LiveView:
         # heavy: the Foxglove SDK (its WebSocket server)
         import foxglove
 
-        from host.nest import records
-        from host.nest.scene import Scene
-        from sim.decisions import pheromone_lifetime
+        from sim.decisions import pheromone_lifetime  # heavy: the simulator's rules compile with numba
 
         self.records = records
         self.db_path = Path(db_path)

@@ -28,9 +28,11 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import io
 import json
 import os
+import resource
 import sys
 import time
 from dataclasses import asdict, dataclass, fields, replace
@@ -39,6 +41,14 @@ from pathlib import Path
 
 from harvester_common.bounds import MAX_SEED, MAX_TRIALS
 from harvester_common.errors import UserError
+from harvester_common.params import PARAMETERS, as_vector
+from harvester_common.storage import write_json_atomic, write_text_atomic
+from sim import __version__
+from sim.experiments.commands import _describe_executor  # the simulator's studies' own words
+from sim.experiments.commands import study_parsers
+from sim.strategy import Strategy
+
+from .batch import TrialSpec, check_specs, run_batch, summary
 
 NAME = "field-tolerance"
 FORMAT = 1
@@ -99,8 +109,6 @@ def given_settings(args) -> dict:
 def check_settings(s: Settings) -> None:
     """Every setting in its range, with one line for the first problem, before anything is written:
     a probe trial of these settings is checked as the batch will check each trial."""
-    from .batch import TrialSpec, check_specs
-
     if not 1 <= s.trials <= MAX_TRIALS:
         raise UserError(f"--trials must be 1…{MAX_TRIALS}, got {s.trials}")
     if not s.distributions:
@@ -132,10 +140,9 @@ def best_strategies(source: Path, distributions) -> list[dict]:
     without units/ will do): the highest final GA fitness of the condition, ties to the lowest
     repeat (sim.experiments.tables.best_repeat, the study's own choice). Each entry carries the
     strategy file's content ("strategy") and the hours the source measured it with error."""
-    from harvester_common.params import PARAMETERS, as_vector
+    # heavy: matplotlib and numba, the simulator's study of error tolerance
     from sim.experiments import records, report, tables
     from sim.experiments.error_tolerance import distribution_names, errors
-    from sim.strategy import Strategy
 
     source = Path(source)
     try:
@@ -189,8 +196,6 @@ def trial_name(distribution: str, role: str, seed: int) -> str:
 def specs_of(out: Path, s: Settings) -> list:
     """Every trial, a pair at a time (seed by seed, each distribution, both strategies): an
     experiment stopped early holds whole pairs of its first seeds."""
-    from .batch import TrialSpec
-
     return [TrialSpec(seed=seed, robots=s.robots, minutes=s.minutes, distribution=d,
                       strategy=str(Path(out) / strategy_file(d, role)), robot_profile=s.robot_profile,
                       prediction_runs=s.prediction_runs, name=trial_name(d, role, seed))
@@ -219,8 +224,6 @@ def record_rows(data: dict, rows: list[dict]) -> list[dict]:
 
 
 def write_records(out: Path, rows: list[dict]) -> Path:
-    from harvester_common.storage import write_text_atomic
-
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=RECORD_COLUMNS, lineterminator="\n")
     w.writeheader()
@@ -279,8 +282,6 @@ def read_description(out: Path) -> dict:
 
 
 def write_description(out: Path, data: dict) -> None:
-    from harvester_common.storage import write_json_atomic
-
     write_json_atomic(Path(out) / DESCRIPTION, data)
 
 
@@ -316,8 +317,6 @@ def _resumed_settings(data: dict, given: dict, source: Path | None) -> Settings:
 
 def _children_cpu() -> float:
     """CPU seconds of the finished child processes (the trials' own processes, each waited for)."""
-    import resource
-
     r = resource.getrusage(resource.RUSAGE_CHILDREN)
     return r.ru_utime + r.ru_stime
 
@@ -331,8 +330,6 @@ def _load() -> float | None:
 
 def _provenance(source: Path) -> dict:
     """Where the strategies came from: the source's path and the SHA-256 of its strategies' record."""
-    import hashlib
-
     where = Path(source).resolve()
     try:  # a folder of this checkout by its path in the repository, the same on every machine
         where = where.relative_to(DEFAULT_SOURCE.parents[1])
@@ -350,11 +347,7 @@ def run_field_tolerance(out: Path, given: dict | None = None, source: Path | Non
     """Takes the strategies (a new experiment), runs every trial not finished yet, writes the
     records and the report. Returns report.md, or None when a trial failed (its row says why;
     --resume runs it again)."""
-    from harvester_common.storage import write_json_atomic
-    from sim.progress import bar
-
-    from .batch import check_specs, run_batch, summary
-    from .tolerance_report import write_report
+    from sim.progress import bar  # heavy: tqdm, for the bar
 
     out = Path(out)
     given = dict(given or {})
@@ -409,23 +402,27 @@ def run_field_tolerance(out: Path, given: dict | None = None, source: Path | Non
     log(summary(rows))
     if any(r["status"] == "failed" for r in rows):
         return None
-    return write_report(out, data, read_records(out))
+    return _write_report(out, data, read_records(out))
+
+
+def _write_report(out: Path, data: dict, rows: list[dict]) -> Path:
+    # host.field.tolerance_report reads this module's settings (PAPER_TRIALS, ROLES, Settings), so it
+    # is imported here, when the report is written, and not at the top, where each would import the other
+    from .tolerance_report import write_report
+
+    return write_report(out, data, rows)
 
 
 def render_field_tolerance(out: Path, given: dict | None = None, source: Path | None = None) -> Path:
     """Rewrites report.md and the figure from field-tolerance.json and records/trials.csv alone."""
-    from .tolerance_report import write_report
-
     if given or source is not None:
         raise UserError("--render takes no setting: it renders the experiment's own")
     out = Path(out)
     data = read_description(out)
-    return write_report(out, data, read_records(out))
+    return _write_report(out, data, read_records(out))
 
 
 def _version() -> str:
-    from sim import __version__
-
     return __version__
 
 
@@ -440,8 +437,6 @@ def _name_list(text: str) -> tuple[str, ...]:
 
 def register(sub) -> None:
     """Adds `field-tolerance` to the `experiment` command (sim.experiments.commands)."""
-    from sim.experiments.commands import study_parsers
-
     studies = study_parsers(sub)
     if studies is None:
         return
@@ -488,8 +483,7 @@ def register(sub) -> None:
 
 
 def cmd_field_tolerance(args) -> int:
-    from sim.executors import open_executor
-    from sim.experiments.commands import _describe_executor  # the simulator's studies' own words
+    from sim.executors import open_executor  # heavy: numba, the executors load the simulator
 
     given = given_settings(args)
     if args.render:

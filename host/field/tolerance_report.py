@@ -15,7 +15,10 @@ from __future__ import annotations
 import math
 import os
 import platform
+import statistics
 from pathlib import Path
+
+import numpy as np
 
 from harvester_common.storage import write_text_atomic
 
@@ -65,8 +68,7 @@ def paired_seeds(rows: list[dict], s: Settings, d: str, first: int | None = None
 
 def analyse(rows: list[dict], s: Settings, d: str, first: int | None = None) -> dict:
     """E1, E2, the tolerance and its tests for distribution d over its paired trials."""
-    import numpy as np
-
+    # heavy: scipy, the simulator's studies' statistics
     from sim.experiments import paper
     from sim.experiments.stats import ci95, fieller_paired, paired_t_test, summary, t_test, tolerance
 
@@ -116,6 +118,7 @@ def _strategy(data: dict, d: str, role: str) -> dict:
 
 
 def tolerance_table(results: list[dict]) -> str:
+    # heavy: scipy (the studies' statistics and tables)
     from sim.experiments import paper
     from sim.experiments.stats import fmt_t
     from sim.experiments.tables import markdown
@@ -145,6 +148,7 @@ def _rule() -> str:
 
 def sections(data: dict, rows: list[dict]) -> list[tuple[str, str]]:
     """(title, body) of every table section of the report, in order."""
+    # heavy: scipy (the studies' statistics and tables)
     from sim.experiments import paper
     from sim.experiments.stats import ci95, fmt_t, summary, t_test, tolerance
     from sim.experiments.tables import markdown
@@ -253,11 +257,11 @@ def describe(data: dict) -> str:
 def draw(data: dict, rows: list[dict], out: Path) -> list[tuple[Path, str]]:
     """tolerance.png: per distribution, every trial's collection per hour (a line joins the two
     trials of a seed) and each strategy's mean with its 95 % confidence interval."""
+    # heavy: matplotlib and the simulator's figures (numba, scipy), when the figure is drawn
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     from sim.experiments.figures import COLOURS
     from sim.experiments.stats import fmt_p
@@ -295,6 +299,7 @@ def draw(data: dict, rows: list[dict], out: Path) -> list[tuple[Path, str]]:
 
 
 def write_report(out: Path, data: dict, rows: list[dict]) -> Path:
+    # heavy: scipy (the studies' statistics and tables)
     from sim.experiments.tables import markdown
 
     out = Path(out)
@@ -314,8 +319,6 @@ def write_report(out: Path, data: dict, rows: list[dict]) -> Path:
                  f"× {s.trials} seeds, each {s.minutes:g} simulated minutes of {s.robots} robots, each in a process "
                  "of its own (host.field.batch)")
     if wall:
-        import statistics
-
         lines.append(f"- each trial's process: median {_hours(statistics.median(wall))} of wall time "
                      f"({_hours(min(wall))} … {_hours(max(wall))}), {_hours(sum(wall))} in all")
     total = sum(x["seconds"] for x in sessions)

@@ -12,6 +12,9 @@ import json
 import math
 import time
 from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
 
 from harvester_common.errors import UserError
 from harvester_common.storage import atomic_file
@@ -123,10 +126,6 @@ def export_run(conn, run_name: str, out: Path, clock: dict | None = None, where:
 def render_export(folder: Path, png: Path) -> None:
     """Draws an exported run with the shared picture of an hour (harvester_common.hour_picture),
     the one the simulator's render draws."""
-    from types import SimpleNamespace
-
-    import numpy as np
-
     from harvester_common import hour_picture as pictures  # heavy (matplotlib): imported when drawing
 
     folder = Path(folder)

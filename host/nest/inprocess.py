@@ -28,6 +28,7 @@ class InProcessServer:
         self._server = self._thread = None
 
     def start(self, timeout: float = 30.0) -> "InProcessServer":
+        # heavy: uvicorn and the app (FastAPI, pydantic), when the server starts
         import uvicorn
 
         from host.nest.app import create_app

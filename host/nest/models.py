@@ -5,6 +5,7 @@ Coordinates are checked against the run's arena by the store (the arena belongs 
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Annotated, Literal
 
@@ -188,7 +189,6 @@ class Event(StrictTypes):
     @field_validator("data")
     @classmethod
     def _small(cls, v):
-        import json
         if len(json.dumps(v)) > MAX_EVENT_DATA:
             raise ValueError(f"data is over {MAX_EVENT_DATA} bytes of JSON")
         return v

@@ -26,6 +26,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from harvester_common.errors import UserError
+from harvester_common.storage import atomic_file
 from harvester_common.units import CELL_CM
 
 from . import records
@@ -262,8 +263,7 @@ def export_mcap(db_path: Path, out: Path, run_name: str | None = None,
     import foxglove
     from foxglove.mcap import MCAPWriteOptions
 
-    from harvester_common.storage import atomic_file
-    from harvester_common.rules import pheromone_lifetime
+    from harvester_common.rules import pheromone_lifetime  # heavy: the shared rules compile with numba
 
     out = Path(out)
     conn = records.open_readonly(db_path)

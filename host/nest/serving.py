@@ -53,14 +53,14 @@ def guarded_protocol(http: str = "auto", request_timeout: float = REQUEST_TIMEOU
     """uvicorn's HTTP protocol class (by its --http name) with the deadline and the bound."""
     if http == "auto":
         try:
-            import httptools  # noqa: F401
+            import httptools  # noqa: F401  # heavy: the C HTTP parser, asked for where it is installed
             http = "httptools"
         except ImportError:
             http = "h11"
     if http == "httptools":
-        from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol as base
+        from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol as base  # heavy: uvicorn, to serve
     else:
-        from uvicorn.protocols.http.h11_impl import H11Protocol as base
+        from uvicorn.protocols.http.h11_impl import H11Protocol as base  # heavy: uvicorn, to serve
 
     class Guarded(base):
         def connection_made(self, transport):

@@ -25,12 +25,14 @@ import numpy as np
 from harvester_common.errors import UserError
 from harvester_common.params import NAMES, as_vector, parameter_hash
 
+from .beacon import BeaconDetector
 from .body import Record, RobotGeometry, Settings
 from .clock import WALL_CLOCK, Clock
 from .controller import Controller, params_from_firmware
 from .link import Link
 from .localisation import Pose
 from .nest_client import NestClient, NestUnavailable
+from .tags import make_detector
 
 log = logging.getLogger(__name__)
 
@@ -125,9 +127,6 @@ class RobotApp:
             raise
 
     def _open(self) -> "RobotApp":
-        from .beacon import BeaconDetector
-        from .tags import make_detector
-
         o = self.o
         self.link = Link(o.port, reconnect_timeout=o.reconnect_timeout, clock=o.clock)
         self.info = self.link.open()

@@ -24,6 +24,8 @@ import numpy as np
 from harvester_common.errors import UserError
 from harvester_common.storage import write_json_atomic
 
+from .render import BeaconScene, FrontCamera, beacon_frame
+
 DEFAULT_THRESHOLD = 240
 DEFAULT_HFOV_DEG = 60.0
 DEFAULT_MASK_BELOW = 0.5  # the horizon of a level camera: the image's middle row
@@ -156,7 +158,7 @@ def fit_calibration(areas_px, distances_cm, width: int, height: int, threshold: 
                     hfov_deg: float = DEFAULT_HFOV_DEG,
                     mask_below: float | None = DEFAULT_MASK_BELOW) -> BeaconCalibration:
     """Least-squares fit of d = a·area^b + c, started from the log–log line with c = 0."""
-    from scipy.optimize import OptimizeWarning, curve_fit
+    from scipy.optimize import OptimizeWarning, curve_fit  # heavy: scipy, for the fit
 
     area = np.asarray(areas_px, dtype=float)
     dist = np.asarray(distances_cm, dtype=float)
@@ -209,8 +211,6 @@ def virtual_calibration() -> BeaconCalibration:
 
     A real camera differs: redo it with `harvester beacon calibrate`.
     """
-    from .render import BeaconScene, FrontCamera, beacon_frame
-
     cam = FrontCamera()
     rng = np.random.default_rng(0)
     distances = np.arange(80.0, 620.0, 40.0)

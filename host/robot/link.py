@@ -30,6 +30,7 @@ except ImportError:  # pragma: no cover - not POSIX
         pass
 
 from .clock import WALL_CLOCK, Clock
+from .command_table import commands
 from .protocol import (MOTION_COMMANDS, PROTOCOL_VERSION, SEQ_MODULUS, Event, FrameError, Reply,
                        encode_command, error_meaning, error_name, parse_line)
 
@@ -407,14 +408,10 @@ class Link:
 
 
 def _reply_problem(command: str, reply: Reply) -> str | None:
-    from .command_table import commands
-
     spec = commands().get(command)
     return None if spec is None else spec.reply_problem(reply.words)
 
 
 def _event_problem(event: Event) -> str | None:
-    from .command_table import commands
-
     spec = commands().get(event.command or "")
     return None if spec is None else spec.event_problem(event.name, event.words[2:])

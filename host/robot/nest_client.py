@@ -67,13 +67,13 @@ class NestRefused(UserError):
 
 
 def _models():
-    from host.nest.models import Claim, Event, NewPheromone, Pose
+    from host.nest.models import Claim, Event, NewPheromone, Pose  # heavy: pydantic, the server's models
     return {"claim": Claim, "pheromone": NewPheromone, "pose": Pose, "event": Event}
 
 
 def invalid(kind: str, body) -> str | None:
     """Why the server could never accept this record (its own models say), or None."""
-    from pydantic import ValidationError
+    from pydantic import ValidationError  # heavy: pydantic, as _models
 
     model = _models().get(kind)
     if model is None:
@@ -485,7 +485,7 @@ class NestClient:
         it is). Without one when the outbox does not know when it was made, or when it was queued
         while the robot knew no run: such a record goes to the run current at its delivery,
         which may have begun after it was made, and is taken as made on arrival (as before ages)."""
-        from host.nest.models import MAX_AGE_S
+        from host.nest.models import MAX_AGE_S  # heavy: pydantic, as _models
 
         if made is None or queued_run is None:
             return body

@@ -18,6 +18,10 @@ import numpy as np
 
 from harvester_common.errors import UserError
 from harvester_common.firmware import firmware_path
+from sim.strategy import load_strategy
+
+from .beacon import BeaconCalibration, virtual_calibration
+from .camera import open_source
 
 log = logging.getLogger(__name__)
 FLASHED_STRATEGY = firmware_path("default_strategy.json")
@@ -56,9 +60,7 @@ def open_rig(args, rng: np.random.Generator, geometry, strategy: dict | None) ->
 
 
 def _virtual_rig(args, rng, geometry, strategy, stack: contextlib.ExitStack) -> Rig:
-    from sim.strategy import load_strategy
-
-    from .beacon import BeaconCalibration, virtual_calibration
+    # heavy: the virtual robot runs the simulator's kernel (numba) and httpx
     from .virtual import LocalNest, VirtualRobot, World
 
     flashed = load_strategy(FLASHED_STRATEGY)
@@ -86,9 +88,6 @@ def _virtual_rig(args, rng, geometry, strategy, stack: contextlib.ExitStack) -> 
 
 
 def _real_rig(args, stack: contextlib.ExitStack) -> Rig:
-    from .beacon import BeaconCalibration, virtual_calibration
-    from .camera import open_source
-
     if not (args.down_camera and args.front_camera):
         raise UserError("a real robot needs --down-camera and --front-camera (device numbers, "
                         "stream URLs, folders of images or video files)")

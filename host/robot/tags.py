@@ -84,7 +84,7 @@ def qr_number(payload) -> int | None:
 def tag_matrix(tag_id: int, family: str = "qr") -> np.ndarray:
     """The tag's modules as a uint8 image, one pixel per module, no quiet zone (0 black, 255 white)."""
     if family == "qr":
-        import zxingcpp
+        import zxingcpp  # heavy: zxing-cpp, when a tag is drawn or read
 
         code = zxingcpp.create_barcode(qr_payload(tag_id), zxingcpp.BarcodeFormat.QRCode, ec_level="H")
         return np.ascontiguousarray(np.asarray(code.to_image(scale=1, add_quiet_zones=False)), dtype=np.uint8)
@@ -135,7 +135,7 @@ class ZxingDetector:
     family = "qr"
 
     def __init__(self, try_downscale: bool = True):
-        import zxingcpp
+        import zxingcpp  # heavy: zxing-cpp, when a tag is drawn or read
 
         self._zx = zxingcpp
         self._try_downscale = try_downscale
@@ -164,7 +164,7 @@ class OpenCVQRDetector:
         self._detector = cv2.QRCodeDetector()
 
     def detect(self, image: np.ndarray) -> list[Tag]:
-        import cv2  # loaded by __init__ already
+        import cv2  # heavy: OpenCV (loaded by __init__ already)
 
         try:
             ok, texts, points, _ = self._detector.detectAndDecodeMulti(_gray(image))

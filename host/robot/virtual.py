@@ -11,9 +11,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import httpx
 import numpy as np
 
 from harvester_common.units import CELL_CM  # one resource per cell, as in the simulator
+from host.nest import db, principals, records
+from host.nest.inprocess import InProcessServer
 
 from .body import RobotGeometry
 from .camera import BareFloorCensus, BareFloorFrame, SyntheticSource
@@ -237,9 +240,6 @@ class LocalNest:
 
     def __init__(self, db_path: Path, robot: str = "virtual-1", run: str | None = None, port: int = 0,
                  rate_pheromone_decay: float = 0.01, strategy: dict | None = None):
-        from host.nest import db, principals, records
-        from host.nest.inprocess import InProcessServer
-
         self.db_path = Path(db_path)
         conn = db.connect(self.db_path)
         conn.execute("BEGIN")
@@ -267,8 +267,6 @@ class LocalNest:
         return f"{self.url}/dashboard#token={self.viewer_token}"
 
     def start(self) -> "LocalNest":
-        import httpx
-
         try:
             self._http.start()
         except RuntimeError:
@@ -292,8 +290,6 @@ class LocalNest:
 
     def stop(self) -> None:
         """Ends the session's run, then the server."""
-        import httpx
-
         try:
             httpx.post(f"{self.url}/api/v1/runs/{self.run_name}/stop", headers=self._auth, timeout=10)
         except (httpx.HTTPError, AttributeError):
