@@ -100,8 +100,6 @@ class BeaconDetector:
         self.min_area_px = min_area_px
 
     def bright_mask(self, image: np.ndarray) -> np.ndarray:
-        import cv2  # heavy: imported when an image is handled
-
         mask = self._bright(image)
         if self.mask_below is not None:
             mask[self._horizon(mask.shape[0]):] = 0

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 from harvester_common.firmware.crc8 import crc8, crc8_bitwise as _crc8_bitwise  # noqa: F401
-from harvester_common.firmware.error_codes import ERROR_TABLE, read_error_codes
+from harvester_common.firmware.error_codes import ERROR_TABLE, read_error_codes  # noqa: F401 (ERROR_TABLE: re-exported)
 
 from . import board
 from .command_table import MAX_NUMBER_CHARS, NUMBER, motion_commands, read_fields as _fields
