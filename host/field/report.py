@@ -646,7 +646,8 @@ def write_trial_outputs(trial) -> dict:
              "restarts": dict(zip(trial.names, trial.restarts)), "errors": trial.errors,
              "lost": trial.lost or {}, "complete": not trial.lost,
              "down_camera": _down_camera(trial), "durability": o.durability,
-             "robots_pass_through": o.robots_pass_through,
+             # the ablation recorded only when on: a trial's record is as it was before the setting
+             **({"robots_pass_through": True} if o.robots_pass_through else {}),
              "dashboard": trial.dashboard if trial.server is not None else None}
     return write_report(o.out, records, o.plan, prediction, extra, truth=trial.truth, db_path=trial.db_path,
                         on_plan=on_plan, fence=trial.fence, report=not o.calibration, finished=True)
