@@ -210,8 +210,10 @@ def sections(data: dict, rows: list[dict]) -> list[tuple[str, str]]:
          "paper, simulation (Fig. 6a)", "paper, physical iAnts (Fig. 6b)"], brows)
         + "\n\nThe source's hours: the strategies' measurement in the error-tolerance experiment (new layouts, the "
           "grid's error model). The trials' predictions: each trial's `sim_prediction` (`trial.json`: the simulator's "
-          "`evaluate` of the same strategy and robot count with the `iant` error and the robots' 5 m fence, on fresh "
-          "layouts of the distribution, over the trial's minutes, scaled to an hour), averaged over the trials. "
+          "`evaluate` of the same strategy and robot count in the trial's prediction model — for robots of a profile "
+          "with a field reading, such as `iant-2015`, that reading: every field effect with the error model fitted "
+          "from the profile's calibration (`sim_prediction.model` in `trial.json`) — and the robots' 5 m fence, on "
+          "fresh layouts of the distribution, over the trial's minutes, scaled to an hour), averaged over the trials. "
           + paper.sources([paper.get("error_tolerance", d) for d in s.distributions]
                           + [paper.get("physical_error_tolerance", d) for d in s.distributions])))
     # every trial
