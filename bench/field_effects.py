@@ -63,12 +63,28 @@ class Recorder:
         self.trial = trial
         self.bodies = {r.name: r.body for r in trial.robots} if trial.robots else {}
         self.rows: dict[str, list] = {k: [] for k in ("look", "search", "avoid", "survey", "fix", "return",
-                                                      "drive", "leg", "enter")}
+                                                      "drive", "leg", "enter", "visit")}
+        self.apps: dict = {}  # the robots' apps' bodies (host.robot.body.RobotBody) seen so far
+        self._cells: dict | None = None
         self.drive_s: dict[str, float] = {}  # seconds spent in drive() so far, per robot
         self.avoid_s: dict[str, float] = {}
 
     def now(self) -> float:
         return self.trial.clock.now
+
+    def gone(self) -> set[str]:
+        """The tags some robot has read (and so claimed, or learnt were claimed): the grid's collected."""
+        return set().union(*(a.known_tags for a in self.apps.values())) if self.apps else set()
+
+    def cell_tag(self, name: str, ahead_cm: float):
+        """The tag on the grid cell (CELL_CM, centred on the beacon) that holds the down camera's
+        centre now, by the true pose; None when the cell holds none."""
+        if self._cells is None:
+            self._cells = {(round(x / CELL_CM), round(y / CELL_CM)): k for k, (x, y, _) in self.trial.field.tags.items()}
+        b = self.true_body(name)
+        h = math.radians(b.facing)
+        cx, cy = b.x + ahead_cm * math.sin(h), b.y + ahead_cm * math.cos(h)
+        return self._cells.get((round(cx / CELL_CM), round(cy / CELL_CM)))
 
     def true_body(self, name: str):
         if not self.bodies:
@@ -91,8 +107,15 @@ def instrument(rec: Recorder):
 
     def search_look(self):
         name, t0, h0 = _name(self), rec.now(), self.pose.heading
+        rec.apps[name] = self
+        gone = rec.gone()
+        visited = rec.cell_tag(name, self.geometry.down_offset_cm)  # the untaken tag of the camera's cell
+        visited = None if visited is None or str(visited) in gone else visited
         out = orig["search_look"](self)
         rec.rows["look"].append((name, t0, rec.now(), h0, self.pose.heading, out.aligned))
+        read = {str(t.tag_id) for t in out.tags} - gone
+        rec.rows["visit"].append((name, t0, visited is not None, visited is not None and str(visited) in read,
+                                  len(read)))
         return out
 
     def avoid(self):
@@ -137,7 +160,7 @@ def instrument(rec: Recorder):
                                    len(self.record.fixes) - fixes0, self.record.localisation_failures - fails0))
 
     def drive(self, cm):
-        name, t0, p0 = _name(self), rec.now(), self.pose
+        name, t0 = _name(self), rec.now()
         out = orig["drive"](self, cm)
         dt = rec.now() - t0
         rec.drive_s[name] = rec.drive_s.get(name, 0.0) + dt
@@ -271,6 +294,9 @@ def summarise(trial: Trial, rec: Recorder, minutes: float, zone_cm: float) -> di
         "avoid_robot_s": round(sum(a[2] - a[1] for a in robot_avoids), 3),
         "exposure": {"zone_cm": zone_cm, "in_zone_pair_s": round(in_pairs, 1), "outside_pair_s": round(out_pairs, 1),
                      "in_zone_robot_s": round(in_s, 1), "outside_robot_s": round(out_s, 1)},
+        "search_visits": {"looks": len(rec.rows["visit"]), "visits": sum(v[2] for v in rec.rows["visit"]),
+                          "visited_read": sum(v[3] for v in rec.rows["visit"]),
+                          "read": sum(v[4] for v in rec.rows["visit"])},
         "robot_seconds": round(n * minutes * 60.0, 1),
         "collected": None,  # filled in by the caller, for reference only
     }
@@ -295,8 +321,33 @@ def _ci_mean(v) -> list[float]:
     return [round(float(v.mean() - half), 4), round(float(v.mean() + half), 4)]
 
 
-def aggregate(trials: list[dict], zone_cm: float) -> dict:
-    """The settings' values (ticks of 0.5 s, cells of 8 cm) from every trial's figures."""
+def search_reads(trials: list[dict], p_calibrated: float | None) -> tuple[dict, dict]:
+    """The search's reads: new tags read per resource visit (a search look whose camera cell held an
+    untaken tag, by the ground truth), the grid's own finds / resource_visits, with the visits as
+    the exposure of a Poisson count (exact 95 % interval); beside the calibration's detection."""
+    from scipy.stats import chi2
+
+    rows = [t["search_visits"] for t in trials if "search_visits" in t]
+    visits = sum(r["visits"] for r in rows)
+    read = sum(r["read"] for r in rows)
+    if not visits or p_calibrated is None:
+        return {"search_reads_per_visit": 0.0, "search_calibrated_detection": 0.0}, {"visits": visits}
+    low = chi2.ppf(0.025, 2 * read) / 2.0 if read else 0.0
+    high = chi2.ppf(0.975, 2 * read + 2) / 2.0
+    evidence = {"looks": sum(r["looks"] for r in rows), "visits": visits, "read": read,
+                "visited_read": sum(r["visited_read"] for r in rows),
+                "reads_per_visit": round(read / visits, 4),
+                "ci95": [round(float(low) / visits, 4), round(float(high) / visits, 4)],
+                "visited_tag_read_share": round(sum(r["visited_read"] for r in rows) / visits, 4),
+                "calibrated_detection": p_calibrated,
+                "note": "read: the new tags a search look read, its camera cell's own or another in its window"}
+    return {"search_reads_per_visit": round(read / visits, 4),
+            "search_calibrated_detection": round(p_calibrated, 6)}, evidence
+
+
+def aggregate(trials: list[dict], zone_cm: float, p_calibrated: float | None = None) -> dict:
+    """The settings' values (ticks of 0.5 s, cells of 8 cm) from every trial's figures; p_calibrated:
+    the resource detection of the profile's fitted error model (what `search_looks` multiplies)."""
     sec = [s for t in trials for s in t["steps"]["seconds"]]
     turn = [a for t in trials for a in t["steps"]["turn_rad"]]
     base_s, per_rad_s = _ols(turn, sec)
@@ -326,6 +377,7 @@ def aggregate(trials: list[dict], zone_cm: float) -> dict:
     trips = sum(len(t["returns"]) for t in trials)
     ring = _ring_cm()
     tick = TICK_S
+    search_values, search_evidence = search_reads(trials, p_calibrated)
     values = {
         "motion": {
             "travel_cells_per_tick": round(cm / drive_s * tick / CELL_CM, 5),
@@ -353,6 +405,7 @@ def aggregate(trials: list[dict], zone_cm: float) -> dict:
             "ring_inner_cells": round(ring[0] / CELL_CM, 4),
             "ring_outer_cells": round(ring[1] / CELL_CM, 4),
         },
+        "search": search_values,
     }
     evidence = {
         "search_step_s": {"n": len(sec), "mean": round(_mean(sec), 4), "ci95": _ci_mean(sec),
@@ -361,6 +414,7 @@ def aggregate(trials: list[dict], zone_cm: float) -> dict:
                           "by_robots": {str(n): round(_mean(s for t in trials if t["robots"] == n
                                                                       for s in t["steps"]["seconds"]), 4)
                                         for n in sorted({t["robots"] for t in trials})}},
+        "search_reads": search_evidence,
         "drive_speed_cm_s": {"drives": sum(t["drives"]["n"] for t in trials), "value": round(cm / drive_s, 4)},
         "depart_turn_s": {"n": len(depart), "mean": round(_mean(depart), 4), "ci95": _ci_mean(depart)},
         "survey_s": {"n": len(survey), "mean": round(_mean(survey), 4), "ci95": _ci_mean(survey)},
@@ -411,6 +465,15 @@ def _per_10_min(trials, n) -> list[float]:
 
 def _share(trials, n) -> list[float]:
     return [round(sum(a["s"] for a in t["avoids"]) / t["robot_seconds"], 4) for t in trials if t["robots"] == n]
+
+
+def calibrated_detection(profile: str) -> float | None:
+    """The resource detection of the error model fitted from the profile's calibration, if fitted."""
+    from sim.errormodel import get_error_model
+    from sim.field_effects import fitted_path
+
+    path = fitted_path(profile)
+    return float(get_error_model(str(path)).resource_detection) if path.is_file() else None
 
 
 def main() -> int:
@@ -465,7 +528,7 @@ def main() -> int:
                       f"(mean {_mean(row['steps']['seconds']) if row['steps']['n'] else float('nan'):.3f} s), "
                       f"{len(a)} avoidances ({sum(x['cause'] == 'robot' for x in a)} of a robot), "
                       f"{len(row['returns'])} returns; collected {row['collected']}", file=sys.stderr, flush=True)
-    summary = aggregate(trials, ZONE_CM)
+    summary = aggregate(trials, ZONE_CM, calibrated_detection(args.profile))
     summary["measured"] = {
         "command": "bench/field_effects.py " + " ".join(f"--{k} {v}" for k, v in (
             ("robots", args.robots), ("distributions", args.distributions), ("seeds", args.seeds),

@@ -52,15 +52,16 @@ from harvester_common.errors import UserError  # noqa: E402
 from harvester_common.storage import write_json_atomic, write_text_atomic  # noqa: E402
 
 LOW, HIGH = 0.85, 1.15  # the agreement asked of every ratio
-EFFECTS = ("congestion", "motion", "localisation", "footprint")
+EFFECTS = ("congestion", "motion", "localisation", "footprint", "search")
 FIELD_SWITCH = {"congestion": "robots pass through one another (--robots-pass-through)"}
 NOT_SWITCHABLE = {
     "motion": "the turning and step time are the robot's motors and compass",
     "localisation": "the fix and the return to the beacon are the robot's procedure",
     "footprint": "the camera's window and the survey's ring are the robot's geometry",
+    "search": "the looks at a tag it passes and the window beside its path are the robot's camera",
 }
 TRIAL_FIELDS = ("trial", "robots", "distribution", "seed", "pass_through", "collected", "prediction",
-                "prediction_model", "status", "trial_wall_s")
+                "prediction_model", "prediction_at_trial", "status", "trial_wall_s")
 
 
 def trial_name(robots: int, distribution: str, seed: int, pass_through: bool = False) -> str:
@@ -106,6 +107,55 @@ def run_trials(a, specs) -> list[dict]:
     return table
 
 
+def reading_digest(profile: str) -> str:
+    """What a prediction with the profile's field reading depends on (its effects, their values and
+    the fitted error model), as 12 hex digits: a cached prediction is kept only under the same."""
+    import hashlib
+
+    from sim.field_effects import field_reading
+
+    effects, error = field_reading(profile)
+    text = json.dumps({"effects": effects.to_json(), "error": error.as_array().tolist()}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def reading_words(profile: str) -> str:
+    from sim.field_effects import field_reading
+
+    effects, error = field_reading(profile)
+    return f"effects {', '.join(effects.effects)}; error model {error.name}; digest {reading_digest(profile)}"
+
+
+def predict_trials(a, trials: list[dict]) -> list[dict]:
+    """Each trial's prediction with today's field reading on its own plan (the trial's record holds
+    the one made when it ran: `prediction_at_trial`), cached in --work by the reading's digest, so
+    a reading measured again predicts every trial again and nothing else is re-run."""
+    from host.field.report import predict
+    from host.plan.layout import load_plan
+    from sim.progress import bar
+    from sim.strategy import load_strategy
+
+    cache_path = a.work / "sim-predictions.json"
+    cache = json.loads(cache_path.read_text()) if cache_path.exists() else {}
+    digest = reading_digest(a.profile)
+    vector = load_strategy("default").vector
+    todo = [t for t in trials if t["status"] != "failed"]
+    with bar(len(todo), "predictions with the field reading", unit="trial") as pb:
+        for t in todo:
+            key = f"{t['trial']}/{digest}/{a.prediction_runs}"
+            if key not in cache:
+                plan = load_plan(a.work / "trials" / t["trial"] / "plan.csv")
+                without = ("congestion",) if t["pass_through"] else ()  # robots that never meet
+                p = predict(vector, t["distribution"], plan, t["robots"], a.minutes, t["seed"], a.prediction_runs,
+                            on_plan=True, model=a.profile, without=without)
+                cache[key] = {"mean": p["mean"], "model": p["model"]}
+                write_json_atomic(cache_path, cache)
+            t["prediction_at_trial"] = t["prediction"]
+            t["prediction"], t["prediction_model"] = cache[key]["mean"], cache[key]["model"]
+            pb.update(1)
+    return trials
+
+
 def sim_ablation(a, trials: list[dict]) -> list[dict]:
     """Each field effect off in turn, predicted on the plans of the ablation's trials (cached in
     --work, so a re-run predicts only what is missing)."""
@@ -117,13 +167,14 @@ def sim_ablation(a, trials: list[dict]) -> list[dict]:
     cache_path = a.work / "sim-ablation.json"
     cache = json.loads(cache_path.read_text()) if cache_path.exists() else {}
     vector = load_strategy("default").vector
+    digest = reading_digest(a.profile)
     todo = [t for t in trials if not t["pass_through"] and t["robots"] in a.ablation_robots and t["status"] != "failed"]
     rows = []
     with bar(len(todo) * len(EFFECTS), "simulator without each effect", unit="prediction") as pb:
         for t in todo:
             plan = load_plan(a.work / "trials" / t["trial"] / "plan.csv")
             for e in EFFECTS:
-                key = f"{t['trial']}/{e}/{a.prediction_runs}"
+                key = f"{t['trial']}/{e}/{a.prediction_runs}/{digest}"
                 if key not in cache:
                     p = predict(vector, t["distribution"], plan, t["robots"], a.minutes, t["seed"], a.prediction_runs,
                                 on_plan=True, model=a.profile, without=(e,))
@@ -326,7 +377,9 @@ def report(out: Path, trials: list[dict], sim_rows: list[dict], meta: dict, read
     text = (f"# The simulator against the virtual field\n\n"
             f"{meta['about']}\n\n{body}\n\n![agreement](agreement.png)\n\n"
             f"Produced by `{meta['command']}` at commit {meta['commit']} in {meta['wall_h']:.1f} h of wall time "
-            f"on {meta['cores']} cores (load average {meta['load']}).\n")
+            f"on {meta['cores']} cores (load average {meta['load']})"
+            + (f"; the trials were run at commit {meta['trials_commit']} and are taken as they are"
+               if meta.get("trials_commit") not in (None, meta["commit"]) else "") + ".\n")
     write_text_atomic(out / "report.md", text)
     if readme:
         readme_path = ROOT / "README.md"
@@ -341,8 +394,9 @@ def report(out: Path, trials: list[dict], sim_rows: list[dict], meta: dict, read
 
 def about(meta: dict) -> str:
     return (f"{meta['profile']} robots (stand-in firmware, `--speed max`), {meta['minutes']:g} simulated minutes a "
-            f"trial, seeds {meta['seeds_text']}; each prediction the trial's own: the field reading "
-            f"{meta['profile']} on the plan's own layout, {meta['prediction_runs']} simulated hours. Tags an hour. "
+            f"trial, seeds {meta['seeds_text']}; each prediction on the trial's own plan and seed, with the field reading "
+            f"{meta['profile']} as measured now ({meta.get('reading', 'every field effect')}), {meta['prediction_runs']} "
+            "simulated hours (trials.csv keeps the prediction each trial made when it ran). Tags an hour. "
             "The ratio is the field's mean over the prediction's, with Fieller's interval for paired means.")
 
 
@@ -392,7 +446,10 @@ def main() -> int:
         t0 = time.monotonic()
         loads = [os.getloadavg()[0]]
         specs = specs_for(a)
-        trials = run_trials(a, specs)
+        done = a.work / "trials"
+        before = [s.folder for s in specs if (done / s.folder / "trial.json").is_file()]
+        previous = json.loads((a.out / "run.json").read_text()) if (a.out / "run.json").is_file() else {}
+        trials = predict_trials(a, run_trials(a, specs))
         loads.append(os.getloadavg()[0])
         sim_rows = sim_ablation(a, trials) if a.ablation_robots else []
         loads.append(os.getloadavg()[0])
@@ -402,7 +459,11 @@ def main() -> int:
                 "robots": a.robots, "distributions": a.distributions, "seeds": a.seeds,
                 "seeds_text": f"{min(a.seeds)}–{max(a.seeds)}" if a.seeds == list(range(min(a.seeds), max(a.seeds) + 1))
                 else ",".join(map(str, a.seeds)),
-                "ablation_robots": a.ablation_robots, "commit": commit, "cores": os.cpu_count(),
+                "ablation_robots": a.ablation_robots, "commit": commit,
+                "reading": reading_words(a.profile),
+                # the commit that ran the trials: an earlier call's when every trial was there before
+                "trials_commit": (previous.get("trials_commit") or previous.get("commit") or commit)
+                if len(before) == len(specs) else commit, "cores": os.cpu_count(),
                 "load": f"{min(loads):.1f}–{max(loads):.1f}", "wall_h": (time.monotonic() - t0) / 3600.0,
                 "command": "python bench/field_vs_sim.py " + " ".join(sys.argv[1:])}
         meta["about"] = about(meta)

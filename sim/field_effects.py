@@ -25,6 +25,17 @@ trials; `results/field-effects/PROFILE/measured.json` holds them, a named preset
   at the nest it localises again, with the rounds that drive closer (`nest_ticks`: a return's time
   beyond its straight drive, of the returns nothing disturbed) and its meetings with the beacon
   itself, which a robot alone has too (`beacon_avoid_ticks` a trip).
+- `search`: the search's reads. A field robot passing tags while it searches reads more of them
+  than the calibration's detection trial (one aligned attempt at a tag, the paper's protocol)
+  implies: a tag stays in the down camera's view over consecutive looks, the robot aligns on a
+  square it sees, and the camera's window (about 1.6 × 1.2 cells) is wider than a cell. The field
+  measures, with its ground truth, the grid's own statistic: new tags read per resource visit (a
+  search look whose camera cell holds an untaken tag), `search_reads_per_visit`, against the
+  calibration's detection `search_calibrated_detection` it was measured beside. In the grid a
+  search step then reads its own cell with q0 = min(1, w) and each of the two cells beside its step
+  (heading ± 90°) with min(1, (w − q0) / 2), where w = reads_per_visit · p / calibrated, p the
+  error model's detection (the fitted model's own p gives the field's rate; a tag read beside is
+  found where it lies, the robot aligning onto it as the field's does).
 - `footprint`: the survey's footprint. The down camera looks `camera_ahead_cells` ahead of the
   robot's centre, so at a find the robot stands that far behind the tag (give or take where in the
   view the tag lay), and the survey (a full turn in place) counts the cells of the ring its camera
@@ -44,14 +55,17 @@ from __future__ import annotations
 import functools
 import json
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
 from harvester_common.errors import UserError
 
-EFFECTS = ("congestion", "motion", "localisation", "footprint")
+EFFECTS = ("congestion", "motion", "localisation", "footprint", "search")
+# What "all" meant in the records written before the `search` effect was measured (their values have
+# no `search` group): such a record reads back as these four (FieldEffects.from_json).
+EFFECTS_BEFORE_SEARCH = ("congestion", "motion", "localisation", "footprint")
 PRESETS_DIR = Path(__file__).resolve().parents[1] / "results" / "field-effects"
 DEFAULT_PRESET = "iant-2015"
 MEASURED_FILE = "measured.json"
@@ -68,7 +82,10 @@ FOOT_MAX = 40
 FOOT_STRIDE = 1 + 3 * FOOT_MAX
 FOOT_LEAST = 0.005  # a cell in the ring less often than this is left out
 FOOT_DIRS = 32  # the robot's heading at a find, to 11.25°: the ring's cells depend on it
-N_FX = FX_FOOT + FOOT_DIRS * FOOT_STRIDE
+# the search effect, after the footprint's cells (so the earlier indices stay as they were)
+FX_SEARCH = FX_FOOT + FOOT_DIRS * FOOT_STRIDE
+FX_SEARCH_READS, FX_SEARCH_CALIBRATED = FX_SEARCH + 1, FX_SEARCH + 2
+N_FX = FX_SEARCH_CALIBRATED + 1
 
 
 @dataclass(frozen=True)
@@ -96,6 +113,9 @@ class FieldValues:
     camera_side_sd_cells: float
     ring_inner_cells: float
     ring_outer_cells: float
+    # search (0: not measured, the error model's rate as it is; a record from before the effect has none)
+    search_reads_per_visit: float = 0.0
+    search_calibrated_detection: float = 0.0
 
     def __post_init__(self):
         for f in fields(self):
@@ -107,6 +127,8 @@ class FieldValues:
             raise UserError("field effects: travel_cells_per_tick must be positive")
         if self.step_base_ticks <= 0:
             raise UserError("field effects: step_base_ticks must be positive (a search step takes time)")
+        if self.search_calibrated_detection > 1.0:
+            raise UserError("field effects: search_calibrated_detection is a probability (at most 1)")
         if self.ring_outer_cells < self.ring_inner_cells:
             raise UserError("field effects: ring_outer_cells must not be below ring_inner_cells")
         if max(len(footprint_cells(self, d)) for d in range(FOOT_DIRS // 8 + 1)) > FOOT_MAX:
@@ -124,20 +146,21 @@ class FieldValues:
             else:
                 flat[k] = v
         names = {f.name for f in fields(cls)}
-        missing = sorted(names - set(flat))
+        optional = {f.name for f in fields(cls) if f.default is not MISSING}  # measured later: absent in older records
+        missing = sorted(names - set(flat) - optional)
         unknown = sorted(map(str, set(flat) - names))
         if missing or unknown:
             raise UserError(f"{source}: field effects' values: "
                             + (f"missing {', '.join(missing)}" if missing else "")
                             + ("; " if missing and unknown else "")
                             + (f"unknown {', '.join(repr(k)[:40] for k in unknown[:5])}" if unknown else ""))
-        return cls(**{k: flat[k] for k in names})
+        return cls(**{k: flat[k] for k in names if k in flat})
 
     def by_effect(self) -> dict:
         """The values grouped by the effect that uses them."""
         names = [f.name for f in fields(self)]
         groups = {"motion": names[0:5], "localisation": names[5:9], "congestion": names[9:13],
-                  "footprint": names[13:18]}
+                  "footprint": names[13:18], "search": names[18:20]}
         return {e: {n: getattr(self, n) for n in groups[e]} for e in EFFECTS}
 
 
@@ -175,7 +198,7 @@ def footprint_cells(v: FieldValues, direction: int) -> tuple[tuple[int, int, flo
 
 
 def parse_effects(text) -> tuple[str, ...]:
-    """none | all | names joined by ',' or '+' (congestion, motion, localisation, footprint), in
+    """none | all | names joined by ',' or '+' (congestion, motion, localisation, footprint, search), in
     EFFECTS order."""
     if text is None:
         return ()
@@ -252,8 +275,13 @@ class FieldEffects:
         if not isinstance(data, dict):
             raise ValueError("field_effects must be an object")
         # the values the run used, as recorded (not the preset's now: it may have been measured again)
-        values = FieldValues.from_json(data.get("values"), "field_effects")
-        return cls(parse_effects(data.get("effects")), data.get("preset"), values, data.get("reading"))
+        raw = data.get("values")
+        values = FieldValues.from_json(raw, "field_effects")
+        effects = parse_effects(data.get("effects"))
+        if isinstance(raw, dict) and "search" not in raw and "search_reads_per_visit" not in raw:
+            # recorded before the search effect: its "all" was the four effects of that time
+            effects = tuple(e for e in effects if e in EFFECTS_BEFORE_SEARCH)
+        return cls(effects, data.get("preset"), values, data.get("reading"))
 
     def describe_words(self) -> str:
         """In a printed line of conditions: nothing when off."""
@@ -274,6 +302,9 @@ def _fx_array(effects: tuple[str, ...], v: FieldValues | None) -> np.ndarray:
     fx[FX_MOTION] = "motion" in effects
     fx[FX_LOCALISATION] = "localisation" in effects
     fx[FX_FOOTPRINT] = "footprint" in effects
+    fx[FX_SEARCH] = "search" in effects
+    fx[FX_SEARCH_READS] = v.search_reads_per_visit
+    fx[FX_SEARCH_CALIBRATED] = v.search_calibrated_detection
     fx[FX_TRAVEL] = v.travel_cells_per_tick
     fx[FX_DEPART] = v.depart_turn_ticks
     fx[FX_STEP_BASE] = v.step_base_ticks

@@ -24,7 +24,8 @@ from harvester_common.units import TICKS_PER_HOUR  # noqa: F401 (kernel.TICKS_PE
 from . import rng
 from .field_effects import (FOOT_DIRS, FOOT_STRIDE, FX_AVOID, FX_CONGESTION, FX_DEPART, FX_FIX, FX_FOOT, FX_FOOTPRINT,
                             FX_LOCALISATION, FX_MOTION, FX_NEST, FX_NEST_STOP, FX_OUTSIDE_RATE, FX_STEP_BASE,
-                            FX_STEP_PER_RAD, FX_SURVEY, FX_TRAVEL, FX_ZONE, FX_ZONE_RATE, N_FX)
+                            FX_SEARCH, FX_SEARCH_CALIBRATED, FX_SEARCH_READS, FX_STEP_PER_RAD, FX_SURVEY, FX_TRAVEL, FX_ZONE,
+                            FX_ZONE_RATE, N_FX)
 from .decisions import (GO_PHEROMONE, GO_SITE_FIDELITY, bound_turn, informed_sigma,
                         lays_pheromone, nest_decision, pheromone_lifetime, pheromone_strength,
                         turning_ticks, weighted_choice)
@@ -409,6 +410,13 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     motion = fxa[FX_MOTION] != 0.0
     localising = fxa[FX_LOCALISATION] != 0.0
     footprint = fxa[FX_FOOTPRINT] != 0.0
+    # search: the field's reads while searching, its own cell with p_detect (q0) and each cell beside
+    # the step with p_side (sim.field_effects, `search`); off: the model's rate, nothing beside
+    p_side = 0.0
+    if fxa[FX_SEARCH] != 0.0 and fxa[FX_SEARCH_READS] > 0.0 and fxa[FX_SEARCH_CALIBRATED] > 0.0:
+        w = fxa[FX_SEARCH_READS] * p_detect / fxa[FX_SEARCH_CALIBRATED]
+        p_detect = min(1.0, w)
+        p_side = min(1.0, max(0.0, (w - p_detect) / 2.0))
     timed = motion or localising  # a cost in fractions of a tick: carried per robot
     speed = fxa[FX_TRAVEL]
     zone_r = fxa[FX_ZONE]
@@ -588,7 +596,19 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
                 if ev == EV_ARRIVE_CELL:
                     if grid[x[r], y[r]] != 0:
                         stats[ST_RESOURCE_VISITS] += 1
-                    if grid[x[r], y[r]] != 0 and rng.uniform(state) < p_detect:
+                    found = grid[x[r], y[r]] != 0 and rng.uniform(state) < p_detect
+                    if not found and p_side > 0.0:  # a tag beside the step, in the camera's window
+                        o = _octant(heading[r])
+                        for k in (2, 6):
+                            sx = x[r] + DX[(o + k) % 8]
+                            sy = y[r] + DY[(o + k) % 8]
+                            if 0 <= sx < width and 0 <= sy < height and grid[sx, sy] != 0 \
+                                    and rng.uniform(state) < p_side:
+                                x[r] = sx  # aligned onto it
+                                y[r] = sy
+                                found = True
+                                break
+                    if found:
                         grid[x[r], y[r]] = 0
                         if footprint:
                             find_c[r] = survey_ring(grid, x[r], y[r], fxa, heading[r], p_neighbour, state)

@@ -62,8 +62,10 @@ def add_field_options(p: argparse.ArgumentParser) -> None:
                    help="the field's effects, each measured in the virtual field: none (default, the paper's "
                         "model), all, or some of congestion (robots meet near the nest, each meeting an "
                         "avoidance), motion (the field's step time, turning, speed and survey time), "
-                        "localisation (the fix after every search and at the nest) and footprint (the survey "
-                        "counts the ring round the robot, not the found cell's neighbours), joined by , or +")
+                        "localisation (the fix after every search and at the nest), footprint (the survey "
+                        "counts the ring round the robot, not the found cell's neighbours) and search (a searching "
+                        "robot reads the tags it passes as often as the field's do, its cell's and those beside "
+                        "its step), joined by , or +")
     p.add_argument("--field-preset", metavar="NAME|FILE", default=None,
                    help="where the field effects' values come from: a measured profile (default iant-2015: "
                         "results/field-effects/iant-2015/measured.json) or a measured.json")

@@ -49,5 +49,5 @@ def test_a_pass_through_trial_records_it_and_predicts_without_congestion(tmp_pat
     assert rec["robots_pass_through"] is True
     pred = rec["sim_prediction_on_plan"]
     assert pred["model"] == "field reading iant-2015 without congestion"
-    assert pred["field_effects"] == "motion+localisation+footprint"
-    assert "field effects motion+localisation+footprint" in (out / "report.md").read_text()
+    assert pred["field_effects"] == "motion+localisation+footprint+search"
+    assert "field effects motion+localisation+footprint+search" in (out / "report.md").read_text()

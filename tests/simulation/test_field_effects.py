@@ -311,6 +311,61 @@ def test_the_footprint_changes_what_a_find_senses():
     assert (sa[:, kernel.ST_SEARCH_STEPS] > 0).all() and (sb[:, kernel.ST_SEARCH_STEPS] > 0).all()
 
 
+def _search_world(reads, calibrated=0.5, error=None, robots=1, dist="random"):
+    from dataclasses import replace as _replace
+
+    v = _replace(VALUES, search_reads_per_visit=reads, search_calibrated_detection=calibrated)
+    kw = {} if error is None else {"error": error}
+    return WorldConfig(BUILTIN[dist], robots=robots, **kw,
+                       field_effects=fe.FieldEffects(("search",), "test", v))
+
+
+def test_search_reads_change_the_finds_per_resource_visit_as_measured():
+    """With the search effect the grid's finds per resource visit follow the field's measured reads
+    (w = reads · p / calibrated): at the calibration's own p, reads below one visit's worth give
+    that rate on the cell; above it, the cells beside the step give finds with no visit of their
+    own, so finds outgrow visits. Off (or unmeasured), the hour is the paper's, draw for draw."""
+    from sim.errormodel import IANT
+
+    runs = 40
+    p = IANT.resource_detection
+    rates = {}
+    for reads in (0.3, 0.9):
+        _, s = evaluate_strategy(DEFAULT, _search_world(reads, calibrated=p), runs, 3)
+        finds, visits = s[:, kernel.ST_FINDS].sum(), s[:, kernel.ST_RESOURCE_VISITS].sum()
+        rates[reads] = finds / visits
+        se = math.sqrt(reads * (1 - reads) / visits)
+        assert abs(finds / visits - reads) < 4 * se, (reads, finds, visits)
+    _, wide = evaluate_strategy(DEFAULT, _search_world(2.0, calibrated=p), runs, 3)
+    assert wide[:, kernel.ST_FINDS].sum() > 1.2 * wide[:, kernel.ST_RESOURCE_VISITS].sum()
+    plain, sp = evaluate_strategy(DEFAULT, WorldConfig(BUILTIN["random"], robots=1), runs, 3)
+    unmeasured, su = evaluate_strategy(DEFAULT, _search_world(0.0, calibrated=0.0), runs, 3)
+    assert (plain == unmeasured).all() and (sp == su).all()
+    assert rates[0.9] > rates[0.3]
+
+
+def test_search_reads_scale_with_the_models_detection_and_leave_a_perfect_reader_perfect_on_its_cell():
+    """The measured reads are relative to the calibration's detection: a model that detects
+    better reads more (no error: the cell always, and the window's cells beside it)."""
+    runs = 30
+    _, calibrated = evaluate_strategy(DEFAULT, _search_world(0.8, calibrated=0.5, error=NONE), runs, 4)
+    finds, visits = calibrated[:, kernel.ST_FINDS].sum(), calibrated[:, kernel.ST_RESOURCE_VISITS].sum()
+    assert finds > visits  # w = 0.8 / 0.5 = 1.6: every visit and 0.3 of each cell beside
+    _, plain = evaluate_strategy(DEFAULT, WorldConfig(BUILTIN["random"], robots=1, error=NONE), runs, 4)
+    assert plain[:, kernel.ST_FINDS].sum() == plain[:, kernel.ST_RESOURCE_VISITS].sum()
+
+
+def test_a_record_from_before_the_search_effect_reads_back_as_its_four_effects():
+    """A config written when "all" was four effects (its values have no search group) keeps them;
+    a record of today's five round-trips."""
+    today = fe.make_field_effects("all")
+    old = today.to_json()
+    old["values"] = {k: v for k, v in old["values"].items() if k != "search"}
+    back = fe.FieldEffects.from_json(old)
+    assert back.effects == fe.EFFECTS_BEFORE_SEARCH and "search" not in back.text
+    assert fe.FieldEffects.from_json(today.to_json()) == today
+
+
 # -- values, presets, parsing --------------------------------------------------------------------
 
 def test_the_preset_holds_values_measured_in_the_field_with_their_provenance():
