@@ -258,6 +258,10 @@ def missing_effect(cell: dict, abl: list[dict]) -> str:
     if words:
         return "; ".join(words)
     side = "more" if gap > 0 else "fewer"
+    lo, hi = cell.get("ratio_low"), cell.get("ratio_high")
+    if lo is not None and hi is not None and math.isfinite(lo) and math.isfinite(hi) and lo <= 1.0 <= hi:
+        return (f"the field collects {abs(gap):.1f} {side} an hour than predicted, but the interval holds 1: "
+                f"the seeds' spread (field sd {cell['field_sd']:.1f}) cannot tell a missing effect from chance")
     return (f"the field collects {abs(gap):.1f} {side} an hour than predicted, which no switchable effect "
             "explains: an effect the simulator lacks or mis-sizes")
 
@@ -376,7 +380,7 @@ def report(out: Path, trials: list[dict], sim_rows: list[dict], meta: dict, read
     body = tables(agree, abl, meta)
     text = (f"# The simulator against the virtual field\n\n"
             f"{meta['about']}\n\n{body}\n\n![agreement](agreement.png)\n\n"
-            f"Produced by `{meta['command']}` at commit {meta['commit']} in {meta['wall_h']:.1f} h of wall time "
+            f"Produced by `{meta['command']}` at commit {meta['commit']} in {_wall(meta['wall_h'])} of wall time "
             f"on {meta['cores']} cores (load average {meta['load']})"
             + (f"; the trials were run at commit {meta['trials_commit']} and are taken as they are"
                if meta.get("trials_commit") not in (None, meta["commit"]) else "") + ".\n")
@@ -390,6 +394,10 @@ def report(out: Path, trials: list[dict], sim_rows: list[dict], meta: dict, read
             raise UserError("README.md has no <!-- field-vs-sim:begin --> … <!-- field-vs-sim:end --> block")
         write_text_atomic(readme_path, new)
     print(body)
+
+
+def _wall(hours: float) -> str:
+    return f"{hours:.1f} h" if hours >= 1.0 else f"{hours * 60.0:.0f} min"
 
 
 def about(meta: dict) -> str:
