@@ -36,6 +36,7 @@ if str(ROOT) not in sys.path:  # run as a file: this checkout's packages
     sys.path.insert(0, str(ROOT))
 
 from harvester_common.errors import UserError
+from sim.field_effects import make_field_effects
 
 HARVESTER = [sys.executable, "-m", "sim.cli"]
 IANT_STRATEGY = ROOT / "firmware" / "default_strategy.json"
@@ -273,7 +274,10 @@ def analyse(a, rows: list[dict], strategies: dict, simulated: dict, model: Path,
                        "fitted_is_field_reading_model": same_model(model, reading_model) if reading_model.is_file()
                        else None,
                        "incomplete_trials": [f"{n}-{r['seed']}" for r in rows for n in NAMES
-                                             if not r[f"{n}_complete"]]},
+                                             if not r[f"{n}_complete"]],
+                       # what "every field effect" was for this run: the code's effects and its commit
+                       "field_effects": list(make_field_effects("all", a.field_preset).effects),
+                       "commit": code_commit()},
         "strategies": {}, "field": {}, "simulated": {},
     }
     for n in NAMES:
@@ -341,7 +345,20 @@ def options_words(data: dict) -> str:
             f"{c['model']} --field-effects all --field-preset {c['field_preset']}`: this "
             f"calibration's fitted model as the error, every field effect with the values of "
             f"`results/field-effects/{c['field_preset']}/measured.json` (`--field-reading` takes its profile's own "
-            f"fitted model and cannot be given with `--error`).{tail}")
+            f"fitted model and cannot be given with `--error`).{tail}" + effects_words(c))
+
+
+def effects_words(c: dict) -> str:
+    """Which effects "every field effect" named when the loop ran (the preset is measured again at times)."""
+    if not c.get("field_effects"):
+        return ""
+    return (f" Every field effect was, for this run, {', '.join(c['field_effects'])}"
+            + (f" (the code at commit {c['commit']})" if c.get("commit") else "") + ".")
+
+
+def code_commit() -> str | None:
+    res = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=False)
+    return res.stdout.strip() or None
 
 
 def laying_words(data: dict) -> str:

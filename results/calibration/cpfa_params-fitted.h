@@ -1,5 +1,5 @@
 /* cpfa_params.h: a CPFA strategy for the iAnt firmware, written by harvester 0.1.0.
- * Canonical text hashed by CPFA_PARAMS_HASH: 0.0907071402,0.0193716349,0.215790816,0.292730048,10.6879666,0.430034911,0.0534316419;distribution=clustered;robots=6;error=robot;information=on;fitness=1349;seed=1
+ * Canonical text hashed by CPFA_PARAMS_HASH: 0.771964748,0.000253427673,0.118480095,0.512726315,0.808498373,3.53095415,0;distribution=clustered;robots=6;error=robot;information=on;fitness=588;seed=1
  * Regenerate with: harvester header STRATEGY.json -o firmware/include/cpfa_params.h */
 #ifndef HARVESTER_CPFA_PARAMS_H
 #define HARVESTER_CPFA_PARAMS_H
@@ -7,35 +7,35 @@
 #define CPFA_PARAMS_FORMAT 1
 
 #ifndef CPFA_PROBABILITY_SWITCH_TO_SEARCH
-#define CPFA_PROBABILITY_SWITCH_TO_SEARCH 0.0907071402f /* p_s: per-tick probability that an uninformed traveller starts searching [1/tick] */
+#define CPFA_PROBABILITY_SWITCH_TO_SEARCH 0.771964748f /* p_s: per-tick probability that an uninformed traveller starts searching [1/tick] */
 #endif
 #ifndef CPFA_PROBABILITY_RETURN_TO_NEST
-#define CPFA_PROBABILITY_RETURN_TO_NEST 0.0193716349f /* p_r: per-step probability of giving up a search and returning to the nest [1/step] */
+#define CPFA_PROBABILITY_RETURN_TO_NEST 0.000253427673f /* p_r: per-step probability of giving up a search and returning to the nest [1/step] */
 #endif
 #ifndef CPFA_UNINFORMED_SEARCH_VARIATION
-#define CPFA_UNINFORMED_SEARCH_VARIATION 0.215790816f /* ω: standard deviation of the turning angle of an uninformed random walk [rad] */
+#define CPFA_UNINFORMED_SEARCH_VARIATION 0.118480095f /* ω: standard deviation of the turning angle of an uninformed random walk [rad] */
 #endif
 #ifndef CPFA_RATE_INFORMED_SEARCH_DECAY
-#define CPFA_RATE_INFORMED_SEARCH_DECAY 0.292730048f /* λ_id: how fast an informed search relaxes from 4π turning towards ω [1/step] */
+#define CPFA_RATE_INFORMED_SEARCH_DECAY 0.512726315f /* λ_id: how fast an informed search relaxes from 4π turning towards ω [1/step] */
 #endif
 #ifndef CPFA_RATE_SITE_FIDELITY
-#define CPFA_RATE_SITE_FIDELITY 10.6879666f /* λ_sf: Poisson rate of returning to the last find's site, given its density c [-] */
+#define CPFA_RATE_SITE_FIDELITY 0.808498373f /* λ_sf: Poisson rate of returning to the last find's site, given its density c [-] */
 #endif
 #ifndef CPFA_RATE_LAYING_PHEROMONE
-#define CPFA_RATE_LAYING_PHEROMONE 0.430034911f /* λ_lp: Poisson rate of laying a pheromone waypoint at a find, given its density c [-] */
+#define CPFA_RATE_LAYING_PHEROMONE 3.53095415f /* λ_lp: Poisson rate of laying a pheromone waypoint at a find, given its density c [-] */
 #endif
 #ifndef CPFA_RATE_PHEROMONE_DECAY
-#define CPFA_RATE_PHEROMONE_DECAY 0.0534316419f /* λ_pd: exponential decay rate of a pheromone waypoint's strength [1/tick] */
+#define CPFA_RATE_PHEROMONE_DECAY 0.0f /* λ_pd: exponential decay rate of a pheromone waypoint's strength [1/tick] */
 #endif
 
 #define CPFA_EVOLVED_DISTRIBUTION "clustered"
 #define CPFA_EVOLVED_ROBOTS 6
 #define CPFA_EVOLVED_ERROR "robot"
 #define CPFA_EVOLVED_INFORMATION "on"
-#define CPFA_EVOLVED_FITNESS 1349.0f
+#define CPFA_EVOLVED_FITNESS 588.0f
 #define CPFA_EVOLVED_SEED 1
 
-#define CPFA_PARAMS_HASH "9ed16898"
-#define CPFA_PARAMS_HASH_U32 0x9ed16898UL
+#define CPFA_PARAMS_HASH "2ac085e8"
+#define CPFA_PARAMS_HASH_U32 0x2ac085e8UL
 
 #endif /* HARVESTER_CPFA_PARAMS_H */
