@@ -22,7 +22,6 @@ import json
 import logging
 import math
 import os
-import re
 import shutil
 import sys
 import time
@@ -148,15 +147,13 @@ def table(results: list[dict]) -> str:
 
 
 def write_readme(text: str) -> None:
-    readme = ROOT / "README.md"
-    body = readme.read_text()
-    new, n = re.subn(r"(<!-- calibration-bench:begin -->\n).*?(\n<!-- calibration-bench:end -->)",
-                     lambda m: m.group(1) + text + m.group(2), body, flags=re.S)
-    if n != 1:
-        raise SystemExit("README.md has no calibration-bench markers")
-    tmp = readme.with_suffix(".md.tmp")
-    tmp.write_text(new)
-    tmp.replace(readme)
+    from harvester_common.errors import UserError
+    from harvester_common.storage import replace_marked_block
+
+    try:
+        replace_marked_block(ROOT / "README.md", "calibration-bench", text)
+    except UserError as exc:
+        raise SystemExit(str(exc)) from None
 
 
 def main() -> int:

@@ -39,7 +39,6 @@ import csv
 import json
 import math
 import os
-import re
 import subprocess
 import sys
 import time
@@ -49,7 +48,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from harvester_common.errors import UserError  # noqa: E402
-from harvester_common.storage import write_json_atomic, write_text_atomic  # noqa: E402
+from harvester_common.storage import replace_marked_block, write_json_atomic, write_text_atomic  # noqa: E402
 
 LOW, HIGH = 0.85, 1.15  # the agreement asked of every ratio
 EFFECTS = ("congestion", "motion", "localisation", "footprint", "search")
@@ -386,13 +385,7 @@ def report(out: Path, trials: list[dict], sim_rows: list[dict], meta: dict, read
                if meta.get("trials_commit") not in (None, meta["commit"]) else "") + ".\n")
     write_text_atomic(out / "report.md", text)
     if readme:
-        readme_path = ROOT / "README.md"
-        old = readme_path.read_text()
-        new, n = re.subn(r"(<!-- field-vs-sim:begin -->\n).*?(\n<!-- field-vs-sim:end -->)",
-                         lambda m: m.group(1) + body + m.group(2), old, flags=re.S)
-        if n != 1:
-            raise UserError("README.md has no <!-- field-vs-sim:begin --> … <!-- field-vs-sim:end --> block")
-        write_text_atomic(readme_path, new)
+        replace_marked_block(ROOT / "README.md", "field-vs-sim", body)
     print(body)
 
 

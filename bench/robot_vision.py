@@ -123,11 +123,13 @@ def table(results, context: str) -> str:
 
 def with_table(text: str, block: str) -> str:
     """text with what lies between the markers replaced by block."""
-    if text.count(BEGIN) != 1 or text.count(END) != 1 or text.index(BEGIN) > text.index(END):
-        raise SystemExit(f"{README}: needs one {BEGIN} … {END} pair")
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    return f"{head}{BEGIN}\n{block}\n{END}{tail}"
+    from harvester_common.errors import UserError
+    from harvester_common.storage import with_marked_block
+
+    try:
+        return with_marked_block(text, "robot-vision", block)
+    except UserError as exc:
+        raise SystemExit(f"{README}: {exc}") from None
 
 
 if __name__ == "__main__":

@@ -61,3 +61,28 @@ def write_text_atomic(path: Path, text: str) -> None:
 
 def write_json_atomic(path: Path, obj) -> None:
     write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
+
+
+def with_marked_block(text: str, name: str, block: str) -> str:
+    """text with what lies between its one `<!-- NAME:begin -->` line and `<!-- NAME:end -->` line
+    replaced by block (a generated table in a README)."""
+    from .errors import UserError
+
+    begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+    if text.count(begin) != 1 or text.count(end) != 1 or text.index(begin) > text.index(end):
+        raise UserError(f"needs one {begin} … {end} pair")
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    return f"{head}{begin}\n{block}\n{end}{tail}"
+
+
+def replace_marked_block(path: Path, name: str, block: str) -> None:
+    """with_marked_block on a file, written atomically."""
+    from .errors import UserError
+
+    path = Path(path)
+    try:
+        new = with_marked_block(path.read_text(), name, block)
+    except UserError as exc:
+        raise UserError(f"{path}: {exc}") from None
+    write_text_atomic(path, new)

@@ -72,3 +72,17 @@ def test_atomic_file_refuses_a_folder_and_an_unknown_mode(tmp_path):
         with storage.atomic_file(tmp_path / "f", "a"):
             pass
     assert not (tmp_path / "f").exists()
+
+
+def test_a_marked_block_is_replaced_between_its_markers_and_nothing_else(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text("head\n<!-- t:begin -->\nold\nlines\n<!-- t:end -->\ntail <!-- u:begin -->\n")
+    storage.replace_marked_block(readme, "t", "new | table")
+    assert readme.read_text() == "head\n<!-- t:begin -->\nnew | table\n<!-- t:end -->\ntail <!-- u:begin -->\n"
+    storage.replace_marked_block(readme, "t", "again")  # the markers stay, so it can be done again
+    assert "<!-- t:begin -->\nagain\n<!-- t:end -->" in readme.read_text()
+    for bad in ("no markers\n", "<!-- t:end -->\n<!-- t:begin -->\n", "<!-- t:begin -->\n<!-- t:begin -->\n<!-- t:end -->"):
+        readme.write_text(bad)
+        with pytest.raises(UserError, match="needs one <!-- t:begin -->"):
+            storage.replace_marked_block(readme, "t", "x")
+        assert readme.read_text() == bad  # left as it was

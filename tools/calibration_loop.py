@@ -50,7 +50,7 @@ LAYING_C = (1, 2, 3, 4)  # c = 1 + the neighbours detected; the paper's Fig. 7 r
 GENES = ("probability_switch_to_search", "probability_return_to_nest", "uninformed_search_variation",
          "rate_informed_search_decay", "rate_site_fidelity", "rate_laying_pheromone", "rate_pheromone_decay")
 GENE_SYMBOLS = ("p_s", "p_r", "ω", "λ_id", "λ_sf", "λ_lp", "λ_pd")
-README_BEGIN, README_END = "<!-- loop:begin -->", "<!-- loop:end -->"
+README_NAME = "loop"  # the README's <!-- loop:begin --> … <!-- loop:end --> block
 
 
 def rel(p) -> str:
@@ -469,16 +469,9 @@ def readme_block(data: dict) -> str:
 
 
 def write_readme(block: str, readme: Path) -> None:
-    import re
+    from harvester_common.storage import replace_marked_block
 
-    from harvester_common.storage import write_text_atomic
-
-    body = readme.read_text()
-    new, k = re.subn(re.escape(README_BEGIN) + r"\n.*?\n" + re.escape(README_END),
-                     lambda m: f"{README_BEGIN}\n{block}\n{README_END}", body, flags=re.DOTALL)
-    if k != 1:
-        raise UserError(f"{readme}: no {README_BEGIN} … {README_END} block")
-    write_text_atomic(readme, new)
+    replace_marked_block(readme, README_NAME, block)
 
 
 def figure(data: dict, rows: list[dict], path: Path) -> None:
