@@ -54,6 +54,11 @@ from host.robot.body import NEST_CM, RobotGeometry  # noqa: E402
 from host.robot.virtual import World  # noqa: E402
 
 ZONE_CM = 150.0  # the nest's zone: where the field's meetings crowd (the issue's 1.5 m)
+# The search's reads against the local density of untaken tags: the cells within this many cells of
+# the camera's cell (a check of the reads per visit that a read ahead of its visit cannot bias)
+DENSITY_CELLS = 3
+DENSITY_DISC = tuple((di, dj) for di in range(-DENSITY_CELLS, DENSITY_CELLS + 1)
+                     for dj in range(-DENSITY_CELLS, DENSITY_CELLS + 1) if di * di + dj * dj <= DENSITY_CELLS ** 2)
 
 
 class Recorder:
@@ -86,6 +91,20 @@ class Recorder:
         cx, cy = b.x + ahead_cm * math.sin(h), b.y + ahead_cm * math.cos(h)
         return self._cells.get((round(cx / CELL_CM), round(cy / CELL_CM)))
 
+    def tags_near(self, name: str, ahead_cm: float, gone: set[str]) -> int:
+        """Untaken tags on the cells within DENSITY_CELLS of the cell under the camera's centre."""
+        self.cell_tag(name, ahead_cm)  # builds the cells' map
+        b = self.true_body(name)
+        h = math.radians(b.facing)
+        i = round((b.x + ahead_cm * math.sin(h)) / CELL_CM)
+        j = round((b.y + ahead_cm * math.cos(h)) / CELL_CM)
+        n = 0
+        for di, dj in DENSITY_DISC:
+            k = self._cells.get((i + di, j + dj))
+            if k is not None and str(k) not in gone:
+                n += 1
+        return n
+
     def true_body(self, name: str):
         if not self.bodies:
             self.bodies = {r.name: r.body for r in self.trial.robots}
@@ -111,11 +130,12 @@ def instrument(rec: Recorder):
         gone = rec.gone()
         visited = rec.cell_tag(name, self.geometry.down_offset_cm)  # the untaken tag of the camera's cell
         visited = None if visited is None or str(visited) in gone else visited
+        nearby = rec.tags_near(name, self.geometry.down_offset_cm, gone)  # untaken tags within DENSITY_CELLS
         out = orig["search_look"](self)
         rec.rows["look"].append((name, t0, rec.now(), h0, self.pose.heading, out.aligned))
         read = {str(t.tag_id) for t in out.tags} - gone
         rec.rows["visit"].append((name, t0, visited is not None, visited is not None and str(visited) in read,
-                                  len(read)))
+                                  len(read), nearby))
         return out
 
     def avoid(self):
@@ -296,7 +316,8 @@ def summarise(trial: Trial, rec: Recorder, minutes: float, zone_cm: float) -> di
                      "in_zone_robot_s": round(in_s, 1), "outside_robot_s": round(out_s, 1)},
         "search_visits": {"looks": len(rec.rows["visit"]), "visits": sum(v[2] for v in rec.rows["visit"]),
                           "visited_read": sum(v[3] for v in rec.rows["visit"]),
-                          "read": sum(v[4] for v in rec.rows["visit"])},
+                          "read": sum(v[4] for v in rec.rows["visit"]),
+                          "nearby": sum(v[5] for v in rec.rows["visit"]), "disc_cells": len(DENSITY_DISC)},
         "robot_seconds": round(n * minutes * 60.0, 1),
         "collected": None,  # filled in by the caller, for reference only
     }
@@ -331,7 +352,8 @@ def search_reads(trials: list[dict], p_calibrated: float | None) -> tuple[dict, 
     visits = sum(r["visits"] for r in rows)
     read = sum(r["read"] for r in rows)
     if not visits or p_calibrated is None:
-        return {"search_reads_per_visit": 0.0, "search_calibrated_detection": 0.0}, {"visits": visits}
+        return {"search_reads_per_visit": 0.0, "search_cell_reads_per_visit": 0.0,
+                "search_calibrated_detection": 0.0}, {"visits": visits}
     low = chi2.ppf(0.025, 2 * read) / 2.0 if read else 0.0
     high = chi2.ppf(0.975, 2 * read + 2) / 2.0
     evidence = {"looks": sum(r["looks"] for r in rows), "visits": visits, "read": read,
@@ -341,7 +363,13 @@ def search_reads(trials: list[dict], p_calibrated: float | None) -> tuple[dict, 
                 "visited_tag_read_share": round(sum(r["visited_read"] for r in rows) / visits, 4),
                 "calibrated_detection": p_calibrated,
                 "note": "read: the new tags a search look read, its camera cell's own or another in its window"}
+    nearby = sum(r.get("nearby", 0) for r in rows)
+    if nearby:  # the same rate against the local density (untaken tags a cell round the camera's cell)
+        cells = rows[0]["disc_cells"]
+        evidence["reads_per_local_density"] = round(read / (nearby / cells), 4)
+        evidence["density_disc_cells"] = cells
     return {"search_reads_per_visit": round(read / visits, 4),
+            "search_cell_reads_per_visit": round(sum(r["visited_read"] for r in rows) / visits, 4),
             "search_calibrated_detection": round(p_calibrated, 6)}, evidence
 
 

@@ -27,15 +27,17 @@ trials; `results/field-effects/PROFILE/measured.json` holds them, a named preset
   itself, which a robot alone has too (`beacon_avoid_ticks` a trip).
 - `search`: the search's reads. A field robot passing tags while it searches reads more of them
   than the calibration's detection trial (one aligned attempt at a tag, the paper's protocol)
-  implies: a tag stays in the down camera's view over consecutive looks, the robot aligns on a
-  square it sees, and the camera's window (about 1.6 × 1.2 cells) is wider than a cell. The field
-  measures, with its ground truth, the grid's own statistic: new tags read per resource visit (a
-  search look whose camera cell holds an untaken tag), `search_reads_per_visit`, against the
-  calibration's detection `search_calibrated_detection` it was measured beside. In the grid a
-  search step then reads its own cell with q0 = min(1, w) and each of the two cells beside its step
-  (heading ± 90°) with min(1, (w − q0) / 2), where w = reads_per_visit · p / calibrated, p the
-  error model's detection (the fitted model's own p gives the field's rate; a tag read beside is
-  found where it lies, the robot aligning onto it as the field's does).
+  implies: the camera's window (about 1.6 × 1.2 cells, 12 cm ahead, sweeping an arc as the robot
+  turns) reaches beyond the cell under its centre, and the robot aligns on a square it sees at the
+  window's edge. The field measures, with its ground truth, at every search look: whether the cell
+  under the camera's centre holds an untaken tag (the grid's resource visit), whether that tag was
+  read (`search_cell_reads_per_visit`: the cell's own rate), and how many new tags the look read
+  in all (`search_reads_per_visit`), beside the calibration's detection
+  (`search_calibrated_detection`). In the grid a search step then reads its own cell at
+  q0 = min(1, cell · s) and each of the two cells beside its step (heading ± 90°) at
+  min(1, (reads − cell) · s / 2), s = p / calibrated, p the error model's detection (the fitted
+  model's own p gives the field's rates; a better detector reads more). A tag read beside is found
+  where it lies, the robot aligning onto it as the field's does.
 - `footprint`: the survey's footprint. The down camera looks `camera_ahead_cells` ahead of the
   robot's centre, so at a find the robot stands that far behind the tag (give or take where in the
   view the tag lay), and the survey (a full turn in place) counts the cells of the ring its camera
@@ -84,7 +86,7 @@ FOOT_LEAST = 0.005  # a cell in the ring less often than this is left out
 FOOT_DIRS = 32  # the robot's heading at a find, to 11.25°: the ring's cells depend on it
 # the search effect, after the footprint's cells (so the earlier indices stay as they were)
 FX_SEARCH = FX_FOOT + FOOT_DIRS * FOOT_STRIDE
-FX_SEARCH_READS, FX_SEARCH_CALIBRATED = FX_SEARCH + 1, FX_SEARCH + 2
+FX_SEARCH_READS, FX_SEARCH_CELL, FX_SEARCH_CALIBRATED = FX_SEARCH + 1, FX_SEARCH + 2, FX_SEARCH + 3
 N_FX = FX_SEARCH_CALIBRATED + 1
 
 
@@ -115,6 +117,7 @@ class FieldValues:
     ring_outer_cells: float
     # search (0: not measured, the error model's rate as it is; a record from before the effect has none)
     search_reads_per_visit: float = 0.0
+    search_cell_reads_per_visit: float = 0.0  # 0: not measured apart (every read on the step's own cell)
     search_calibrated_detection: float = 0.0
 
     def __post_init__(self):
@@ -127,6 +130,8 @@ class FieldValues:
             raise UserError("field effects: travel_cells_per_tick must be positive")
         if self.step_base_ticks <= 0:
             raise UserError("field effects: step_base_ticks must be positive (a search step takes time)")
+        if self.search_cell_reads_per_visit > min(1.0, self.search_reads_per_visit or 1.0):
+            raise UserError("field effects: search_cell_reads_per_visit is a share of the visits and of the reads")
         if self.search_calibrated_detection > 1.0:
             raise UserError("field effects: search_calibrated_detection is a probability (at most 1)")
         if self.ring_outer_cells < self.ring_inner_cells:
@@ -160,7 +165,7 @@ class FieldValues:
         """The values grouped by the effect that uses them."""
         names = [f.name for f in fields(self)]
         groups = {"motion": names[0:5], "localisation": names[5:9], "congestion": names[9:13],
-                  "footprint": names[13:18], "search": names[18:20]}
+                  "footprint": names[13:18], "search": names[18:21]}
         return {e: {n: getattr(self, n) for n in groups[e]} for e in EFFECTS}
 
 
@@ -304,6 +309,7 @@ def _fx_array(effects: tuple[str, ...], v: FieldValues | None) -> np.ndarray:
     fx[FX_FOOTPRINT] = "footprint" in effects
     fx[FX_SEARCH] = "search" in effects
     fx[FX_SEARCH_READS] = v.search_reads_per_visit
+    fx[FX_SEARCH_CELL] = v.search_cell_reads_per_visit
     fx[FX_SEARCH_CALIBRATED] = v.search_calibrated_detection
     fx[FX_TRAVEL] = v.travel_cells_per_tick
     fx[FX_DEPART] = v.depart_turn_ticks

@@ -24,8 +24,8 @@ from harvester_common.units import TICKS_PER_HOUR  # noqa: F401 (kernel.TICKS_PE
 from . import rng
 from .field_effects import (FOOT_DIRS, FOOT_STRIDE, FX_AVOID, FX_CONGESTION, FX_DEPART, FX_FIX, FX_FOOT, FX_FOOTPRINT,
                             FX_LOCALISATION, FX_MOTION, FX_NEST, FX_NEST_STOP, FX_OUTSIDE_RATE, FX_STEP_BASE,
-                            FX_SEARCH, FX_SEARCH_CALIBRATED, FX_SEARCH_READS, FX_STEP_PER_RAD, FX_SURVEY, FX_TRAVEL, FX_ZONE,
-                            FX_ZONE_RATE, N_FX)
+                            FX_SEARCH, FX_SEARCH_CALIBRATED, FX_SEARCH_CELL, FX_SEARCH_READS, FX_STEP_PER_RAD,
+                            FX_SURVEY, FX_TRAVEL, FX_ZONE, FX_ZONE_RATE, N_FX)
 from .decisions import (GO_PHEROMONE, GO_SITE_FIDELITY, bound_turn, informed_sigma,
                         lays_pheromone, nest_decision, pheromone_lifetime, pheromone_strength,
                         turning_ticks, weighted_choice)
@@ -414,8 +414,10 @@ def simulate(params, grid, nest_x, nest_y, n_robots, ticks, err, flags, state, s
     # the step with p_side (sim.field_effects, `search`); off: the model's rate, nothing beside
     p_side = 0.0
     if fxa[FX_SEARCH] != 0.0 and fxa[FX_SEARCH_READS] > 0.0 and fxa[FX_SEARCH_CALIBRATED] > 0.0:
-        w = fxa[FX_SEARCH_READS] * p_detect / fxa[FX_SEARCH_CALIBRATED]
-        p_detect = min(1.0, w)
+        scale = p_detect / fxa[FX_SEARCH_CALIBRATED]
+        w = fxa[FX_SEARCH_READS] * scale  # every read a visit, the cell's own and beside it
+        own = fxa[FX_SEARCH_CELL] * scale if fxa[FX_SEARCH_CELL] > 0.0 else w
+        p_detect = min(1.0, own)
         p_side = min(1.0, max(0.0, (w - p_detect) / 2.0))
     timed = motion or localising  # a cost in fractions of a tick: carried per robot
     speed = fxa[FX_TRAVEL]

@@ -25,14 +25,18 @@ def _trial(visits, read, looks=100, visited_read=None):
 
 def test_search_reads_are_reads_per_visit_with_an_exact_poisson_interval():
     values, ev = bench.search_reads([_trial(40, 30), _trial(60, 50)], 0.47)
-    assert values == {"search_reads_per_visit": 0.8, "search_calibrated_detection": 0.47}
+    assert values == {"search_reads_per_visit": 0.8, "search_cell_reads_per_visit": 0.8,
+                      "search_calibrated_detection": 0.47}
     lo, hi = ev["ci95"]
     assert lo < 0.8 < hi and hi - lo < 0.5  # 80 reads over 100 visits: about ±0.18
     # more reads than visits (the window's cells beside the step) is a rate above one
     assert bench.search_reads([_trial(10, 15)], 0.47)[0]["search_reads_per_visit"] == 1.5
     # nothing measured: the effect stays at the model's rate
     assert bench.search_reads([_trial(0, 0)], 0.47)[0] == {"search_reads_per_visit": 0.0,
+                                                           "search_cell_reads_per_visit": 0.0,
                                                            "search_calibrated_detection": 0.0}
+    # the visited cell's own tag read at 20 of 50 visits, 35 reads in all
+    assert bench.search_reads([_trial(50, 35, visited_read=20)], 0.47)[0]["search_cell_reads_per_visit"] == 0.4
 
 
 @pytest.mark.slow

@@ -311,10 +311,11 @@ def test_the_footprint_changes_what_a_find_senses():
     assert (sa[:, kernel.ST_SEARCH_STEPS] > 0).all() and (sb[:, kernel.ST_SEARCH_STEPS] > 0).all()
 
 
-def _search_world(reads, calibrated=0.5, error=None, robots=1, dist="random"):
+def _search_world(reads, calibrated=0.5, error=None, robots=1, dist="random", cell=0.0):
     from dataclasses import replace as _replace
 
-    v = _replace(VALUES, search_reads_per_visit=reads, search_calibrated_detection=calibrated)
+    v = _replace(VALUES, search_reads_per_visit=reads, search_calibrated_detection=calibrated,
+                 search_cell_reads_per_visit=cell)
     kw = {} if error is None else {"error": error}
     return WorldConfig(BUILTIN[dist], robots=robots, **kw,
                        field_effects=fe.FieldEffects(("search",), "test", v))
@@ -353,6 +354,25 @@ def test_search_reads_scale_with_the_models_detection_and_leave_a_perfect_reader
     assert finds > visits  # w = 0.8 / 0.5 = 1.6: every visit and 0.3 of each cell beside
     _, plain = evaluate_strategy(DEFAULT, WorldConfig(BUILTIN["random"], robots=1, error=NONE), runs, 4)
     assert plain[:, kernel.ST_FINDS].sum() == plain[:, kernel.ST_RESOURCE_VISITS].sum()
+
+
+def test_search_reads_beyond_the_cells_own_rate_come_from_the_cells_beside_the_step():
+    """Measured apart, the cell's own rate is what a visit reads; the rest of the reads come from
+    the cells beside the step, which no visit counts: finds outgrow the visits' own rate, and a cell
+    rate equal to every read is the effect with every read on the cell, draw for draw."""
+    from sim.errormodel import IANT
+
+    runs = 40
+    p = IANT.resource_detection
+    _, same = evaluate_strategy(DEFAULT, _search_world(0.6, calibrated=p, cell=0.6), runs, 6)
+    _, pooled = evaluate_strategy(DEFAULT, _search_world(0.6, calibrated=p), runs, 6)
+    assert (same == pooled).all()
+    _, split = evaluate_strategy(DEFAULT, _search_world(1.4, calibrated=p, cell=0.45), runs, 6)
+    finds, visits = split[:, kernel.ST_FINDS].sum(), split[:, kernel.ST_RESOURCE_VISITS].sum()
+    assert finds > 0.45 * visits + 4 * math.sqrt(visits * 0.45 * 0.55), (finds, visits)
+    with pytest.raises(UserError, match="share"):
+        fe.FieldValues(**{**{f.name: getattr(VALUES, f.name) for f in fe.fields(VALUES)},
+                          "search_reads_per_visit": 0.5, "search_cell_reads_per_visit": 0.9})
 
 
 def test_a_record_from_before_the_search_effect_reads_back_as_its_four_effects():
