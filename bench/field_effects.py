@@ -81,29 +81,29 @@ class Recorder:
         """The tags some robot has read (and so claimed, or learnt were claimed): the grid's collected."""
         return set().union(*(a.known_tags for a in self.apps.values())) if self.apps else set()
 
-    def cell_tag(self, name: str, ahead_cm: float):
-        """The tag on the grid cell (CELL_CM, centred on the beacon) that holds the down camera's
-        centre now, by the true pose; None when the cell holds none."""
+    def camera_cell(self, name: str, ahead_cm: float) -> tuple[int, int]:
+        """The grid cell (CELL_CM, centred on the beacon) that holds the down camera's centre now,
+        by the true pose."""
+        b = self.true_body(name)
+        h = math.radians(b.facing)
+        return round((b.x + ahead_cm * math.sin(h)) / CELL_CM), round((b.y + ahead_cm * math.cos(h)) / CELL_CM)
+
+    @property
+    def cells(self) -> dict:
+        """The plan's tags by their grid cell."""
         if self._cells is None:
             self._cells = {(round(x / CELL_CM), round(y / CELL_CM)): k for k, (x, y, _) in self.trial.field.tags.items()}
-        b = self.true_body(name)
-        h = math.radians(b.facing)
-        cx, cy = b.x + ahead_cm * math.sin(h), b.y + ahead_cm * math.cos(h)
-        return self._cells.get((round(cx / CELL_CM), round(cy / CELL_CM)))
+        return self._cells
 
-    def tags_near(self, name: str, ahead_cm: float, gone: set[str]) -> int:
-        """Untaken tags on the cells within DENSITY_CELLS of the cell under the camera's centre."""
-        self.cell_tag(name, ahead_cm)  # builds the cells' map
-        b = self.true_body(name)
-        h = math.radians(b.facing)
-        i = round((b.x + ahead_cm * math.sin(h)) / CELL_CM)
-        j = round((b.y + ahead_cm * math.cos(h)) / CELL_CM)
-        n = 0
-        for di, dj in DENSITY_DISC:
-            k = self._cells.get((i + di, j + dj))
-            if k is not None and str(k) not in gone:
-                n += 1
-        return n
+    def cell_tag(self, cell: tuple[int, int]):
+        """The tag on that cell, None when it holds none."""
+        return self.cells.get(cell)
+
+    def tags_near(self, cell: tuple[int, int], gone: set[str]) -> int:
+        """Untaken tags on the cells within DENSITY_CELLS of the cell."""
+        i, j = cell
+        near = (self.cells.get((i + di, j + dj)) for di, dj in DENSITY_DISC)
+        return sum(1 for k in near if k is not None and str(k) not in gone)
 
     def true_body(self, name: str):
         if not self.bodies:
@@ -128,9 +128,10 @@ def instrument(rec: Recorder):
         name, t0, h0 = _name(self), rec.now(), self.pose.heading
         rec.apps[name] = self
         gone = rec.gone()
-        visited = rec.cell_tag(name, self.geometry.down_offset_cm)  # the untaken tag of the camera's cell
+        cell = rec.camera_cell(name, self.geometry.down_offset_cm)
+        visited = rec.cell_tag(cell)  # the untaken tag of the camera's cell
         visited = None if visited is None or str(visited) in gone else visited
-        nearby = rec.tags_near(name, self.geometry.down_offset_cm, gone)  # untaken tags within DENSITY_CELLS
+        nearby = rec.tags_near(cell, gone)  # untaken tags within DENSITY_CELLS
         out = orig["search_look"](self)
         rec.rows["look"].append((name, t0, rec.now(), h0, self.pose.heading, out.aligned))
         read = {str(t.tag_id) for t in out.tags} - gone
