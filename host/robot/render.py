@@ -11,12 +11,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from harvester_common.units import BEACON_RADIUS_CM
 
 from .tags import tag_image, tag_matrix
+
+if TYPE_CHECKING:
+    from .noise import PrefetchedNormals
 
 BEACON_HEIGHT_CM = 33.0
 
@@ -150,7 +154,7 @@ class BeaconScene:
     noise_sd: float = 2.0
 
 
-def beacon_frame(scene: BeaconScene, rng: np.random.Generator, camera: FrontCamera = FrontCamera()) -> np.ndarray:
+def beacon_frame(scene: BeaconScene, rng: "np.random.Generator | PrefetchedNormals", camera: FrontCamera = FrontCamera()) -> np.ndarray:
     """A BGR frame of the lit beacon in a dim room, ray-cast through the camera.
 
     The beacon covers a band of columns (those whose ray meets its cylinder): the ray cast is done on

@@ -21,6 +21,7 @@ from host.nest.inprocess import InProcessServer
 from .body import RobotGeometry
 from .camera import BareFloorCensus, BareFloorFrame, SyntheticSource
 from .controller import FIRMWARE_PARAM_KEYS
+from .noise import PrefetchedNormals
 from .render import (BEACON_RADIUS_CM, BeaconScene, FrontCamera, Lighting, PlacedTag, beacon_frame,
                      floor_frame, floor_texture)
 from .virtual_firmware import Body, PtyPort, VirtualFirmware
@@ -180,6 +181,8 @@ class FrontView:
     def __init__(self, world: World, body: Body, geometry: RobotGeometry, rng: np.random.Generator,
                  camera: FrontCamera = FrontCamera()):
         self.world, self.body, self.g, self.rng, self.camera = world, body, geometry, rng, camera
+        # the frames' pixel noise, the stream's only draws from here on, drawn a frame ahead
+        self.noise = PrefetchedNormals(rng, (camera.height, camera.width))
 
     def render(self) -> np.ndarray:
         b = self.body
@@ -189,7 +192,7 @@ class FrontView:
         bearing = (math.degrees(math.atan2(-fx, -fy)) - b.facing + 180.0) % 360.0 - 180.0
         scene = BeaconScene(distance, bearing, beacon_level=252.0 if self.world.beacon_lit else 120.0,
                             reflectivity=0.8)
-        return beacon_frame(scene, self.rng, self.camera)
+        return beacon_frame(scene, self.noise, self.camera)
 
     def apparent_distance(self, distance_cm: float) -> float:
         """The distance the beacon looks at in this frame (a camera with size noise overrides it)."""
