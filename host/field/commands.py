@@ -140,6 +140,9 @@ def register(sub) -> None:
     p.add_argument("--robots-pass-through", action="store_true",
                    help="an ablation: the robots' rangers see the beacon but not one another, so robots never meet "
                         "(the field without its congestion); the prediction leaves congestion out too")
+    p.add_argument("--robots-over-tcp", action="store_true",
+                   help="the robots' apps reach the nest over its loopback TCP port (HTTP through uvicorn) "
+                        "instead of calling its app in this process: the same trial, slower")
     p.set_defaults(func=cmd_trial)
     # Hidden from the usage line, where `report ...` looked required: the usage shows every form.
     tsub = p.add_subparsers(dest="trial_command", metavar="report|export", help=argparse.SUPPRESS)
@@ -256,7 +259,7 @@ def cmd_trial(args) -> int:
                            calibration_rounds=args.calibration_rounds, run_name=args.run, foxglove=args.foxglove,
                            foxglove_host=args.foxglove_host, decode_every_frame=args.decode_every_frame,
                            durability=args.durability, robots_pass_through=args.robots_pass_through,
-                           on_start=_started)
+                           robots_over_tcp=args.robots_over_tcp, on_start=_started)
     trial = Trial(options)
     rec = trial.run()
     pred = rec["sim_prediction"]

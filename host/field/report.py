@@ -646,6 +646,7 @@ def write_trial_outputs(trial) -> dict:
              "restarts": dict(zip(trial.names, trial.restarts)), "errors": trial.errors,
              "lost": trial.lost or {}, "complete": not trial.lost,
              "down_camera": _down_camera(trial), "durability": o.durability,
+             "nest_hop": "tcp" if o.robots_over_tcp else "in-process",
              # the ablation recorded only when on: a trial's record is as it was before the setting
              **({"robots_pass_through": True} if o.robots_pass_through else {}),
              "dashboard": trial.dashboard if trial.server is not None else None}

@@ -29,7 +29,7 @@ from harvester_common.params import as_dict
 from harvester_common.storage import write_json_atomic
 from host.calibration.virtual import VirtualCalibration
 from host.nest import db, principals, records, store
-from host.nest.inprocess import InProcessServer
+from host.nest.inprocess import InProcessServer, InProcessTransport
 from host.nest.principals import NAME_PATTERN
 from host.plan.folder import write_plan
 from host.plan.layout import Plan, plan_tags_of
@@ -159,6 +159,10 @@ class TrialOptions:
     # An ablation, virtual only: the robots' rangers do not see one another, so they never meet or
     # avoid one another (the field without its congestion; the beacon is still seen)
     robots_pass_through: bool = False
+    # The robots' apps reach the nest over its loopback TCP port (HTTP/1.1 through uvicorn), not by
+    # calling its app in this process (host.nest.inprocess.InProcessTransport): the same records,
+    # a millisecond more a request (bench/field_trial.py --compare-hop measures both)
+    robots_over_tcp: bool = False
 
     def check(self) -> None:
         if not 1 <= self.robots <= MAX_ROBOTS:
@@ -264,6 +268,10 @@ class Trial:
     def nest_clock(self) -> float:
         return self.epoch + self.clock.now
 
+    def _nest_transport(self):
+        """How a robot's app reaches the nest: in process (the trial's current server), or None (TCP)."""
+        return None if self.o.robots_over_tcp else InProcessTransport(lambda: self.server)
+
     def _start_server(self) -> None:
         port = self.server.port if self.server is not None else self.o.port
         self.server = InProcessServer(self.db_path, port, clock=self.nest_clock, sync=self.sync).start()
@@ -304,7 +312,8 @@ class Trial:
         options = AppOptions(port=port, down=robot.down, front=robot.front,
                              calibration=virtual_calibration(), nest_url=self.url, token=self.tokens[name],
                              outbox=self.out / "robots" / name / "outbox.sqlite", seed=seed,
-                             clock=self.clock, start_pose=start_pose, outbox_sync=self.sync)
+                             clock=self.clock, start_pose=start_pose, outbox_sync=self.sync,
+                             nest_transport=self._nest_transport())
         lines: list[str] = []
 
         def part():
@@ -484,7 +493,7 @@ class Trial:
             if not path.exists():
                 continue
             client = NestClient(self.url, self.tokens[name], path, robot=name, clock=self.clock.monotonic,
-                                sync=self.sync)
+                                sync=self.sync, transport=self._nest_transport())
             try:
                 for _ in range(DRAIN_TRIES):
                     client.flush(force=True)

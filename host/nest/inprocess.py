@@ -1,15 +1,28 @@
 """The nest app served by uvicorn on a loopback port in a thread of this process.
 
-For `harvester robot --virtual` and the robot app's tests: stop() and start() again keep the
-port, so a client sees an outage as one.
+For `harvester robot --virtual`, the virtual field and the robot app's tests: stop() and start()
+again keep the port, so a client sees an outage as one.
+
+A client in the same process may also skip the socket: transport() is an httpx transport that hands
+each request to the same served app (uvicorn's own middleware included) on the server's event loop,
+as the server does with a request it has parsed. What it leaves out is the loopback's TCP and the
+HTTP/1.1 framing on both sides, a millisecond of a robot's request; while the server is down it
+refuses as the closed port does. The virtual field's robots use it (host.field.trial).
 """
 
 from __future__ import annotations
 
+import asyncio
+import logging
 import socket
 import threading
 import time
 from pathlib import Path
+from typing import Callable
+
+import httpx
+
+log = logging.getLogger("uvicorn.error")  # where uvicorn logs an application's exception
 
 
 def free_loopback_port() -> int:
@@ -33,7 +46,7 @@ class InProcessServer:
 
         from host.nest.app import create_app
 
-        self._server = uvicorn.Server(uvicorn.Config(create_app(self.db_path, sync=self.sync, **({"clock": self.clock} if self.clock else {})), host="127.0.0.1", port=self.port,
+        self._server = _Server(uvicorn.Config(create_app(self.db_path, sync=self.sync, **({"clock": self.clock} if self.clock else {})), host="127.0.0.1", port=self.port,
                                                      log_level="warning", lifespan="on"))
         self._thread = threading.Thread(target=self._server.run, name="nest-server", daemon=True)
         self._thread.start()
@@ -49,3 +62,80 @@ class InProcessServer:
             self._server.should_exit = True
             self._thread.join(timeout=20)
             self._server = None
+
+    def transport(self) -> "InProcessTransport":
+        """An httpx transport to this server's app without the socket (it follows restarts)."""
+        return InProcessTransport(lambda: self)
+
+
+def _Server(config):
+    # heavy: uvicorn, when the server starts
+    import uvicorn
+
+    class Server(uvicorn.Server):
+        """uvicorn's server, keeping hold of its event loop for the in-process transport."""
+        loop: asyncio.AbstractEventLoop | None = None
+
+        async def serve(self, sockets=None):
+            self.loop = asyncio.get_running_loop()
+            await super().serve(sockets)
+
+    return Server(config)
+
+
+class InProcessTransport(httpx.BaseTransport):
+    """A request to the in-process server's ASGI app, as uvicorn would pass it after parsing it."""
+
+    def __init__(self, server: "Callable[[], InProcessServer | None]", client_port: int = 0):
+        self.server = server  # the server now: a trial's nest, started again after a fault, is a new one
+        # the peer address the app sees (it logs no more than that); a real client's ephemeral port
+        self.client = ("127.0.0.1", client_port or 1024 + id(self) % 60000)
+
+    def handle_request(self, request: httpx.Request) -> httpx.Response:
+        server = self.server()
+        served = server._server if server is not None else None
+        loop = getattr(served, "loop", None)
+        if served is None or not served.started or served.should_exit or loop is None or loop.is_closed():
+            raise httpx.ConnectError("connection refused (the nest server is down)", request=request)
+        body = request.read()
+        url = request.url
+        scope = {"type": "http", "asgi": {"version": "3.0", "spec_version": "2.3"}, "http_version": "1.1",
+                 "method": request.method, "scheme": "http", "path": url.path, "raw_path": url.raw_path.split(b"?")[0],
+                 "query_string": url.query, "root_path": "", "client": self.client,
+                 "server": ("127.0.0.1", server.port),
+                 "headers": [(k.lower(), v) for k, v in request.headers.raw], "state": {}}
+        start: dict = {}
+        chunks: list[bytes] = []
+        delivered = False
+
+        async def receive():
+            nonlocal delivered
+            if delivered:  # the app asks again only to watch for a disconnect, which never comes
+                await asyncio.Event().wait()
+            delivered = True
+            return {"type": "http.request", "body": body, "more_body": False}
+
+        async def send(message):
+            if message["type"] == "http.response.start":
+                start.update(message)
+            elif message["type"] == "http.response.body":
+                chunks.append(message.get("body", b""))
+
+        timeout = request.extensions.get("timeout", {}).get("read")
+        future = asyncio.run_coroutine_threadsafe(served.config.loaded_app(scope, receive, send), loop)
+        try:
+            future.result(timeout=timeout)
+        except TimeoutError:
+            future.cancel()
+            raise httpx.ReadTimeout("the nest did not answer in time", request=request) from None
+        except asyncio.CancelledError:  # the server shut down under the request
+            raise httpx.RemoteProtocolError("the nest server went down during the request", request=request) from None
+        except Exception:  # as uvicorn: logged, and a 500 unless the app had begun its answer
+            log.exception("Exception in ASGI application")
+            if "status" not in start:
+                return httpx.Response(500, headers=[(b"content-type", b"text/plain; charset=utf-8")],
+                                      content=b"Internal Server Error", request=request)
+        if "status" not in start:
+            raise httpx.RemoteProtocolError("the nest's app gave no response", request=request)
+        return httpx.Response(start["status"], headers=start.get("headers", []), content=b"".join(chunks),
+                              request=request)

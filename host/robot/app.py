@@ -57,6 +57,9 @@ class AppOptions:
     start_pose: Pose = field(default_factory=lambda: Pose(0.0, 0.0, 0.0))
     reconnect_timeout: float = 60.0  # a robot in the field may be unplugged for a while
     outbox_sync: str = "full"  # host.robot.nest_client.Outbox: "normal" only for a virtual robot
+    # an httpx transport to the nest (None: HTTP over the network); a virtual field's robots call
+    # the nest's app in the same process (host.nest.inprocess.InProcessTransport)
+    nest_transport: object = None
 
 
 def same_parameters(a: dict, b: dict) -> bool:
@@ -131,7 +134,8 @@ class RobotApp:
         self.link = Link(o.port, reconnect_timeout=o.reconnect_timeout, clock=o.clock)
         self.info = self.link.open()
         firmware = params_from_firmware(self.link.params())
-        self.client = NestClient(o.nest_url, o.token, o.outbox, clock=o.clock.monotonic, sync=o.outbox_sync)
+        self.client = NestClient(o.nest_url, o.token, o.outbox, clock=o.clock.monotonic, sync=o.outbox_sync,
+                                 transport=o.nest_transport)
         run = None
         try:
             self.client.connect()
