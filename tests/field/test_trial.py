@@ -83,10 +83,11 @@ def _kept_the_fence_by_their_reckoning(truth):
                                                       default=max(truth["farthest_cm"].values()))
 
 
-def test_the_same_seed_gives_the_same_trial_at_two_speeds(tmp_path):
+def test_the_same_seed_gives_the_same_trial_at_two_speeds_and_over_either_hop_to_the_nest(tmp_path):
+    # the fast run's robots call the nest's app in process, the slow run's go over loopback TCP
     def run(speed, out):
         trial = Trial(TrialOptions(robots=3, plan=make_plan("clustered", 4), seed=4, minutes=1.0, out=out,
-                                   speed=speed, progress=False, prediction_runs=10))
+                                   speed=speed, progress=False, prediction_runs=10, robots_over_tcp=speed is not None))
         rec = trial.run()
         with (out / "export" / "poses.csv").open() as f:
             poses = [(r["robot"], r["seq"], r["tick"], r["x_m"], r["y_m"], r["state"]) for r in csv.DictReader(f)]
@@ -95,7 +96,9 @@ def test_the_same_seed_gives_the_same_trial_at_two_speeds(tmp_path):
     fast = run(None, tmp_path / "max")
     slow = run(10.0, tmp_path / "x10")
     # (the run is named by its folder; the clock holds the wall time it began and took)
-    strip = lambda r: {k: v for k, v in r.items() if k not in ("speed", "wall_seconds", "dashboard", "run", "clock")}
+    strip = lambda r: {k: v for k, v in r.items() if k not in ("speed", "wall_seconds", "dashboard", "run", "clock",
+                                                                "nest_hop")}
+    assert (fast[0]["nest_hop"], slow[0]["nest_hop"]) == ("in-process", "tcp")
     assert strip(fast[0]) == strip(slow[0])
     assert len(fast[1]) > 100 and fast[1] == slow[1]
     assert fast[2] == slow[2]
