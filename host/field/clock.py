@@ -1,9 +1,12 @@
 """One simulated clock for a whole virtual field: the world, every robot's app and its firmware.
 
-The parts of a virtual trial run in threads (each robot's app is the real app, with its blocking
-serial reads and sleeps), but only one of them runs at a time: the one holding the baton. A part
-gives the baton up whenever it waits — for a serial byte, a timeout, a sleep — and the clock
-then hands it to the waiting part due first (ties by the order the parts joined). When every part
+The parts of a virtual trial are the real robot apps, with their blocking serial reads and sleeps,
+but only one of them runs at a time: the one holding the baton. A part gives the baton up whenever
+it waits — for a serial byte, a timeout, a sleep — and the clock then hands it to the waiting part
+due first (ties by the order the parts joined). Since only one runs, the parts are greenlets (the
+`greenlet` library's coroutines, each with its own stack) in the thread that runs the clock, not
+threads of their own: handing the baton over is a switch of stacks, about a microsecond, where
+waking another thread and passing it the GIL took tens. When every part
 waits, the clock moves on to the earliest wake-up, stepping the world (the firmwares' motions,
 the bodies) in quanta of at most `quantum` seconds, and stops early where a step gives a part
 what it waits for (a reply, an event).
@@ -19,10 +22,11 @@ wait_until(t, ready) for the serial port (wake at t, or as soon as ready() holds
 
 from __future__ import annotations
 
-import threading
 import time
 from dataclasses import dataclass
 from typing import Callable
+
+import greenlet
 
 
 class Killed(BaseException):
@@ -34,14 +38,14 @@ class Killed(BaseException):
 class Part:
     name: str
     index: int
-    thread: threading.Thread | None = None
+    fn: Callable[[], None] | None = None
+    glet: greenlet.greenlet | None = None  # made at its first turn, as a child of the clock's
     wake: float = 0.0
     ready: Callable[[], bool] | None = None
     waiting: bool = True  # a new part waits for its first turn
     alive: bool = True
     killed: bool = False
     error: BaseException | None = None
-    turn: threading.Condition | None = None  # notified when the baton comes to this part
 
     def due(self, now: float) -> bool:
         return self.waiting and (self.wake <= now or (self.ready is not None and self.ready()))
@@ -55,11 +59,9 @@ class SimClock:
         self.quantum = quantum
         self.speed = speed
         self.now = start
-        self._lock = threading.Lock()
-        self._cond = threading.Condition(self._lock)  # the owner's: notified when every part has ended
         self._parts: list[Part] = []
-        self._holder: Part | None = None
-        self._local = threading.local()
+        self._running: dict[greenlet.greenlet, Part] = {}  # a part's greenlet → the part
+        self._hub: greenlet.greenlet | None = None  # the clock's own: run()'s
         self._world: list[Callable[[float, float], None]] = []
         self._wall0: float | None = None
         self._sim0 = start
@@ -78,17 +80,14 @@ class SimClock:
 
     def wait_until(self, t: float, ready: Callable[[], bool] | None = None) -> None:
         """Gives up the baton until simulated time t, or until ready() holds after a world step."""
-        part = getattr(self._local, "part", None)
+        part = self._running.get(greenlet.getcurrent())
         if part is None:
             raise RuntimeError("only a part of the field (started with SimClock.spawn) can wait on its clock")
         if part.killed:
             raise Killed(part.name)
-        with self._cond:
-            part.wake, part.ready, part.waiting = max(t, self.now), ready, True
-            self._hand_over()
-            while self._holder is not part:
-                part.turn.wait()
-            part.waiting, part.ready = False, None
+        part.wake, part.ready, part.waiting = max(t, self.now), ready, True
+        self._hub.switch()  # back to the clock, which switches here again at this part's turn
+        part.waiting, part.ready = False, None
         if part.killed:
             raise Killed(part.name)
 
@@ -99,70 +98,60 @@ class SimClock:
         self._world.append(step)
 
     def spawn(self, name: str, fn: Callable[[], None], at: float | None = None) -> Part:
-        """Starts fn in a new part; it first runs at simulated time `at` (default: now)."""
-        with self._cond:
-            part = Part(name, len(self._parts), wake=self.now if at is None else at,
-                        turn=threading.Condition(self._lock))
-            self._parts.append(part)
-        part.thread = threading.Thread(target=self._body, args=(part, fn), name=f"field-{name}", daemon=True)
-        part.thread.start()
+        """Adds fn as a new part; it first runs at simulated time `at` (default: now)."""
+        part = Part(name, len(self._parts), fn=fn, wake=self.now if at is None else at)
+        self._parts.append(part)
         return part
 
     def kill(self, part: Part) -> None:
         """The part dies at its next turn: it runs now and its wait raises Killed."""
-        with self._cond:
-            part.killed = True
-            part.wake, part.ready = self.now, None
+        part.killed = True
+        part.wake, part.ready = self.now, None
 
     def run(self) -> None:
-        """Runs the parts until all have ended (call from the thread that owns the trial)."""
-        with self._cond:
-            if self._holder is None:
-                self._wall0 = time.monotonic()
-                self._sim0 = self.now
-                self._hand_over()
-            while any(p.alive for p in self._parts):
-                self._cond.wait()
+        """Runs the parts until all have ended, in this thread (the one that owns the trial)."""
+        if self._hub is not None:
+            raise RuntimeError("the clock is already running")
+        self._hub = greenlet.getcurrent()
+        self._wall0 = time.monotonic()
+        self._sim0 = self.now
+        try:
+            while (part := self._next()) is not None:
+                self.switches += 1
+                if part.glet is None:
+                    part.glet = greenlet.greenlet(self._body)
+                    self._running[part.glet] = part
+                part.glet.switch(part)
+        finally:
+            self._hub = None
 
     @property
     def parts(self) -> list[Part]:
         return list(self._parts)
 
-    def _body(self, part: Part, fn) -> None:
-        self._local.part = part
-        with self._cond:
-            while self._holder is not part:
-                part.turn.wait()
-            part.waiting = False
+    def _body(self, part: Part) -> None:
+        part.waiting = False
         try:
             if not part.killed:
-                fn()
+                part.fn()
         except Killed:
             pass
         except BaseException as exc:  # kept for the trial to report; the field goes on
             part.error = exc
         finally:
-            with self._cond:
-                part.alive = False
-                part.waiting = False
-                self._hand_over()
+            part.alive = part.waiting = False
+            self._running.pop(part.glet, None)
+        # returning ends the greenlet and goes back to its parent, the clock's run()
 
-    def _hand_over(self) -> None:
-        """With the lock held, by the part giving up the baton: picks the next part, moving the
-        world on when all of them wait."""
-        self.switches += 1
+    def _next(self) -> Part | None:
+        """The part whose turn it is, moving the world on while every part waits; None when all have ended."""
         while True:
             live = [p for p in self._parts if p.alive]
             if not live:
-                self._holder = None
-                self._cond.notify_all()  # the owner, in run()
-                return
+                return None
             due = [p for p in live if p.due(self.now)]
             if due:
-                nxt = min(due, key=lambda p: (min(p.wake, self.now), p.index))
-                self._holder = nxt
-                nxt.turn.notify()  # only the next part wakes
-                return
+                return min(due, key=lambda p: (min(p.wake, self.now), p.index))
             waiting = [p for p in live if p.waiting]
             if not waiting:  # a part runs without the baton: cannot happen; never spin
                 raise RuntimeError("the field's clock lost its baton")
