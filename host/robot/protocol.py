@@ -28,6 +28,7 @@ SEQ_MODULUS = 65536
 MOTION_COMMANDS = motion_commands()
 
 _TAIL = re.compile(rb"\*([0-9A-Fa-f]{2})\Z")
+NOT_PRINTABLE = re.compile(rb"[^\x20-\x7e]")  # NUL, other controls, 8-bit: never in a frame
 
 class FrameError(ValueError):
     """A line from the firmware that is not a valid frame (bad checksum, bad form)."""
@@ -115,7 +116,7 @@ def parse_line(line: bytes) -> Reply | Event | None:
         return None
     if len(line) > MAX_LINE_BYTES:
         raise FrameError(f"a line of {len(line)} bytes, longer than any frame ({MAX_LINE_BYTES}): {line[:40]!r}…")
-    if any(b < 0x20 or b > 0x7E for b in line):  # NUL, other controls, 8-bit: never in a frame
+    if NOT_PRINTABLE.search(line):
         raise FrameError(f"a control or non-ASCII byte in {line[:60]!r}")
     m = _TAIL.search(line)
     if not m:

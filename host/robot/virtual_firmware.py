@@ -29,7 +29,7 @@ from typing import Callable
 
 from . import board
 from .command_table import commands, params_keys
-from .protocol import MAX_COMMAND_BYTES, PROTOCOL_VERSION, crc8, error_code, seal
+from .protocol import MAX_COMMAND_BYTES, NOT_PRINTABLE, PROTOCOL_VERSION, crc8, error_code, seal
 
 DRIVE_CM_PER_S = float(board.value("ROBOT_SPEED_CM_PER_S"))
 OBSTACLE_CM = float(board.value("OBSTACLE_CM"))
@@ -175,7 +175,7 @@ class VirtualFirmware:
             return []
         if len(line) > MAX_COMMAND_BYTES:
             return [self._err("-", "LINE_TOO_LONG")]
-        if any(b < 0x20 or b > 0x7E for b in line):
+        if NOT_PRINTABLE.search(line):
             return [self._err("-", "BAD_FRAME")]
         m = _TAIL.search(line)
         if not m:
