@@ -4,7 +4,7 @@ simulator's prediction; and what the trial's speed-ups change (nothing but the t
     .venv/bin/python bench/field_trial.py [--robots 6] [--minutes 60] [--distributions clustered,powerlaw,random]
                                           [--seeds 1] [--repeat 1] [--out runs/bench-field]
                                           [--firmware standin|emulated] [--durability power-loss|crash|both]
-                                          [--compare-skip] [--before CHECKOUT]
+                                          [--compare-skip] [--compare-hop] [--before CHECKOUT]
 
 Each trial is one `harvester trial --virtual` (--speed max, on disk under --out) in a process of its
 own, so its CPU time (user + system, every thread: apps, stand-ins, nest server, renderer) and peak
@@ -19,6 +19,8 @@ Variants, run in turn for each repeat (so a load that comes and goes is shared b
 - the trial as `harvester trial --virtual` runs it (power-loss durability: every commit fsynced);
 - with --durability crash (or both): the outboxes and the nest commit without fsync;
 - with --compare-skip: once per seed with --decode-every-frame (every bare frame decoded);
+- with --compare-hop: once per seed with --robots-over-tcp (the robots' requests through the nest's
+  loopback socket, not handed to its app in process);
 - with --before CHECKOUT: the same trial run by another checkout's code (e.g. a git worktree of an
   earlier commit: `git worktree add /tmp/before COMMIT`), for a before/after ratio measured under the
   same load.
@@ -134,6 +136,8 @@ def main() -> int:
     ap.add_argument("--prediction-model", default="auto", help="the prediction's model (harvester trial --prediction-model)")
     ap.add_argument("--durability", choices=("power-loss", "crash", "both"), default="power-loss")
     ap.add_argument("--compare-skip", action="store_true", help="also once per seed with --decode-every-frame")
+    ap.add_argument("--compare-hop", action="store_true",
+                    help="also once per seed with --robots-over-tcp (the robots reach the nest through its socket)")
     ap.add_argument("--before", type=Path, help="a checkout of earlier code to run the same trials with")
     args = ap.parse_args()
     if not 1 <= args.repeat <= 100:
@@ -148,6 +152,8 @@ def main() -> int:
         variants.append(("after, crash", str(ROOT), {**model, "durability": "crash"}, args.repeat))
     if args.compare_skip:
         variants.append(("after, every frame", str(ROOT), {**model, "decode_every_frame": True}, 1))
+    if args.compare_hop:
+        variants.append(("after, over tcp", str(ROOT), {**model, "robots_over_tcp": True}, 1))
     results: dict[tuple, list[dict]] = {}
     for dist in args.distributions.split(","):
         for seed in (int(s) for s in args.seeds.split(",")):
