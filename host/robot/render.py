@@ -95,11 +95,20 @@ def floor_frame(tags: list[PlacedTag], rng: np.random.Generator, width: int = 64
         shrink = s / max(1.0, float(np.linalg.norm(dst[1] - dst[0])))
         if shrink > 1.5:
             printed = cv2.GaussianBlur(printed, (0, 0), 0.4 * shrink)
-        warped = cv2.warpPerspective(printed, m, (width, height), flags=cv2.INTER_LINEAR,
+        # Warped and blended over the tag's box only: outside it the warp gives 0 and its mask 0, so
+        # the floor stays as it is (the margin holds the bilinear fringe of a source pixel, however
+        # magnified); tests/robot/test_tags.py compares it with the warp of the whole frame.
+        margin = 3 + int(math.ceil(2.0 / min(1.0, shrink)))
+        x0, x1 = max(0, int(math.floor(dst[:, 0].min())) - margin), min(width, int(math.ceil(dst[:, 0].max())) + margin)
+        y0, y1 = max(0, int(math.floor(dst[:, 1].min())) - margin), min(height, int(math.ceil(dst[:, 1].max())) + margin)
+        if x1 <= x0 or y1 <= y0:
+            continue  # wholly outside the frame
+        box = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]]) @ m
+        warped = cv2.warpPerspective(printed, box, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR,
                                      borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        mask = cv2.warpPerspective(np.ones_like(printed), m, (width, height), flags=cv2.INTER_LINEAR,
+        mask = cv2.warpPerspective(np.ones_like(printed), box, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR,
                                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        img = img * (1.0 - mask) + warped
+        img[y0:y1, x0:x1] = img[y0:y1, x0:x1] * (1.0 - mask) + warped
     return _expose(img, rng, lighting)
 
 

@@ -141,3 +141,47 @@ def test_each_condition_across_its_working_range(detector_name, axis):
                                                           noise_sd=c["noise"]))
         read += any(t.tag_id == tag.tag_id for t in detector.detect(frame))
     assert read >= 11, f"{detector_name} read {read} of 12 frames across {axis} {lo}..{hi}"
+
+
+def _whole_frame_floor(tags, rng, width=640, height=480, lighting=Lighting(), texture=None):
+    """floor_frame's own definition: each tag warped over the whole frame and blended everywhere
+    (floor_frame warps and blends only the tag's box)."""
+    import math
+
+    from host.robot.render import _expose, _tag_quad, floor_texture
+    from host.robot.tags import tag_matrix
+
+    img = floor_texture(rng, width, height) if texture is None else texture.astype(np.float32, copy=True)
+    for t in tags:
+        modules = tag_matrix(t.tag_id, t.family).shape[0]
+        module_px = max(2, int(math.ceil(t.side_px / modules)) * 2)
+        printed = 25.0 + tag_image(t.tag_id, t.family, module_px=module_px, quiet_modules=2).astype(np.float32) * 200.0 / 255.0
+        if not t.legible:
+            modules_px = printed.shape[0] / (modules + 4)
+            core = slice(int(2 * modules_px), int((2 + modules) * modules_px))
+            printed[core, core] = cv2.GaussianBlur(printed[core, core], (0, 0), 2.0 * modules_px)
+        s = printed.shape[0]
+        dst = _tag_quad(t, 2 / modules)
+        m = cv2.getPerspectiveTransform(np.array([[0, 0], [s, 0], [s, s], [0, s]], dtype=np.float32), dst)
+        shrink = s / max(1.0, float(np.linalg.norm(dst[1] - dst[0])))
+        if shrink > 1.5:
+            printed = cv2.GaussianBlur(printed, (0, 0), 0.4 * shrink)
+        warp = dict(flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        warped = cv2.warpPerspective(printed, m, (width, height), **warp)
+        mask = cv2.warpPerspective(np.ones_like(printed), m, (width, height), **warp)
+        img = img * (1.0 - mask) + warped
+    return _expose(img, rng, lighting)
+
+
+def test_a_floor_frame_is_the_whole_frame_warp_pixel_for_pixel():
+    """Tags anywhere (cut by an edge, outside the frame), any size (shrunk or magnified), rotated,
+    tilted, legible or smeared, one to four at a time, under random light."""
+    rng = np.random.default_rng(2026)
+    for _ in range(150):
+        tags = [PlacedTag(int(rng.integers(0, 400)), (float(rng.uniform(-60, 700)), float(rng.uniform(-60, 540))),
+                          float(rng.uniform(12, 220)), float(rng.uniform(0, 360)), tilt=float(rng.uniform(0, 0.3)),
+                          legible=bool(rng.uniform() < 0.8)) for _ in range(int(rng.integers(1, 5)))]
+        lighting = Lighting(gain=rng.uniform(0.6, 1.2), blur_sigma=rng.uniform(0.0, 1.0), noise_sd=rng.uniform(0.0, 4.0))
+        seed = int(rng.integers(1 << 30))
+        assert np.array_equal(floor_frame(tags, np.random.default_rng(seed), lighting=lighting),
+                              _whole_frame_floor(tags, np.random.default_rng(seed), lighting=lighting)), tags
