@@ -144,19 +144,27 @@ class SimClock:
         # returning ends the greenlet and goes back to its parent, the clock's run()
 
     def _next(self) -> Part | None:
-        """The part whose turn it is, moving the world on while every part waits; None when all have ended."""
+        """The part whose turn it is, moving the world on while every part waits; None when all have
+        ended. The due part first woken wins (min(wake, now)), ties by the order the parts joined."""
         while True:
-            live = [p for p in self._parts if p.alive]
+            now, best, best_key, waiting, live = self.now, None, None, [], False
+            for p in self._parts:  # one pass: this runs at every hand-over
+                if not p.alive:
+                    continue
+                live = True
+                if p.waiting:
+                    waiting.append(p)
+                    if p.wake <= now or (p.ready is not None and p.ready()):
+                        key = (min(p.wake, now), p.index)
+                        if best is None or key < best_key:
+                            best, best_key = p, key
+            if best is not None:
+                return best
             if not live:
                 return None
-            due = [p for p in live if p.due(self.now)]
-            if due:
-                return min(due, key=lambda p: (min(p.wake, self.now), p.index))
-            waiting = [p for p in live if p.waiting]
             if not waiting:  # a part runs without the baton: cannot happen; never spin
                 raise RuntimeError("the field's clock lost its baton")
-            target = min(p.wake for p in waiting)
-            self._advance(target, waiting)
+            self._advance(min(p.wake for p in waiting), waiting)
 
     def _advance(self, target: float, waiting: list[Part]) -> None:
         while self.now < target:
