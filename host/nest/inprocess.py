@@ -13,6 +13,7 @@ refuses as the closed port does. The virtual field's robots use it (host.field.t
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import logging
 import socket
 import threading
@@ -128,7 +129,7 @@ class InProcessTransport(httpx.BaseTransport):
         except TimeoutError:
             future.cancel()
             raise httpx.ReadTimeout("the nest did not answer in time", request=request) from None
-        except asyncio.CancelledError:  # the server shut down under the request
+        except (asyncio.CancelledError, concurrent.futures.CancelledError):  # the server shut down under it
             raise httpx.RemoteProtocolError("the nest server went down during the request", request=request) from None
         except Exception:  # as uvicorn: logged, and a 500 unless the app had begun its answer
             log.exception("Exception in ASGI application")
