@@ -42,21 +42,38 @@ class PrefetchedNormals:
         self._next: Future | None = None
         self._state_after: dict | None = None  # the stream's state once the pending block is drawn
         self._foreign = False  # the stream moved between the block's order and its draw
+        self._scaled: tuple | None = None  # (loc, scale, the pending block as float32 for them)
+        self._last: tuple[float, float] | None = None  # the loc and scale last asked for
 
     def normal(self, loc: float, scale: float, size) -> np.ndarray:
+        return loc + scale * self._take(loc, scale, size)[0]
+
+    def normal_float32(self, loc: float, scale: float, size) -> np.ndarray:
+        """`normal(loc, scale, size).astype(np.float32)`, cast in the worker too when the frame asks
+        for the loc and scale of the frame before (a camera's noise does not change)."""
+        z, scaled = self._take(loc, scale, size)
+        return scaled if scaled is not None else (loc + scale * z).astype(np.float32)
+
+    def _take(self, loc: float, scale: float, size) -> tuple[np.ndarray, np.ndarray | None]:
         if tuple(np.atleast_1d(size)) != self.shape:
             raise ValueError(f"this stream draws blocks of {self.shape}, not {size}")
+        scaled = None
         if self._next is None:
             z = self.rng.standard_normal(self.shape)
         else:
             z = self._next.result()
             if self._foreign or self.rng.bit_generator.state != self._state_after:
                 raise RuntimeError("the render stream was drawn from beside its prefetched camera noise")
-        self._next = _worker().submit(self._fill, self.rng.bit_generator.state)
-        return loc + scale * z
+            if self._scaled is not None and self._scaled[:2] == (loc, scale):
+                scaled = self._scaled[2]
+        self._last = (loc, scale)
+        self._next = _worker().submit(self._fill, self.rng.bit_generator.state, self._last)
+        return z, scaled
 
-    def _fill(self, ordered_at: dict) -> np.ndarray:
+    def _fill(self, ordered_at: dict, last: tuple[float, float]) -> np.ndarray:
         self._foreign = self.rng.bit_generator.state != ordered_at
         z = self.rng.standard_normal(self.shape)
         self._state_after = self.rng.bit_generator.state
+        loc, scale = last
+        self._scaled = (loc, scale, (loc + scale * z).astype(np.float32))
         return z

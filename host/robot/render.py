@@ -208,7 +208,8 @@ def beacon_frame(scene: BeaconScene, rng: "np.random.Generator | PrefetchedNorma
                     float(light.level), thickness=-1, lineType=cv2.LINE_AA)
     img = cv2.GaussianBlur(img, (0, 0), 0.7)  # lens softness
     if scene.noise_sd > 0:
-        img += rng.normal(0.0, scene.noise_sd, img.shape).astype(np.float32)
+        img += (rng.normal_float32(0.0, scene.noise_sd, img.shape) if hasattr(rng, "normal_float32")
+                else rng.normal(0.0, scene.noise_sd, img.shape).astype(np.float32))
     return cv2.cvtColor(np.clip(img, 0, 255, out=img).astype(np.uint8), cv2.COLOR_GRAY2BGR)
 
 

@@ -39,3 +39,13 @@ def test_only_its_own_shape():
     noise = PrefetchedNormals(np.random.default_rng(3), (8, 8))
     with pytest.raises(ValueError, match="blocks of"):
         noise.normal(0.0, 1.0, (4, 4))
+
+
+def test_the_float32_noise_is_the_cast_of_the_same_draws_whatever_the_scale_asked():
+    shape = (32, 40)
+    direct = np.random.default_rng(11)
+    prefetched = PrefetchedNormals(np.random.default_rng(11), shape)
+    for loc, scale in [(0.0, 2.0), (0.0, 2.0), (0.0, 2.0), (1.0, 3.0), (0.0, 2.0)]:  # a change of scale too
+        want = direct.normal(loc, scale, shape).astype(np.float32)
+        got = prefetched.normal_float32(loc, scale, shape)
+        assert got.dtype == np.float32 and np.array_equal(got, want)
