@@ -20,4 +20,7 @@ if [ -n "${PYTHONDONTWRITEBYTECODE:-}" ]; then
   unset PYTHONDONTWRITEBYTECODE
   export PYTHONPYCACHEPREFIX="${PYTHONPYCACHEPREFIX:-$ROOT/build/pycache}"
 fi
+# The simulator's kernel is compiled once into numba's cache before the workers start, or each
+# process that needs it first would compile it again (tests/numba_warm.py; a second when warm).
+"$ROOT/.venv/bin/python" tests/numba_warm.py
 exec "$ROOT/.venv/bin/python" -m pytest -n "${HARVESTER_TEST_WORKERS:-auto}" --dist loadgroup ${args[@]+"${args[@]}"}
