@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -83,15 +84,27 @@ def test_with_every_effect_off_the_kernel_is_the_one_without_them(w):
 BASE = "2329b82"
 
 
-def _base_tree(tmp_path) -> Path | None:
-    try:
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", BASE, "sim", "harvester_common", "host", "firmware"],
-                                 capture_output=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    base = tmp_path / "base"
-    base.mkdir()
-    subprocess.run(["tar", "-x", "-C", str(base)], input=archive, check=True)
+def _base_tree() -> Path | None:
+    """The base commit's sources, extracted once into build/ (kept between runs, so numba's cache
+    of the base kernel in its __pycache__ is too: compiling it takes most of this test's time).
+    Extracted under a lock into a folder renamed into place, so two workers never see half a tree."""
+    from filelock import FileLock
+
+    base = ROOT / "build" / "base-trees" / BASE
+    base.parent.mkdir(parents=True, exist_ok=True)
+    with FileLock(str(base) + ".lock"):
+        if base.is_dir():
+            return base
+        try:
+            archive = subprocess.run(["git", "-C", str(ROOT), "archive", BASE, "sim", "harvester_common", "host",
+                                      "firmware"], capture_output=True, check=True).stdout
+        except (OSError, subprocess.CalledProcessError):
+            return None
+        partial = base.with_name(BASE + ".partial")
+        shutil.rmtree(partial, ignore_errors=True)
+        partial.mkdir()
+        subprocess.run(["tar", "-x", "-C", str(partial)], input=archive, check=True)
+        partial.rename(base)
     return base
 
 
@@ -109,7 +122,7 @@ def test_with_the_effects_off_a_small_evolve_and_evaluate_are_byte_for_byte_the_
     wall times) and evaluate's printed line and per-run statistics and conditions (its CSV less the
     columns added since: field_ and error_file/error_sha256, empty for a built-in error model), this
     tree against the commit before the field's effects."""
-    base = _base_tree(tmp_path)
+    base = _base_tree()
     if base is None:
         pytest.skip(f"git archive {BASE} unavailable (a shallow clone)")
     strategy = ROOT / "firmware" / "default_strategy.json"
