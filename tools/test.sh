@@ -21,6 +21,6 @@ if [ -n "${PYTHONDONTWRITEBYTECODE:-}" ]; then
   export PYTHONPYCACHEPREFIX="${PYTHONPYCACHEPREFIX:-$ROOT/build/pycache}"
 fi
 # The simulator's kernel is compiled once into numba's cache before the workers start, or each
-# process that needs it first would compile it again (tests/numba_warm.py; a second when warm).
-"$ROOT/.venv/bin/python" tests/numba_warm.py
+# process that needs it first would compile it again (tests/numba_warm.py; about 2 s when warm).
+"$ROOT/.venv/bin/python" tests/numba_warm.py || echo "test.sh: the kernel did not compile; the tests will say why" >&2
 exec "$ROOT/.venv/bin/python" -m pytest -n "${HARVESTER_TEST_WORKERS:-auto}" --dist loadgroup ${args[@]+"${args[@]}"}
