@@ -541,7 +541,14 @@ class Trial:
                 self.live.close()
 
     def _run_and_record(self) -> dict:
+        import cv2  # heavy: the robots' cameras
+
         wall0 = time.monotonic()
+        # The robots' parts run one at a time in this thread, so OpenCV's pool would only hand each
+        # frame's small jobs out and back while the other core serves the noise's worker and the nest
+        # (or, in a batch, another trial). Its results do not depend on the number of threads.
+        threads = cv2.getNumThreads()
+        cv2.setNumThreads(1)
         try:
             if self.o.foxglove is not None:
                 self.live = LiveView(self.o.foxglove, self.o.foxglove_host, self.db_path, self.run_name,
@@ -566,6 +573,7 @@ class Trial:
                 self.emulated.close()
             if self.server is not None:
                 self.server.stop()
+            cv2.setNumThreads(threads)
         self._write_floor_and_truth()
         rec = write_trial_outputs(self)
         if self.calibration is not None:

@@ -127,7 +127,9 @@ class BeaconDetector:
         mask = self._bright(image if self.mask_below is None else image[:self._horizon(h)])
         if mask.size == 0:
             return None
-        n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        # BBDT (Grana's block-based scan) gives the same labels, stats and centroids as OpenCV's
+        # default, in a third of its time on one thread (tests/robot/test_beacon.py compares them).
+        n, _, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(mask, 8, cv2.CV_32S, cv2.CCL_BBDT)
         if n <= 1:
             return None
         best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))

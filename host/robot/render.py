@@ -23,6 +23,14 @@ if TYPE_CHECKING:
     from .noise import PrefetchedNormals
 
 BEACON_HEIGHT_CM = 33.0
+LENS_BLUR_SIGMA = 0.7  # px: the front camera's lens softness
+# Columns a pixel's blur reaches on either side: OpenCV's kernel for a float image and this sigma has
+# 7 taps (radius 3); one more is a margin.
+_BLUR_REACH = 4
+# A strip blurred on its own starts and ends on a multiple of this many columns (or at the frame's
+# edge), so OpenCV's vector loops meet its columns as they meet the whole frame's: a misaligned strip
+# differs in the last bit of a float where its scalar tail falls.
+_BLUR_ALIGN = 32
 
 
 # ----------------------------------------------------------------------------- floor frames
@@ -172,7 +180,7 @@ def beacon_frame(scene: BeaconScene, rng: "np.random.Generator | PrefetchedNorma
     import cv2  # heavy: imported when an image is handled
 
     w, h, f = camera.width, camera.height, camera.focal_px
-    img = _room(w, h).copy()
+    room = _room(w, h)
 
     # Ray-cast: camera frame x right, y down, z forward; pixels sampled at their centres.
     u = (np.arange(w, dtype=np.float64) + 0.5 - w / 2.0) / f
@@ -186,31 +194,66 @@ def beacon_frame(scene: BeaconScene, rng: "np.random.Generator | PrefetchedNorma
     disc = qb * qb - 4.0 * qa * qc
     hit = (disc >= 0) & (bz > r)  # a beacon beside or behind the camera is not in the picture
     columns = np.flatnonzero(hit)
-    if columns.size:
-        band = slice(int(columns[0]), int(columns[-1]) + 1)
-        hit_b, u_b, qa_b, qb_b, disc_b = hit[band], u[band], qa[band], qb[band], disc[band]
-        t = np.where(hit_b, (-qb_b - np.sqrt(np.where(hit_b, disc_b, 0.0))) / (2.0 * qa_b), np.inf)  # per column
-        # Height of the hit point above the floor for each row: camera height − t·v.
-        v = (np.arange(h, dtype=np.float64) + 0.5 - h / 2.0) / f
-        y_world = camera.height_cm - np.outer(v, t)
-        beacon = (y_world >= 0.0) & (y_world <= BEACON_HEIGHT_CM) & hit_b[None, :]
-        mirror = (y_world < 0.0) & (y_world >= -BEACON_HEIGHT_CM) & hit_b[None, :]
-        # Lambert-ish shading across the cylinder keeps its rim a little darker, as a diffuser does.
-        shade = np.ones(t.size)
-        xs = u_b[hit_b] * t[hit_b] - bx
-        shade[hit_b] = 0.97 + 0.03 * np.sqrt(np.clip(1.0 - (xs / r) ** 2, 0.0, 1.0))
-        part = img[:, band]  # a view: written in place
-        part[mirror] = (scene.beacon_level * scene.reflectivity * shade[None, :].repeat(h, 0))[mirror]
-        part[beacon] = (scene.beacon_level * shade[None, :].repeat(h, 0))[beacon]
-    for light in scene.lights:
-        cv2.ellipse(img, (int(round(light.center[0])), int(round(light.center[1]))),
-                    (int(round(light.axes[0])), int(round(light.axes[1]))), 0, 0, 360,
-                    float(light.level), thickness=-1, lineType=cv2.LINE_AA)
-    img = cv2.GaussianBlur(img, (0, 0), 0.7)  # lens softness
+    if scene.lights:  # lamps may lie anywhere: the whole frame is drawn, then blurred
+        img = room.copy()
+        if columns.size:
+            _draw_beacon(img, scene, camera, hit, u, qa, qb, disc, bx, int(columns[0]), int(columns[-1]) + 1)
+        for light in scene.lights:
+            cv2.ellipse(img, (int(round(light.center[0])), int(round(light.center[1]))),
+                        (int(round(light.axes[0])), int(round(light.axes[1]))), 0, 0, 360,
+                        float(light.level), thickness=-1, lineType=cv2.LINE_AA)
+        img = cv2.GaussianBlur(img, (0, 0), LENS_BLUR_SIGMA)
+    else:
+        # The blurred room is the same in every frame; only the columns the beacon's blur reaches
+        # change. Those are blurred from a strip wide enough that the strip's own edges do not reach
+        # them, so each pixel is the whole frame's blur (tests/robot/test_beacon.py compares them).
+        img = _blurred_room(w, h).copy()
+        if columns.size:
+            first, end = int(columns[0]), int(columns[-1]) + 1
+            lo = max(0, (first - 2 * _BLUR_REACH) // _BLUR_ALIGN * _BLUR_ALIGN)
+            hi = min(w, -(-(end + 2 * _BLUR_REACH) // _BLUR_ALIGN) * _BLUR_ALIGN)
+            strip = room[:, lo:hi].copy()
+            _draw_beacon(strip, scene, camera, hit[lo:hi], u[lo:hi], qa[lo:hi], qb[lo:hi], disc[lo:hi], bx,
+                         first - lo, end - lo)
+            keep_lo, keep_hi = max(0, first - _BLUR_REACH), min(w, end + _BLUR_REACH)
+            img[:, keep_lo:keep_hi] = cv2.GaussianBlur(strip, (0, 0), LENS_BLUR_SIGMA)[:, keep_lo - lo:keep_hi - lo]
     if scene.noise_sd > 0:
         img += (rng.normal_float32(0.0, scene.noise_sd, img.shape) if hasattr(rng, "normal_float32")
                 else rng.normal(0.0, scene.noise_sd, img.shape).astype(np.float32))
     return cv2.cvtColor(np.clip(img, 0, 255, out=img).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+
+
+def _draw_beacon(img: np.ndarray, scene: BeaconScene, camera: FrontCamera, hit, u, qa, qb, disc, bx: float,
+                 first: int, end: int) -> None:
+    """Writes the beacon and its mirror image into img's columns first:end (those whose ray meets it;
+    hit, u, qa, qb, disc are per column of img)."""
+    h, f = camera.height, camera.focal_px
+    band = slice(first, end)
+    hit_b, u_b, qa_b, qb_b, disc_b = hit[band], u[band], qa[band], qb[band], disc[band]
+    t = np.where(hit_b, (-qb_b - np.sqrt(np.where(hit_b, disc_b, 0.0))) / (2.0 * qa_b), np.inf)  # per column
+    # Height of the hit point above the floor for each row: camera height − t·v.
+    v = (np.arange(h, dtype=np.float64) + 0.5 - h / 2.0) / f
+    y_world = camera.height_cm - np.outer(v, t)
+    beacon = (y_world >= 0.0) & (y_world <= BEACON_HEIGHT_CM) & hit_b[None, :]
+    mirror = (y_world < 0.0) & (y_world >= -BEACON_HEIGHT_CM) & hit_b[None, :]
+    # Lambert-ish shading across the cylinder keeps its rim a little darker, as a diffuser does.
+    r = BEACON_RADIUS_CM
+    shade = np.ones(t.size)
+    xs = u_b[hit_b] * t[hit_b] - bx
+    shade[hit_b] = 0.97 + 0.03 * np.sqrt(np.clip(1.0 - (xs / r) ** 2, 0.0, 1.0))
+    part = img[:, band]  # a view: written in place
+    part[mirror] = (scene.beacon_level * scene.reflectivity * shade[None, :].repeat(h, 0))[mirror]
+    part[beacon] = (scene.beacon_level * shade[None, :].repeat(h, 0))[beacon]
+
+
+@lru_cache(maxsize=8)
+def _blurred_room(w: int, h: int) -> np.ndarray:
+    """The room without the beacon, through the lens."""
+    import cv2  # heavy: imported when an image is handled
+
+    img = cv2.GaussianBlur(_room(w, h), (0, 0), LENS_BLUR_SIGMA)
+    img.flags.writeable = False  # shared: each frame copies it
+    return img
 
 
 @lru_cache(maxsize=8)

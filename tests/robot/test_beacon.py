@@ -183,3 +183,43 @@ def test_the_sighting_from_the_rows_above_the_horizon_is_the_whole_masks(calibra
         assert sighting.centroid == tuple(float(c) for c in centroids[best])
         assert sighting.bbox == tuple(int(stats[best, k]) for k in range(4))
     assert seen >= 30
+
+
+def test_without_lamps_only_the_beacons_strip_is_blurred_afresh_and_the_pixels_are_the_whole_frames():
+    """A frame without lamps is the blurred room with the beacon's strip blurred on its own: near, far,
+    at the frame's edges and out of it, at two resolutions, pixel for pixel the whole frame's blur."""
+    g = np.random.default_rng(12)
+    edges = 0
+    for i in range(300):
+        camera = FrontCamera() if i % 3 else FrontCamera(192, 144, 50.0, 12.0)
+        scene = BeaconScene(float(g.uniform(10, 700)), float(g.uniform(-45, 45) if i % 5 else g.uniform(-180, 180)),
+                            reflectivity=float(g.uniform(0.5, 1.0)), noise_sd=float(g.choice([0.0, 2.0])))
+        a, b = np.random.default_rng(i), np.random.default_rng(i)
+        frame = beacon_frame(scene, a, camera)
+        assert np.array_equal(frame, _full_frame_cast(scene, b, camera)), scene
+        bright = np.flatnonzero((frame[:, :, 0] > 200).any(axis=0))
+        edges += bool(bright.size) and (bright[0] < 8 or bright[-1] >= camera.width - 8)
+    assert edges >= 5  # the strip met the frame's edge in some of them
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_the_detectors_labelling_gives_opencvs_default_labels_stats_and_centroids(threads):
+    """The detector labels its mask with BBDT: on masks of blobs, speckle and random pixels, of many
+    sizes, the same labels, stats and centroids as connectedComponentsWithStats (on 1 and 2 threads)."""
+    import cv2
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(threads)
+    try:
+        g = np.random.default_rng(21)
+        for i in range(150):
+            h, w = int(g.integers(1, 260)), int(g.integers(1, 700))
+            mask = np.where(g.uniform(size=(h, w)) < g.choice([0.0, 0.01, 0.2, 0.5]), 255, 0).astype(np.uint8)
+            for _ in range(int(g.integers(0, 4))):
+                cv2.ellipse(mask, (int(g.integers(0, w)), int(g.integers(0, h))),
+                            (int(g.integers(1, 80)), int(g.integers(1, 80))), float(g.uniform(0, 180)), 0, 360, 255, -1)
+            a = cv2.connectedComponentsWithStats(mask, connectivity=8)
+            b = cv2.connectedComponentsWithStatsWithAlgorithm(mask, 8, cv2.CV_32S, cv2.CCL_BBDT)
+            assert a[0] == b[0] and all(np.array_equal(x, y) for x, y in zip(a[1:], b[1:])), (i, h, w)
+    finally:
+        cv2.setNumThreads(before)
