@@ -84,17 +84,11 @@ def floor_frame(tags: list[PlacedTag], rng: np.random.Generator, width: int = 64
     import cv2  # heavy: imported when an image is handled
 
     img = floor_texture(rng, width, height) if texture is None else texture.astype(np.float32, copy=True)
+    quiet = 2
     for t in tags:
-        modules = tag_matrix(t.tag_id, t.family).shape[0]
-        quiet = 2
+        modules = _modules(t.tag_id, t.family)
         module_px = max(2, int(math.ceil(t.side_px / modules)) * 2)  # render finer, then warp down
-        printed = tag_image(t.tag_id, t.family, module_px=module_px, quiet_modules=quiet).astype(np.float32)
-        # Paper is not pure white and ink not pure black.
-        printed = 25.0 + printed * (225.0 - 25.0) / 255.0
-        if not t.legible:  # the modules smeared to grey: no decoder reads them, the paper stays bright
-            modules_px = printed.shape[0] / (modules + 2 * quiet)
-            core = slice(int(quiet * modules_px), int((quiet + modules) * modules_px))
-            printed[core, core] = cv2.GaussianBlur(printed[core, core], (0, 0), 2.0 * modules_px)
+        printed = _printed(t.tag_id, t.family, module_px, quiet, t.legible)
         s = printed.shape[0]
         src = np.array([[0, 0], [s, 0], [s, s], [0, s]], dtype=np.float32)
         dst = _tag_quad(t, quiet / modules)
@@ -118,6 +112,30 @@ def floor_frame(tags: list[PlacedTag], rng: np.random.Generator, width: int = 64
                                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         img[y0:y1, x0:x1] = img[y0:y1, x0:x1] * (1.0 - mask) + warped
     return _expose(img, rng, lighting)
+
+
+@lru_cache(maxsize=1024)
+def _modules(tag_id: int, family: str) -> int:
+    """Modules across the tag's code."""
+    return tag_matrix(tag_id, family).shape[0]
+
+
+@lru_cache(maxsize=256)
+def _printed(tag_id: int, family: str, module_px: int, quiet: int, legible: bool) -> np.ndarray:
+    """The tag as printed, in grey levels, before the camera: the same for every frame that shows it
+    at this scale (kept, since an illegible tag's smear is a wide blur, about 2 ms)."""
+    import cv2  # heavy: imported when an image is handled
+
+    modules = _modules(tag_id, family)
+    printed = tag_image(tag_id, family, module_px=module_px, quiet_modules=quiet).astype(np.float32)
+    # Paper is not pure white and ink not pure black.
+    printed = 25.0 + printed * (225.0 - 25.0) / 255.0
+    if not legible:  # the modules smeared to grey: no decoder reads them, the paper stays bright
+        modules_px = printed.shape[0] / (modules + 2 * quiet)
+        core = slice(int(quiet * modules_px), int((quiet + modules) * modules_px))
+        printed[core, core] = cv2.GaussianBlur(printed[core, core], (0, 0), 2.0 * modules_px)
+    printed.flags.writeable = False  # shared between frames
+    return printed
 
 
 def _expose(img: np.ndarray, rng: np.random.Generator, lighting: Lighting) -> np.ndarray:

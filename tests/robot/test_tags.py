@@ -185,3 +185,23 @@ def test_a_floor_frame_is_the_whole_frame_warp_pixel_for_pixel():
         seed = int(rng.integers(1 << 30))
         assert np.array_equal(floor_frame(tags, np.random.default_rng(seed), lighting=lighting),
                               _whole_frame_floor(tags, np.random.default_rng(seed), lighting=lighting)), tags
+
+
+def test_a_printed_tag_is_kept_read_only_and_a_frame_drawn_again_from_it_is_the_same():
+    """floor_frame keeps each tag as printed (an illegible one smeared): a second frame of the same
+    scene, drawn from the kept print, has the first's pixels, and the kept print cannot be written."""
+    from host.robot import render
+
+    render._printed.cache_clear()
+    tags = [PlacedTag(7, (200.0, 240.0), 120.0, 17.0), PlacedTag(9, (430.0, 230.0), 110.0, -31.0, legible=False)]
+    texture = render.floor_texture(np.random.default_rng(3))
+    first = floor_frame(tags, np.random.default_rng(4), lighting=Lighting(blur_sigma=0.5), texture=texture)
+    assert render._printed.cache_info().misses == 2
+    again = floor_frame(tags, np.random.default_rng(4), lighting=Lighting(blur_sigma=0.5), texture=texture)
+    assert render._printed.cache_info().hits == 2
+    assert np.array_equal(first, again)
+    kept = render._printed(9, "qr", max(2, int(np.ceil(110.0 / render._modules(9, "qr"))) * 2), 2, False)
+    with pytest.raises(ValueError):
+        kept[0, 0] = 0.0
+    smeared = kept[kept.shape[0] // 2 - 20:kept.shape[0] // 2 + 20, kept.shape[0] // 2 - 20:kept.shape[0] // 2 + 20]
+    assert smeared.std() < 30.0  # its modules are grey, not ink and paper
