@@ -13,9 +13,10 @@ from harvester_common.params import PARAMETERS, as_vector, parameter_hash
 from sim.header import header_hash
 
 
-def harvester(*args, cwd=None, check=True):
+def harvester(*args, cwd=None, check=True, env=None):
     proc = subprocess.run([sys.executable, "-m", "sim.cli", *map(str, args)], capture_output=True,
-                          text=True, cwd=cwd, timeout=600, env={**__import__("os").environ, "CI": "true"})
+                          text=True, cwd=cwd, timeout=600,
+                          env={**__import__("os").environ, "CI": "true", **(env or {})})
     if check and proc.returncode != 0:
         raise AssertionError(f"harvester {' '.join(map(str, args))} failed:\n{proc.stdout}\n{proc.stderr}")
     return proc
@@ -109,7 +110,7 @@ BAD = [
     (["evolve", "--out", "{tmp}/full"], "not empty"),
     (["evolve", "--out", "{tmp}/none", "--resume"], "nothing to resume"),
     (["evolve", "--out", "{tmp}/r", "--dask-scheduler", "tcp://127.0.0.1:9", "--generations", "1"],
-     "cannot reach the Dask scheduler"),
+     "cannot reach the Dask scheduler at tcp://127.0.0.1:9 within 1 s"),  # HARVESTER_DASK_TIMEOUT below
     (["evolve", "--out", "{tmp}/r", "--distribution", "{tmp}/bad.toml"], "piles"),
     (["evaluate", "{tmp}/missing.json"], "no such file"),
     (["evaluate", "{tmp}/notjson.json"], "not valid JSON"),
@@ -131,11 +132,25 @@ def test_bad_input_gets_a_clear_error(tmp_path, args, message):
     good = {p.name: 0.1 for p in PARAMETERS}
     (tmp_path / "good.json").write_text(json.dumps({"parameters": good}))
     (tmp_path / "badparams.json").write_text(json.dumps({"parameters": {**good, "rate_pheromone_decay": -1}}))
-    proc = harvester(*[a.format(tmp=tmp_path) for a in args], check=False)
+    # (a closed port is retried until the connect timeout: 1 s here, not the default 10)
+    proc = harvester(*[a.format(tmp=tmp_path) for a in args], check=False, env={"HARVESTER_DASK_TIMEOUT": "1"})
     assert proc.returncode == 2, proc.stderr
     assert message in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
     assert (tmp_path / "full" / "precious.txt").read_text() == "keep"
+
+
+@pytest.mark.parametrize("value", ["0", "nan", "inf", "ten", "601"])
+def test_a_dask_timeout_setting_out_of_range_is_a_one_line_error(tmp_path, monkeypatch, capsys, value):
+    from sim.cli import main
+
+    monkeypatch.setenv("HARVESTER_DASK_TIMEOUT", value)
+    code = main(["evolve", "--out", str(tmp_path / "r"), "--dask-scheduler", "tcp://127.0.0.1:9",
+                 "--generations", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+    assert f"HARVESTER_DASK_TIMEOUT='{value}' is not a number of seconds from 0.1 to 600" in err
+    assert not (tmp_path / "r").exists()
 
 
 def test_unknown_command_and_no_command():
