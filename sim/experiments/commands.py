@@ -11,7 +11,8 @@ from pathlib import Path
 from harvester_common.errors import UserError
 from harvester_common.units import TICK_S, TICKS_PER_HOUR
 
-from .settings import PRESETS, QUICK_CHANGES, with_overrides
+from .folder import read_experiment, start, write_experiment
+from .settings import PRESETS, QUICK_CHANGES
 
 # command-line option → Settings field (all default to None: "not given")
 OPTIONS = {"population": int, "generations": int, "evaluations": int, "repeats": int, "runs": int,
@@ -149,14 +150,14 @@ def _describe_executor(executor, args) -> str:
 def render_experiment(study: str, out: Path, preset: str | None = None, overrides: dict | None = None) -> Path:
     """Rewrites report.md and the figures of a finished experiment from its records alone (they
     may be gzip-packed, the units/ left out): nothing runs and no session is added."""
-    from . import records, report
-
     out = Path(out)
     if preset is not None or overrides:
         raise UserError("--render takes no preset or setting: it renders the experiment's own")
-    data = report.read_experiment(out)
+    data = read_experiment(out)
     if data["study"] != study:
         raise UserError(f"{out} holds a {data['study']} experiment, not {study}")
+    from . import records, report  # heavy: scipy, matplotlib (the studies), once the command line is accepted
+
     plan = report.STUDIES[study].plan(report.settings_of(data, out))
     return report.write_report(out, data, plan, records.load(out))
 
@@ -166,44 +167,19 @@ def run_experiment(study: str, out: Path, preset: str | None = None, overrides: 
                    stop_after: int | None = None, log=print) -> Path | None:
     """Plans, runs (skipping finished units), gathers the records and writes the report.
     Returns report.md, or None when stopped early by stop_after (used to test resuming)."""
-    from . import inputs, records, report
+    data, s = start(study, out, preset, dict(overrides or {}), resume)  # the refusals, before the imports
+    from . import inputs, records, report  # heavy: scipy, matplotlib, numba (the studies and the engine)
     from .units import RunSummary, check_plan, run_units, unit_seconds
 
     out = Path(out)
-    overrides = dict(overrides or {})
     module = report.STUDIES[study]
-    if out.exists() and not out.is_dir():
-        raise UserError(f"{out} exists and is not a folder")
-    if resume:
-        data = report.read_experiment(out)
-        if data["study"] != study:
-            raise UserError(f"{out} holds a {data['study']} experiment, not {study}")
-        if preset is not None and preset != data["preset"]:
-            raise UserError(f"--preset {preset} differs from the experiment's {data['preset']!r}: "
-                            "a resumed experiment keeps its own settings")
-        saved = data["settings"]
-        overrides = inputs.translate(overrides, data)  # an original file's path stands for its copy
-        for key, value in sorted(overrides.items()):
-            have = saved.get(key)
-            have = tuple(have) if isinstance(have, list) else have
-            if have != value:
-                raise UserError(f"--{key.replace('_', '-')} {value} differs from the experiment's {have!r}: "
-                                "a resumed experiment keeps its own settings")
-        s = report.settings_of(data, out)
-    else:
-        if out.exists() and any(out.iterdir()):
-            raise UserError(f"{out} is not empty: use --resume to continue its experiment, or another --out")
-        preset = preset or "paper"
-        s = with_overrides(PRESETS[preset], overrides)
-        data = report.new_experiment(study, preset, {k: list(v) if isinstance(v, tuple) else v
-                                                     for k, v in overrides.items()}, s)
     plan = module.plan(s)  # refuses bad conditions before anything is written
     check_plan(plan)
     out.mkdir(parents=True, exist_ok=True)
     if not resume:  # the experiment's own copies of its custom files, from now on
         s = inputs.adopt(out, s, data)
         plan = module.plan(s)
-    report.write_experiment(out, data)
+    write_experiment(out, data)
     started_at = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S")
     started, cpu = time.perf_counter(), time.process_time()
     summary = RunSummary()
@@ -215,18 +191,16 @@ def run_experiment(study: str, out: Path, preset: str | None = None, overrides: 
             "cpu_seconds": round(time.process_time() - cpu, 2),  # all threads of this process
             "units_run": len(summary.ran), "units_skipped": len(summary.skipped),
             "executor": executor_label, "command": " ".join(sys.argv[1:]) or None})
-        report.write_experiment(out, data)
+        write_experiment(out, data)
     if len(summary.ran) + len(summary.skipped) < len(plan):
         return None
     recs = records.gather(out, plan)
     data["unit_seconds"] = unit_seconds(out, plan)  # so a packed copy (no units/) still reports them
-    report.write_experiment(out, data)
+    write_experiment(out, data)
     return report.write_report(out, data, plan, recs)
 
 
 def cmd_experiment(args) -> int:
-    from ..executors import open_executor
-
     overrides = overrides_from_args(args)
     if args.render:
         if args.resume:
@@ -234,6 +208,9 @@ def cmd_experiment(args) -> int:
         path = render_experiment(args.study, args.out, args.preset, overrides)
         print(f"wrote {path} (figures beside it) from its records")
         return 0
+    start(args.study, args.out, args.preset, overrides, args.resume)  # refused before the executor starts
+    from ..executors import open_executor  # heavy: numba (the engine)
+
     with open_executor(args.workers, args.dask_scheduler, args.dask_local) as executor:
         path = run_experiment(args.study, args.out, args.preset, overrides, args.resume, executor,
                               _describe_executor(executor, args))

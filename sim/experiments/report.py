@@ -9,21 +9,21 @@
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 from pathlib import Path
 
 from harvester_common.errors import UserError
-from harvester_common.storage import write_json_atomic, write_text_atomic
+from harvester_common.storage import write_text_atomic
 
 from .. import __version__
 from . import error_tolerance, flexibility, records, scalability
+# experiment.json, read before anything heavy is imported (folder.py), as report.X for its readers
+from .folder import FORMAT, STUDY_NAMES, new_experiment, read_experiment, settings_of, write_experiment  # noqa: F401
 from .settings import PRESET_NOTES, PRESETS, Settings, show
 from .tables import markdown
 from .units import Evaluation, Evolution, unit_seconds
 
-FORMAT = 1
 STUDIES = {m.NAME: m for m in (error_tolerance, flexibility, scalability)}
 
 
@@ -41,39 +41,6 @@ def not_converged(s: Settings) -> list[str]:
     """The GA and measurement settings below the paper's, as "generations 15 < 100"."""
     paper = PRESETS["paper"]
     return [f"{k} {getattr(s, k)} < {getattr(paper, k)}" for k in SCALE if getattr(s, k) < getattr(paper, k)]
-
-
-def read_experiment(root: Path) -> dict:
-    path = Path(root) / "experiment.json"
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise UserError(f"{root}: not an experiment's folder (no experiment.json)") from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise UserError(f"{path}: damaged ({exc})") from None
-    if not isinstance(data, dict) or data.get("format") != FORMAT or data.get("study") not in STUDIES:
-        raise UserError(f"{path}: not an experiment description of format {FORMAT} "
-                        f"(study one of {', '.join(STUDIES)})")
-    return data
-
-
-def write_experiment(root: Path, data: dict) -> None:
-    write_json_atomic(Path(root) / "experiment.json", data)
-
-
-def new_experiment(study: str, preset: str, overrides: dict, s: Settings) -> dict:
-    return {"format": FORMAT, "study": study, "preset": preset, "overrides": overrides,
-            "settings": s.to_json(), "harvester_version": __version__, "sessions": []}
-
-
-def settings_of(data: dict, root: Path | None = None) -> Settings:
-    """The experiment's settings; with its folder, its copied input files named under it."""
-    s = Settings.from_json(data["settings"])
-    if root is None:
-        return s
-    from .inputs import resolve
-
-    return resolve(s, root)
 
 
 def replot(report_dir: Path, out_dir: Path | None = None) -> list[Path]:

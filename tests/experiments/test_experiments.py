@@ -446,6 +446,48 @@ def test_large_reduced_preset_runs_every_paper_size_with_a_smaller_ga():
     assert all(getattr(s, k) == getattr(paper, k) for k in same)
 
 
+def test_the_folders_study_names_are_the_studies():
+    from sim.experiments.folder import STUDY_NAMES
+
+    assert sorted(STUDY_NAMES) == sorted(report.STUDIES)
+
+
+# A refused command line costs no import of the studies (scipy, matplotlib) nor of the engine (numba).
+PROBE = """
+import json, sys
+from sim.cli import main
+code = main({argv!r})
+print(json.dumps({{"code": code, "loaded": sorted(m for m in ("numba", "scipy", "matplotlib") if m in sys.modules)}}),
+      file=sys.stderr)
+"""
+
+
+@pytest.mark.parametrize("args, message", [
+    (["error-tolerance", "--out", "{full}"], "is not empty"),
+    (["flexibility", "--out", "{old}", "--resume"], "holds a error-tolerance experiment"),
+    (["error-tolerance", "--out", "{old}", "--resume", "--runs", "7"], "--runs 7 differs from the experiment's 3"),
+    (["error-tolerance", "--out", "{old}", "--resume", "--preset", "paper"], "--preset paper differs"),
+    (["error-tolerance", "--out", "{full}", "--resume"], "not an experiment's folder"),
+    (["error-tolerance", "--out", "{old}", "--render", "--repeats", "2"], "--render takes no preset or setting"),
+    (["flexibility", "--out", "{old}", "--render"], "holds a error-tolerance experiment"),
+])
+def test_a_refused_experiment_imports_none_of_the_heavy_modules(tmp_path, args, message):
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "keep.txt").write_text("keep")
+    (tmp_path / "old").mkdir()
+    settings = {**Settings().to_json(), "runs": 3}
+    (tmp_path / "old" / "experiment.json").write_text(json.dumps(
+        {"format": 1, "study": "error-tolerance", "preset": "quick", "overrides": {}, "settings": settings,
+         "sessions": []}))
+    argv = ["experiment", *(a.format(full=tmp_path / "full", old=tmp_path / "old") for a in args)]
+    p = subprocess.run([sys.executable, "-c", PROBE.format(argv=argv)], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "CI": "true"})
+    *lines, last = p.stderr.strip().splitlines()
+    assert json.loads(last) == {"code": 2, "loaded": []}, p.stderr[-800:]
+    assert len(lines) == 1 and message in lines[0], lines
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["experiment.json", "full", "keep.txt", "old"]
+
+
 def test_paper_preset_is_the_spec():
     s = PRESETS["paper"]
     assert (s.population, s.generations, s.evaluations, s.repeats, s.runs, s.robots) == (100, 100, 8, 10, 100, 6)
