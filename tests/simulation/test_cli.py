@@ -10,13 +10,13 @@ import pytest
 from PIL import Image
 
 from harvester_common.params import PARAMETERS, as_vector, parameter_hash
+from in_process import harvester_here
 from sim.header import header_hash
 
 
-def harvester(*args, cwd=None, check=True, env=None):
+def harvester(*args, cwd=None, check=True):
     proc = subprocess.run([sys.executable, "-m", "sim.cli", *map(str, args)], capture_output=True,
-                          text=True, cwd=cwd, timeout=600,
-                          env={**__import__("os").environ, "CI": "true", **(env or {})})
+                          text=True, cwd=cwd, timeout=600, env={**__import__("os").environ, "CI": "true"})
     if check and proc.returncode != 0:
         raise AssertionError(f"harvester {' '.join(map(str, args))} failed:\n{proc.stdout}\n{proc.stderr}")
     return proc
@@ -124,7 +124,7 @@ BAD = [
 
 
 @pytest.mark.parametrize("args,message", BAD, ids=[f"{a[0]}-{m}" for a, m in BAD])
-def test_bad_input_gets_a_clear_error(tmp_path, args, message):
+def test_bad_input_gets_a_clear_error(tmp_path, monkeypatch, capsys, args, message):
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "precious.txt").write_text("keep")
     (tmp_path / "bad.toml").write_text("grid = [50, 50]\npiles = []\n")
@@ -132,8 +132,11 @@ def test_bad_input_gets_a_clear_error(tmp_path, args, message):
     good = {p.name: 0.1 for p in PARAMETERS}
     (tmp_path / "good.json").write_text(json.dumps({"parameters": good}))
     (tmp_path / "badparams.json").write_text(json.dumps({"parameters": {**good, "rate_pheromone_decay": -1}}))
-    # (a closed port is retried until the connect timeout: 1 s here, not the default 10)
-    proc = harvester(*[a.format(tmp=tmp_path) for a in args], check=False, env={"HARVESTER_DASK_TIMEOUT": "1"})
+    # in this process (tests/in_process.py); a closed port is retried until the connect timeout:
+    # 1 s here, not the default 10
+    monkeypatch.setenv("CI", "true")
+    monkeypatch.setenv("HARVESTER_DASK_TIMEOUT", "1")
+    proc = harvester_here(capsys, *[a.format(tmp=tmp_path) for a in args])
     assert proc.returncode == 2, proc.stderr
     assert message in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
