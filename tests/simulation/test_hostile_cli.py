@@ -3,24 +3,17 @@
 Of 232 bad inputs across all commands, 30 gave tracebacks and 3 never finished."""
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from in_process import harvester_here
 from sim import evolution, ga
 from sim.engine import LocalExecutor, WorldConfig
 from sim.worlds import BUILTIN
 
 ROOT = Path(__file__).resolve().parents[2]
 STRATEGY = ROOT / "firmware" / "default_strategy.json"
-
-
-def harvester(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "sim.cli", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=300, env={**os.environ, "CI": "true"})
 
 
 def _strategy(tmp_path, name, change):
@@ -72,14 +65,16 @@ def _cases(tmp_path):
 
 
 @pytest.mark.slow
-def test_bad_inputs_end_in_one_line_and_status_2_leaving_nothing(tmp_path):
+def test_bad_inputs_end_in_one_line_and_status_2_leaving_nothing(tmp_path, monkeypatch, capsys):
     work = tmp_path / "work"
     work.mkdir()
     cases = _cases(tmp_path)
     before = sorted(p.name for p in tmp_path.iterdir())
     failures = []
-    for args, words in cases:
-        proc = harvester(*args, cwd=work)
+    monkeypatch.chdir(work)
+    monkeypatch.setenv("CI", "true")
+    for args, words in cases:  # in this process (tests/in_process.py): the same main, its exit status
+        proc = harvester_here(capsys, *args)
         lines = proc.stderr.strip().splitlines()
         if proc.returncode != 2 or "Traceback" in proc.stderr or len(lines) != 1 or words not in proc.stderr:
             failures.append(f"{' '.join(map(str, args))[:120]} -> {proc.returncode}: {proc.stderr[-300:]}")
