@@ -171,8 +171,8 @@ def test_evolve_on_dask_local_equals_local_threads(tmp_path):
         assert (tmp_path / "dask" / name).read_text() == (tmp_path / "local" / name).read_text()
 
 
-def test_resume_refuses_contradicting_settings(run_dir):
-    p = harvester("evolve", "--out", run_dir, "--resume", "--population", "50", check=False)
+def test_resume_refuses_contradicting_settings(run_dir, capsys):
+    p = harvester_here(capsys, "evolve", "--out", run_dir, "--resume", "--population", "50")
     assert p.returncode == 2 and "differs from the run's" in p.stderr
 
 
@@ -184,9 +184,9 @@ def test_resume_refuses_contradicting_settings(run_dir):
     (["--no-pheromones"], "True", "False"),
     (["--fidelity-draw-without-find"], "True", "False"),
 ])
-def test_resume_refuses_a_world_setting_that_contradicts_the_run(run_dir, option, value, have):
+def test_resume_refuses_a_world_setting_that_contradicts_the_run(run_dir, option, value, have, capsys):
     before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
-    p = harvester("evolve", "--out", run_dir, "--resume", *option, check=False)
+    p = harvester_here(capsys, "evolve", "--out", run_dir, "--resume", *option)
     assert p.returncode == 2 and "Traceback" not in p.stderr
     # the message names the option, its value and the run's own
     assert f"{option[0]} {value} differs from the run's {have}" in p.stderr
@@ -198,7 +198,7 @@ def test_resume_accepts_the_run_own_turn(run_dir):
     assert "best fitness" in p.stdout
 
 
-def test_resume_takes_the_runs_own_error_file_and_refuses_another(tmp_path):
+def test_resume_takes_the_runs_own_error_file_and_refuses_another(tmp_path, capsys):
     model = tmp_path / "robot.toml"
     model.write_text((Path(__file__).resolve().parents[2] / "results" / "calibration" / "robot.toml").read_text())
     out = tmp_path / "run"
@@ -209,5 +209,5 @@ def test_resume_takes_the_runs_own_error_file_and_refuses_another(tmp_path):
     assert "best fitness" in p.stdout
     other = tmp_path / "other.toml"
     other.write_text(model.read_text().replace("0.", "0.0", 1))  # another model, the same name
-    p = harvester("evolve", "--out", out, "--resume", "--error", other, check=False)
+    p = harvester_here(capsys, "evolve", "--out", out, "--resume", "--error", other)
     assert p.returncode == 2 and f"--error {other} differs from the run's 'robot'" in p.stderr

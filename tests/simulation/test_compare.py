@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy import stats as scipy_stats
 from test_cli import harvester
+from in_process import harvester_here
 
 from harvester_common.errors import UserError
 from harvester_common.params import as_vector
@@ -122,8 +123,9 @@ def test_resolve_strategy_refuses_an_unknown_name():
     (["compare", DEFAULT, "{tmp}/missing.json"], "no such file"),
     (["compare", DEFAULT, "argos-example", "--robots", "0"], "robots"),
 ])
-def test_compare_bad_input(tmp_path, repo_root, args, message):
-    p = harvester(*[a.format(tmp=tmp_path) for a in args], "-o", tmp_path / "x.png", cwd=repo_root, check=False)
+def test_compare_bad_input(tmp_path, repo_root, args, message, capsys, monkeypatch):
+    monkeypatch.chdir(repo_root)
+    p = harvester_here(capsys, *[a.format(tmp=tmp_path) for a in args], "-o", tmp_path / "x.png")
     assert p.returncode == 2, p.stderr
     assert message in p.stderr and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
