@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from in_process import harvester_here
 from sim import evolution
 from sim.experiments import error_tolerance, flexibility, report, scalability, stats
 from sim.experiments.commands import run_experiment
@@ -395,27 +396,27 @@ def test_plot_redraws_every_figure_from_the_records(done, tmp_path):
     (["error-tolerance", "--error", "none"], "not none"),
     (["scalability", "--turn", "bounce"], "invalid choice: 'bounce'"),
 ])
-def test_bad_input_gets_a_clear_error(tmp_path, args, message):
-    p = harvester("experiment", args[0], "--out", tmp_path / "x", *args[1:], check=False)
+def test_bad_input_gets_a_clear_error(tmp_path, args, message, capsys):
+    p = harvester_here(capsys, "experiment", args[0], "--out", tmp_path / "x", *args[1:])
     assert p.returncode == 2, p.stderr
     assert message in p.stderr and "Traceback" not in p.stderr
     assert not (tmp_path / "x" / "units").exists()
 
 
 @pytest.mark.slow
-def test_distribution_files_name_their_units(tmp_path):
+def test_distribution_files_name_their_units(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "a/../b"\ngrid = [60, 60]\npiles = [[4, 5]]\n')
     twin = tmp_path / "twin.toml"
     twin.write_text('name = "random"\ngrid = [60, 60]\npiles = [[1, 30]]\n')
     for dists, message in ((f"random,{bad}", "may hold only letters"), (f"random,{twin}", "share a unit folder")):
-        p = harvester("experiment", "flexibility", "--out", tmp_path / "x", "--distributions", dists, check=False)
+        p = harvester_here(capsys, "experiment", "flexibility", "--out", tmp_path / "x", "--distributions", dists)
         assert p.returncode == 2 and message in p.stderr, p.stderr
         assert not (tmp_path / "x").exists()
 
 
 @pytest.mark.slow
-def test_refuses_to_mix_experiments_or_settings(done, tmp_path):
+def test_refuses_to_mix_experiments_or_settings(done, tmp_path, capsys):
     root = done["error-tolerance"]
     before = read_records(root)
     for args, message in ([["error-tolerance"], "is not empty"],
@@ -426,14 +427,14 @@ def test_refuses_to_mix_experiments_or_settings(done, tmp_path):
                           [["error-tolerance", "--resume", "--error", "paper"],
                            "--error paper differs from the experiment's 'iant'"],
                           [["error-tolerance", "--resume", "--preset", "paper"], "--preset paper differs"]):
-        p = harvester("experiment", args[0], "--out", root, *args[1:], check=False)
+        p = harvester_here(capsys, "experiment", args[0], "--out", root, *args[1:])
         assert p.returncode == 2 and message in p.stderr, (args, p.stderr)
     assert read_records(root) == before
     # resuming a finished experiment runs nothing and rewrites the same records
     p = harvester("experiment", "error-tolerance", "--out", root, "--resume", "--population", "6")
     assert "[" not in p.stdout.split("wrote")[0]
     assert read_records(root) == before
-    p = harvester("experiment", check=False)
+    p = harvester_here(capsys, "experiment")
     assert p.returncode == 2 and "error-tolerance" in p.stdout
 
 

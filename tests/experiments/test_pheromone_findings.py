@@ -21,6 +21,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats as scipy_stats
 
+from in_process import harvester_here
 from sim import decisions
 from sim.experiments import error_tolerance, pheromone_findings as pf, records, report, stats
 from sim.experiments.commands import run_experiment
@@ -257,21 +258,21 @@ def test_render_rewrites_a_packed_report_from_its_records(tiny, tmp_path):
     (["--render", "--repeats", "2"], "--render takes no preset or setting"),
     (["--render", "--resume"], "--render and --resume exclude each other"),
 ])
-def test_render_refuses_settings(tiny, args, message):
-    p = harvester("experiment", "error-tolerance", "--out", tiny, *args)
+def test_render_refuses_settings(tiny, args, message, capsys):
+    p = harvester_here(capsys, "experiment", "error-tolerance", "--out", tiny, *args)
     assert p.returncode == 2 and message in p.stderr and "Traceback" not in p.stderr, p.stderr
 
 
 @pytest.mark.slow
-def test_render_needs_a_finished_experiment(tiny, tmp_path):
-    p = harvester("experiment", "error-tolerance", "--out", tmp_path / "nothing", "--render")
+def test_render_needs_a_finished_experiment(tiny, tmp_path, capsys):
+    p = harvester_here(capsys, "experiment", "error-tolerance", "--out", tmp_path / "nothing", "--render")
     assert p.returncode == 2 and "not an experiment's folder" in p.stderr
-    p = harvester("experiment", "flexibility", "--out", tiny, "--render")
+    p = harvester_here(capsys, "experiment", "flexibility", "--out", tiny, "--render")
     assert p.returncode == 2 and "holds a error-tolerance experiment" in p.stderr
     half = tmp_path / "half"
     half.mkdir()
     shutil.copy(tiny / "experiment.json", half / "experiment.json")
-    p = harvester("experiment", "error-tolerance", "--out", half, "--render")
+    p = harvester_here(capsys, "experiment", "error-tolerance", "--out", half, "--render")
     assert p.returncode == 2 and "missing" in p.stderr and "Traceback" not in p.stderr
 
 
