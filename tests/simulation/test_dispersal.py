@@ -15,6 +15,12 @@ from sim.worlds import BUILTIN, make_layout
 from simhelpers import STRATEGY
 
 
+# kernel.simulate called here as the engine never calls it (no fence, no field effects): numba
+# compiles that signature (about 8 s of CPU) in the first process to call it, so the tests that do
+# share one xdist worker (in a fresh clone both workers would compile it).
+KERNEL_DIRECT = pytest.mark.xdist_group("kernel-simulate-direct")
+
+
 def traced_hour(vector, world: WorldConfig, seed: int):
     """One hour with room for the dispersal counters, and its full trace."""
     d = world.distribution
@@ -49,6 +55,7 @@ def test_counting_dispersal_changes_no_hour(world):
     assert (s[:, kernel.ST_SEARCH_STARTS] > 0).all()
 
 
+@KERNEL_DIRECT
 @pytest.mark.parametrize("seed", [1, 2, 3])
 @pytest.mark.parametrize("world", WORLDS[:3], ids=lambda w: f"{w.distribution.name}-{w.switches.information}")
 def test_counters_are_the_trace_s_search_starts_and_finds(world, seed):
@@ -62,6 +69,7 @@ def test_counters_are_the_trace_s_search_starts_and_finds(world, seed):
     assert stats[kernel.ST_FIND_DISTANCE] == summed_distance(finds, nest)
 
 
+@KERNEL_DIRECT
 def test_p_s_sets_how_far_from_the_nest_searches_begin():
     world = WorldConfig(BUILTIN["random"], switches=Switches.information_off())
     at_once = STRATEGY.copy()

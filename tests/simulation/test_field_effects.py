@@ -56,6 +56,9 @@ def _rows(trace, robot, kinds):
     WorldConfig(BUILTIN["large"], robots=24, ticks=1200),
 ])
 @pytest.mark.slow
+# kernel.simulate without fx, a signature the engine never uses: compiled once, on one worker
+# (about 9 s of CPU in a fresh clone; test_dispersal's direct calls share the worker)
+@pytest.mark.xdist_group("kernel-simulate-direct")
 def test_with_every_effect_off_the_kernel_is_the_one_without_them(w):
     """The kernel given an all-zero fx array and the kernel given none: every count, statistic and
     traced event the same."""
