@@ -1,9 +1,8 @@
 """`harvester --help` and every `harvester SUB --help` build the parser without the heavy modules.
 
 Each help runs in a fork of one fresh interpreter that has built the parser (PROBE below), which
-then reports what it imported: none of the numeric,
-imaging, plotting, web and serial libraries the commands use when they run (they cost seconds
-of CPU to import, the parser milliseconds). bench/cli_startup.py measures the time itself.
+then reports what it imported: none of the numeric, imaging, plotting, web and serial libraries
+the commands use when they run (they cost seconds of CPU to import, the parser milliseconds). bench/cli_startup.py measures the time itself.
 """
 
 from __future__ import annotations
