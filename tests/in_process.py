@@ -1,30 +1,46 @@
-"""`harvester ARGS` run in the test's own process, for a table of cases that only reads the exit
-status and what the command printed: the same `sim.cli.main` as `python -m sim.cli` runs (its
-exit status is main's return), without a new interpreter importing numpy, numba and scipy again
-for each case (about 0.5 s of CPU a case). tests/cli runs its table this way too."""
+"""`harvester ARGS` run in the test's own process: the same `sim.cli.main` as `python -m sim.cli`
+runs (its exit status is main's return), with what it prints captured and sys.argv and CI=true as
+the tests' subprocesses had them, but without a new interpreter importing numpy, numba, scipy and
+matplotlib again for each command (0.5 to 2 s of CPU a command). For commands whose effect is
+their output, files and exit status; a test of a process (killed, piped, its imports) starts one.
+tests/cli runs its table this way too."""
 
 from __future__ import annotations
 
+import io
 import os
 import subprocess
+import sys
+from contextlib import redirect_stderr, redirect_stdout
 
 
-def harvester_here(capsys, *args) -> subprocess.CompletedProcess:
-    """As subprocess.run(["harvester", *args]) with CI=true (no progress bars), without check."""
-    from sim.cli import main
+def harvester_here(*args, check: bool = False, cwd=None) -> subprocess.CompletedProcess:
+    """As subprocess.run([sys.executable, "-m", "sim.cli", *args], capture_output=True, text=True,
+    cwd=cwd) with CI=true (no progress bars); with check, a non-zero status fails the test with its
+    output."""
+    from sim import cli
 
     argv = [str(a) for a in args]
-    capsys.readouterr()  # what the test printed before is not the command's
-    ci = os.environ.get("CI")
+    out, err = io.StringIO(), io.StringIO()
+    saved_argv, ci, saved_cwd = sys.argv, os.environ.get("CI"), os.getcwd()
+    sys.argv = [cli.__file__, *argv]  # an experiment records its command line from it
     os.environ["CI"] = "true"
     try:
-        code = main(argv)
-    except SystemExit as exc:  # argparse's usage errors
-        code = exc.code
+        if cwd is not None:
+            os.chdir(cwd)
+        with redirect_stdout(out), redirect_stderr(err):
+            try:
+                code = cli.main(argv)
+            except SystemExit as exc:  # argparse's usage errors and --help
+                code = 0 if exc.code is None else exc.code
     finally:
+        os.chdir(saved_cwd)
+        sys.argv = saved_argv
         if ci is None:
             del os.environ["CI"]
         else:
             os.environ["CI"] = ci
-    out, err = capsys.readouterr()
-    return subprocess.CompletedProcess(argv, code, out, err)
+    proc = subprocess.CompletedProcess(argv, code, out.getvalue(), err.getvalue())
+    if check and code != 0:
+        raise AssertionError(f"harvester {' '.join(argv)} failed ({code}):\n{proc.stdout}\n{proc.stderr}")
+    return proc

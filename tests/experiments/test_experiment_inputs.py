@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from in_process import harvester_here
 from sim.experiments.commands import run_experiment
 
 TINY = {"population": 4, "generations": 1, "evaluations": 1, "repeats": 1, "runs": 2}
@@ -18,8 +16,7 @@ PILES = 'name = "two-piles"\ngrid = [60, 60]\npiles = [[30, 2], [1, 20]]\n'
 
 
 def harvester(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "sim.cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=600, cwd=cwd, env={**os.environ, "CI": "true"})
+    return harvester_here(*args, cwd=cwd)  # the command line in this process (tests/in_process.py)
 
 
 def records(root: Path) -> dict[str, bytes]:

@@ -32,12 +32,9 @@ TINY_SETTINGS = {"population": 6, "generations": 2, "evaluations": 1, "repeats":
 SCALABILITY = ["--standard-sizes", "1,3", "--sizes", "1,6,12"]
 
 
-def harvester(*args, check=True, timeout=600):
-    proc = subprocess.run([sys.executable, "-m", "sim.cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, env={**os.environ, "CI": "true"})
-    if check and proc.returncode != 0:
-        raise AssertionError(f"harvester {' '.join(map(str, args))} failed:\n{proc.stdout}\n{proc.stderr}")
-    return proc
+def harvester(*args, check=True):
+    """The command line in this process (tests/in_process.py); a killed one is a process of its own."""
+    return harvester_here(*args, check=check)
 
 
 @pytest.fixture(scope="module")
@@ -396,27 +393,27 @@ def test_plot_redraws_every_figure_from_the_records(done, tmp_path):
     (["error-tolerance", "--error", "none"], "not none"),
     (["scalability", "--turn", "bounce"], "invalid choice: 'bounce'"),
 ])
-def test_bad_input_gets_a_clear_error(tmp_path, args, message, capsys):
-    p = harvester_here(capsys, "experiment", args[0], "--out", tmp_path / "x", *args[1:])
+def test_bad_input_gets_a_clear_error(tmp_path, args, message):
+    p = harvester_here("experiment", args[0], "--out", tmp_path / "x", *args[1:])
     assert p.returncode == 2, p.stderr
     assert message in p.stderr and "Traceback" not in p.stderr
     assert not (tmp_path / "x" / "units").exists()
 
 
 @pytest.mark.slow
-def test_distribution_files_name_their_units(tmp_path, capsys):
+def test_distribution_files_name_their_units(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "a/../b"\ngrid = [60, 60]\npiles = [[4, 5]]\n')
     twin = tmp_path / "twin.toml"
     twin.write_text('name = "random"\ngrid = [60, 60]\npiles = [[1, 30]]\n')
     for dists, message in ((f"random,{bad}", "may hold only letters"), (f"random,{twin}", "share a unit folder")):
-        p = harvester_here(capsys, "experiment", "flexibility", "--out", tmp_path / "x", "--distributions", dists)
+        p = harvester_here("experiment", "flexibility", "--out", tmp_path / "x", "--distributions", dists)
         assert p.returncode == 2 and message in p.stderr, p.stderr
         assert not (tmp_path / "x").exists()
 
 
 @pytest.mark.slow
-def test_refuses_to_mix_experiments_or_settings(done, tmp_path, capsys):
+def test_refuses_to_mix_experiments_or_settings(done, tmp_path):
     root = done["error-tolerance"]
     before = read_records(root)
     for args, message in ([["error-tolerance"], "is not empty"],
@@ -427,14 +424,14 @@ def test_refuses_to_mix_experiments_or_settings(done, tmp_path, capsys):
                           [["error-tolerance", "--resume", "--error", "paper"],
                            "--error paper differs from the experiment's 'iant'"],
                           [["error-tolerance", "--resume", "--preset", "paper"], "--preset paper differs"]):
-        p = harvester_here(capsys, "experiment", args[0], "--out", root, *args[1:])
+        p = harvester_here("experiment", args[0], "--out", root, *args[1:])
         assert p.returncode == 2 and message in p.stderr, (args, p.stderr)
     assert read_records(root) == before
     # resuming a finished experiment runs nothing and rewrites the same records
     p = harvester("experiment", "error-tolerance", "--out", root, "--resume", "--population", "6")
     assert "[" not in p.stdout.split("wrote")[0]
     assert read_records(root) == before
-    p = harvester_here(capsys, "experiment")
+    p = harvester_here("experiment")
     assert p.returncode == 2 and "error-tolerance" in p.stdout
 
 

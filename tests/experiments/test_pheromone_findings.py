@@ -8,10 +8,7 @@ import gzip
 import itertools
 import json
 import math
-import os
 import shutil
-import subprocess
-import sys
 from math import comb
 from pathlib import Path
 
@@ -209,8 +206,7 @@ TINY = {"population": 6, "generations": 2, "evaluations": 1, "repeats": 3, "runs
 
 
 def harvester(*args):
-    return subprocess.run([sys.executable, "-m", "sim.cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=600, env={**os.environ, "CI": "true"})
+    return harvester_here(*args)  # the command line in this process (tests/in_process.py)
 
 
 @pytest.fixture(scope="module")
@@ -258,21 +254,21 @@ def test_render_rewrites_a_packed_report_from_its_records(tiny, tmp_path):
     (["--render", "--repeats", "2"], "--render takes no preset or setting"),
     (["--render", "--resume"], "--render and --resume exclude each other"),
 ])
-def test_render_refuses_settings(tiny, args, message, capsys):
-    p = harvester_here(capsys, "experiment", "error-tolerance", "--out", tiny, *args)
+def test_render_refuses_settings(tiny, args, message):
+    p = harvester_here("experiment", "error-tolerance", "--out", tiny, *args)
     assert p.returncode == 2 and message in p.stderr and "Traceback" not in p.stderr, p.stderr
 
 
 @pytest.mark.slow
-def test_render_needs_a_finished_experiment(tiny, tmp_path, capsys):
-    p = harvester_here(capsys, "experiment", "error-tolerance", "--out", tmp_path / "nothing", "--render")
+def test_render_needs_a_finished_experiment(tiny, tmp_path):
+    p = harvester_here("experiment", "error-tolerance", "--out", tmp_path / "nothing", "--render")
     assert p.returncode == 2 and "not an experiment's folder" in p.stderr
-    p = harvester_here(capsys, "experiment", "flexibility", "--out", tiny, "--render")
+    p = harvester_here("experiment", "flexibility", "--out", tiny, "--render")
     assert p.returncode == 2 and "holds a error-tolerance experiment" in p.stderr
     half = tmp_path / "half"
     half.mkdir()
     shutil.copy(tiny / "experiment.json", half / "experiment.json")
-    p = harvester_here(capsys, "experiment", "error-tolerance", "--out", half, "--render")
+    p = harvester_here("experiment", "error-tolerance", "--out", half, "--render")
     assert p.returncode == 2 and "missing" in p.stderr and "Traceback" not in p.stderr
 
 

@@ -124,7 +124,7 @@ BAD = [
 
 
 @pytest.mark.parametrize("args,message", BAD, ids=[f"{a[0]}-{m}" for a, m in BAD])
-def test_bad_input_gets_a_clear_error(tmp_path, monkeypatch, capsys, args, message):
+def test_bad_input_gets_a_clear_error(tmp_path, monkeypatch, args, message):
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "precious.txt").write_text("keep")
     (tmp_path / "bad.toml").write_text("grid = [50, 50]\npiles = []\n")
@@ -134,9 +134,8 @@ def test_bad_input_gets_a_clear_error(tmp_path, monkeypatch, capsys, args, messa
     (tmp_path / "badparams.json").write_text(json.dumps({"parameters": {**good, "rate_pheromone_decay": -1}}))
     # in this process (tests/in_process.py); a closed port is retried until the connect timeout:
     # 1 s here, not the default 10
-    monkeypatch.setenv("CI", "true")
     monkeypatch.setenv("HARVESTER_DASK_TIMEOUT", "1")
-    proc = harvester_here(capsys, *[a.format(tmp=tmp_path) for a in args])
+    proc = harvester_here(*[a.format(tmp=tmp_path) for a in args])
     assert proc.returncode == 2, proc.stderr
     assert message in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
@@ -171,8 +170,8 @@ def test_evolve_on_dask_local_equals_local_threads(tmp_path):
         assert (tmp_path / "dask" / name).read_text() == (tmp_path / "local" / name).read_text()
 
 
-def test_resume_refuses_contradicting_settings(run_dir, capsys):
-    p = harvester_here(capsys, "evolve", "--out", run_dir, "--resume", "--population", "50")
+def test_resume_refuses_contradicting_settings(run_dir):
+    p = harvester_here("evolve", "--out", run_dir, "--resume", "--population", "50")
     assert p.returncode == 2 and "differs from the run's" in p.stderr
 
 
@@ -184,9 +183,9 @@ def test_resume_refuses_contradicting_settings(run_dir, capsys):
     (["--no-pheromones"], "True", "False"),
     (["--fidelity-draw-without-find"], "True", "False"),
 ])
-def test_resume_refuses_a_world_setting_that_contradicts_the_run(run_dir, option, value, have, capsys):
+def test_resume_refuses_a_world_setting_that_contradicts_the_run(run_dir, option, value, have):
     before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
-    p = harvester_here(capsys, "evolve", "--out", run_dir, "--resume", *option)
+    p = harvester_here("evolve", "--out", run_dir, "--resume", *option)
     assert p.returncode == 2 and "Traceback" not in p.stderr
     # the message names the option, its value and the run's own
     assert f"{option[0]} {value} differs from the run's {have}" in p.stderr
@@ -198,7 +197,7 @@ def test_resume_accepts_the_run_own_turn(run_dir):
     assert "best fitness" in p.stdout
 
 
-def test_resume_takes_the_runs_own_error_file_and_refuses_another(tmp_path, capsys):
+def test_resume_takes_the_runs_own_error_file_and_refuses_another(tmp_path):
     model = tmp_path / "robot.toml"
     model.write_text((Path(__file__).resolve().parents[2] / "results" / "calibration" / "robot.toml").read_text())
     out = tmp_path / "run"
@@ -209,5 +208,5 @@ def test_resume_takes_the_runs_own_error_file_and_refuses_another(tmp_path, caps
     assert "best fitness" in p.stdout
     other = tmp_path / "other.toml"
     other.write_text(model.read_text().replace("0.", "0.0", 1))  # another model, the same name
-    p = harvester_here(capsys, "evolve", "--out", out, "--resume", "--error", other)
+    p = harvester_here("evolve", "--out", out, "--resume", "--error", other)
     assert p.returncode == 2 and f"--error {other} differs from the run's 'robot'" in p.stderr

@@ -123,9 +123,9 @@ def test_resolve_strategy_refuses_an_unknown_name():
     (["compare", DEFAULT, "{tmp}/missing.json"], "no such file"),
     (["compare", DEFAULT, "argos-example", "--robots", "0"], "robots"),
 ])
-def test_compare_bad_input(tmp_path, repo_root, args, message, capsys, monkeypatch):
+def test_compare_bad_input(tmp_path, repo_root, args, message, monkeypatch):
     monkeypatch.chdir(repo_root)
-    p = harvester_here(capsys, *[a.format(tmp=tmp_path) for a in args], "-o", tmp_path / "x.png")
+    p = harvester_here(*[a.format(tmp=tmp_path) for a in args], "-o", tmp_path / "x.png")
     assert p.returncode == 2, p.stderr
     assert message in p.stderr and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1

@@ -188,21 +188,21 @@ def _evaluate_csv(tmp_path, strategy):
 
 
 @pytest.mark.parametrize("value", ["5", "nan", "-1", "inf"])
-def test_a_bad_fence_option_is_a_one_line_error(tmp_path, value, capsys):
-    proc = harvester_here(capsys, "evaluate", "firmware/default_strategy.json", "--runs", "2", "--fence-cm", value)
+def test_a_bad_fence_option_is_a_one_line_error(tmp_path, value):
+    proc = harvester_here("evaluate", "firmware/default_strategy.json", "--runs", "2", "--fence-cm", value)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "fence" in proc.stderr
 
 
 @pytest.mark.slow
-def test_an_evolution_records_its_fence_and_a_resume_keeps_it(tmp_path, capsys):
+def test_an_evolution_records_its_fence_and_a_resume_keeps_it(tmp_path):
     out = tmp_path / "run"
     harvester("evolve", "--robots", "2", "--population", "4", "--generations", "1", "--evaluations", "1",
               "--fence-cm", "450", "--workers", "1", "--out", out)
     assert json.loads((out / "config.json").read_text())["world"]["fence_cm"] == 450.0
-    proc = harvester_here(capsys, "evolve", "--resume", "--fence-cm", "300", "--out", out)
+    proc = harvester_here("evolve", "--resume", "--fence-cm", "300", "--out", out)
     assert proc.returncode == 2 and "--fence-cm 300.0 differs from the run's 450.0" in proc.stderr
     plain = tmp_path / "plain"
     harvester("evolve", "--robots", "2", "--population", "4", "--generations", "1", "--evaluations", "1",
               "--workers", "1", "--out", plain)
-    proc = harvester_here(capsys, "evolve", "--resume", "--fence-cm", "300", "--out", plain)
+    proc = harvester_here("evolve", "--resume", "--fence-cm", "300", "--out", plain)
     assert proc.returncode == 2 and "differs from the run's 'none'" in proc.stderr

@@ -456,11 +456,11 @@ def test_a_measured_file_of_any_content_is_values_or_a_one_line_error(tmp_path_f
 
 
 @pytest.mark.slow
-def test_a_bad_preset_or_effect_is_a_one_line_error(tmp_path, capsys):
+def test_a_bad_preset_or_effect_is_a_one_line_error(tmp_path):
     for args in (["--field-effects", "collisions"], ["--field-effects", "all", "--field-preset", "nowhere"],
                  ["--field-reading", "ideal"], ["--field-reading", "iant-2015", "--error", "iant"],
                  ["--field-reading", "iant-2015", "--field-effects", "motion"]):
-        proc = harvester_here(capsys, "evaluate", "firmware/default_strategy.json", "--runs", "2", *args)
+        proc = harvester_here("evaluate", "firmware/default_strategy.json", "--runs", "2", *args)
         assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "field" in proc.stderr, (args, proc.stderr)
 
 
@@ -497,7 +497,7 @@ def test_evaluate_and_compare_take_the_effects_and_record_them(tmp_path):
 
 
 @pytest.mark.slow
-def test_an_evolution_records_its_effects_and_a_resume_keeps_them(tmp_path, capsys):
+def test_an_evolution_records_its_effects_and_a_resume_keeps_them(tmp_path):
     out = tmp_path / "run"
     harvester("evolve", "--robots", "2", "--population", "4", "--generations", "1", "--evaluations", "1",
               "--field-effects", "motion", "--workers", "1", "--out", out)
@@ -509,7 +509,7 @@ def test_an_evolution_records_its_effects_and_a_resume_keeps_them(tmp_path, caps
     for args, word in ((["--field-effects", "congestion"], "--field-effects congestion"),
                        (["--field-effects", "none"], "--field-effects none"),
                        (["--field-reading", "iant-2015"], "--field-reading iant-2015")):
-        proc = harvester_here(capsys, "evolve", "--resume", *args, "--out", out)
+        proc = harvester_here("evolve", "--resume", *args, "--out", out)
         assert proc.returncode == 2 and word in proc.stderr and "the run's" in proc.stderr, proc.stderr
     # the same setting, spelled another way, is no contradiction
     harvester("evolve", "--resume", "--field-effects", "motion", "--generations", "1", "--out", out)
@@ -518,17 +518,17 @@ def test_an_evolution_records_its_effects_and_a_resume_keeps_them(tmp_path, caps
     assert "field effects motion" in line
 
 
-def test_a_run_without_effects_refuses_them_on_resume(tmp_path, capsys):
+def test_a_run_without_effects_refuses_them_on_resume(tmp_path):
     out = tmp_path / "run"
     harvester("evolve", "--robots", "2", "--population", "4", "--generations", "1", "--evaluations", "1",
               "--workers", "1", "--out", out)
     assert "field_effects" not in json.loads((out / "config.json").read_text())["world"]
-    proc = harvester_here(capsys, "evolve", "--resume", "--field-effects", "all", "--out", out)
+    proc = harvester_here("evolve", "--resume", "--field-effects", "all", "--out", out)
     assert proc.returncode == 2 and "differs from the run's 'none'" in proc.stderr
 
 
 @pytest.mark.slow
-def test_a_sweep_over_the_effects_records_them_and_refuses_another_plan_on_resume(tmp_path, capsys):
+def test_a_sweep_over_the_effects_records_them_and_refuses_another_plan_on_resume(tmp_path):
     out = tmp_path / "sw"
     harvester("sweep", "firmware/default_strategy.json", "--set", "field_effects=none,congestion+motion,all",
               "--runs", "3", "--workers", "1", "--out", out)
@@ -537,7 +537,7 @@ def test_a_sweep_over_the_effects_records_them_and_refuses_another_plan_on_resum
     plan = json.loads((out / "plan.json").read_text())
     assert [p["field_effects"] for p in plan["points"]] == ["none", "congestion+motion", "all"]
     assert plan["fixed"]["field_reading"] == "none"
-    proc = harvester_here(capsys, "sweep", "firmware/default_strategy.json", "--set", "field_effects=none,motion",
+    proc = harvester_here("sweep", "firmware/default_strategy.json", "--set", "field_effects=none,motion",
                           "--runs", "3", "--out", out, "--resume")
     assert proc.returncode == 2 and "another plan" in proc.stderr
     # the same plan resumes to the same table

@@ -65,16 +65,15 @@ def _cases(tmp_path):
 
 
 @pytest.mark.slow
-def test_bad_inputs_end_in_one_line_and_status_2_leaving_nothing(tmp_path, monkeypatch, capsys):
+def test_bad_inputs_end_in_one_line_and_status_2_leaving_nothing(tmp_path, monkeypatch):
     work = tmp_path / "work"
     work.mkdir()
     cases = _cases(tmp_path)
     before = sorted(p.name for p in tmp_path.iterdir())
     failures = []
     monkeypatch.chdir(work)
-    monkeypatch.setenv("CI", "true")
     for args, words in cases:  # in this process (tests/in_process.py): the same main, its exit status
-        proc = harvester_here(capsys, *args)
+        proc = harvester_here(*args)
         lines = proc.stderr.strip().splitlines()
         if proc.returncode != 2 or "Traceback" in proc.stderr or len(lines) != 1 or words not in proc.stderr:
             failures.append(f"{' '.join(map(str, args))[:120]} -> {proc.returncode}: {proc.stderr[-300:]}")

@@ -153,7 +153,7 @@ def test_an_interrupted_and_resumed_sweep_writes_the_uninterrupted_table(tmp_pat
 
 
 @pytest.mark.slow
-def test_the_command_resumes_after_a_kill(tmp_path, capsys):
+def test_the_command_resumes_after_a_kill(tmp_path):
     out = tmp_path / "s"
     args = ["sweep", "--set", "probability_switch_to_search=0.2:0.8:3", "--distributions", "clustered,random",
             "--runs", "4", "--seed", "2", "--workers", "2", "--out", out]
@@ -165,7 +165,7 @@ def test_the_command_resumes_after_a_kill(tmp_path, capsys):
     again = harvester("sweep", "--out", out, "--resume")
     assert "6 points × 4 runs" in again.stdout
     assert (out / "runs.csv").read_bytes() == whole
-    p = harvester_here(capsys, *args, "--resume", "--runs", "5")
+    p = harvester_here(*args, "--resume", "--runs", "5")
     assert p.returncode == 2 and "another plan" in p.stderr
 
 
@@ -178,20 +178,20 @@ def test_the_command_resumes_after_a_kill(tmp_path, capsys):
     (["--set", "robots=1,3", "--runs", "0"], "--runs"),
     (["--set", "robots=1,3", "--sample", "0"], "--sample"),
 ])
-def test_sweep_bad_input_gets_one_line_and_status_2(tmp_path, args, message, capsys):
-    p = harvester_here(capsys, "sweep", *args, "--out", tmp_path / "s")
+def test_sweep_bad_input_gets_one_line_and_status_2(tmp_path, args, message):
+    p = harvester_here("sweep", *args, "--out", tmp_path / "s")
     assert p.returncode == 2, p.stderr
     assert message in p.stderr and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "s").exists()  # refused before anything is written
 
 
-def test_sweep_refuses_a_non_empty_folder_and_a_missing_plan(tmp_path, capsys):
+def test_sweep_refuses_a_non_empty_folder_and_a_missing_plan(tmp_path):
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "keep.txt").write_text("keep")
-    p = harvester_here(capsys, "sweep", "--set", "robots=1,2", "--out", tmp_path / "full")
+    p = harvester_here("sweep", "--set", "robots=1,2", "--out", tmp_path / "full")
     assert p.returncode == 2 and "not empty" in p.stderr
-    p = harvester_here(capsys, "sweep", "--out", tmp_path / "none", "--resume")
+    p = harvester_here("sweep", "--out", tmp_path / "none", "--resume")
     assert p.returncode == 2 and "nothing to resume" in p.stderr
     assert (tmp_path / "full" / "keep.txt").read_text() == "keep"
 
