@@ -15,6 +15,13 @@ from sim.header import header_hash
 
 
 def harvester(*args, cwd=None, check=True):
+    """`harvester ARGS` in this process (tests/in_process.py): the same main, status and output."""
+    return harvester_here(*args, cwd=cwd, check=check)
+
+
+def harvester_process(*args, cwd=None, check=True):
+    """`python -m sim.cli ARGS` in an interpreter of its own: the entry point itself, and Dask's
+    local cluster (worker processes of its own)."""
     proc = subprocess.run([sys.executable, "-m", "sim.cli", *map(str, args)], capture_output=True,
                           text=True, cwd=cwd, timeout=600, env={**__import__("os").environ, "CI": "true"})
     if check and proc.returncode != 0:
@@ -156,15 +163,15 @@ def test_a_dask_timeout_setting_out_of_range_is_a_one_line_error(tmp_path, monke
 
 
 def test_unknown_command_and_no_command():
-    assert harvester("frobnicate", check=False).returncode == 2
-    assert harvester(check=False).returncode == 2
+    assert harvester_process("frobnicate", check=False).returncode == 2
+    assert harvester_process(check=False).returncode == 2
 
 
 @pytest.mark.slow
 def test_evolve_on_dask_local_equals_local_threads(tmp_path):
     common = ["--distribution", "random", "--population", "6", "--generations", "2", "--evaluations", "2",
               "--seed", "9"]
-    harvester("evolve", *common, "--dask-local", "2", "--out", tmp_path / "dask")
+    harvester_process("evolve", *common, "--dask-local", "2", "--out", tmp_path / "dask")
     harvester("evolve", *common, "--workers", "1", "--out", tmp_path / "local")
     for name in ("generations.csv", "strategy.json", "cpfa_params.h"):
         assert (tmp_path / "dask" / name).read_text() == (tmp_path / "local" / name).read_text()

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_cli import harvester
+from test_cli import harvester, harvester_process
 from in_process import harvester_here
 
 from harvester_common.errors import UserError
@@ -230,7 +230,7 @@ def test_a_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path):
         proc.wait(timeout=60)
     assert proc.returncode == -signal.SIGKILL, "the sweep finished before it could be killed"
     assert not (out / "runs.csv").exists()
-    harvester("sweep", "--out", out, "--resume", "--dask-local", "2")
+    harvester_process("sweep", "--out", out, "--resume", "--dask-local", "2")
     assert (out / "runs.csv").read_bytes() == (tmp_path / "whole" / "runs.csv").read_bytes()
 
 
