@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
+import os
 import sqlite3
 import subprocess
 import sys
 import time
+from contextlib import redirect_stderr, redirect_stdout
 
 import httpx
 import pytest
@@ -21,16 +24,30 @@ A = Tokens.auth
 
 
 def harvester(*args, check=True):
-    """`harvester nest …`; through `python -m host.nest` (the same commands without loading the
-    simulator's, which takes seconds) except where the test says real=True."""
+    """`harvester nest …`; as `python -m host.nest` (the same commands without loading the
+    simulator's), in this process, except where the test says real=True."""
     return run_cli(*args, check=check)
 
 
 def run_cli(*args, check=True, real=False):
     assert args[0] == "nest"
-    cmd = [sys.executable, "-m", "sim.cli", *map(str, args)] if real else \
-        [sys.executable, "-m", "host.nest", *map(str, args[1:])]
-    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    if real:  # the installed entry point, in a process of its own
+        r = subprocess.run([sys.executable, "-m", "sim.cli", *map(str, args)], cwd=ROOT, capture_output=True,
+                           text=True, timeout=120)
+    else:  # host.nest's main as `python -m host.nest` runs it, from the checkout, its output captured
+        from host.nest.__main__ import main
+
+        out, err, cwd = io.StringIO(), io.StringIO(), os.getcwd()
+        os.chdir(ROOT)
+        try:
+            with redirect_stdout(out), redirect_stderr(err):
+                try:
+                    code = main([str(a) for a in args[1:]])
+                except SystemExit as exc:  # argparse's usage errors
+                    code = 0 if exc.code is None else exc.code
+        finally:
+            os.chdir(cwd)
+        r = subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
     if check:
         assert r.returncode == 0, r.stderr
     return r
