@@ -7,8 +7,9 @@ range (harvester_common.bounds), a huge one, NaN and a word; for every float opt
 a word and, where it has a range, values outside it; for every TCP port option, a busy port;
 for every path argument of a command, one inside a folder that does not exist (when it is the
 command's input, the command ends there). Each case must end in one line on stderr and exit
-status 2, within a few seconds, leaving no file behind. The cases run in this process (the
-parser costs milliseconds once its modules are imported), each from an empty folder.
+status 2, within a few seconds, leaving no file behind. The cases run in this process, each
+from an empty folder, `main` reading its command line with a parser built once per process:
+building it takes about 16 ms, a case about 3 ms, and argparse's parsing changes nothing in it.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from pathlib import Path
 import pytest
 
 from harvester_common.bounds import BOUNDS
+from sim import cli as sim_cli
 from sim.cli import build_parser, main
 
 CASE_SECONDS = 5.0
@@ -120,9 +122,14 @@ def _argv(path, parser, dest, value, where: Path) -> list[str]:
 
 @functools.cache
 def _parsers() -> dict:
-    """The tree's leaf parsers, built once for the module: the cases only read them (each case's
-    own `main` builds its parser afresh, as a command does)."""
+    """The tree's leaf parsers, built once for the module: the cases only read them."""
     return dict(leaf_commands(build_parser()))
+
+
+@functools.cache
+def _command_parser() -> argparse.ArgumentParser:
+    """The parser each case's `main` parses with (sim.cli.build_parser, built once)."""
+    return build_parser()
 
 
 def _parser_of(path):
@@ -154,6 +161,7 @@ def _files(folder: Path) -> list[str]:
 def test_a_hostile_option_value_is_one_line_and_exit_2_leaving_nothing(tmp_path, monkeypatch, capsys, busy_port,
                                                                        path, dest, label, value):
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sim_cli, "build_parser", _command_parser)
     if value == "BUSY-PORT":
         value = str(busy_port)
     elif value == "MISSING-FOLDER":
@@ -197,3 +205,41 @@ def test_the_table_reaches_every_subcommand_and_counts_what_the_readme_says(repo
                                                  if not _value_actions(parser)}
     readme = " ".join((repo_root / "README.md").read_text().split())  # across line breaks
     assert f"{len(CASES)} (subcommand, option, value) cases" in readme, len(CASES)
+
+
+def _fingerprint(parser: argparse.ArgumentParser) -> list:
+    """Everything of a parser tree that parsing could change: its defaults and every action's."""
+    def show(v):  # a function by its name: a fresh parser's are other objects of the same code
+        return f"{v.__module__}.{v.__qualname__}" if callable(v) else repr(v)
+
+    out = [(parser.prog, [(k, show(v)) for k, v in sorted(parser._defaults.items())])]
+    for a in parser._actions:
+        out.append((type(a).__name__, tuple(a.option_strings), a.dest, a.nargs, show(a.const), show(a.default),
+                    getattr(a.type, "__name__", repr(a.type)), repr(list(a.choices) if a.choices else None),
+                    a.required, a.help, a.metavar))
+        if isinstance(a, argparse._SubParsersAction):
+            for name, sub in a.choices.items():
+                out += [name, *_fingerprint(sub)]
+    return out
+
+
+def test_parsing_every_case_changes_nothing_in_the_parser(tmp_path, monkeypatch, busy_port):
+    """Why the cases may share one parser: parsing every command line of the table, each as its
+    case gives it, leaves the parser as it was built."""
+    import contextlib
+    import io
+
+    monkeypatch.chdir(tmp_path)
+    parser = build_parser()
+    before = _fingerprint(parser)
+    for path, dest, label, value in CASES:
+        value = {"BUSY-PORT": str(busy_port), "MISSING-FOLDER": str(tmp_path / "no-such-folder" / "input")}.get(value,
+                                                                                                             value)
+        with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
+            try:
+                parser.parse_args(_argv(path, _parser_of(path), dest, value, tmp_path))
+            except SystemExit:
+                pass
+    assert _fingerprint(parser) == before
+    assert _fingerprint(build_parser()) == before  # and a fresh one is the same
+
