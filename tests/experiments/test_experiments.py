@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from in_process import harvester_here
 from sim import evolution
 from sim.experiments import error_tolerance, flexibility, report, scalability, stats
 from sim.experiments.commands import run_experiment
@@ -31,12 +32,9 @@ TINY_SETTINGS = {"population": 6, "generations": 2, "evaluations": 1, "repeats":
 SCALABILITY = ["--standard-sizes", "1,3", "--sizes", "1,6,12"]
 
 
-def harvester(*args, check=True, timeout=600):
-    proc = subprocess.run([sys.executable, "-m", "sim.cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, env={**os.environ, "CI": "true"})
-    if check and proc.returncode != 0:
-        raise AssertionError(f"harvester {' '.join(map(str, args))} failed:\n{proc.stdout}\n{proc.stderr}")
-    return proc
+def harvester(*args, check=True):
+    """The command line in this process (tests/in_process.py); a killed one is a process of its own."""
+    return harvester_here(*args, check=check)
 
 
 @pytest.fixture(scope="module")
@@ -396,7 +394,7 @@ def test_plot_redraws_every_figure_from_the_records(done, tmp_path):
     (["scalability", "--turn", "bounce"], "invalid choice: 'bounce'"),
 ])
 def test_bad_input_gets_a_clear_error(tmp_path, args, message):
-    p = harvester("experiment", args[0], "--out", tmp_path / "x", *args[1:], check=False)
+    p = harvester_here("experiment", args[0], "--out", tmp_path / "x", *args[1:])
     assert p.returncode == 2, p.stderr
     assert message in p.stderr and "Traceback" not in p.stderr
     assert not (tmp_path / "x" / "units").exists()
@@ -409,7 +407,7 @@ def test_distribution_files_name_their_units(tmp_path):
     twin = tmp_path / "twin.toml"
     twin.write_text('name = "random"\ngrid = [60, 60]\npiles = [[1, 30]]\n')
     for dists, message in ((f"random,{bad}", "may hold only letters"), (f"random,{twin}", "share a unit folder")):
-        p = harvester("experiment", "flexibility", "--out", tmp_path / "x", "--distributions", dists, check=False)
+        p = harvester_here("experiment", "flexibility", "--out", tmp_path / "x", "--distributions", dists)
         assert p.returncode == 2 and message in p.stderr, p.stderr
         assert not (tmp_path / "x").exists()
 
@@ -426,14 +424,14 @@ def test_refuses_to_mix_experiments_or_settings(done, tmp_path):
                           [["error-tolerance", "--resume", "--error", "paper"],
                            "--error paper differs from the experiment's 'iant'"],
                           [["error-tolerance", "--resume", "--preset", "paper"], "--preset paper differs"]):
-        p = harvester("experiment", args[0], "--out", root, *args[1:], check=False)
+        p = harvester_here("experiment", args[0], "--out", root, *args[1:])
         assert p.returncode == 2 and message in p.stderr, (args, p.stderr)
     assert read_records(root) == before
     # resuming a finished experiment runs nothing and rewrites the same records
     p = harvester("experiment", "error-tolerance", "--out", root, "--resume", "--population", "6")
     assert "[" not in p.stdout.split("wrote")[0]
     assert read_records(root) == before
-    p = harvester("experiment", check=False)
+    p = harvester_here("experiment")
     assert p.returncode == 2 and "error-tolerance" in p.stdout
 
 
@@ -444,6 +442,48 @@ def test_large_reduced_preset_runs_every_paper_size_with_a_smaller_ga():
     # only the scale of the GA changes: the worlds, the readings and the operators are the paper's
     same = {k for k in paper.to_json() if k not in ("population", "generations", "evaluations", "repeats", "parts")}
     assert all(getattr(s, k) == getattr(paper, k) for k in same)
+
+
+def test_the_folders_study_names_are_the_studies():
+    from sim.experiments.folder import STUDY_NAMES
+
+    assert sorted(STUDY_NAMES) == sorted(report.STUDIES)
+
+
+# A refused command line costs no import of the studies (scipy, matplotlib) nor of the engine (numba).
+PROBE = """
+import json, sys
+from sim.cli import main
+code = main({argv!r})
+print(json.dumps({{"code": code, "loaded": sorted(m for m in ("numba", "scipy", "matplotlib") if m in sys.modules)}}),
+      file=sys.stderr)
+"""
+
+
+@pytest.mark.parametrize("args, message", [
+    (["error-tolerance", "--out", "{full}"], "is not empty"),
+    (["flexibility", "--out", "{old}", "--resume"], "holds a error-tolerance experiment"),
+    (["error-tolerance", "--out", "{old}", "--resume", "--runs", "7"], "--runs 7 differs from the experiment's 3"),
+    (["error-tolerance", "--out", "{old}", "--resume", "--preset", "paper"], "--preset paper differs"),
+    (["error-tolerance", "--out", "{full}", "--resume"], "not an experiment's folder"),
+    (["error-tolerance", "--out", "{old}", "--render", "--repeats", "2"], "--render takes no preset or setting"),
+    (["flexibility", "--out", "{old}", "--render"], "holds a error-tolerance experiment"),
+])
+def test_a_refused_experiment_imports_none_of_the_heavy_modules(tmp_path, args, message):
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "keep.txt").write_text("keep")
+    (tmp_path / "old").mkdir()
+    settings = {**Settings().to_json(), "runs": 3}
+    (tmp_path / "old" / "experiment.json").write_text(json.dumps(
+        {"format": 1, "study": "error-tolerance", "preset": "quick", "overrides": {}, "settings": settings,
+         "sessions": []}))
+    argv = ["experiment", *(a.format(full=tmp_path / "full", old=tmp_path / "old") for a in args)]
+    p = subprocess.run([sys.executable, "-c", PROBE.format(argv=argv)], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "CI": "true"})
+    *lines, last = p.stderr.strip().splitlines()
+    assert json.loads(last) == {"code": 2, "loaded": []}, p.stderr[-800:]
+    assert len(lines) == 1 and message in lines[0], lines
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["experiment.json", "full", "keep.txt", "old"]
 
 
 def test_paper_preset_is_the_spec():

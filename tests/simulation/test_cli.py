@@ -10,10 +10,18 @@ import pytest
 from PIL import Image
 
 from harvester_common.params import PARAMETERS, as_vector, parameter_hash
+from in_process import harvester_here
 from sim.header import header_hash
 
 
 def harvester(*args, cwd=None, check=True):
+    """`harvester ARGS` in this process (tests/in_process.py): the same main, status and output."""
+    return harvester_here(*args, cwd=cwd, check=check)
+
+
+def harvester_process(*args, cwd=None, check=True):
+    """`python -m sim.cli ARGS` in an interpreter of its own: the entry point itself, and Dask's
+    local cluster (worker processes of its own)."""
     proc = subprocess.run([sys.executable, "-m", "sim.cli", *map(str, args)], capture_output=True,
                           text=True, cwd=cwd, timeout=600, env={**__import__("os").environ, "CI": "true"})
     if check and proc.returncode != 0:
@@ -109,7 +117,7 @@ BAD = [
     (["evolve", "--out", "{tmp}/full"], "not empty"),
     (["evolve", "--out", "{tmp}/none", "--resume"], "nothing to resume"),
     (["evolve", "--out", "{tmp}/r", "--dask-scheduler", "tcp://127.0.0.1:9", "--generations", "1"],
-     "cannot reach the Dask scheduler"),
+     "cannot reach the Dask scheduler at tcp://127.0.0.1:9 within 1 s"),  # HARVESTER_DASK_TIMEOUT below
     (["evolve", "--out", "{tmp}/r", "--distribution", "{tmp}/bad.toml"], "piles"),
     (["evaluate", "{tmp}/missing.json"], "no such file"),
     (["evaluate", "{tmp}/notjson.json"], "not valid JSON"),
@@ -123,7 +131,7 @@ BAD = [
 
 
 @pytest.mark.parametrize("args,message", BAD, ids=[f"{a[0]}-{m}" for a, m in BAD])
-def test_bad_input_gets_a_clear_error(tmp_path, args, message):
+def test_bad_input_gets_a_clear_error(tmp_path, monkeypatch, args, message):
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "precious.txt").write_text("keep")
     (tmp_path / "bad.toml").write_text("grid = [50, 50]\npiles = []\n")
@@ -131,30 +139,46 @@ def test_bad_input_gets_a_clear_error(tmp_path, args, message):
     good = {p.name: 0.1 for p in PARAMETERS}
     (tmp_path / "good.json").write_text(json.dumps({"parameters": good}))
     (tmp_path / "badparams.json").write_text(json.dumps({"parameters": {**good, "rate_pheromone_decay": -1}}))
-    proc = harvester(*[a.format(tmp=tmp_path) for a in args], check=False)
+    # in this process (tests/in_process.py); a closed port is retried until the connect timeout:
+    # 1 s here, not the default 10
+    monkeypatch.setenv("HARVESTER_DASK_TIMEOUT", "1")
+    proc = harvester_here(*[a.format(tmp=tmp_path) for a in args])
     assert proc.returncode == 2, proc.stderr
     assert message in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
     assert (tmp_path / "full" / "precious.txt").read_text() == "keep"
 
 
+@pytest.mark.parametrize("value", ["0", "nan", "inf", "ten", "601"])
+def test_a_dask_timeout_setting_out_of_range_is_a_one_line_error(tmp_path, monkeypatch, capsys, value):
+    from sim.cli import main
+
+    monkeypatch.setenv("HARVESTER_DASK_TIMEOUT", value)
+    code = main(["evolve", "--out", str(tmp_path / "r"), "--dask-scheduler", "tcp://127.0.0.1:9",
+                 "--generations", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+    assert f"HARVESTER_DASK_TIMEOUT='{value}' is not a number of seconds from 0.1 to 600" in err
+    assert not (tmp_path / "r").exists()
+
+
 def test_unknown_command_and_no_command():
-    assert harvester("frobnicate", check=False).returncode == 2
-    assert harvester(check=False).returncode == 2
+    assert harvester_process("frobnicate", check=False).returncode == 2
+    assert harvester_process(check=False).returncode == 2
 
 
 @pytest.mark.slow
 def test_evolve_on_dask_local_equals_local_threads(tmp_path):
     common = ["--distribution", "random", "--population", "6", "--generations", "2", "--evaluations", "2",
               "--seed", "9"]
-    harvester("evolve", *common, "--dask-local", "2", "--out", tmp_path / "dask")
+    harvester_process("evolve", *common, "--dask-local", "2", "--out", tmp_path / "dask")
     harvester("evolve", *common, "--workers", "1", "--out", tmp_path / "local")
     for name in ("generations.csv", "strategy.json", "cpfa_params.h"):
         assert (tmp_path / "dask" / name).read_text() == (tmp_path / "local" / name).read_text()
 
 
 def test_resume_refuses_contradicting_settings(run_dir):
-    p = harvester("evolve", "--out", run_dir, "--resume", "--population", "50", check=False)
+    p = harvester_here("evolve", "--out", run_dir, "--resume", "--population", "50")
     assert p.returncode == 2 and "differs from the run's" in p.stderr
 
 
@@ -168,7 +192,7 @@ def test_resume_refuses_contradicting_settings(run_dir):
 ])
 def test_resume_refuses_a_world_setting_that_contradicts_the_run(run_dir, option, value, have):
     before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
-    p = harvester("evolve", "--out", run_dir, "--resume", *option, check=False)
+    p = harvester_here("evolve", "--out", run_dir, "--resume", *option)
     assert p.returncode == 2 and "Traceback" not in p.stderr
     # the message names the option, its value and the run's own
     assert f"{option[0]} {value} differs from the run's {have}" in p.stderr
@@ -191,5 +215,5 @@ def test_resume_takes_the_runs_own_error_file_and_refuses_another(tmp_path):
     assert "best fitness" in p.stdout
     other = tmp_path / "other.toml"
     other.write_text(model.read_text().replace("0.", "0.0", 1))  # another model, the same name
-    p = harvester("evolve", "--out", out, "--resume", "--error", other, check=False)
+    p = harvester_here("evolve", "--out", out, "--resume", "--error", other)
     assert p.returncode == 2 and f"--error {other} differs from the run's 'robot'" in p.stderr

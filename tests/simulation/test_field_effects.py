@@ -27,6 +27,7 @@ from sim.strategy import load_strategy
 from sim.worlds import BUILTIN
 
 from simhelpers import STRATEGY, run_hour
+from in_process import harvester_here
 from test_cli import harvester
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -55,6 +56,9 @@ def _rows(trace, robot, kinds):
     WorldConfig(BUILTIN["large"], robots=24, ticks=1200),
 ])
 @pytest.mark.slow
+# kernel.simulate without fx, a signature the engine never uses: compiled once, on one worker
+# (about 9 s of CPU in a fresh clone; test_dispersal's direct calls share the worker)
+@pytest.mark.xdist_group("kernel-simulate-direct")
 def test_with_every_effect_off_the_kernel_is_the_one_without_them(w):
     """The kernel given an all-zero fx array and the kernel given none: every count, statistic and
     traced event the same."""
@@ -456,7 +460,7 @@ def test_a_bad_preset_or_effect_is_a_one_line_error(tmp_path):
     for args in (["--field-effects", "collisions"], ["--field-effects", "all", "--field-preset", "nowhere"],
                  ["--field-reading", "ideal"], ["--field-reading", "iant-2015", "--error", "iant"],
                  ["--field-reading", "iant-2015", "--field-effects", "motion"]):
-        proc = harvester("evaluate", "firmware/default_strategy.json", "--runs", "2", *args, check=False)
+        proc = harvester_here("evaluate", "firmware/default_strategy.json", "--runs", "2", *args)
         assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "field" in proc.stderr, (args, proc.stderr)
 
 
@@ -505,7 +509,7 @@ def test_an_evolution_records_its_effects_and_a_resume_keeps_them(tmp_path):
     for args, word in ((["--field-effects", "congestion"], "--field-effects congestion"),
                        (["--field-effects", "none"], "--field-effects none"),
                        (["--field-reading", "iant-2015"], "--field-reading iant-2015")):
-        proc = harvester("evolve", "--resume", *args, "--out", out, check=False)
+        proc = harvester_here("evolve", "--resume", *args, "--out", out)
         assert proc.returncode == 2 and word in proc.stderr and "the run's" in proc.stderr, proc.stderr
     # the same setting, spelled another way, is no contradiction
     harvester("evolve", "--resume", "--field-effects", "motion", "--generations", "1", "--out", out)
@@ -519,7 +523,7 @@ def test_a_run_without_effects_refuses_them_on_resume(tmp_path):
     harvester("evolve", "--robots", "2", "--population", "4", "--generations", "1", "--evaluations", "1",
               "--workers", "1", "--out", out)
     assert "field_effects" not in json.loads((out / "config.json").read_text())["world"]
-    proc = harvester("evolve", "--resume", "--field-effects", "all", "--out", out, check=False)
+    proc = harvester_here("evolve", "--resume", "--field-effects", "all", "--out", out)
     assert proc.returncode == 2 and "differs from the run's 'none'" in proc.stderr
 
 
@@ -533,8 +537,8 @@ def test_a_sweep_over_the_effects_records_them_and_refuses_another_plan_on_resum
     plan = json.loads((out / "plan.json").read_text())
     assert [p["field_effects"] for p in plan["points"]] == ["none", "congestion+motion", "all"]
     assert plan["fixed"]["field_reading"] == "none"
-    proc = harvester("sweep", "firmware/default_strategy.json", "--set", "field_effects=none,motion",
-                     "--runs", "3", "--out", out, "--resume", check=False)
+    proc = harvester_here("sweep", "firmware/default_strategy.json", "--set", "field_effects=none,motion",
+                          "--runs", "3", "--out", out, "--resume")
     assert proc.returncode == 2 and "another plan" in proc.stderr
     # the same plan resumes to the same table
     harvester("sweep", "firmware/default_strategy.json", "--set", "field_effects=none,motion+congestion,all",

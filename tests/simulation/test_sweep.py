@@ -9,7 +9,8 @@ import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_cli import harvester
+from test_cli import harvester, harvester_process
+from in_process import harvester_here
 
 from harvester_common.errors import UserError
 from harvester_common.params import NAMES
@@ -164,7 +165,7 @@ def test_the_command_resumes_after_a_kill(tmp_path):
     again = harvester("sweep", "--out", out, "--resume")
     assert "6 points × 4 runs" in again.stdout
     assert (out / "runs.csv").read_bytes() == whole
-    p = harvester(*args, "--resume", "--runs", "5", check=False)
+    p = harvester_here(*args, "--resume", "--runs", "5")
     assert p.returncode == 2 and "another plan" in p.stderr
 
 
@@ -178,7 +179,7 @@ def test_the_command_resumes_after_a_kill(tmp_path):
     (["--set", "robots=1,3", "--sample", "0"], "--sample"),
 ])
 def test_sweep_bad_input_gets_one_line_and_status_2(tmp_path, args, message):
-    p = harvester("sweep", *args, "--out", tmp_path / "s", check=False)
+    p = harvester_here("sweep", *args, "--out", tmp_path / "s")
     assert p.returncode == 2, p.stderr
     assert message in p.stderr and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
@@ -188,9 +189,9 @@ def test_sweep_bad_input_gets_one_line_and_status_2(tmp_path, args, message):
 def test_sweep_refuses_a_non_empty_folder_and_a_missing_plan(tmp_path):
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "keep.txt").write_text("keep")
-    p = harvester("sweep", "--set", "robots=1,2", "--out", tmp_path / "full", check=False)
+    p = harvester_here("sweep", "--set", "robots=1,2", "--out", tmp_path / "full")
     assert p.returncode == 2 and "not empty" in p.stderr
-    p = harvester("sweep", "--out", tmp_path / "none", "--resume", check=False)
+    p = harvester_here("sweep", "--out", tmp_path / "none", "--resume")
     assert p.returncode == 2 and "nothing to resume" in p.stderr
     assert (tmp_path / "full" / "keep.txt").read_text() == "keep"
 
@@ -229,7 +230,7 @@ def test_a_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path):
         proc.wait(timeout=60)
     assert proc.returncode == -signal.SIGKILL, "the sweep finished before it could be killed"
     assert not (out / "runs.csv").exists()
-    harvester("sweep", "--out", out, "--resume", "--dask-local", "2")
+    harvester_process("sweep", "--out", out, "--resume", "--dask-local", "2")
     assert (out / "runs.csv").read_bytes() == (tmp_path / "whole" / "runs.csv").read_bytes()
 
 
