@@ -225,7 +225,8 @@ def batch_main(argv: list[str]) -> int:
     """A batch of trials on N workers against the same trials one after another.
 
         .venv/bin/python bench/field_trial.py --batch [--trials 10] [--robots 6] [--minutes 60] [--workers 2]
-                                              [--repeats 3] [--distribution clustered] [--out runs/bench-batch]
+                                              [--repeats 3] [--distribution clustered] [--durability power-loss|crash]
+                                              [--out runs/bench-batch]
 
     Each repeat runs the batch (seeds 1…TRIALS, `harvester trial --virtual --seeds` through
     host.field.batch.run_batch) twice, each time in a fresh folder: on one worker (one trial after
@@ -247,10 +248,11 @@ def batch_main(argv: list[str]) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--distribution", default="clustered")
+    ap.add_argument("--durability", choices=("power-loss", "crash"), default="power-loss")
     ap.add_argument("--out", type=Path, default=Path("runs/bench-batch"))
     args = ap.parse_args(argv)
-    specs = [TrialSpec(seed=s, robots=args.robots, minutes=args.minutes, distribution=args.distribution)
-             for s in range(1, args.trials + 1)]
+    specs = [TrialSpec(seed=s, robots=args.robots, minutes=args.minutes, distribution=args.distribution,
+                       durability=args.durability) for s in range(1, args.trials + 1)]
     times: dict[int, list[float]] = {1: [], args.workers: []}
     ratios = []
     reference = None  # every trial's claims, from the first batch: every other must give the same

@@ -147,6 +147,10 @@ class TrialSpec:
     calibration_rounds: int = 20
     hold_seconds: float = 0.0
     robots_pass_through: bool = False  # the ablation of the field's congestion (trial --robots-pass-through)
+    # How the trial's commits are made and its requests carried (trial --durability, --robots-over-tcp):
+    # like speed, they change the trial's cost, not its result, so they are not in its identity.
+    durability: str = "power-loss"
+    robots_over_tcp: bool = False
     name: str | None = None  # the trial's folder in the batch's (default seed-SEED)
 
     @property
@@ -207,6 +211,10 @@ class TrialSpec:
             bad("calibration must be True or False")
         if not isinstance(self.robots_pass_through, bool):
             bad("robots_pass_through must be True or False")
+        if not isinstance(self.durability, str):
+            bad(f"durability must be text, got {self.durability!r}")
+        if not isinstance(self.robots_over_tcp, bool):
+            bad("robots_over_tcp must be True or False")
 
     def options(self, out: Path, plan=None):
         """The trial's TrialOptions (the plan made here unless given), checked."""
@@ -221,7 +229,8 @@ class TrialSpec:
                          faults=faults, progress=False, prediction_runs=self.prediction_runs, port=0,
                          firmware=self.firmware, profile=profile, calibration=self.calibration,
                          hold_s=self.hold_seconds, calibration_rounds=self.calibration_rounds,
-                         robots_pass_through=self.robots_pass_through)
+                         robots_pass_through=self.robots_pass_through, durability=self.durability,
+                         robots_over_tcp=self.robots_over_tcp)
         o.check()
         return o
 

@@ -308,7 +308,8 @@ def batch_specs(args) -> list:
                       robot_profile=args.robot_profile, firmware=args.firmware, speed=speed,
                       prediction_runs=args.prediction_runs, faults=tuple(args.fault), calibration=args.calibration,
                       calibration_rounds=args.calibration_rounds, hold_seconds=args.hold_seconds,
-                      robots_pass_through=args.robots_pass_through) for s in seeds]
+                      robots_pass_through=args.robots_pass_through, durability=args.durability,
+                      robots_over_tcp=args.robots_over_tcp) for s in seeds]
 
 
 def cmd_trial_batch(args) -> int:

@@ -330,3 +330,25 @@ def test_a_spec_made_in_python_is_checked_in_one_line(tmp_path):
     with pytest.raises(UserError, match="named seed-1"):
         run_batch([TrialSpec(seed=1), TrialSpec(seed=1)], tmp_path / "b")
     assert not (tmp_path / "b").exists()
+
+
+def test_a_batch_gives_each_trial_its_durability_and_nest_hop(tmp_path):
+    """--durability and --robots-over-tcp reach each trial of a batch as they reach a single trial
+    (they change its cost, not its result: a resumed batch may change them)."""
+    from host.field.commands import batch_specs
+    from sim.cli import build_parser
+
+    base = ["trial", "--virtual", "--robots", "2", "--minutes", "1", "--seeds", "3:4", "--out", str(tmp_path / "b")]
+    for extra, durability, tcp in (([], "power-loss", False), (["--durability", "crash"], "crash", False),
+                                   (["--robots-over-tcp"], "power-loss", True)):
+        specs = batch_specs(build_parser().parse_args(base + extra))
+        assert [s.seed for s in specs] == [3, 4]
+        for spec in specs:
+            assert (spec.durability, spec.robots_over_tcp) == (durability, tcp)
+            again = TrialSpec.from_json(json.loads(json.dumps(spec.to_json())))  # as a unit gets it
+            o = again.options(tmp_path / "t")
+            assert (o.durability, o.robots_over_tcp) == (durability, tcp)
+    with pytest.raises(UserError, match="durability"):
+        TrialSpec(seed=1, durability="sometimes").options(tmp_path / "t")
+    with pytest.raises(UserError, match="durability must be text"):
+        TrialSpec(seed=1, durability=3).check_types()
