@@ -24,9 +24,9 @@ if TYPE_CHECKING:
 
 BEACON_HEIGHT_CM = 33.0
 LENS_BLUR_SIGMA = 0.7  # px: the front camera's lens softness
-# Columns a pixel's blur reaches on either side: OpenCV's kernel for a float image and this sigma has
-# 7 taps (radius 3); one more is a margin.
-_BLUR_REACH = 4
+# Columns a pixel's blur reaches on either side, and one more as a margin: OpenCV sizes a float
+# image's Gaussian kernel as round(8·sigma + 1) | 1 taps (7 for this sigma: radius 3).
+_BLUR_REACH = (round(8 * LENS_BLUR_SIGMA + 1) | 1) // 2 + 1
 # A strip blurred on its own starts and ends on a multiple of this many columns (or at the frame's
 # edge), so OpenCV's vector loops meet its columns as they meet the whole frame's: a misaligned strip
 # differs in the last bit of a float where its scalar tail falls.
