@@ -14,6 +14,23 @@ import sys
 from contextlib import redirect_stderr, redirect_stdout
 
 
+def run_here(main, argv: list[str], cwd=None) -> subprocess.CompletedProcess:
+    """main(argv) in this process, from cwd, what it prints captured: a CompletedProcess as the
+    command's own process would give (argparse's SystemExit is its status)."""
+    out, err, saved_cwd = io.StringIO(), io.StringIO(), os.getcwd()
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with redirect_stdout(out), redirect_stderr(err):
+            try:
+                code = main(argv)
+            except SystemExit as exc:  # argparse's usage errors and --help
+                code = 0 if exc.code is None else exc.code
+    finally:
+        os.chdir(saved_cwd)
+    return subprocess.CompletedProcess(argv, code, out.getvalue(), err.getvalue())
+
+
 def harvester_here(*args, check: bool = False, cwd=None) -> subprocess.CompletedProcess:
     """As subprocess.run([sys.executable, "-m", "sim.cli", *args], capture_output=True, text=True,
     cwd=cwd) with CI=true (no progress bars); with check, a non-zero status fails the test with its
@@ -21,26 +38,17 @@ def harvester_here(*args, check: bool = False, cwd=None) -> subprocess.Completed
     from sim import cli
 
     argv = [str(a) for a in args]
-    out, err = io.StringIO(), io.StringIO()
-    saved_argv, ci, saved_cwd = sys.argv, os.environ.get("CI"), os.getcwd()
+    saved_argv, ci = sys.argv, os.environ.get("CI")
     sys.argv = [cli.__file__, *argv]  # an experiment records its command line from it
     os.environ["CI"] = "true"
     try:
-        if cwd is not None:
-            os.chdir(cwd)
-        with redirect_stdout(out), redirect_stderr(err):
-            try:
-                code = cli.main(argv)
-            except SystemExit as exc:  # argparse's usage errors and --help
-                code = 0 if exc.code is None else exc.code
+        proc = run_here(cli.main, argv, cwd)
     finally:
-        os.chdir(saved_cwd)
         sys.argv = saved_argv
         if ci is None:
             del os.environ["CI"]
         else:
             os.environ["CI"] = ci
-    proc = subprocess.CompletedProcess(argv, code, out.getvalue(), err.getvalue())
-    if check and code != 0:
-        raise AssertionError(f"harvester {' '.join(argv)} failed ({code}):\n{proc.stdout}\n{proc.stderr}")
+    if check and proc.returncode != 0:
+        raise AssertionError(f"harvester {' '.join(argv)} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
     return proc

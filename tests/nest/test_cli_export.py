@@ -3,18 +3,16 @@
 from __future__ import annotations
 
 import csv
-import io
 import json
-import os
 import sqlite3
 import subprocess
 import sys
 import time
-from contextlib import redirect_stderr, redirect_stdout
 
 import httpx
 import pytest
 from fastapi.testclient import TestClient
+from in_process import run_here
 from nest_helpers import ROOT, FakeClock, Tokens, make_db, start_run
 
 from host.nest import db
@@ -37,17 +35,7 @@ def run_cli(*args, check=True, real=False):
     else:  # host.nest's main as `python -m host.nest` runs it, from the checkout, its output captured
         from host.nest.__main__ import main
 
-        out, err, cwd = io.StringIO(), io.StringIO(), os.getcwd()
-        os.chdir(ROOT)
-        try:
-            with redirect_stdout(out), redirect_stderr(err):
-                try:
-                    code = main([str(a) for a in args[1:]])
-                except SystemExit as exc:  # argparse's usage errors
-                    code = 0 if exc.code is None else exc.code
-        finally:
-            os.chdir(cwd)
-        r = subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
+        r = run_here(main, [str(a) for a in args[1:]], cwd=ROOT)
     if check:
         assert r.returncode == 0, r.stderr
     return r
