@@ -225,7 +225,7 @@ def batch_main(argv: list[str]) -> int:
     """A batch of trials on N workers against the same trials one after another.
 
         .venv/bin/python bench/field_trial.py --batch [--trials 10] [--robots 6] [--minutes 60] [--workers 2]
-                                              [--repeats 3] [--distribution clustered] [--durability power-loss|crash]
+                                              [--repeats 3] [--distribution clustered] [--durability crash|power-loss]
                                               [--out runs/bench-batch]
 
     Each repeat runs the batch (seeds 1…TRIALS, `harvester trial --virtual --seeds` through
@@ -233,7 +233,8 @@ def batch_main(argv: list[str]) -> int:
     another, each in its own process, as `harvester trial` run once per seed) and on --workers
     workers (sim.executors' local executor); the order alternates between repeats. Prints each
     wall time with the load average, checks that both give every trial the same claims, and the
-    median ratio batch / serial (the target: 0.6 or less on 2 cores).
+    median ratio batch / serial (the target: 0.6 or less on 2 cores). --durability is the trials'
+    (default crash, a batch's own default: `harvester trial --virtual --seeds`).
     """
     import shutil
 
@@ -248,7 +249,7 @@ def batch_main(argv: list[str]) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--distribution", default="clustered")
-    ap.add_argument("--durability", choices=("power-loss", "crash"), default="power-loss")
+    ap.add_argument("--durability", choices=("power-loss", "crash"), default=TrialSpec.durability)
     ap.add_argument("--out", type=Path, default=Path("runs/bench-batch"))
     args = ap.parse_args(argv)
     specs = [TrialSpec(seed=s, robots=args.robots, minutes=args.minutes, distribution=args.distribution,

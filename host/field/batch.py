@@ -148,8 +148,12 @@ class TrialSpec:
     hold_seconds: float = 0.0
     robots_pass_through: bool = False  # the ablation of the field's congestion (trial --robots-pass-through)
     # How the trial's commits are made and its requests carried (trial --durability, --robots-over-tcp):
-    # like speed, they change the trial's cost, not its result, so they are not in its identity.
-    durability: str = "power-loss"
+    # they change the time a trial takes, never its result, so they are not part of its identity.
+    # A batch's trials commit without fsync ("crash"): a batch recovers from a power cut by running an
+    # unfinished trial again from its seed, so no commit inside a trial needs to outlive the machine;
+    # a finished trial's folder is fsynced whole before it takes its name (run_unit). "power-loss" is
+    # the robots' own fsyncs, as on real robots, and only costs time (two trials' fsyncs share a disk).
+    durability: str = "crash"
     robots_over_tcp: bool = False
     name: str | None = None  # the trial's folder in the batch's (default seed-SEED)
 
@@ -292,6 +296,22 @@ def _fsync_dir(path: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def _fsync_tree(root: Path) -> None:
+    """Every file and folder under root on disk (a finished trial, before it takes its name): its
+    databases may have committed without fsync (durability "crash"), its figures were written plainly."""
+    for folder, _, files in os.walk(root):
+        for name in files:
+            path = os.path.join(folder, name)
+            if os.path.islink(path) or not os.path.isfile(path):
+                continue
+            fd = os.open(path, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        _fsync_dir(Path(folder))
 
 
 def _read_json(path: Path, fix: str = "remove its folder to run that trial again") -> dict | None:
@@ -478,6 +498,7 @@ def run_unit(spec_json: dict, ident: dict, out: str) -> dict:
             return row(spec, None, unit)
         unit.update(status="ok" if rec.get("complete", True) else "incomplete", error=None)
         write_json_atomic(partial / "unit.json", unit)
+        _fsync_tree(partial)  # what the name promises survives a power cut too
         os.rename(partial, final)  # the trial is finished exactly when its folder has its name
         _fsync_dir(out_dir)
         return row(spec, rec, unit)

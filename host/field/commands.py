@@ -133,10 +133,12 @@ def register(sub) -> None:
     p.add_argument("--decode-every-frame", action="store_true",
                    help="decode every down-camera frame, those with no tag in view too (default: a seeded 3%% of "
                         "those; the trial is the same, slower: the check that the skip changes nothing)")
-    p.add_argument("--durability", choices=("power-loss", "crash"), default="power-loss",
-                   help="what the virtual robots' outboxes and the nest's database survive: power-loss (default: "
-                        "every commit fsynced, as on a real robot and nest) or crash (a commit survives a killed app "
-                        "or nest, the trial's faults, not the machine's power loss; faster on disk; the same trial)")
+    p.add_argument("--durability", choices=("power-loss", "crash"), default=None,
+                   help="what the virtual robots' outboxes and the nest's database survive: power-loss (every "
+                        "commit fsynced, as on a real robot and nest; the default for one trial) or crash (a commit "
+                        "survives a killed app or nest, the trial's faults, not the machine's power loss; the "
+                        "default for a batch, which runs an unfinished trial again and fsyncs a finished one whole; "
+                        "faster on disk; the same trial)")
     p.add_argument("--robots-pass-through", action="store_true",
                    help="an ablation: the robots' rangers see the beacon but not one another, so robots never meet "
                         "(the field without its congestion); the prediction leaves congestion out too")
@@ -258,7 +260,7 @@ def cmd_trial(args) -> int:
                            calibration=args.calibration, hold_s=args.hold_seconds,
                            calibration_rounds=args.calibration_rounds, run_name=args.run, foxglove=args.foxglove,
                            foxglove_host=args.foxglove_host, decode_every_frame=args.decode_every_frame,
-                           durability=args.durability, robots_pass_through=args.robots_pass_through,
+                           durability=args.durability or "power-loss", robots_pass_through=args.robots_pass_through,
                            robots_over_tcp=args.robots_over_tcp, on_start=_started)
     trial = Trial(options)
     rec = trial.run()
@@ -308,7 +310,7 @@ def batch_specs(args) -> list:
                       robot_profile=args.robot_profile, firmware=args.firmware, speed=speed,
                       prediction_runs=args.prediction_runs, faults=tuple(args.fault), calibration=args.calibration,
                       calibration_rounds=args.calibration_rounds, hold_seconds=args.hold_seconds,
-                      robots_pass_through=args.robots_pass_through, durability=args.durability,
+                      robots_pass_through=args.robots_pass_through, durability=args.durability or "crash",
                       robots_over_tcp=args.robots_over_tcp) for s in seeds]
 
 

@@ -332,15 +332,17 @@ def test_a_spec_made_in_python_is_checked_in_one_line(tmp_path):
     assert not (tmp_path / "b").exists()
 
 
-def test_a_batch_gives_each_trial_its_durability_and_nest_hop(tmp_path):
+def test_a_batch_gives_each_trial_its_durability_and_nest_hop(tmp_path, monkeypatch):
     """--durability and --robots-over-tcp reach each trial of a batch as they reach a single trial
-    (they change its cost, not its result: a resumed batch may change them)."""
+    (they change its cost, not its result: a resumed batch may change them). A batch's trials commit
+    without fsync unless asked (it runs an unfinished trial again); a single trial fsyncs, as a robot."""
+    import host.field.trial
     from host.field.commands import batch_specs
-    from sim.cli import build_parser
+    from sim.cli import build_parser, main
 
     base = ["trial", "--virtual", "--robots", "2", "--minutes", "1", "--seeds", "3:4", "--out", str(tmp_path / "b")]
-    for extra, durability, tcp in (([], "power-loss", False), (["--durability", "crash"], "crash", False),
-                                   (["--robots-over-tcp"], "power-loss", True)):
+    for extra, durability, tcp in (([], "crash", False), (["--durability", "power-loss"], "power-loss", False),
+                                   (["--robots-over-tcp"], "crash", True)):
         specs = batch_specs(build_parser().parse_args(base + extra))
         assert [s.seed for s in specs] == [3, 4]
         for spec in specs:
@@ -348,7 +350,47 @@ def test_a_batch_gives_each_trial_its_durability_and_nest_hop(tmp_path):
             again = TrialSpec.from_json(json.loads(json.dumps(spec.to_json())))  # as a unit gets it
             o = again.options(tmp_path / "t")
             assert (o.durability, o.robots_over_tcp) == (durability, tcp)
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    class Caught:  # the single trial's options, taken before anything runs
+        def __init__(self, options):
+            seen.append(options.durability)
+            raise Stop
+
+    monkeypatch.setattr(host.field.trial, "Trial", Caught)
+    for extra, durability in (([], "power-loss"), (["--durability", "crash"], "crash")):
+        with pytest.raises(Stop):
+            main(["trial", "--virtual", "--robots", "1", "--minutes", "1", "--out", str(tmp_path / "one"), *extra])
+    assert seen == ["power-loss", "crash"]
     with pytest.raises(UserError, match="durability"):
         TrialSpec(seed=1, durability="sometimes").options(tmp_path / "t")
     with pytest.raises(UserError, match="durability must be text"):
         TrialSpec(seed=1, durability=3).check_types()
+
+
+def test_a_finished_trials_folder_is_fsynced_whole(tmp_path, monkeypatch):
+    """Before a trial's folder takes its name, every file and folder in it is fsynced: its databases
+    may have committed without fsync (a batch's durability), its figures were written plainly."""
+    import os
+
+    from host.field import batch as batch_mod
+
+    tree = tmp_path / "seed-1"
+    (tree / "robots" / "r1").mkdir(parents=True)
+    files = [tree / "nest.db", tree / "trial.png", tree / "robots" / "r1" / "outbox.sqlite"]
+    for f in files:
+        f.write_bytes(b"x")
+    (tree / "link").symlink_to(tmp_path / "elsewhere")  # a link to nowhere is not followed
+    synced = []
+    real_fsync = os.fsync
+
+    def spy(fd):
+        synced.append(os.readlink(f"/proc/self/fd/{fd}"))
+        real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", spy)
+    batch_mod._fsync_tree(tree)
+    assert sorted(synced) == sorted(map(str, files + [tree, tree / "robots", tree / "robots" / "r1"]))
