@@ -88,7 +88,7 @@ class Field:
     optional: bool = False
 
     def matches(self, text: str) -> bool:
-        return re.fullmatch(FIELD_FORMS[self.kind], text) is not None
+        return _field_form(self.kind).fullmatch(text) is not None
 
 
 @dataclass(frozen=True)
@@ -127,13 +127,24 @@ class Command:
         return self.compass and not self.motion
 
 
+@lru_cache(maxsize=None)
+def _field_form(kind: str) -> re.Pattern:
+    return re.compile(FIELD_FORMS[kind])
+
+
+@lru_cache(maxsize=256)
+def _positional_and_keyed(fields: tuple[Field, ...]) -> tuple[tuple[Field, ...], tuple[Field, ...]]:
+    return tuple(f for f in fields if f.key is None), tuple(f for f in fields if f.key is not None)
+
+
 def fields_problem(fields: tuple[Field, ...], words) -> str | None:
     """Checks values against their table forms: positional ones in order, KEY=VALUE ones by key
     (an optional one may be absent; a key the table does not name is left for a newer firmware).
     A NaN, an infinity or an exponent where the table says DEG never reaches the app."""
+    if not fields:  # nothing to check (PING's reply, every second exchange of a motion)
+        return None
     words = list(words)
-    positional = [f for f in fields if f.key is None]
-    keyed = [f for f in fields if f.key is not None]
+    positional, keyed = _positional_and_keyed(fields)
     if len(words) < len(positional):
         return f"{len(positional)} value(s) expected, {len(words)} given"
     for f, w in zip(positional, words):

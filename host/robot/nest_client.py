@@ -38,6 +38,7 @@ or `Outbox(OUTBOX).set_aside()`.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
@@ -66,6 +67,7 @@ class NestRefused(UserError):
     """The server answered no for a reason retrying will not change (token, role, bad data)."""
 
 
+@functools.lru_cache(maxsize=1)
 def _models():
     from host.nest.models import Claim, Event, NewPheromone, Pose  # heavy: pydantic, the server's models
     return {"claim": Claim, "pheromone": NewPheromone, "pose": Pose, "event": Event}
@@ -112,6 +114,7 @@ CREATE TABLE IF NOT EXISTS settled (
 
 
 SYNC_MODES = ("full", "normal")
+_SETTLE_CHUNK = 500  # ids a settle names in one statement (SQLite allows 32,766 parameters)
 
 
 class Outbox:
@@ -165,11 +168,12 @@ class Outbox:
             return value
 
     def _next(self, name: str) -> int:
-        """The counter's next value, in the open transaction."""
-        row = self._db.execute("SELECT value FROM counters WHERE name = ?", (name,)).fetchone()
-        value = 0 if row is None else row[0] + 1
-        self._db.execute("INSERT OR REPLACE INTO counters (name, value) VALUES (?, ?)", (name, value))
-        return value
+        """The counter's next value, in the open transaction (0 the first time)."""
+        row = self._db.execute("UPDATE counters SET value = value + 1 WHERE name = ? RETURNING value", (name,)).fetchone()
+        if row is not None:
+            return row[0]
+        self._db.execute("INSERT INTO counters (name, value) VALUES (?, 0)", (name,))
+        return 0
 
     def put(self, kind: str, run: str | None, body: dict, made_at: float | None = None,
             counter: str | None = None) -> int | None:
@@ -275,15 +279,19 @@ class Outbox:
                 self._db.execute("PRAGMA synchronous=NORMAL")
             try:
                 self._db.execute("BEGIN IMMEDIATE")
-                for i in ids:
-                    row = self._db.execute("SELECT kind, run, body FROM outbox WHERE id = ?", (i,)).fetchone()
-                    if row is None:
-                        continue
-                    if row[0] in ("claim", "pheromone") or status >= 400:
-                        self._db.execute("INSERT INTO settled (kind, run, body, status, answer, settled_at) "
-                                         "VALUES (?, ?, ?, ?, ?, ?)", (*row, status, json.dumps(answer), time.time()))
-                    self._db.execute("DELETE FROM outbox WHERE id = ?", (i,))
-                    self._checked.discard(i)
+                ids = list(dict.fromkeys(ids))  # each once, in order
+                for start in range(0, len(ids), _SETTLE_CHUNK):  # a statement's ids, a bounded number
+                    chunk = ids[start:start + _SETTLE_CHUNK]
+                    marks = ",".join("?" * len(chunk))
+                    found = {r[0]: r[1:] for r in self._db.execute(
+                        f"SELECT id, kind, run, body FROM outbox WHERE id IN ({marks})", chunk)}
+                    kept = [(*found[i], status, json.dumps(answer), time.time()) for i in chunk
+                            if i in found and (found[i][0] in ("claim", "pheromone") or status >= 400)]
+                    if kept:  # in the order delivered
+                        self._db.executemany("INSERT INTO settled (kind, run, body, status, answer, settled_at) "
+                                             "VALUES (?, ?, ?, ?, ?, ?)", kept)
+                    self._db.execute(f"DELETE FROM outbox WHERE id IN ({marks})", chunk)
+                    self._checked.difference_update(found)
                 self._db.execute("COMMIT")
             finally:
                 if self._sync == "FULL":
