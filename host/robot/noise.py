@@ -29,6 +29,14 @@ def _worker() -> ThreadPoolExecutor:
         return _executor
 
 
+def normal_float32(rng, loc: float, scale: float, shape) -> np.ndarray:
+    """`rng.normal(loc, scale, shape)` as float32, from a Generator or a PrefetchedNormals (whose
+    worker casts it ahead)."""
+    if isinstance(rng, PrefetchedNormals):
+        return rng.normal_float32(loc, scale, shape)
+    return rng.normal(loc, scale, shape).astype(np.float32)
+
+
 class PrefetchedNormals:
     """Stands for a Generator that only ever draws `normal(loc, scale, shape)` of one shape.
 
@@ -43,7 +51,6 @@ class PrefetchedNormals:
         self._state_after: dict | None = None  # the stream's state once the pending block is drawn
         self._foreign = False  # the stream moved between the block's order and its draw
         self._scaled: tuple | None = None  # (loc, scale, the pending block as float32 for them)
-        self._last: tuple[float, float] | None = None  # the loc and scale last asked for
 
     def normal(self, loc: float, scale: float, size) -> np.ndarray:
         return loc + scale * self._take(loc, scale, size)[0]
@@ -66,8 +73,8 @@ class PrefetchedNormals:
                 raise RuntimeError("the render stream was drawn from beside its prefetched camera noise")
             if self._scaled is not None and self._scaled[:2] == (loc, scale):
                 scaled = self._scaled[2]
-        self._last = (loc, scale)
-        self._next = _worker().submit(self._fill, self.rng.bit_generator.state, self._last)
+        # the next block, cast in the worker for this loc and scale (a camera's noise does not change)
+        self._next = _worker().submit(self._fill, self.rng.bit_generator.state, (loc, scale))
         return z, scaled
 
     def _fill(self, ordered_at: dict, last: tuple[float, float]) -> np.ndarray:

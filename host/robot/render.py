@@ -11,16 +11,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from harvester_common.units import BEACON_RADIUS_CM
 
+from .noise import PrefetchedNormals, normal_float32
 from .tags import tag_image, tag_matrix
-
-if TYPE_CHECKING:
-    from .noise import PrefetchedNormals
 
 BEACON_HEIGHT_CM = 33.0
 LENS_BLUR_SIGMA = 0.7  # px: the front camera's lens softness
@@ -236,8 +233,7 @@ def beacon_frame(scene: BeaconScene, rng: "np.random.Generator | PrefetchedNorma
             keep_lo, keep_hi = max(0, first - _BLUR_REACH), min(w, end + _BLUR_REACH)
             img[:, keep_lo:keep_hi] = cv2.GaussianBlur(strip, (0, 0), LENS_BLUR_SIGMA)[:, keep_lo - lo:keep_hi - lo]
     if scene.noise_sd > 0:
-        img += (rng.normal_float32(0.0, scene.noise_sd, img.shape) if hasattr(rng, "normal_float32")
-                else rng.normal(0.0, scene.noise_sd, img.shape).astype(np.float32))
+        img += normal_float32(rng, 0.0, scene.noise_sd, img.shape)
     return cv2.cvtColor(np.clip(img, 0, 255, out=img).astype(np.uint8), cv2.COLOR_GRAY2BGR)
 
 

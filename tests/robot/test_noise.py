@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from host.robot.noise import PrefetchedNormals
+from host.robot.noise import PrefetchedNormals, normal_float32
 from host.robot.render import BeaconScene, beacon_frame
 
 
@@ -49,3 +49,15 @@ def test_the_float32_noise_is_the_cast_of_the_same_draws_whatever_the_scale_aske
         want = direct.normal(loc, scale, shape).astype(np.float32)
         got = prefetched.normal_float32(loc, scale, shape)
         assert got.dtype == np.float32 and np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("seed", [3, 11])
+def test_normal_float32_is_the_cast_of_the_streams_draws_from_either_source(seed):
+    """A Generator's and a PrefetchedNormals' float32 noise, frame after frame, are the cast of
+    `normal(loc, scale, shape)` drawn from the same stream, bit for bit."""
+    reference = np.random.default_rng(seed)
+    plain, prefetched = np.random.default_rng(seed), PrefetchedNormals(np.random.default_rng(seed), (48, 64))
+    for loc, scale in [(0.0, 2.0), (0.0, 2.0), (1.5, 0.5), (0.0, 2.0)]:
+        want = reference.normal(loc, scale, (48, 64)).astype(np.float32)
+        for got in (normal_float32(plain, loc, scale, (48, 64)), normal_float32(prefetched, loc, scale, (48, 64))):
+            assert got.dtype == np.float32 and np.array_equal(got.view(np.uint32), want.view(np.uint32))
