@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,7 +50,12 @@ def t_test(a, b, welch: bool = True) -> TTest:
     b = np.asarray(b, dtype=np.float64)
     if a.size < 2 or b.size < 2:
         return TTest(math.nan, math.nan, math.nan, int(a.size), int(b.size), welch)
-    r = _scipy.ttest_ind(a, b, equal_var=not welch)
+    with warnings.catch_warnings():
+        if np.ptp(a) == 0 or np.ptp(b) == 0:
+            # scipy warns of lost precision for a sample of equal values, whose variance is exactly 0
+            # (counts of tags often are): its result is right, and the warning would say otherwise
+            warnings.filterwarnings("ignore", "Precision loss occurred", RuntimeWarning)
+        r = _scipy.ttest_ind(a, b, equal_var=not welch)
     return TTest(float(r.statistic), float(r.df), float(r.pvalue), int(a.size), int(b.size), welch)
 
 

@@ -60,3 +60,19 @@ def test_fieller_is_unbounded_when_the_denominator_may_be_zero():
     point, lo, hi = fieller_paired(a, b)
     assert point == pytest.approx(a.mean() / b.mean()) and math.isnan(lo) and math.isnan(hi)
     assert all(map(math.isnan, fieller_paired([1.0], [2.0])[1:]))  # one pair: no interval
+
+
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize("a, b", [([41, 41, 41], [38, 44, 40]), ([12, 12, 12], [12, 12, 12]), ([3, 3], [5, 5])])
+def test_a_sample_of_equal_counts_is_tested_without_a_warning_and_as_scipy_computes_it(a, b):
+    """Equal counts (a variance of exactly 0) are no loss of precision: no warning, and scipy's values."""
+    import warnings
+
+    from sim.experiments.stats import t_test
+
+    r = t_test(a, b)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        want = scipy_stats.ttest_ind(np.asarray(a, float), np.asarray(b, float), equal_var=False)
+    for got, expected in ((r.t, want.statistic), (r.p, want.pvalue), (r.df, want.df)):
+        assert (math.isnan(got) and math.isnan(expected)) or got == expected
