@@ -115,6 +115,7 @@ CREATE TABLE IF NOT EXISTS settled (
 
 SYNC_MODES = ("full", "normal")
 _SETTLE_CHUNK = 500  # ids a settle names in one statement (SQLite allows 32,766 parameters)
+_RETURNING = sqlite3.sqlite_version_info >= (3, 35)  # UPDATE … RETURNING (older SQLite: a select first)
 
 
 class Outbox:
@@ -169,9 +170,16 @@ class Outbox:
 
     def _next(self, name: str) -> int:
         """The counter's next value, in the open transaction (0 the first time)."""
-        row = self._db.execute("UPDATE counters SET value = value + 1 WHERE name = ? RETURNING value", (name,)).fetchone()
-        if row is not None:
-            return row[0]
+        if _RETURNING:  # one statement a record
+            row = self._db.execute("UPDATE counters SET value = value + 1 WHERE name = ? RETURNING value",
+                                   (name,)).fetchone()
+            if row is not None:
+                return row[0]
+        else:
+            row = self._db.execute("SELECT value FROM counters WHERE name = ?", (name,)).fetchone()
+            if row is not None:
+                self._db.execute("UPDATE counters SET value = ? WHERE name = ?", (row[0] + 1, name))
+                return row[0] + 1
         self._db.execute("INSERT INTO counters (name, value) VALUES (?, 0)", (name,))
         return 0
 

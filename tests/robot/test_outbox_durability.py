@@ -198,3 +198,20 @@ def test_a_groups_records_are_on_disk_before_the_robot_waits_for_the_nest(tmp_pa
         assert other.execute("SELECT COUNT(*) FROM outbox").fetchone()[0] == 2
         other.close()
     client.close()
+
+
+@pytest.mark.parametrize("returning", [True, False])
+def test_a_counter_counts_from_zero_across_reopening_with_or_without_returning(tmp_path, monkeypatch, returning):
+    """The sequence numbers are 0, 1, 2, … per counter and go on after the outbox is opened again,
+    whether this SQLite has UPDATE … RETURNING (3.35 and later) or not."""
+    from host.robot import nest_client
+
+    monkeypatch.setattr(nest_client, "_RETURNING", returning)
+    path = tmp_path / "outbox.sqlite"
+    box = nest_client.Outbox(path)
+    assert [box.next_counter("pose") for _ in range(3)] == [0, 1, 2]
+    assert box.next_counter("event") == 0
+    box.close()
+    box = nest_client.Outbox(path)
+    assert (box.next_counter("pose"), box.next_counter("event")) == (3, 1)
+    box.close()
