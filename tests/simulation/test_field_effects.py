@@ -113,6 +113,10 @@ def _base_tree() -> Path | None:
 
 
 def _run(tree: Path, *args, cwd: Path):
+    """`harvester ARGS` of that tree: the base commit's in an interpreter of its own (its own
+    modules), this tree's in this process (tests/in_process.py: the same main and output)."""
+    if tree == ROOT:
+        return harvester_here(*args, check=True, cwd=cwd).stdout
     env = {**__import__("os").environ, "CI": "true", "PYTHONPATH": str(tree)}
     proc = subprocess.run([sys.executable, "-m", "sim.cli", *map(str, args)], capture_output=True, text=True,
                           cwd=cwd, env=env, timeout=900)
