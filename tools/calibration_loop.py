@@ -114,8 +114,9 @@ def calibrate(a, work: Path, out: Path, log: list[str]) -> Path:
     return model
 
 
-def _check_evolution(evo: Path, a, error_sha: str | None, error_name: str, effects: str | None) -> None:
-    """An evolution in --work (finished or not) was started with the settings asked for."""
+def _check_evolution(evo: Path, a, error_sha: str | None, error_name: str | None, effects: str | None) -> None:
+    """An evolution in --work (finished or not) was started with the settings asked for (its error
+    model too, unless error_name is None: not known before the fit)."""
     cfg = _read_json(evo / "config.json")
     ga, world = cfg.get("ga") or {}, cfg.get("world") or {}
     fe = world.get("field_effects") or {}
@@ -127,9 +128,27 @@ def _check_evolution(evo: Path, a, error_sha: str | None, error_name: str, effec
     want = {"population": a.population, "generations": a.generations, "evaluations": a.evaluations,
             "seed": a.seed, "robots": a.robots, "distribution": a.distribution, "error": error_sha or error_name,
             "field effects": effects, "field preset": a.field_preset if effects else None}
+    if error_name is None:
+        del want["error"]
     for key, value in want.items():
         if got[key] != value:
             _refuse(evo, f"{key} {got[key]}, not {value}")
+
+
+def _effects(field: list) -> str | None:
+    """The field effects an evolution's options ask for, as its config.json records them."""
+    effects = field[field.index("--field-effects") + 1] if "--field-effects" in field else None
+    return None if effects == "none" else effects  # config.json records no field effects as none
+
+
+def check_evolutions(a, work: Path, fields: dict[str, list]) -> None:
+    """Before any step runs (the calibration's fit alone takes seconds): an evolution already in
+    --work made with other settings is refused, as evolve() would refuse it after the fit. The
+    fitted model's hash waits for the fit."""
+    for name, field in fields.items():
+        evo = work / f"evolve-{name}"
+        if (evo / "config.json").exists():
+            _check_evolution(evo, a, None, None if name == "fitted" else "none", _effects(field))
 
 
 def evolve(a, name: str, error: Path | str, field: list, work: Path, log: list[str]) -> Path:
@@ -138,8 +157,7 @@ def evolve(a, name: str, error: Path | str, field: list, work: Path, log: list[s
 
     evo = work / f"evolve-{name}"
     sha = hashlib.sha256(Path(error).read_bytes()).hexdigest() if isinstance(error, Path) else None
-    effects = field[field.index("--field-effects") + 1] if "--field-effects" in field else None
-    effects = None if effects == "none" else effects  # config.json records no field effects as none
+    effects = _effects(field)
     workers = ["--workers", a.workers] if a.workers else []
     argv = ["evolve", "--distribution", a.distribution, "--robots", a.robots, "--error", error, *field,
             "--population", a.population, "--generations", a.generations, "--evaluations", a.evaluations,
@@ -582,11 +600,13 @@ def loop(a) -> dict:
     if not a.iant_strategy.is_file():
         raise UserError(f"--iant-strategy {a.iant_strategy}: no such file")
 
+    field = ["--field-effects", "all", "--field-preset", a.field_preset]
+    check_evolutions(a, work, {"fitted": field, "no-error": ["--field-effects", "none"]})
+
     # 1. calibrate the virtual robots and fit their model
     model = calibrate(a, work, out, log)
 
     # 2. evolve for the fitted model with the field effects on, and without error with them off
-    field = ["--field-effects", "all", "--field-preset", a.field_preset]
     evolved = {"fitted": evolve(a, "fitted", model, field, work, log),
                "no-error": evolve(a, "no-error", "none", ["--field-effects", "none"], work, log)}
     paths = {}

@@ -142,6 +142,7 @@ def test_a_second_run_resumes_and_a_contradicting_one_is_refused(loop, repo_root
     assert other.returncode == 2
     assert other.stderr.strip().splitlines()[-1].endswith(
         "evolve-fitted: made with population 4, not 5; remove it (or give another --work) to run that step again")
+    assert "harvester " not in other.stdout  # refused before any step ran (the calibration's fit takes seconds)
 
 
 def test_the_readme_block_is_rendered_from_loop_json(loop, script, tmp_path):
