@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from in_process import run_here
+
 pytestmark = pytest.mark.slow
 
 TINY = ["--robots", "2", "--calibration-robots", "2", "--calibration-rounds", "9", "--calibration-minutes", "30",
@@ -23,26 +25,26 @@ TINY = ["--robots", "2", "--calibration-robots", "2", "--calibration-rounds", "9
 PAIRS = (("fitted", "iant"), ("fitted", "no-error"))
 
 
-def _loop(repo_root, work, out, extra=()):
-    return subprocess.run([sys.executable, str(repo_root / "tools" / "calibration_loop.py"), "--work", str(work),
-                           "--out", str(out), *TINY, *extra], check=False, capture_output=True, text=True, timeout=900,
-                          cwd=repo_root)
-
-
-@pytest.fixture(scope="module")
-def loop(repo_root, tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("loop")
-    done = _loop(repo_root, tmp / "work", tmp / "out")
-    assert done.returncode == 0, done.stderr[-3000:]
-    return tmp, done
-
-
 @pytest.fixture(scope="module")
 def script(repo_root):
     spec = importlib.util.spec_from_file_location("calibration_loop", repo_root / "tools" / "calibration_loop.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def _loop(script, work, out, extra=()):
+    """The script's main in this process (tests/in_process.py): its output, files and exit status as
+    `python tools/calibration_loop.py ARGS` gives them; its steps are `harvester` processes of their own."""
+    return run_here(script.main, ["--work", str(work), "--out", str(out), *TINY, *extra], cwd=script.ROOT)
+
+
+@pytest.fixture(scope="module")
+def loop(script, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("loop")
+    done = _loop(script, tmp / "work", tmp / "out")
+    assert done.returncode == 0, done.stderr[-3000:]
+    return tmp, done
 
 
 def _table(path) -> list[dict]:
@@ -128,17 +130,17 @@ def test_each_strategy_was_evolved_in_its_own_world(loop, repo_root):
         json.loads((repo_root / "firmware" / "default_strategy.json").read_text())
 
 
-def test_a_second_run_resumes_and_a_contradicting_one_is_refused(loop, repo_root):
+def test_a_second_run_resumes_and_a_contradicting_one_is_refused(loop, script):
     tmp, _ = loop
     out = tmp / "out"
     before = (out / "trials.csv").read_text(), json.loads((out / "loop.json").read_text())
-    again = _loop(repo_root, tmp / "work", out)
+    again = _loop(script, tmp / "work", out)
     assert again.returncode == 0, again.stderr[-3000:]
     assert again.stdout.count("(done before)") == 3  # the calibration and both evolutions
     assert "6 trials (6 finished before, 0 now)" in again.stdout
     assert (out / "trials.csv").read_text() == before[0]
     assert json.loads((out / "loop.json").read_text())["field"] == before[1]["field"]
-    other = _loop(repo_root, tmp / "work", out, ["--population", "5"])
+    other = _loop(script, tmp / "work", out, ["--population", "5"])
     assert other.returncode == 2
     assert other.stderr.strip().splitlines()[-1].endswith(
         "evolve-fitted: made with population 4, not 5; remove it (or give another --work) to run that step again")
@@ -162,16 +164,15 @@ def test_the_readme_block_is_rendered_from_loop_json(loop, script, tmp_path):
         assert f"**{x} − {y}**, in the virtual field: {d['mean']:+.1f} tags" in text
 
 
-def test_report_only_rewrites_the_summary_from_loop_json(loop, repo_root):
+def test_report_only_rewrites_the_summary_from_loop_json(loop, script, repo_root):
     tmp, _ = loop
     out = tmp / "out"
     before = (out / "summary.md").read_text()
     (out / "summary.md").unlink()
+    # the script itself, as a file run by Python (the other tests run its main in this process)
     done = subprocess.run([sys.executable, str(repo_root / "tools" / "calibration_loop.py"), "--out", str(out),
                            "--report-only"], check=False, capture_output=True, text=True, timeout=300, cwd=repo_root)
     assert done.returncode == 0, done.stderr[-2000:]
     assert (out / "summary.md").read_text() == before
-    missing = subprocess.run([sys.executable, str(repo_root / "tools" / "calibration_loop.py"), "--out",
-                              str(tmp / "nowhere"), "--report-only"], check=False, capture_output=True, text=True, timeout=300,
-                             cwd=repo_root)
+    missing = run_here(script.main, ["--out", str(tmp / "nowhere"), "--report-only"], cwd=script.ROOT)
     assert missing.returncode == 2 and "no loop.json" in missing.stderr and "Traceback" not in missing.stderr
