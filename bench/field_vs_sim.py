@@ -413,7 +413,7 @@ def parse_ints(text: str) -> list[int]:
     return out
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--robots", default="1,3,6")
     ap.add_argument("--distributions", default="clustered,powerlaw,random")
@@ -427,7 +427,7 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "field-vs-sim")
     ap.add_argument("--readme", action="store_true", help="write the tables into README.md")
     ap.add_argument("--render", action="store_true", help="the report again from --out's CSVs, running nothing")
-    a = ap.parse_args()
+    a = ap.parse_args(argv)
     try:
         a.robots = parse_ints(a.robots)
         a.seeds = parse_ints(a.seeds)
@@ -466,7 +466,7 @@ def main() -> int:
                 "trials_commit": (previous.get("trials_commit") or previous.get("commit") or commit)
                 if len(before) == len(specs) else commit, "cores": os.cpu_count(),
                 "load": f"{min(loads):.1f}–{max(loads):.1f}", "wall_h": (time.monotonic() - t0) / 3600.0,
-                "command": "python bench/field_vs_sim.py " + " ".join(sys.argv[1:])}
+                "command": "python bench/field_vs_sim.py " + " ".join(sys.argv[1:] if argv is None else argv)}
         meta["about"] = about(meta)
         a.out.mkdir(parents=True, exist_ok=True)
         write_json_atomic(a.out / "run.json", meta)

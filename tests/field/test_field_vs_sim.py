@@ -5,13 +5,14 @@ size, its report rendered again from its CSVs alone."""
 from __future__ import annotations
 
 import importlib.util
+import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from in_process import run_here
 
 ROOT = Path(__file__).resolve().parents[2]
 _spec = importlib.util.spec_from_file_location("field_vs_sim", ROOT / "bench" / "field_vs_sim.py")
@@ -62,11 +63,12 @@ def test_a_gap_is_named_only_when_the_ablation_accounts_for_it():
 
 @pytest.mark.slow
 def test_the_bench_runs_end_to_end_and_renders_from_its_csvs(tmp_path):
+    """The bench's main in this process (tests/in_process.py: its files and exit status as the
+    script's; the trials are processes of their own, as the batch runs them)."""
     work, out = tmp_path / "work", tmp_path / "out"
-    argv = [sys.executable, str(ROOT / "bench" / "field_vs_sim.py"), "--robots", "2", "--distributions", "random",
-            "--seeds", "1:2", "--minutes", "0.5", "--ablation-robots", "2", "--prediction-runs", "3",
-            "--workers", "1", "--work", str(work), "--out", str(out)]
-    done = subprocess.run(argv, capture_output=True, text=True, cwd=tmp_path)
+    argv = ["--robots", "2", "--distributions", "random", "--seeds", "1:2", "--minutes", "0.5", "--ablation-robots",
+            "2", "--prediction-runs", "3", "--workers", "1", "--work", str(work), "--out", str(out)]
+    done = run_here(fvs.main, argv, cwd=tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
     for name in ("trials.csv", "agreement.csv", "ablation.csv", "report.md", "agreement.png", "run.json"):
         assert (out / name).is_file(), name
@@ -78,9 +80,10 @@ def test_the_bench_runs_end_to_end_and_renders_from_its_csvs(tmp_path):
     field = [t["collected"] * 120 for t in trials if not t["pass_through"]]
     assert cell["field_mean"] == pytest.approx(np.mean(field), abs=1e-3)
     report = (out / "report.md").read_text()
+    assert json.loads((out / "run.json").read_text())["command"] == "python bench/field_vs_sim.py " + " ".join(argv)
     # the report again from the CSVs alone: the same tables
     (work / "trials").rename(work / "gone")
-    again = subprocess.run(argv + ["--render"], capture_output=True, text=True, cwd=tmp_path)
+    again = run_here(fvs.main, argv + ["--render"], cwd=tmp_path)
     assert again.returncode == 0, again.stderr[-2000:]
     assert (out / "report.md").read_text() == report
     assert math.isfinite(cell["prediction_mean"])
