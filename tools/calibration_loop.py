@@ -6,7 +6,8 @@ firmware/default_strategy.json) and with a strategy the same GA evolved without 
     .venv/bin/python tools/calibration_loop.py [--work runs/calibration-loop] [--out results/calibration]
         [--workers N] [--readme]
 
-Every step is a documented `harvester` command (printed as it runs), except the field trials,
+Every step is a documented `harvester` command (printed as it runs; the CLI's main, run in this
+process), except the field trials,
 which run as one batch on the project's executor (host.field.batch.run_batch: what `harvester
 trial --virtual --seeds …` runs, here with the three strategies in one batch so that every
 worker stays busy). A step whose output exists is not run again, so an interrupted loop goes on
@@ -25,6 +26,7 @@ import csv
 import io
 import json
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -38,7 +40,6 @@ if str(ROOT) not in sys.path:  # run as a file: this checkout's packages
 from harvester_common.errors import UserError
 from sim.field_effects import make_field_effects
 
-HARVESTER = [sys.executable, "-m", "sim.cli"]
 IANT_STRATEGY = ROOT / "firmware" / "default_strategy.json"
 # The three strategies, in the order of every table: the loop's own, then the two it is compared with.
 NAMES = ("fitted", "no-error", "iant")
@@ -68,12 +69,42 @@ def run(argv: list, log: list[str], done: bool = False) -> str:
         return ""
     print(line, flush=True)
     t = time.monotonic()
-    res = subprocess.run(HARVESTER + argv, check=False, cwd=ROOT, capture_output=True, text=True)
-    if res.returncode != 0:
-        sys.stderr.write(res.stderr)
-        raise UserError(f"step failed (exit {res.returncode}): {line}")
+    code, stdout, stderr = harvester(argv)
+    if code != 0:
+        sys.stderr.write(stderr)
+        raise UserError(f"step failed (exit {code}): {line}")
     print(f"  ({time.monotonic() - t:.0f} s)", flush=True)
-    return res.stdout
+    return stdout
+
+
+def harvester(argv: list[str]) -> tuple[int, str, str]:
+    """`harvester ARGV` from the checkout, in this process: the CLI's own main (sim.cli.main, what
+    `python -m sim.cli` runs), what it prints captured, as sys.argv shows it; (status, out, err).
+    In this process rather than a new interpreter for each step, which would import numpy, numba,
+    scipy and matplotlib again (a second or two a step). An unexpected error is a failed step with
+    its traceback, as the step's own process would end."""
+    import traceback
+    from contextlib import redirect_stderr, redirect_stdout
+
+    from sim import cli
+
+    out, err = io.StringIO(), io.StringIO()
+    saved_cwd, saved_argv = os.getcwd(), sys.argv
+    try:
+        os.chdir(ROOT)
+        sys.argv = [cli.__file__, *argv]
+        with redirect_stdout(out), redirect_stderr(err):
+            try:
+                code = cli.main(argv)
+            except SystemExit as exc:  # argparse's usage errors
+                code = 0 if exc.code is None else exc.code if isinstance(exc.code, int) else 2
+            except Exception:  # noqa: BLE001 - reported as the step's failure, with its traceback
+                traceback.print_exc()
+                code = 1
+    finally:
+        sys.argv = saved_argv
+        os.chdir(saved_cwd)
+    return code, out.getvalue(), err.getvalue()
 
 
 def _read_json(path: Path) -> dict:
