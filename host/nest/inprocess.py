@@ -32,12 +32,29 @@ def free_loopback_port() -> int:
         return s.getsockname()[1]
 
 
+def reserved_loopback_socket() -> socket.socket:
+    """A loopback socket bound to a free port and kept bound: no other socket can take the port
+    until the server listens on it. (A port only found free, then bound again by the server a
+    moment later, can be taken in between: by another trial starting beside this one, or by a
+    client's connection, whose ephemeral ports come from the same range.)"""
+    s = socket.socket()
+    try:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as uvicorn binds
+        s.bind(("127.0.0.1", 0))
+    except OSError:
+        s.close()
+        raise
+    return s
+
+
 class InProcessServer:
     def __init__(self, db_path: Path, port: int = 0, clock=None, sync: str = "full"):
         self.db_path = Path(db_path)
         self.clock = clock  # unix seconds; a virtual trial's runs follow its simulated clock
         self.sync = sync  # the writer's commits (host.nest.db.connect)
-        self.port = port or free_loopback_port()
+        # port 0: a free port, held from now on (the first start() serves on this very socket)
+        self._reserved = reserved_loopback_socket() if not port else None
+        self.port = port or self._reserved.getsockname()[1]
         self.url = f"http://127.0.0.1:{self.port}"
         self._server = self._thread = None
 
@@ -49,7 +66,11 @@ class InProcessServer:
 
         self._server = _Server(uvicorn.Config(create_app(self.db_path, sync=self.sync, **({"clock": self.clock} if self.clock else {})), host="127.0.0.1", port=self.port,
                                                      log_level="warning", lifespan="on"))
-        self._thread = threading.Thread(target=self._server.run, name="nest-server", daemon=True)
+        # the reserved socket on the first start (asyncio listens on it; uvicorn closes it at the
+        # stop); a start after a stop binds the same port again, as a restarted server does
+        sockets, self._reserved = ([self._reserved] if self._reserved is not None else None), None
+        self._thread = threading.Thread(target=self._server.run, kwargs={"sockets": sockets}, name="nest-server",
+                                        daemon=True)
         self._thread.start()
         deadline = time.monotonic() + timeout
         while not self._server.started:
@@ -59,6 +80,9 @@ class InProcessServer:
         return self
 
     def stop(self) -> None:
+        if self._reserved is not None:  # never started
+            self._reserved.close()
+            self._reserved = None
         if self._server is not None:
             self._server.should_exit = True
             self._thread.join(timeout=20)

@@ -109,3 +109,34 @@ def test_an_exception_in_the_app_is_a_500_as_uvicorn_gives():
             c.get("/anything")
     loop.call_soon_threadsafe(loop.stop)
     thread.join(5)
+
+
+def test_a_server_on_any_port_holds_it_from_when_it_is_made_and_serves_on_it(tmp_path):
+    """Between the free port being found and the server listening on it, nothing else can take it
+    (a trial starting beside this one, or a client's ephemeral port): it stays bound from the
+    moment the server is made. A start after a stop listens on the same port again."""
+    import errno
+    import socket
+
+    from host.nest import db
+    from host.nest.inprocess import InProcessServer
+
+    db.connect(tmp_path / "nest.db").close()
+    server = InProcessServer(tmp_path / "nest.db")
+    try:
+        with socket.socket() as other, pytest.raises(OSError) as taken:
+            other.bind(("127.0.0.1", server.port))
+        assert taken.value.errno == errno.EADDRINUSE
+        for _ in range(2):
+            server.start(timeout=20)
+            assert httpx.get(server.url + "/api/v1/health", timeout=10).status_code == 200
+            server.stop()
+            with pytest.raises(httpx.ConnectError):
+                httpx.get(server.url + "/api/v1/health", timeout=10)
+    finally:
+        server.stop()
+    # one never started lets its port go
+    idle = InProcessServer(tmp_path / "nest.db")
+    idle.stop()
+    with socket.socket() as other:
+        other.bind(("127.0.0.1", idle.port))
