@@ -6,7 +6,8 @@ firmware/default_strategy.json) and with a strategy the same GA evolved without 
     .venv/bin/python tools/calibration_loop.py [--work runs/calibration-loop] [--out results/calibration]
         [--workers N] [--readme]
 
-Every step is a documented `harvester` command (printed as it runs), except the field trials,
+Every step is a documented `harvester` command (printed as it runs; the CLI's main, run in this
+process), except the field trials,
 which run as one batch on the project's executor (host.field.batch.run_batch: what `harvester
 trial --virtual --seeds …` runs, here with the three strategies in one batch so that every
 worker stays busy). A step whose output exists is not run again, so an interrupted loop goes on
@@ -25,6 +26,7 @@ import csv
 import io
 import json
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -38,7 +40,6 @@ if str(ROOT) not in sys.path:  # run as a file: this checkout's packages
 from harvester_common.errors import UserError
 from sim.field_effects import make_field_effects
 
-HARVESTER = [sys.executable, "-m", "sim.cli"]
 IANT_STRATEGY = ROOT / "firmware" / "default_strategy.json"
 # The three strategies, in the order of every table: the loop's own, then the two it is compared with.
 NAMES = ("fitted", "no-error", "iant")
@@ -68,12 +69,42 @@ def run(argv: list, log: list[str], done: bool = False) -> str:
         return ""
     print(line, flush=True)
     t = time.monotonic()
-    res = subprocess.run(HARVESTER + argv, check=False, cwd=ROOT, capture_output=True, text=True)
-    if res.returncode != 0:
-        sys.stderr.write(res.stderr)
-        raise UserError(f"step failed (exit {res.returncode}): {line}")
+    code, stdout, stderr = harvester(argv)
+    if code != 0:
+        sys.stderr.write(stderr)
+        raise UserError(f"step failed (exit {code}): {line}")
     print(f"  ({time.monotonic() - t:.0f} s)", flush=True)
-    return res.stdout
+    return stdout
+
+
+def harvester(argv: list[str]) -> tuple[int, str, str]:
+    """`harvester ARGV` from the checkout, in this process: the CLI's own main (sim.cli.main, what
+    `python -m sim.cli` runs), what it prints captured, as sys.argv shows it; (status, out, err).
+    In this process rather than a new interpreter for each step, which would import numpy, numba,
+    scipy and matplotlib again (a second or two a step). An unexpected error is a failed step with
+    its traceback, as the step's own process would end."""
+    import traceback
+    from contextlib import redirect_stderr, redirect_stdout
+
+    from sim import cli
+
+    out, err = io.StringIO(), io.StringIO()
+    saved_cwd, saved_argv = os.getcwd(), sys.argv
+    try:
+        os.chdir(ROOT)
+        sys.argv = [cli.__file__, *argv]
+        with redirect_stdout(out), redirect_stderr(err):
+            try:
+                code = cli.main(argv)
+            except SystemExit as exc:  # argparse's usage errors
+                code = 0 if exc.code is None else exc.code if isinstance(exc.code, int) else 2
+            except Exception:  # noqa: BLE001 - reported as the step's failure, with its traceback
+                traceback.print_exc()
+                code = 1
+    finally:
+        sys.argv = saved_argv
+        os.chdir(saved_cwd)
+    return code, out.getvalue(), err.getvalue()
 
 
 def _read_json(path: Path) -> dict:
@@ -114,8 +145,9 @@ def calibrate(a, work: Path, out: Path, log: list[str]) -> Path:
     return model
 
 
-def _check_evolution(evo: Path, a, error_sha: str | None, error_name: str, effects: str | None) -> None:
-    """An evolution in --work (finished or not) was started with the settings asked for."""
+def _check_evolution(evo: Path, a, error_sha: str | None, error_name: str | None, effects: str | None) -> None:
+    """An evolution in --work (finished or not) was started with the settings asked for (its error
+    model too, unless error_name is None: not known before the fit)."""
     cfg = _read_json(evo / "config.json")
     ga, world = cfg.get("ga") or {}, cfg.get("world") or {}
     fe = world.get("field_effects") or {}
@@ -127,9 +159,27 @@ def _check_evolution(evo: Path, a, error_sha: str | None, error_name: str, effec
     want = {"population": a.population, "generations": a.generations, "evaluations": a.evaluations,
             "seed": a.seed, "robots": a.robots, "distribution": a.distribution, "error": error_sha or error_name,
             "field effects": effects, "field preset": a.field_preset if effects else None}
+    if error_name is None:
+        del want["error"]
     for key, value in want.items():
         if got[key] != value:
             _refuse(evo, f"{key} {got[key]}, not {value}")
+
+
+def _effects(field: list) -> str | None:
+    """The field effects an evolution's options ask for, as its config.json records them."""
+    effects = field[field.index("--field-effects") + 1] if "--field-effects" in field else None
+    return None if effects == "none" else effects  # config.json records no field effects as none
+
+
+def check_evolutions(a, work: Path, fields: dict[str, list]) -> None:
+    """Before any step runs (the calibration's fit alone takes seconds): an evolution already in
+    --work made with other settings is refused, as evolve() would refuse it after the fit. The
+    fitted model's hash waits for the fit."""
+    for name, field in fields.items():
+        evo = work / f"evolve-{name}"
+        if (evo / "config.json").exists():
+            _check_evolution(evo, a, None, None if name == "fitted" else "none", _effects(field))
 
 
 def evolve(a, name: str, error: Path | str, field: list, work: Path, log: list[str]) -> Path:
@@ -138,8 +188,7 @@ def evolve(a, name: str, error: Path | str, field: list, work: Path, log: list[s
 
     evo = work / f"evolve-{name}"
     sha = hashlib.sha256(Path(error).read_bytes()).hexdigest() if isinstance(error, Path) else None
-    effects = field[field.index("--field-effects") + 1] if "--field-effects" in field else None
-    effects = None if effects == "none" else effects  # config.json records no field effects as none
+    effects = _effects(field)
     workers = ["--workers", a.workers] if a.workers else []
     argv = ["evolve", "--distribution", a.distribution, "--robots", a.robots, "--error", error, *field,
             "--population", a.population, "--generations", a.generations, "--evaluations", a.evaluations,
@@ -582,11 +631,13 @@ def loop(a) -> dict:
     if not a.iant_strategy.is_file():
         raise UserError(f"--iant-strategy {a.iant_strategy}: no such file")
 
+    field = ["--field-effects", "all", "--field-preset", a.field_preset]
+    check_evolutions(a, work, {"fitted": field, "no-error": ["--field-effects", "none"]})
+
     # 1. calibrate the virtual robots and fit their model
     model = calibrate(a, work, out, log)
 
     # 2. evolve for the fitted model with the field effects on, and without error with them off
-    field = ["--field-effects", "all", "--field-preset", a.field_preset]
     evolved = {"fitted": evolve(a, "fitted", model, field, work, log),
                "no-error": evolve(a, "no-error", "none", ["--field-effects", "none"], work, log)}
     paths = {}
