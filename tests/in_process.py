@@ -7,28 +7,10 @@ tests/cli runs its table this way too."""
 
 from __future__ import annotations
 
-import io
 import os
 import subprocess
-import sys
-from contextlib import redirect_stderr, redirect_stdout
 
-
-def run_here(main, argv: list[str], cwd=None) -> subprocess.CompletedProcess:
-    """main(argv) in this process, from cwd, what it prints captured: a CompletedProcess as the
-    command's own process would give (argparse's SystemExit is its status)."""
-    out, err, saved_cwd = io.StringIO(), io.StringIO(), os.getcwd()
-    try:
-        if cwd is not None:
-            os.chdir(cwd)
-        with redirect_stdout(out), redirect_stderr(err):
-            try:
-                code = main(argv)
-            except SystemExit as exc:  # argparse's usage errors and --help
-                code = 0 if exc.code is None else exc.code
-    finally:
-        os.chdir(saved_cwd)
-    return subprocess.CompletedProcess(argv, code, out.getvalue(), err.getvalue())
+from sim.in_process import run_here  # noqa: F401 (the tests' runner of any command's main)
 
 
 def harvester_here(*args, check: bool = False, cwd=None) -> subprocess.CompletedProcess:
@@ -38,13 +20,11 @@ def harvester_here(*args, check: bool = False, cwd=None) -> subprocess.Completed
     from sim import cli
 
     argv = [str(a) for a in args]
-    saved_argv, ci = sys.argv, os.environ.get("CI")
-    sys.argv = [cli.__file__, *argv]  # an experiment records its command line from it
+    ci = os.environ.get("CI")
     os.environ["CI"] = "true"
     try:
-        proc = run_here(cli.main, argv, cwd)
+        proc = run_here(cli.main, argv, cwd, argv0=cli.__file__)  # an experiment records its command line
     finally:
-        sys.argv = saved_argv
         if ci is None:
             del os.environ["CI"]
         else:

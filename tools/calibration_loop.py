@@ -26,7 +26,6 @@ import csv
 import io
 import json
 import math
-import os
 import shutil
 import subprocess
 import sys
@@ -79,32 +78,24 @@ def run(argv: list, log: list[str], done: bool = False) -> str:
 
 def harvester(argv: list[str]) -> tuple[int, str, str]:
     """`harvester ARGV` from the checkout, in this process: the CLI's own main (sim.cli.main, what
-    `python -m sim.cli` runs), what it prints captured, as sys.argv shows it; (status, out, err).
-    In this process rather than a new interpreter for each step, which would import numpy, numba,
-    scipy and matplotlib again (a second or two a step). An unexpected error is a failed step with
-    its traceback, as the step's own process would end."""
+    `python -m sim.cli` runs) through sim.in_process.run_here, what it prints captured; (status,
+    out, err). In this process rather than a new interpreter for each step, which would import
+    numpy, numba, scipy and matplotlib again (a second or two a step). An unexpected error is a
+    failed step with its traceback, as the step's own process would end."""
     import traceback
-    from contextlib import redirect_stderr, redirect_stdout
 
     from sim import cli
+    from sim.in_process import run_here
 
-    out, err = io.StringIO(), io.StringIO()
-    saved_cwd, saved_argv = os.getcwd(), sys.argv
-    try:
-        os.chdir(ROOT)
-        sys.argv = [cli.__file__, *argv]
-        with redirect_stdout(out), redirect_stderr(err):
-            try:
-                code = cli.main(argv)
-            except SystemExit as exc:  # argparse's usage errors
-                code = 0 if exc.code is None else exc.code if isinstance(exc.code, int) else 2
-            except Exception:  # noqa: BLE001 - reported as the step's failure, with its traceback
-                traceback.print_exc()
-                code = 1
-    finally:
-        sys.argv = saved_argv
-        os.chdir(saved_cwd)
-    return code, out.getvalue(), err.getvalue()
+    def main(args):
+        try:
+            return cli.main(args)
+        except Exception:  # noqa: BLE001 - reported as the step's failure, with its traceback
+            traceback.print_exc()
+            return 1
+
+    proc = run_here(main, [str(a) for a in argv], ROOT, argv0=cli.__file__)
+    return proc.returncode, proc.stdout, proc.stderr
 
 
 def _read_json(path: Path) -> dict:

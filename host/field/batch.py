@@ -291,7 +291,7 @@ def _difference(old: dict, new: dict) -> str | None:
 # ----------------------------------------------------------------------------- the folder
 
 def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
+    fd = os.open(path, os.O_RDONLY)  # a file or a folder
     try:
         os.fsync(fd)
     finally:
@@ -303,14 +303,9 @@ def _fsync_tree(root: Path) -> None:
     databases may have committed without fsync (durability "crash"), its figures were written plainly."""
     for folder, _, files in os.walk(root):
         for name in files:
-            path = os.path.join(folder, name)
-            if os.path.islink(path) or not os.path.isfile(path):
-                continue
-            fd = os.open(path, os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
+            path = Path(folder) / name
+            if path.is_file() and not path.is_symlink():
+                _fsync_dir(path)
         _fsync_dir(Path(folder))
 
 

@@ -260,7 +260,7 @@ def cmd_trial(args) -> int:
                            calibration=args.calibration, hold_s=args.hold_seconds,
                            calibration_rounds=args.calibration_rounds, run_name=args.run, foxglove=args.foxglove,
                            foxglove_host=args.foxglove_host, decode_every_frame=args.decode_every_frame,
-                           durability=args.durability or "power-loss", robots_pass_through=args.robots_pass_through,
+                           durability=args.durability or TrialOptions.durability, robots_pass_through=args.robots_pass_through,
                            robots_over_tcp=args.robots_over_tcp, on_start=_started)
     trial = Trial(options)
     rec = trial.run()
@@ -310,7 +310,7 @@ def batch_specs(args) -> list:
                       robot_profile=args.robot_profile, firmware=args.firmware, speed=speed,
                       prediction_runs=args.prediction_runs, faults=tuple(args.fault), calibration=args.calibration,
                       calibration_rounds=args.calibration_rounds, hold_seconds=args.hold_seconds,
-                      robots_pass_through=args.robots_pass_through, durability=args.durability or "crash",
+                      robots_pass_through=args.robots_pass_through, durability=args.durability or TrialSpec.durability,
                       robots_over_tcp=args.robots_over_tcp) for s in seeds]
 
 

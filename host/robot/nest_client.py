@@ -288,12 +288,13 @@ class Outbox:
             try:
                 self._db.execute("BEGIN IMMEDIATE")
                 ids = list(dict.fromkeys(ids))  # each once, in order
+                answer_text, now = json.dumps(answer), time.time()
                 for start in range(0, len(ids), _SETTLE_CHUNK):  # a statement's ids, a bounded number
                     chunk = ids[start:start + _SETTLE_CHUNK]
                     marks = ",".join("?" * len(chunk))
                     found = {r[0]: r[1:] for r in self._db.execute(
                         f"SELECT id, kind, run, body FROM outbox WHERE id IN ({marks})", chunk)}
-                    kept = [(*found[i], status, json.dumps(answer), time.time()) for i in chunk
+                    kept = [(*found[i], status, answer_text, now) for i in chunk
                             if i in found and (found[i][0] in ("claim", "pheromone") or status >= 400)]
                     if kept:  # in the order delivered
                         self._db.executemany("INSERT INTO settled (kind, run, body, status, answer, settled_at) "
