@@ -3,6 +3,7 @@
 #include <Arduino.h>
 #include <EEPROM.h>
 #include <Wire.h>
+#include <avr/sleep.h>
 #include <avr/wdt.h>
 
 #include "board.h"
@@ -150,6 +151,24 @@ static UnoHardware hardware;
 static SerialSink serial_sink;
 static Robot robot(hardware, serial_sink);
 
+/* Between interrupts the loop has nothing to do: idle until the next one, which is a byte, an
+ * echo's edge, or timer 0's tick that advances millis() every 1.024 ms. Idle mode keeps the
+ * timers, the UART and the TWI running. Interrupts are off from the check to the SLEEP, and SEI
+ * lets the one instruction after it run first, so a byte that came after the check wakes the
+ * loop at once instead of a tick later. (It also lets an emulator skip the idle cycles.) */
+static void idle_until_interrupt() {
+  set_sleep_mode(SLEEP_MODE_IDLE);
+  noInterrupts();
+  if (Serial.available() == 0 && ranger_state != RANGER_DONE) {
+    sleep_enable();
+    interrupts();
+    sleep_cpu();
+    sleep_disable();
+  } else {
+    interrupts();
+  }
+}
+
 void setup() {
   /* Motors off before anything else. */
   pinMode(PIN_MOTOR_LEFT_PWM, OUTPUT);
@@ -179,4 +198,5 @@ void loop() {
   for (int n = Serial.available(); n > 0; --n) robot.feed((uint8_t)Serial.read());
   ranger_poll(millis());
   robot.poll();
+  idle_until_interrupt();
 }

@@ -21,8 +21,8 @@ pytestmark = pytest.mark.slow
 
 HMC_COUNTS_PER_MG = 1090 / 1000    # the firmware's HMC5883L gain (config B 0x20)
 CHIP_NAMES = {"hmc": "HMC5883L", "qmc": "QMC5883L", "none": "none"}
-MOTION_SPEED = 1.5
-MOTION_HEARTBEAT_MS = 2000
+MOTION_SPEED = 4.0
+MOTION_HEARTBEAT_MS = 6000
 
 
 def angle_error(a: float, b: float) -> float:

@@ -52,6 +52,7 @@
 #include <sim_irq.h>
 #include <sim_time.h>
 #include <sim_cycle_timers.h>
+#include <avr_extint.h>
 #include <avr_eeprom.h>
 #include <avr_ioport.h>
 #include <avr_twi.h>
@@ -651,6 +652,24 @@ static size_t ctl_len;
 static double wait_until = -1;
 static int quitting;
 
+/* A sleeping MCU jumps straight to the next cycle timer: this one ends a sleep at the wait's end,
+ * so a stepped harness stops there and not at the robot model's next millisecond. */
+static avr_cycle_count_t wait_end(struct avr_t *a, avr_cycle_count_t when, void *param)
+{
+	(void)a; (void)param;
+	return 0;
+}
+
+static void arm_wait_end(void)
+{
+	avr_cycle_timer_cancel(avr, wait_end, NULL);
+	if (wait_until >= 0) {
+		avr_cycle_count_t end = (avr_cycle_count_t)ceil(wait_until * avr->frequency);
+		if (end > avr->cycle)
+			avr_cycle_timer_register(avr, end - avr->cycle, wait_end, NULL);
+	}
+}
+
 static void reply(const char *fmt, ...)
 {
 	va_list ap;
@@ -732,6 +751,7 @@ static void ctl_command(char *line)
 		reply_state();
 	} else if (!strcmp(cmd, "wait") && n == 2 && a >= 0) {
 		wait_until = sim_time() + a;             /* replied to from the main loop */
+		arm_wait_end();
 	} else if (!strcmp(cmd, "wall") && sscanf(line, "%*s %31s", word) == 1 && !strcmp(word, "none")) {
 		set_wall(-1);
 		reply("{\"ok\":true}");
@@ -857,6 +877,12 @@ static void start_timers(void)
 		feeding = 1;
 		avr_cycle_timer_register_usec(avr, byte_usec(), uart_feed, NULL);
 	}
+	arm_wait_end();
+}
+
+static void sleep_skips(avr_t *a, avr_cycle_count_t how_long)
+{
+	(void)a; (void)how_long;
 }
 
 static double wall_clock(void)
@@ -943,6 +969,14 @@ int main(int argc, char **argv)
 		return 1;
 	}
 	avr_init(avr);
+	/* simavr's own sleep keeps a sleeping MCU in step with the wall clock; this harness keeps its
+	 * clock itself (--speed, or the host's waits), so a sleep only skips the idle cycles. */
+	avr->sleep = sleep_skips;
+	/* INT0 and INT1 are pins 2 and 3, and pin 3 is a motor's PWM: simavr polls a low pin every
+	 * cycle in case the (reset-default) low-level interrupt is enabled, which made every cycle
+	 * cost a timer. The firmware enables neither, so edges are all simavr needs to watch. */
+	avr_extint_set_strict_lvl_trig(avr, 0, 0);
+	avr_extint_set_strict_lvl_trig(avr, 1, 0);
 	fw.frequency = fw.frequency ? fw.frequency : opt.freq;
 	avr_load_firmware(avr, &fw);
 	avr->frequency = fw.frequency;
