@@ -60,6 +60,7 @@ def test_per_robot_pheromone_counts_follow_the_nest_during_a_trial(tmp_path, bro
             matched = server
             break
         time.sleep(0.3)
+    trial.clock.speed = None  # what is left of the trial is not watched: as fast as it goes
     runner.join(600)
     assert "error" not in box, box.get("error")
     assert matched is not None, "the dashboard's pheromone counts never caught up with the nest's"
