@@ -50,6 +50,7 @@ class Nest:
         self._revocation_mark = None
         self._next_revocation_check = 0.0
         self.streams: dict[str, int] = {}  # open event streams per token holder
+        self.closing = False  # set as the server stops: open event streams end at their next update
 
     def reader(self):
         conn = getattr(self._local, "conn", None)

@@ -24,6 +24,7 @@ from typing import Callable
 import httpx
 
 log = logging.getLogger("uvicorn.error")  # where uvicorn logs an application's exception
+STOP_GRACE_S = 2.0  # what a request still running at a stop gets to finish; uvicorn cancels it then
 
 
 def free_loopback_port() -> int:
@@ -64,8 +65,9 @@ class InProcessServer:
 
         from host.nest.app import create_app
 
-        self._server = _Server(uvicorn.Config(create_app(self.db_path, sync=self.sync, **({"clock": self.clock} if self.clock else {})), host="127.0.0.1", port=self.port,
-                                                     log_level="warning", lifespan="on"))
+        self._app = create_app(self.db_path, sync=self.sync, **({"clock": self.clock} if self.clock else {}))
+        self._server = _Server(uvicorn.Config(self._app, host="127.0.0.1", port=self.port, log_level="warning",
+                                              lifespan="on", timeout_graceful_shutdown=STOP_GRACE_S))
         # the reserved socket on the first start (asyncio listens on it; uvicorn closes it at the
         # stop); a start after a stop binds the same port again, as a restarted server does
         sockets, self._reserved = ([self._reserved] if self._reserved is not None else None), None
@@ -84,6 +86,10 @@ class InProcessServer:
             self._reserved.close()
             self._reserved = None
         if self._server is not None:
+            # A dashboard's event stream never ends by itself: it ends now, or uvicorn would wait for it
+            the_nest = getattr(self._app.state, "nest", None)  # made by the app's start-up
+            if the_nest is not None:
+                the_nest.closing = True
             self._server.should_exit = True
             self._thread.join(timeout=20)
             self._server = None

@@ -140,3 +140,26 @@ def test_a_server_on_any_port_holds_it_from_when_it_is_made_and_serves_on_it(tmp
     idle.stop()
     with socket.socket() as other:
         other.bind(("127.0.0.1", idle.port))
+
+
+def test_a_stop_ends_an_open_event_stream_and_the_server_with_it(nest_server):
+    """A dashboard left open on a virtual trial's nest: the trial's end stops the server, whose
+    stream must end then (uvicorn waits for every open response before it exits)."""
+    nest_server.start_run()
+    lines, opened = [], threading.Event()
+
+    def listen():
+        headers = {"Authorization": f"Bearer {nest_server.viewer}"}
+        with httpx.stream("GET", f"{nest_server.url}/api/v1/runs/t1/stream", headers=headers, timeout=60) as r:
+            for line in r.iter_lines():
+                lines.append(line)
+                opened.set()
+
+    listener = threading.Thread(target=listen, daemon=True)
+    listener.start()
+    assert opened.wait(20), "the stream did not open"
+    serving = nest_server._http._thread
+    nest_server.stop()
+    assert not serving.is_alive()  # stop() gives up waiting for the server after 20 s: it was waiting on the stream
+    listener.join(10)
+    assert not listener.is_alive() and lines[0] == "retry: 2000"

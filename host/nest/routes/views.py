@@ -88,7 +88,7 @@ async def updates(the_nest, run: str, after_pose: int, after_claim: int):
     cursor = {"pose": after_pose, "claim": after_claim}
     last_pheromones, last_status, last_laid, quiet = None, None, None, 0
     yield "retry: 2000\n\n"
-    while True:
+    while not the_nest.closing:
         run_json, tick, poses, claims, live, laid = await the_nest.read(
             lambda conn, now: changes(conn, now, run, cursor))
         if poses:
