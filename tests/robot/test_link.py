@@ -21,11 +21,11 @@ harness_bin = emulator_fixtures.harness_bin
 firmware_elf = emulator_fixtures.firmware_elf
 start_robot = emulator_fixtures.start_robot
 
-# Simulated seconds per wall second of the emulated robot. The heartbeat is kept by the wall
-# clock, and the harness caps the average rate since start, so a simulation that fell behind
-# may burst ahead; below the flat-out rate (about 1 here) it never falls behind, and no burst
-# starves the heartbeat.
-EMULATOR_SPEED = 0.5
+# Simulated seconds per wall second of the emulated robot: real time, as the link meets a real
+# Uno. The heartbeat is kept by the wall clock, and the harness caps the average rate since
+# start, so a simulation that fell behind may burst ahead; well below the flat-out rate (over 5
+# here, bench/emulator_robot.py) it never falls behind, and no burst starves the heartbeat.
+EMULATOR_SPEED = 1.0
 
 
 def _angle_error(a: float, b: float) -> float:
