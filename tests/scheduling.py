@@ -8,10 +8,8 @@ Two rules, both hooks of tests/conftest.py:
   group of its own, so a module's profiles can run on both cores.
 - Under xdist the longest work starts first (the longest-processing-time rule): groups and lone
   tests are ordered by the seconds they took the last time (pytest's cache,
-  .pytest_cache/v/harvester/durations), else by tests/durations.json (a whole run's times, kept
-  in the repository for a fresh clone such as CI's: `python tests/scheduling.py --save` writes it
-  from the cache), else by the `slow` mark. A long test started last would otherwise keep one
-  core busy while the other waits.
+  .pytest_cache/v/harvester/durations), or, never yet run, by the `slow` mark. A long test
+  started last would otherwise keep one core busy while the other waits.
 
 The order is the controller's to give: it reads the cache and hands the same durations to every
 worker, since workers that collected in different orders could not share out the tests.
@@ -19,15 +17,9 @@ worker, since workers that collected in different orders could not share out the
 
 from __future__ import annotations
 
-import json
-import sys
-from pathlib import Path
-
 import pytest
 
 CACHE_KEY = "harvester/durations"
-DURATIONS_FILE = Path(__file__).with_name("durations.json")  # the fallback for a fresh clone
-SAVED_MIN_S = 0.5  # shorter tests are left to FAST_GUESS_S
 SLOW_GUESS_S = 30.0  # a test marked slow, never timed here
 FAST_GUESS_S = 0.5
 
@@ -59,18 +51,7 @@ def _durations(config: pytest.Config) -> dict[str, float]:
     if workerinput is not None:
         return workerinput.get(CACHE_KEY) or {}
     cache = getattr(config, "cache", None)
-    return {**_saved(), **((cache.get(CACHE_KEY, {}) if cache is not None else {}) or {})}
-
-
-def _saved() -> dict[str, float]:
-    """tests/durations.json, or nothing when it is missing or unreadable (it only orders the tests)."""
-    try:
-        saved = json.loads(DURATIONS_FILE.read_text())
-    except (OSError, ValueError):
-        return {}
-    if not isinstance(saved, dict):
-        return {}
-    return {k: float(v) for k, v in saved.items() if isinstance(k, str) and isinstance(v, (int, float))}
+    return (cache.get(CACHE_KEY, {}) if cache is not None else {}) or {}
 
 
 def _guess(item: pytest.Item, durations: dict[str, float]) -> float:
@@ -126,25 +107,3 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
     durations = {nodeid: s for nodeid, s in _durations(config).items() if (root / nodeid.split("::")[0]).exists()}
     durations.update((nodeid, round(seconds, 2)) for nodeid, seconds in _timed.items())
     cache.set(CACHE_KEY, durations)
-
-
-def save(cache_file: Path) -> int:
-    """Writes tests/durations.json from a run's cache (the tests of SAVED_MIN_S or more)."""
-    try:
-        timed = json.loads(cache_file.read_text())
-    except (OSError, ValueError) as exc:
-        print(f"scheduling: no durations to save in {cache_file} ({exc}); run the suite first", file=sys.stderr)
-        return 1
-    kept = {k: round(v, 1) for k, v in sorted(timed.items()) if v >= SAVED_MIN_S}
-    tmp = DURATIONS_FILE.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(kept, indent=0, sort_keys=True) + "\n")
-    tmp.replace(DURATIONS_FILE)
-    print(f"scheduling: {len(kept)} tests' durations ({sum(kept.values()):.0f} s) written to {DURATIONS_FILE}")
-    return 0
-
-
-if __name__ == "__main__":
-    if sys.argv[1:] != ["--save"]:
-        print("usage: python tests/scheduling.py --save   (from the repository's root, after a run)", file=sys.stderr)
-        raise SystemExit(2)
-    raise SystemExit(save(Path(".pytest_cache/v/harvester/durations")))

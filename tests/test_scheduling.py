@@ -67,25 +67,3 @@ def test_a_shared_fixture_is_built_once_per_parameter_on_the_worker_that_runs_it
     for kind, _, pid in lines:
         first.setdefault(pid, kind)
     assert "long" in first.values(), lines
-
-
-def test_a_fresh_clone_orders_by_the_saved_durations_and_a_run_s_cache_overrides_them(tmp_path, monkeypatch):
-    import json
-    from types import SimpleNamespace
-
-    import scheduling
-
-    saved = tmp_path / "durations.json"
-    monkeypatch.setattr(scheduling, "DURATIONS_FILE", saved)
-    cache_file = tmp_path / "cache.json"
-    cache_file.write_text(json.dumps({"t.py::a": 5.04, "t.py::b": 1.0, "t.py::quick": 0.2}))
-    assert scheduling.save(cache_file) == 0
-    assert json.loads(saved.read_text()) == {"t.py::a": 5.0, "t.py::b": 1.0}  # the quick ones are guessed
-    cached = SimpleNamespace(cache=SimpleNamespace(get=lambda key, default: {"t.py::b": 9.0}))
-    assert scheduling._durations(cached) == {"t.py::a": 5.0, "t.py::b": 9.0}
-    for bad in ("{not json", "[1, 2]", '{"t.py::a": "long"}'):  # it only orders: never an error
-        saved.write_text(bad)
-        assert scheduling._durations(SimpleNamespace(cache=None)) == {}
-    saved.unlink()
-    assert scheduling._durations(SimpleNamespace(cache=None)) == {}
-    assert scheduling.save(tmp_path / "missing.json") == 1
