@@ -157,7 +157,6 @@ static Robot robot(hardware, serial_sink);
  * lets the one instruction after it run first, so a byte that came after the check wakes the
  * loop at once instead of a tick later. (It also lets an emulator skip the idle cycles.) */
 static void idle_until_interrupt() {
-  set_sleep_mode(SLEEP_MODE_IDLE);
   noInterrupts();
   if (Serial.available() == 0 && ranger_state != RANGER_DONE) {
     sleep_enable();
@@ -183,6 +182,7 @@ void setup() {
   Wire.setClock(I2C_CLOCK_HZ);
   Wire.setWireTimeout(I2C_TIMEOUT_US, true); /* a stuck bus must not hang the loop */
   wdt_enable(WDTO_250MS);
+  set_sleep_mode(SLEEP_MODE_IDLE); /* the loop's idle_until_interrupt() */
   robot.begin(reset_causeP());
 }
 

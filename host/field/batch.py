@@ -290,8 +290,8 @@ def _difference(old: dict, new: dict) -> str | None:
 
 # ----------------------------------------------------------------------------- the folder
 
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)  # a file or a folder
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)  # a file or a folder alike
     try:
         os.fsync(fd)
     finally:
@@ -305,8 +305,8 @@ def _fsync_tree(root: Path) -> None:
         for name in files:
             path = Path(folder) / name
             if path.is_file() and not path.is_symlink():
-                _fsync_dir(path)
-        _fsync_dir(Path(folder))
+                _fsync(path)
+        _fsync(Path(folder))
 
 
 def _read_json(path: Path, fix: str = "remove its folder to run that trial again") -> dict | None:
@@ -495,7 +495,7 @@ def run_unit(spec_json: dict, ident: dict, out: str) -> dict:
         write_json_atomic(partial / "unit.json", unit)
         _fsync_tree(partial)  # what the name promises survives a power cut too
         os.rename(partial, final)  # the trial is finished exactly when its folder has its name
-        _fsync_dir(out_dir)
+        _fsync(out_dir)
         return row(spec, rec, unit)
     finally:
         os.close(lock)

@@ -57,7 +57,7 @@ class InProcessServer:
         self._reserved = reserved_loopback_socket() if not port else None
         self.port = port or self._reserved.getsockname()[1]
         self.url = f"http://127.0.0.1:{self.port}"
-        self._server = self._thread = None
+        self._app = self._server = self._thread = None
 
     def start(self, timeout: float = 30.0) -> "InProcessServer":
         # heavy: uvicorn and the app (FastAPI, pydantic), when the server starts
