@@ -23,6 +23,7 @@ HMC_COUNTS_PER_MG = 1090 / 1000    # the firmware's HMC5883L gain (config B 0x20
 CHIP_NAMES = {"hmc": "HMC5883L", "qmc": "QMC5883L", "none": "none"}
 MOTION_SPEED = 4.0
 MOTION_HEARTBEAT_MS = 6000
+MILLIS_TICK_S = 64 * 256 / 16e6  # Arduino's millis() advances on timer 0's overflow: 1.024 ms
 
 
 def angle_error(a: float, b: float) -> float:
@@ -251,7 +252,9 @@ def test_heartbeat_stops_the_motors_when_the_host_goes_quiet(start_robot, firmwa
         assert event.fields["reason"] == "heartbeat", event.raw
         last_frame = robot.rx_line_times(lines_before)[-1]
         stopped = first_stop_after(robot.motor_events(), last_frame)
-        assert hb_ms / 1000 <= stopped - last_frame <= hb_ms / 1000 + 0.05
+        # millis() counts timer 0's 1.024 ms ticks and lags real time by up to one, so the lapse,
+        # counted from the last byte, may end up to one tick early
+        assert hb_ms / 1000 - MILLIS_TICK_S <= stopped - last_frame <= hb_ms / 1000 + 0.05
         assert robot.wait(0.5)["v_left"] == 0
 
 
