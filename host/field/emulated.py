@@ -15,6 +15,7 @@ strategy is the trial's, and the app says so when they differ.
 
 from __future__ import annotations
 
+import logging
 import select
 from pathlib import Path
 
@@ -26,6 +27,8 @@ from .harness import HarnessError, HarnessProcess, build_firmware, build_harness
 from .serialport import register, unregister
 
 REPLY_TIMEOUT_S = 120.0  # a stepped harness answers a wait within wall seconds, even on a loaded machine
+log = logging.getLogger(__name__)
+PTY_DELIVERY_S = 5.0  # wall time a byte may take through the kernel's pty before it counts as lost
 
 
 def build() -> tuple[Path, Path]:
@@ -65,12 +68,34 @@ class Harness(HarnessProcess):
 
 
 class EmulatedPort:
-    """The harness's pty, seen from the app through `fieldpty://NAME`, with reads on the field's clock."""
+    """The harness's pty, seen from the app through `fieldpty://NAME`, with reads on the field's clock.
+
+    The kernel hands a pty's bytes to the other side a moment after they are written, and a
+    sleeping MCU's wait can end within that moment. So the bytes are counted both ways: a wait
+    first takes in everything the app has written (`written`), and a read waits, in wall time,
+    for what the firmware wrote in the waits so far (`firmware_sent`) before the field's clock
+    moves on. The trial is then the same at any speed and load."""
 
     def __init__(self, name: str, pty: str, clock: SimClock):
         self.name, self.pty, self.clock = name, pty, clock
         self.url = f"fieldpty://{name}"
+        self.written = 0        # bytes the app wrote to the pty
+        self.received = 0       # bytes the app read off it
+        self.firmware_sent = 0  # bytes the firmware wrote, by the harness's count after each wait
         register(name, self)
+
+    def opened(self) -> None:
+        """A new handle starts with nothing pending (opening flushes the tty's input)."""
+        self.received = self.firmware_sent
+
+    def settle(self, fd: int) -> None:
+        """Waits until the firmware's bytes so far have reached the app's side of the pty."""
+        if self.received >= self.firmware_sent or pty_ready(fd):
+            return
+        if not select.select([fd], [], [], PTY_DELIVERY_S)[0]:
+            log.warning("%s: %d of the firmware's bytes never came through the pty", self.name,
+                        self.firmware_sent - self.received)
+            self.received = self.firmware_sent
 
     def close(self) -> None:
         unregister(self.name, self)
@@ -94,10 +119,11 @@ class EmulatedField:
 
     def step(self, t0: float, t1: float) -> None:
         dt = t1 - t0
-        for h in self.harnesses:  # all at once: one process each, in parallel
-            h.send(f"wait {dt:.6f}")
-        for robot, h in zip(self.robots, self.harnesses):
+        for h, port in zip(self.harnesses, self.ports):  # all at once: one process each, in parallel
+            h.send(f"wait {dt:.6f} {port.written}")
+        for robot, h, port in zip(self.robots, self.harnesses, self.ports):
             s = h.finish_wait()
+            port.firmware_sent = s["tx_bytes"]
             robot.body.x, robot.body.y, robot.body.heading = s["x"], s["y"], s["heading"]
         for robot, h in zip(self.robots, self.harnesses):
             r = self.field.ranger(robot.body, self.radius_cm)

@@ -24,6 +24,7 @@ class Serial(FieldSerialBase):
         except OSError as exc:
             raise SerialException(f"{self._port}: {exc}") from None
         tty.setraw(self._fd)
+        self._field_port.opened()
         self.is_open = True
 
     def close(self):
@@ -34,17 +35,25 @@ class Serial(FieldSerialBase):
     @property
     def in_waiting(self):
         self._check_open()
+        self._field_port.settle(self._fd)
         return struct.unpack("I", fcntl.ioctl(self._fd, termios.FIONREAD, b"\0\0\0\0"))[0]
 
     def read(self, size=1):
         self._check_open()
+        self._field_port.settle(self._fd)
         if not pty_ready(self._fd) and self._timeout:
             clock = self._field_port.clock
-            clock.wait_until(clock.now + self._timeout, ready=lambda: pty_ready(self._fd))
+            clock.wait_until(clock.now + self._timeout, ready=self._ready)
         try:
-            return os.read(self._fd, size)
+            data = os.read(self._fd, size)
         except BlockingIOError:
             return b""
+        self._field_port.received += len(data)
+        return data
+
+    def _ready(self) -> bool:
+        self._field_port.settle(self._fd)
+        return pty_ready(self._fd)
 
     def write(self, data):
         self._check_open()
@@ -55,5 +64,6 @@ class Serial(FieldSerialBase):
                 n = os.write(self._fd, view)
             except BlockingIOError:
                 continue
+            self._field_port.written += n
             view = view[n:]
         return len(data)

@@ -79,6 +79,7 @@ class RobotSim(HarnessProcess):
             args += ["--wall", str(wall)]
         self.serial = None
         self._rx = b""
+        self.written = 0  # bytes written through write(): a stepped wait first takes them all in
         super().__init__(harness, elf, tuple(args), log)
         try:
             if open_serial:   # False: another client (the host app) opens the port itself
@@ -93,8 +94,10 @@ class RobotSim(HarnessProcess):
         return self.command("state")
 
     def wait(self, sim_seconds: float) -> dict:
-        """Lets the simulated clock advance; returns the state at the end."""
-        return self.command(f"wait {sim_seconds}", timeout=60 + 5 * sim_seconds)
+        """Lets the simulated clock advance; returns the state at the end. Every byte written
+        through write() is on the firmware's wire first, however late the kernel's pty hands
+        it to the harness."""
+        return self.command(f"wait {sim_seconds} {self.written}", timeout=60 + 5 * sim_seconds)
 
     def go(self) -> None:
         """Releases an MCU started with hold=True from reset."""
@@ -143,9 +146,13 @@ class RobotSim(HarnessProcess):
         return self.command(f"rxlines {since}")["times"]
 
     # ---- serial port
+    def write(self, data: bytes) -> None:
+        self.written += self.serial.write(data)
+        self.serial.flush()
+
     def write_line(self, text: str | bytes) -> None:
         data = text.encode() if isinstance(text, str) else text
-        self.serial.write(data + b"\n")
+        self.write(data + b"\n")
 
     def read_line(self, timeout: float = 10.0) -> str | None:
         """The next line from the firmware (without its line ending), or None on timeout."""

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import importlib.util
 import re
+import select
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[2]
 VECTORS = ROOT / "firmware" / "protocol" / "vectors.txt"
 EMULATOR = ROOT / "tests" / "emulator"
 STEP_MS = 10  # simulated time advances in steps of this much on both sides
+PTY_DELIVERY_S = 5.0  # wall time a byte may take through the kernel's pty
 
 if str(EMULATOR) not in sys.path:
     sys.path.insert(0, str(EMULATOR))
@@ -112,6 +115,7 @@ class Emulated:
 
         self.robot = RobotSim(harness, elf, extra=("--stepped",), log=log)
         self._rx = b""
+        self._received = 0  # bytes read off the port, against the harness's tx_bytes
         self._booted = False
 
     def fresh(self) -> bytes:
@@ -132,17 +136,30 @@ class Emulated:
         raise AssertionError("the emulated firmware sent no !BOOT within 3 s")
 
     def send(self, data: bytes) -> None:
-        self.robot.serial.write(data)
-        self.robot.serial.flush()
+        self.robot.write(data)
 
     def advance(self, ms: float) -> None:
-        self.robot.wait(ms / 1000.0)
-        self._read()
+        sent = self.robot.wait(ms / 1000.0)["tx_bytes"]
+        self._read(sent)
 
-    def _read(self) -> None:
+    def _read(self, sent: int = 0) -> None:
+        """Takes what the port holds, waiting (wall time) for any of the `sent` bytes the
+        firmware wrote in its waits that the kernel's pty has not handed over yet: a wait of
+        a sleeping MCU can end before they come."""
         serial = self.robot.serial
-        while serial.in_waiting:
-            self._rx += serial.read(serial.in_waiting)
+        deadline = time.monotonic() + PTY_DELIVERY_S
+        while True:
+            if serial.in_waiting:
+                data = serial.read(serial.in_waiting)
+                self._rx += data
+                self._received += len(data)
+            elif self._received >= sent:
+                return
+            elif time.monotonic() >= deadline:
+                raise AssertionError(f"the firmware wrote {sent} bytes in all and {self._received} "
+                                     f"came off the port within {PTY_DELIVERY_S} s")
+            else:
+                select.select([serial.fileno()], [], [], 0.01)
 
     def take_lines(self) -> list[bytes]:
         self._read()

@@ -13,7 +13,10 @@
  *
  * Control commands:
  *   state                   pose, odometer, motor duties, resets, serial counters (JSON)
- *   wait <sim-seconds>      reply once the simulated clock has advanced that far
+ *   wait <sim-seconds> [<n>] reply once the simulated clock has advanced that far; with n (the
+ *                           bytes a stepped host has written to the pty in all), first take
+ *                           every one of them off the pty, so a line written before a wait is on
+ *                           the wire in that wait whatever the kernel's pty delivery lags
  *   wall <cm> | wall none   put a wall <cm> ahead of the ranger, square to the current heading
  *   heading <deg>           turn the model to a compass heading (degrees clockwise from north)
  *   pose <x> <y> <deg>      place the model (cm, cm, degrees) and zero the odometer
@@ -135,6 +138,7 @@ static long rx_lines;
 static long resets;               /* restarts of the firmware after the first boot */
 static double last_reset_t = -1;
 static long rx_bytes, tx_bytes, rx_dropped;
+static long pty_in;               /* bytes read from the pty: what the host wrote */
 
 /* ---------------------------------------------------------------- motors */
 
@@ -573,6 +577,7 @@ static void pty_read(void)
 		ssize_t n = read(pty_master, buf, sizeof buf);
 		if (n <= 0)
 			return;
+		pty_in += n;
 		for (ssize_t i = 0; i < n; i++) {
 			if (rxq_head - rxq_tail < sizeof rxq)
 				rxq[rxq_head++ % sizeof rxq] = buf[i];
@@ -583,6 +588,26 @@ static void pty_read(void)
 			feeding = 1;
 			avr_cycle_timer_register_usec(avr, byte_usec(), uart_feed, NULL);
 		}
+	}
+}
+
+/* Reads the pty until `total` bytes have come off it in all. A stepped host writes a line and
+ * then asks for a wait on another channel; the kernel hands a pty's bytes to this side a moment
+ * later, and a sleeping MCU can run the whole wait in that moment. */
+#define PTY_TAKE_MS 5000
+static int pty_take(double total)
+{
+	struct pollfd p = {.fd = pty_master, .events = POLLIN};
+	struct timespec t0, t;
+	clock_gettime(CLOCK_MONOTONIC, &t0);
+	for (;;) {
+		pty_read();
+		if (pty_in >= total)
+			return 1;
+		clock_gettime(CLOCK_MONOTONIC, &t);
+		if ((t.tv_sec - t0.tv_sec) * 1000 + (t.tv_nsec - t0.tv_nsec) / 1000000 >= PTY_TAKE_MS)
+			return 0;
+		poll(&p, 1, 10);
 	}
 }
 
@@ -704,12 +729,12 @@ static void reply_state(void)
 	      "\"turned\":%.4f,\"left\":%d,\"right\":%d,\"v_left\":%.4f,\"v_right\":%.4f,\"motor_changes\":%ld,"
 	      "\"motor_on_changes\":%ld,\"resets\":%ld,\"external_resets\":%ld,\"last_reset_t\":%.6f,\"range_cm\":%.3f,"
 	      "\"wall\":%s,\"collided\":%s,\"rx_bytes\":%ld,\"rx_dropped\":%ld,\"rx_lines\":%ld,"
-	      "\"rx_pending\":%zu,\"tx_bytes\":%ld,\"cpu\":\"%s\",\"pty\":\"%s\"}",
+	      "\"rx_pending\":%zu,\"pty_in\":%ld,\"tx_bytes\":%ld,\"cpu\":\"%s\",\"pty\":\"%s\"}",
 	      sim_time(), robot.x, robot.y, wrap_deg(robot.theta * 180 / PI), robot.odometer,
 	      robot.turned * 180 / PI, robot.duty_left, robot.duty_right, robot.v_left, robot.v_right, motor_seq,
 	      motor_on_changes, resets, external_resets, last_reset_t, range, robot.wall ? "true" : "false",
 	      robot.collided ? "true" : "false", rx_bytes, rx_dropped, rx_lines,
-	      rxq_head - rxq_tail, tx_bytes, cpu, pty_name);
+	      rxq_head - rxq_tail, pty_in, tx_bytes, cpu, pty_name);
 }
 
 static void reply_events(long from)
@@ -749,7 +774,12 @@ static void ctl_command(char *line)
 		return;
 	if (!strcmp(cmd, "state")) {
 		reply_state();
-	} else if (!strcmp(cmd, "wait") && n == 2 && a >= 0) {
+	} else if (!strcmp(cmd, "wait") && (n == 2 || n == 3) && a >= 0) {
+		if (n == 3 && !pty_take(b)) {
+			reply("{\"ok\":false,\"error\":\"the host's bytes did not come off the pty within %d ms "
+			      "(%ld of %.0f)\"}", PTY_TAKE_MS, pty_in, b);
+			return;
+		}
 		wait_until = sim_time() + a;             /* replied to from the main loop */
 		arm_wait_end();
 	} else if (!strcmp(cmd, "wall") && sscanf(line, "%*s %31s", word) == 1 && !strcmp(word, "none")) {
