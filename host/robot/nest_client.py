@@ -337,6 +337,13 @@ class NestClient:
         self.outbox = Outbox(outbox, sync=sync)  # sync: Outbox's (a virtual robot's may be "normal")
         self._http = httpx.Client(base_url=self.url, timeout=timeout, transport=transport,
                                   headers={"Authorization": f"Bearer {token}"})
+        # A transport given (the virtual field's in-process hop) takes each request as it is:
+        # the client's redirect, cookie and auth layers, which no call of a robot uses, cost a
+        # third of a request there. Over the network the client keeps them, with its proxy settings.
+        self._transport = transport
+        self._headers = httpx.Headers(self._http.headers)
+        self._json_headers = httpx.Headers({**self._http.headers, "Content-Type": "application/json"})
+        self._timeouts = httpx.Timeout(timeout).as_dict()
         self.robot = robot
         self.run: str | None = None
         self.run_info: dict | None = None  # the current run's record (its strategy, conditions)
@@ -358,7 +365,10 @@ class NestClient:
     def _call(self, method: str, path: str, body: dict | None = None) -> httpx.Response:
         self.outbox.write_pending()  # a group's records are on disk before the robot waits for the nest
         try:
-            r = self._http.request(method, API + path, json=body)
+            if self._transport is None:
+                r = self._http.request(method, API + path, json=body)
+            else:
+                r = self._direct(method, path, body)
         except httpx.TransportError as exc:
             self.reachable = False
             raise NestUnavailable(f"{self.url}: {exc.__class__.__name__}: {exc}") from None
@@ -369,6 +379,18 @@ class NestClient:
         if r.status_code in (401, 403):
             raise NestRefused(f"the nest refused this robot's token ({r.status_code}: {_detail(r)}): "
                               "check the token given with --token (harvester nest add-robot NAME prints one)")
+        return r
+
+    def _direct(self, method: str, path: str, body: dict | None) -> httpx.Response:
+        """The request httpx.Client would send (its URL, headers, JSON body and timeouts),
+        handed straight to the transport."""
+        content = None if body is None else json.dumps(body, ensure_ascii=False, separators=(",", ":"),
+                                                        allow_nan=False).encode()
+        request = httpx.Request(method, self.url + API + path, content=content,
+                                headers=self._headers if body is None else self._json_headers,
+                                extensions={"timeout": self._timeouts})
+        r = self._transport.handle_request(request)
+        r.read()
         return r
 
     def connect(self) -> str:

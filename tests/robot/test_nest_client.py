@@ -4,6 +4,8 @@ import time
 
 import httpx
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from host.robot.nest_client import NestClient, NestRefused, NestUnavailable
 
@@ -162,4 +164,45 @@ def test_after_a_failure_it_waits_before_trying_again(nest_server, tmp_path):
     assert counter.requests == tries + 2
     nest_server.start()
     assert client.flush(force=True) == 1 and len(client.outbox) == 0
+    client.close()
+
+
+json_values = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False, allow_infinity=False) | st.text(),
+                           lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(), inner, max_size=4),
+                           max_leaves=12)
+
+
+@settings(max_examples=80, deadline=None)
+@given(method=st.sampled_from(["GET", "POST"]), path=st.sampled_from(["/whoami", "/runs/r/robots/r1/telemetry"]),
+       body=st.none() | st.dictionaries(st.text(max_size=8), json_values, max_size=4))
+def test_a_given_transport_gets_the_request_the_http_client_would_send(tmp_path_factory, method, path, body):
+    """With a transport given (the virtual field's in-process hop) the client hands each request to it
+    without httpx.Client's layers: the same method, URL, headers, body and timeouts."""
+    seen = []
+
+    def record(request: httpx.Request) -> httpx.Response:
+        seen.append(request)
+        return httpx.Response(200, json={"ok": True})
+
+    folder = tmp_path_factory.mktemp("direct")
+    client = NestClient("http://nest.local:8000/", "tok-1", folder / "o.sqlite", timeout=3.5,
+                        transport=httpx.MockTransport(record))
+    via_client = client._http.request(method, "/api/v1" + path, json=body)
+    direct = client._call(method, path, body)
+    client.close()
+    a, b = seen
+    assert (a.method, str(a.url), a.read()) == (b.method, str(b.url), b.read())
+    assert sorted(a.headers.multi_items()) == sorted(b.headers.multi_items())
+    assert a.extensions["timeout"] == b.extensions["timeout"]
+    assert via_client.json() == direct.json() == {"ok": True}
+
+
+def test_a_body_json_cannot_carry_is_refused_by_either_path(tmp_path):
+    client = NestClient("http://nest.local:8000", "tok-1", tmp_path / "o.sqlite",
+                        transport=httpx.MockTransport(lambda request: httpx.Response(200)))
+    for value in (float("inf"), float("nan")):
+        with pytest.raises(ValueError):
+            client._http.request("POST", "/api/v1/x", json={"x": value})
+        with pytest.raises(ValueError):
+            client._call("POST", "/x", {"x": value})
     client.close()
