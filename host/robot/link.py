@@ -237,13 +237,17 @@ class Link:
             if len(self._buf) > MAX_LINE:
                 self.stats["noise_lines"] += 1
                 self._buf.clear()
-            remaining = deadline - self.clock.monotonic()
-            if remaining <= 0:
-                return None
             if self._serial is None:
                 import serial  # heavy: imported when a port is opened
 
                 raise serial.SerialException("port is closed")
+            waiting = self._serial.in_waiting
+            if waiting:  # taken as it is, with the port's timeout untouched (setting it reconfigures the tty)
+                self._buf.extend(self._serial.read(waiting))
+                continue
+            remaining = deadline - self.clock.monotonic()
+            if remaining <= 0:
+                return None
             # Block until the next byte or the deadline (not in 20 ms slices): one wake-up per
             # line on a robot, and on a virtual field's clock one hand-over instead of many.
             wait = max(0.001, round(min(remaining, MAX_READ_BLOCK_S), 3))
