@@ -40,12 +40,13 @@ class Field(World):
 
     def ranger(self, body: Body, radius_cm: float) -> float:
         """The beacon's surface or the nearest other robot in the ranger's cone, else 300."""
-        best = super().ranger(body, radius_cm)
-        if self.pass_through:
-            return best
-        h = math.radians(body.facing)
+        facing = body.facing  # a property of the body's errors: read once
+        h = math.radians(facing)
         sin_h, cos_h = math.sin(h), math.cos(h)
         fx, fy = body.x + radius_cm * sin_h, body.y + radius_cm * cos_h
+        best = self._beacon_range(fx, fy, facing)
+        if self.pass_through:
+            return best
         reach = RANGER_MAX_CM + BODY_RADIUS_CM
         for other in self.bodies:
             if other is body:

@@ -72,10 +72,15 @@ class World:
 
     def ranger(self, body: Body, radius_cm: float) -> float:
         """Ultrasound from the robot's front: the beacon's surface when it is in the cone."""
-        h = math.radians(body.facing)
-        fx, fy = body.x + radius_cm * math.sin(h), body.y + radius_cm * math.cos(h)
+        facing = body.facing
+        h = math.radians(facing)
+        return self._beacon_range(body.x + radius_cm * math.sin(h), body.y + radius_cm * math.cos(h), facing)
+
+    @staticmethod
+    def _beacon_range(fx: float, fy: float, facing: float) -> float:
+        """The beacon's surface seen from a ranger at (fx, fy) facing `facing`, else 300."""
         d = math.hypot(fx, fy)
-        bearing = math.degrees(math.atan2(-fx, -fy)) - body.facing
+        bearing = math.degrees(math.atan2(-fx, -fy)) - facing
         bearing = (bearing + 180.0) % 360.0 - 180.0
         if abs(bearing) > RANGER_CONE_DEG or d - BEACON_RADIUS_CM > 300.0:
             return 300.0
