@@ -5,8 +5,8 @@ the statistics use them all)."""
 from __future__ import annotations
 
 import csv
+import importlib.util
 import sys
-import time
 import tomllib
 from pathlib import Path
 
@@ -14,10 +14,16 @@ import numpy as np
 import pytest
 
 from sim.cli import main
-from sim.errormodel_fit import DETECTION_COLUMNS, FIGURE_POINTS, POSITIONAL_COLUMNS, fit_folders, fit_sigma_line
+from sim.errormodel_fit import DETECTION_COLUMNS, POSITIONAL_COLUMNS, fit_folders, fit_sigma_line
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "calibration"))
 from test_fit import write_synthetic  # noqa: E402  (the calibration tests' synthetic observations)
+
+_spec = importlib.util.spec_from_file_location("errormodel_fit_bench",
+                                               Path(__file__).resolve().parents[2] / "bench" / "errormodel_fit.py")
+_bench = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_bench)
+write_observations = _bench.write_observations  # the bench's million rows, timed there
 
 
 def _write(folder, d, ex, ey, detected=None):
@@ -86,24 +92,14 @@ def test_the_model_and_the_figure_cannot_be_one_file(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_a_million_observations_fit_in_seconds(tmp_path, capsys):
+def test_a_million_observations_are_fitted_every_one_counted(tmp_path, capsys):
+    """The fit's scale: a million rows of each positional kind (how long it takes is
+    bench/errormodel_fit.py's to say, timings stay out of the tests)."""
     n = 1_000_000
-    rng = np.random.default_rng(7)
     folder = tmp_path / "t"
     folder.mkdir()
-    d = rng.uniform(30, 470, n)
-    e = rng.normal(0, 0.1 * d + 2.0)
-    rows = np.column_stack([d.round(2), e.round(3), e[::-1].round(3)])
-    body = "\n".join(f"r1,{i},T001,{a},{b},{c},0,0,0,0" for i, (a, b, c) in enumerate(rows.tolist()))
-    for kind, columns in POSITIONAL_COLUMNS.items():  # the same rows under each kind's header
-        (folder / f"{kind}.csv").write_text(",".join(columns) + "\n" + body + "\n")
-    for kind, columns in DETECTION_COLUMNS.items():
-        body = "\n".join(f"r1,{i},T001,1,{i % 2}" for i in range(1000))
-        (folder / f"{kind}.csv").write_text(",".join(columns) + "\n" + body + "\n")
-    t0 = time.process_time()
+    write_observations(folder, n)
     assert main(["errormodel", "fit", str(folder), "-o", str(tmp_path / "robot.toml")]) == 0
-    cpu = time.process_time() - t0
     fit = tomllib.loads((tmp_path / "robot.toml").read_text())["fit"]
     assert fit["localisation_x"]["n"] == n  # statistics over every observation
     assert fit["localisation_x"]["slope"] == pytest.approx(0.1, abs=0.003)
-    assert cpu < 30, cpu  # minutes before, most of them drawing a million points
