@@ -253,7 +253,7 @@ class Link:
             wait = max(0.001, round(min(remaining, MAX_READ_BLOCK_S), 3))
             if self._serial.timeout != wait:
                 self._serial.timeout = wait
-            chunk = self._serial.read(max(1, self._serial.in_waiting))
+            chunk = self._serial.read(1)  # nothing was waiting: the next byte, or none by the timeout
             if chunk:
                 self._buf.extend(chunk)
 

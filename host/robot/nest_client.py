@@ -341,8 +341,6 @@ class NestClient:
         # the client's redirect, cookie and auth layers, which no call of a robot uses, cost a
         # third of a request there. Over the network the client keeps them, with its proxy settings.
         self._transport = transport
-        self._headers = httpx.Headers(self._http.headers)
-        self._json_headers = httpx.Headers({**self._http.headers, "Content-Type": "application/json"})
         self._timeouts = httpx.Timeout(timeout).as_dict()
         self.robot = robot
         self.run: str | None = None
@@ -384,10 +382,7 @@ class NestClient:
     def _direct(self, method: str, path: str, body: dict | None) -> httpx.Response:
         """The request httpx.Client would send (its URL, headers, JSON body and timeouts),
         handed straight to the transport."""
-        content = None if body is None else json.dumps(body, ensure_ascii=False, separators=(",", ":"),
-                                                        allow_nan=False).encode()
-        request = httpx.Request(method, self.url + API + path, content=content,
-                                headers=self._headers if body is None else self._json_headers,
+        request = httpx.Request(method, self.url + API + path, json=body, headers=self._http.headers,
                                 extensions={"timeout": self._timeouts})
         r = self._transport.handle_request(request)
         r.read()

@@ -16,6 +16,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from host.field.emulated import PTY_DELIVERY_S  # wall time a byte may take through the kernel's pty
 from host.robot.command_table import Field, commands
 from host.robot.protocol import Event, Reply, parse_line
 from host.robot.virtual_firmware import VirtualFirmware
@@ -25,7 +26,6 @@ ROOT = Path(__file__).resolve().parents[2]
 VECTORS = ROOT / "firmware" / "protocol" / "vectors.txt"
 EMULATOR = ROOT / "tests" / "emulator"
 STEP_MS = 10  # simulated time advances in steps of this much on both sides
-PTY_DELIVERY_S = 5.0  # wall time a byte may take through the kernel's pty
 
 if str(EMULATOR) not in sys.path:
     sys.path.insert(0, str(EMULATOR))
