@@ -24,6 +24,7 @@ import numpy as np
 from harvester_common.errors import UserError
 from harvester_common.storage import write_json_atomic
 
+from .components import bright_components
 from .render import BeaconScene, FrontCamera, beacon_frame
 
 DEFAULT_THRESHOLD = 240
@@ -127,12 +128,11 @@ class BeaconDetector:
         mask = self._bright(image if self.mask_below is None else image[:self._horizon(h)])
         if mask.size == 0:
             return None
-        # BBDT (Grana's block-based scan) gives the same labels, stats and centroids as OpenCV's
-        # default, in a third of its time on one thread (tests/robot/test_beacon.py compares them).
-        n, _, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(mask, 8, cv2.CV_32S, cv2.CCL_BBDT)
-        if n <= 1:
+        # OpenCV's components, labelled on the box that holds the bright pixels (host.robot.components)
+        stats, centroids = bright_components(mask)
+        if len(stats) == 0:
             return None
-        best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        best = int(np.argmax(stats[:, cv2.CC_STAT_AREA]))
         area = int(stats[best, cv2.CC_STAT_AREA])
         # Scale the noise floor with resolution so a 192 × 144 camera is treated alike.
         if area < self.min_area_px * (w * h) / (640 * 480):

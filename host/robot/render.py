@@ -23,7 +23,11 @@ BEACON_HEIGHT_CM = 33.0
 LENS_BLUR_SIGMA = 0.7  # px: the front camera's lens softness
 # Columns a pixel's blur reaches on either side, and one more as a margin: OpenCV sizes a float
 # image's Gaussian kernel as round(8·sigma + 1) | 1 taps (7 for this sigma: radius 3).
-_BLUR_REACH = (round(8 * LENS_BLUR_SIGMA + 1) | 1) // 2 + 1
+def _blur_reach(sigma: float) -> int:
+    return (round(8 * sigma + 1) | 1) // 2 + 1 if sigma > 0 else 0
+
+
+_BLUR_REACH = _blur_reach(LENS_BLUR_SIGMA)
 # A strip blurred on its own starts and ends on a multiple of this many columns (or at the frame's
 # edge), so OpenCV's vector loops meet its columns as they meet the whole frame's: a misaligned strip
 # differs in the last bit of a float where its scalar tail falls.
@@ -75,12 +79,21 @@ def _tag_quad(t: PlacedTag, quiet_fraction: float) -> np.ndarray:
 
 
 def floor_frame(tags: list[PlacedTag], rng: np.random.Generator, width: int = 640, height: int = 480,
-                lighting: Lighting = Lighting(), texture: np.ndarray | None = None) -> np.ndarray:
+                lighting: Lighting = Lighting(), texture: np.ndarray | None = None,
+                exposed: np.ndarray | None = None) -> np.ndarray:
     """A BGR frame of the floor seen from above with the given tags printed on white paper
-    (texture: a floor_texture to reuse, as a robot moving over one floor does)."""
+    (texture: a floor_texture to reuse, as a robot moving over one floor does; exposed: that
+    texture's frame with no tag, floor_frame([], …), kept by the caller).
+
+    With `exposed` and a lighting that draws no noise and has no gradient, only the tags' boxes are
+    exposed anew: the rest of the frame is the bare floor's pixels. The box is widened by the blur's
+    reach and blurred from a strip aligned as beacon_frame's is, so each pixel is the whole frame's
+    exposure (tests/robot/test_tags.py compares them)."""
     import cv2  # heavy: imported when an image is handled
 
     img = floor_texture(rng, width, height) if texture is None else texture.astype(np.float32, copy=True)
+    by_box = exposed is not None and texture is not None and lighting.noise_sd <= 0 and not lighting.gradient
+    changed = None  # (x0, x1, y0, y1): where the tags changed img
     quiet = 2
     for t in tags:
         modules = _modules(t.tag_id, t.family)
@@ -108,7 +121,22 @@ def floor_frame(tags: list[PlacedTag], rng: np.random.Generator, width: int = 64
         mask = cv2.warpPerspective(np.ones_like(printed), box, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR,
                                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         img[y0:y1, x0:x1] = img[y0:y1, x0:x1] * (1.0 - mask) + warped
-    return _expose(img, rng, lighting)
+        changed = (x0, x1, y0, y1) if changed is None else (
+            min(changed[0], x0), max(changed[1], x1), min(changed[2], y0), max(changed[3], y1))
+    if not by_box:
+        return _expose(img, rng, lighting)
+    frame = exposed.copy()
+    if changed is None:
+        return frame
+    reach = _blur_reach(lighting.blur_sigma)
+    kx0, kx1 = max(0, changed[0] - reach), min(width, changed[1] + reach)  # the pixels the tags reach
+    ky0, ky1 = max(0, changed[2] - reach), min(height, changed[3] + reach)
+    lo = max(0, (kx0 - reach) // _BLUR_ALIGN * _BLUR_ALIGN)
+    hi = min(width, -(-(kx1 + reach) // _BLUR_ALIGN) * _BLUR_ALIGN)
+    top, bottom = max(0, ky0 - reach), min(height, ky1 + reach)
+    strip = _expose(img[top:bottom, lo:hi], rng, lighting)
+    frame[ky0:ky1, kx0:kx1] = strip[ky0 - top:ky1 - top, kx0 - lo:kx1 - lo]
+    return frame
 
 
 @lru_cache(maxsize=1024)

@@ -21,6 +21,8 @@ import numpy as np
 
 from harvester_common.errors import UserError
 
+from .components import bright_components
+
 # OpenCV is imported in the functions that handle images: the id scheme and the command line's
 # choices (DETECTORS, FAMILIES) are read without it.
 
@@ -228,15 +230,13 @@ def tag_candidates(image: np.ndarray, threshold: int = CANDIDATE_THRESHOLD,
                    min_area_px: int = CANDIDATE_MIN_AREA_PX) -> list[Candidate]:
     """The bright paper squares in a down-camera frame, largest first. The iAnt centres a tag in
     its down camera before it reads it (paper §3.4); this is what it centres on."""
-    import cv2  # heavy: imported when an image is handled
-
     gray = _gray(image)
     h, w = gray.shape
     mask = (gray >= threshold).astype(np.uint8)
-    n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    stats, centroids = bright_components(mask)  # OpenCV's components, on the paper's box
     floor = min_area_px * (w * h) / (640 * 480)
     out = []
-    for i in range(1, n):
+    for i in range(len(stats)):
         x, y, bw, bh, area = (int(v) for v in stats[i])
         if area >= floor:
             edge = x == 0 or y == 0 or x + bw >= w or y + bh >= h

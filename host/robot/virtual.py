@@ -164,18 +164,23 @@ class DownView:
                             TAG_CM * g.down_px_per_cm, angle - b.facing,
                             legible=self.legible(tag_id, right, forward, whole))
                   for tag_id, angle, right, forward, whole in visible]
-        frame = floor_frame(placed, self.rng, self.width, self.height, DOWN_LIGHTING, texture=self.textures[index])
+        frame = floor_frame(placed, self.rng, self.width, self.height, DOWN_LIGHTING, texture=self.textures[index],
+                            exposed=None if self.decode_every_frame else self._exposure(index))
         if not visible:  # decode_every_frame: rendered as before, decoded and counted
             frame = frame.view(BareFloorFrame)
             frame.decode, frame.census = True, self.census
         return frame
 
-    def _bare_frame(self, index: int, decode: bool) -> "BareFloorFrame":
+    def _exposure(self, index: int) -> np.ndarray:
+        """The texture's frame with no tag (drawing nothing at random), made once."""
         if index not in self._bare:
             exposed = floor_frame([], self.rng, self.width, self.height, DOWN_LIGHTING, texture=self.textures[index])
             exposed.flags.writeable = False  # shared by every bare frame of this texture
             self._bare[index] = exposed
-        frame = self._bare[index].view(BareFloorFrame)
+        return self._bare[index]
+
+    def _bare_frame(self, index: int, decode: bool) -> "BareFloorFrame":
+        frame = self._exposure(index).view(BareFloorFrame)
         frame.decode, frame.census = decode, self.census
         return frame
 

@@ -187,6 +187,36 @@ def test_a_floor_frame_is_the_whole_frame_warp_pixel_for_pixel():
                               _whole_frame_floor(tags, np.random.default_rng(seed), lighting=lighting)), tags
 
 
+def test_a_floor_frame_exposed_by_the_tags_box_is_the_whole_frames_exposure():
+    """Given the bare floor's frame, only the tags' box is exposed anew: pixel for pixel the frame
+    exposed whole, for tags anywhere, at any size and blur, on frames of several sizes; a lighting
+    that draws noise or has a gradient is exposed whole, and a frame with no tag in it is the bare one."""
+    from host.robot.render import floor_texture
+
+    rng = np.random.default_rng(2027)
+    boxed = 0
+    for width, height in ((640, 480), (320, 240), (203, 150)):
+        for _ in range(60):
+            lighting = Lighting(gain=float(rng.uniform(0.6, 1.2)), blur_sigma=float(rng.choice([0.0, 0.5, rng.uniform(0.1, 1.5)])),
+                                noise_sd=float(rng.choice([0.0, 0.0, 2.0])), gradient=float(rng.choice([0.0, 0.0, 0.2])))
+            texture = floor_texture(rng, width, height)
+            bare = floor_frame([], rng, width, height, lighting, texture=texture)
+            tags = [PlacedTag(int(rng.integers(0, 400)), (float(rng.uniform(-60, width + 60)), float(rng.uniform(-60, height + 60))),
+                              float(rng.uniform(12, 180)), float(rng.uniform(0, 360)), legible=bool(rng.uniform() < 0.8))
+                    for _ in range(int(rng.integers(0, 4)))]
+            seed = int(rng.integers(1 << 30))
+            whole = floor_frame(tags, np.random.default_rng(seed), width, height, lighting, texture=texture)
+            by_box = floor_frame(tags, np.random.default_rng(seed), width, height, lighting, texture=texture, exposed=bare)
+            assert np.array_equal(whole, by_box), (width, height, lighting, tags)
+            boxed += lighting.noise_sd == 0 and not lighting.gradient and bool(tags)
+    assert boxed >= 40  # most frames took the box's way
+    texture = floor_texture(rng)
+    bare = floor_frame([], rng, lighting=Lighting(blur_sigma=0.5), texture=texture)
+    outside = floor_frame([PlacedTag(1, (-500.0, -500.0), 40.0)], rng, lighting=Lighting(blur_sigma=0.5),
+                          texture=texture, exposed=bare)
+    assert np.array_equal(outside, bare) and outside.flags.writeable
+
+
 def test_a_printed_tag_is_kept_read_only_and_a_frame_drawn_again_from_it_is_the_same():
     """floor_frame keeps each tag as printed (an illegible one smeared): a second frame of the same
     scene, drawn from the kept print, has the first's pixels, and the kept print cannot be written."""
