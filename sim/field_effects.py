@@ -190,12 +190,27 @@ def footprint_cells(v: FieldValues, direction: int) -> tuple[tuple[int, int, flo
                for za in z for zs in z]
     reach = int(math.ceil(v.ring_outer_cells + v.camera_ahead_cells + 3 * v.camera_ahead_sd_cells
                           + 3 * v.camera_side_sd_cells)) + 1
+    inner, outer = v.ring_inner_cells, v.ring_outer_cells
+    # The centres' bounding box gives each cell its nearest and farthest centre within a hair; a cell
+    # whose range is clear of both edges of the ring (by far more than hypot's last bit) is wholly in
+    # or out, and only a cell across an edge is counted centre by centre: the same count, in a tenth
+    # of the time.
+    x_lo, x_hi = min(c[0] for c in centres), max(c[0] for c in centres)
+    y_lo, y_hi = min(c[1] for c in centres), max(c[1] for c in centres)
+    hair = 1e-9 * (1.0 + outer)
     out = []
     for dx in range(-reach, reach + 1):
         for dy in range(-reach, reach + 1):
             if not (dx or dy):
                 continue
-            inside = sum(v.ring_inner_cells <= math.hypot(dx - cx, dy - cy) <= v.ring_outer_cells for cx, cy in centres)
+            near = math.hypot(max(x_lo - dx, 0.0, dx - x_hi), max(y_lo - dy, 0.0, dy - y_hi))
+            far = math.hypot(max(abs(dx - x_lo), abs(dx - x_hi)), max(abs(dy - y_lo), abs(dy - y_hi)))
+            if far < inner - hair or near > outer + hair:
+                continue  # no centre puts it in the ring (w = 0)
+            if near > inner + hair and far < outer - hair:
+                inside = len(centres)
+            else:
+                inside = sum(inner <= math.hypot(dx - cx, dy - cy) <= outer for cx, cy in centres)
             w = inside / len(centres)
             if w >= FOOT_LEAST:
                 out.append((-round(w, 9), dx, dy))

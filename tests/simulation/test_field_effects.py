@@ -5,6 +5,7 @@ draw, and every setting is recorded wherever a world's conditions are and kept b
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import shutil
@@ -297,6 +298,50 @@ def test_the_footprint_is_a_ring_behind_the_find():
     totals = [sum(w for *_, w in fe.footprint_cells(VALUES, d)) for d in range(fe.FOOT_DIRS)]
     assert all(area - 3.0 <= t <= area + 0.5 for t in totals), (totals, area)
     assert area - 1.5 <= np.mean(totals) <= area, (np.mean(totals), area)
+
+
+def _footprint_by_definition(v, direction):
+    """footprint_cells as its docstring defines it: every cell counted centre by centre."""
+    from statistics import NormalDist
+
+    z = [NormalDist().inv_cdf((k + 0.5) / fe.QUADRATURE) for k in range(fe.QUADRATURE)]
+    a = direction * 2.0 * math.pi / fe.FOOT_DIRS
+    ux, uy = math.cos(a), math.sin(a)
+    centres = [(-(v.camera_ahead_cells + v.camera_ahead_sd_cells * za) * ux + v.camera_side_sd_cells * zs * uy,
+                -(v.camera_ahead_cells + v.camera_ahead_sd_cells * za) * uy - v.camera_side_sd_cells * zs * ux)
+               for za in z for zs in z]
+    reach = int(math.ceil(v.ring_outer_cells + v.camera_ahead_cells + 3 * v.camera_ahead_sd_cells
+                          + 3 * v.camera_side_sd_cells)) + 1
+    out = []
+    for dx in range(-reach, reach + 1):
+        for dy in range(-reach, reach + 1):
+            if dx or dy:
+                w = sum(v.ring_inner_cells <= math.hypot(dx - cx, dy - cy) <= v.ring_outer_cells
+                        for cx, cy in centres) / len(centres)
+                if w >= fe.FOOT_LEAST:
+                    out.append((-round(w, 9), dx, dy))
+    return tuple((dx, dy, -w) for w, dx, dy in sorted(out))
+
+
+@settings(max_examples=40, deadline=None)
+@given(scale=st.tuples(*[st.floats(0.2, 2.5)] * 5), direction=st.integers(0, 31))
+def test_the_footprints_cells_are_its_definitions_for_any_values(scale, direction):
+    """The ring's cells, found by bounding the centres, are those counted centre by centre, for the
+    field's values scaled anyhow (rings thin and wide, cameras near and far) and any heading."""
+    names = ("camera_ahead_cells", "camera_ahead_sd_cells", "camera_side_sd_cells", "ring_inner_cells",
+             "ring_outer_cells")
+    kw = {n: getattr(VALUES, n) * k for n, k in zip(names, scale)}
+    kw["ring_inner_cells"], kw["ring_outer_cells"] = sorted((kw["ring_inner_cells"], kw["ring_outer_cells"]))
+    try:
+        v = dataclasses.replace(VALUES, **kw)
+    except (ValueError, UserError):
+        return  # values the field's file would refuse
+    assert fe.footprint_cells.__wrapped__(v, direction) == _footprint_by_definition(v, direction)
+
+
+def test_the_fields_own_footprints_are_their_definitions():
+    for direction in range(fe.FOOT_DIRS):
+        assert fe.footprint_cells(VALUES, direction) == _footprint_by_definition(VALUES, direction)
 
 
 def test_the_footprints_survey_counts_the_ring_and_the_grids_the_neighbours():
