@@ -28,6 +28,7 @@ from .virtual_firmware import Body, PtyPort, VirtualFirmware
 
 TAG_CM = 2.0
 RANGER_CONE_DEG = 15.0
+_BIN_CM = 32.0  # a down camera's patch is about 16 × 12 cm
 
 
 @dataclass
@@ -35,6 +36,29 @@ class World:
     """Tags by id at (x, y, angle) in cm around the beacon at (0, 0)."""
     tags: dict[int, tuple[float, float, float]] = field(default_factory=dict)
     beacon_lit: bool = True
+    # the tags binned in squares of _BIN_CM, for a camera's look round one place (tags_near)
+    _bins: tuple | None = field(default=None, init=False, repr=False, compare=False)
+
+    def tags_near(self, x: float, y: float, radius_cm: float) -> list[tuple[int, tuple[float, float, float]]]:
+        """(tag id, (x, y, angle)) of every tag within radius_cm of (x, y) and some beyond it, in
+        the order of `tags`: a camera's look tests these, not the whole floor. The bins are made
+        again whenever `tags` is another dict or has another length."""
+        tags = self.tags
+        if self._bins is None or self._bins[0] is not tags or self._bins[1] != len(tags):
+            bins: dict[tuple[int, int], list] = {}
+            for order, (tag_id, where) in enumerate(tags.items()):
+                bins.setdefault((math.floor(where[0] / _BIN_CM), math.floor(where[1] / _BIN_CM)), []).append(
+                    (order, tag_id, where))
+            self._bins = (tags, len(tags), bins)
+        bins = self._bins[2]
+        # one bin more each way: a tag on a bin's edge is never missed by a rounding of the division
+        i0, i1 = math.floor((x - radius_cm) / _BIN_CM) - 1, math.floor((x + radius_cm) / _BIN_CM) + 1
+        j0, j1 = math.floor((y - radius_cm) / _BIN_CM) - 1, math.floor((y + radius_cm) / _BIN_CM) + 1
+        if (i1 - i0 + 1) * (j1 - j0 + 1) > len(bins):
+            return list(tags.items())
+        near = [item for i in range(i0, i1 + 1) for j in range(j0, j1 + 1) for item in bins.get((i, j), ())]
+        near.sort()
+        return [(tag_id, where) for _, tag_id, where in near]
 
     @classmethod
     def piles(cls, rng: np.random.Generator, sizes=(16, 8, 8, 4, 4, 1, 1, 1, 1), radius_cm: float = 350.0,
@@ -129,7 +153,7 @@ class DownView:
         half_w, half_h = self.half_w, self.half_h
         reach = (half_w + half_h + TAG_CM) ** 2
         paper = TAG_CM * 0.6  # half the printed square with its quiet zone
-        for tag_id, (tx, ty, angle) in self.world.tags.items():
+        for tag_id, (tx, ty, angle) in self.world.tags_near(cx, cy, half_w + half_h + TAG_CM):
             dx, dy = tx - cx, ty - cy
             if dx * dx + dy * dy > reach:
                 continue

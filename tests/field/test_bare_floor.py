@@ -13,6 +13,8 @@ import sqlite3
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from host.field.trial import Trial, TrialOptions
 from host.plan.layout import make_plan
@@ -20,12 +22,48 @@ from host.robot.body import RobotBody, RobotGeometry
 from host.robot.camera import BareFloorFrame, SyntheticSource
 from host.robot.render import floor_frame
 from host.robot.tags import CANDIDATE_THRESHOLD, ZxingDetector, tag_candidates
-from host.robot.virtual import BARE_DECODE_FRACTION, DOWN_LIGHTING, DownView, World
+from host.robot.virtual import BARE_DECODE_FRACTION, DOWN_LIGHTING, TAG_CM, DownView, World
 from host.robot.virtual_firmware import Body
 
 
 def _view(tags=None, seed=1, **kw) -> DownView:
     return DownView(World(dict(tags or {})), Body(), RobotGeometry(), np.random.default_rng(seed), **kw)
+
+
+def _visible_over_every_tag(view: DownView) -> list:
+    """DownView.visible as defined: every tag of the floor tested."""
+    b, g = view.body, view.g
+    h = math.radians(b.facing)
+    cx, cy = b.x + g.down_offset_cm * math.sin(h), b.y + g.down_offset_cm * math.cos(h)
+    out = []
+    for tag_id, (tx, ty, angle) in view.world.tags.items():
+        dx, dy = tx - cx, ty - cy
+        forward, right = dx * math.sin(h) + dy * math.cos(h), dx * math.cos(h) - dy * math.sin(h)
+        if abs(right) < view.half_w + TAG_CM * 0.6 and abs(forward) < view.half_h + TAG_CM * 0.6:
+            out.append((tag_id, angle, right, forward, abs(right) < view.half_w - 1.5 and abs(forward) < view.half_h - 1.5))
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 400), spread=st.sampled_from([20.0, 80.0, 400.0]))
+def test_the_tags_a_look_tests_are_the_floors_near_it_in_the_floors_order(seed, n, spread):
+    """The camera tests the tags binned near its patch, not the whole floor: for floors of any
+    size and density and robots anywhere (on bins' edges too), the same tags in the same order
+    as testing every tag."""
+    g = np.random.default_rng(seed)
+    tags = {int(i): (float(x), float(y), float(a)) for i, x, y, a in zip(
+        g.permutation(10_000)[:n], g.uniform(-spread, spread, n).round(int(g.integers(0, 3))),
+        g.uniform(-spread, spread, n), g.uniform(0, 360, n))}
+    view = _view(tags)
+    for _ in range(25):
+        view.body.x, view.body.y = (float(v) for v in g.uniform(-spread, spread, 2).round(int(g.integers(0, 2))))
+        view.body.heading = float(g.uniform(0, 360))
+        assert list(view.visible()) == _visible_over_every_tag(view)
+        if n:  # and right over a tag, so that some are in view
+            tx, ty, _ = tags[next(iter(tags))]
+            view.body.x, view.body.y = tx - 0.5, ty - view.g.down_offset_cm
+            view.body.heading = 0.0
+            assert list(view.visible()) == _visible_over_every_tag(view)
 
 
 def test_a_bare_frame_is_the_renderers_frame_and_holds_nothing_to_read():
