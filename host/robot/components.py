@@ -2,8 +2,8 @@
 bounding box only.
 
 `cv2.connectedComponentsWithStats` costs about 1.7 ms on a 640 × 480 frame however little of it is
-set (its statistics pass allocates and scans per pixel), while a camera's bright mask (a tag's paper,
-the lit beacon) holds a small patch or nothing. So the components are labelled on the rows and
+set (0.2 ms without the statistics; measured here), while a camera's bright mask (a tag's paper, the
+lit beacon) holds a small patch or nothing. So the components are labelled on the rows and
 columns that hold a set pixel, and their statistics moved back to the frame's coordinates: the same
 components in the same order (a raster scan of the box meets the set pixels in the frame's order),
 the same boxes and areas, and the same centroids to the bit — a centroid is the sum of its pixels'

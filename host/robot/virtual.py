@@ -188,8 +188,10 @@ class DownView:
                             TAG_CM * g.down_px_per_cm, angle - b.facing,
                             legible=self.legible(tag_id, right, forward, whole))
                   for tag_id, angle, right, forward, whole in visible]
+        # over the bare floor's kept exposure, which draws nothing at random (none: exposed whole, as before)
+        bare = self._exposure(index) if not self.decode_every_frame and not DOWN_LIGHTING.noise_sd else None
         frame = floor_frame(placed, self.rng, self.width, self.height, DOWN_LIGHTING, texture=self.textures[index],
-                            exposed=None if self.decode_every_frame else self._exposure(index))
+                            exposed=bare)
         if not visible:  # decode_every_frame: rendered as before, decoded and counted
             frame = frame.view(BareFloorFrame)
             frame.decode, frame.census = True, self.census
