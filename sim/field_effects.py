@@ -172,14 +172,10 @@ class FieldValues:
 QUADRATURE = 15  # points a side of the grid over where the found tag lay in the camera's view
 
 
-@functools.lru_cache(maxsize=64)
-def footprint_cells(v: FieldValues, direction: int) -> tuple[tuple[int, int, float], ...]:
-    """The survey's cells round a find at (0, 0) by a robot heading direction·2π/FOOT_DIRS, each
-    with the chance that its centre lies in the ring (inner…outer) round the robot's centre.
-    The robot stands behind the tag it found: `camera_ahead_cells` ahead of the robot and to its
-    side as the field measured them (normal, by their sd), so a cell's chance is the share of
-    those places, on a fixed grid of normal quantiles, that put it in the ring. The find's own
-    cell is left out (it is collected); in a fixed order (by chance, then offset)."""
+def footprint_centres(v: FieldValues, direction: int) -> tuple[list[tuple[float, float]], int]:
+    """Where the robot's centre may stand relative to its find, heading direction·2π/FOOT_DIRS (the
+    QUADRATURE² grid of normal quantiles footprint_cells weighs alike), and how many cells out from
+    the find any of them puts a cell of the ring."""
     from statistics import NormalDist
 
     z = [NormalDist().inv_cdf((k + 0.5) / QUADRATURE) for k in range(QUADRATURE)]
@@ -190,6 +186,18 @@ def footprint_cells(v: FieldValues, direction: int) -> tuple[tuple[int, int, flo
                for za in z for zs in z]
     reach = int(math.ceil(v.ring_outer_cells + v.camera_ahead_cells + 3 * v.camera_ahead_sd_cells
                           + 3 * v.camera_side_sd_cells)) + 1
+    return centres, reach
+
+
+@functools.lru_cache(maxsize=64)
+def footprint_cells(v: FieldValues, direction: int) -> tuple[tuple[int, int, float], ...]:
+    """The survey's cells round a find at (0, 0) by a robot heading direction·2π/FOOT_DIRS, each
+    with the chance that its centre lies in the ring (inner…outer) round the robot's centre.
+    The robot stands behind the tag it found: `camera_ahead_cells` ahead of the robot and to its
+    side as the field measured them (normal, by their sd), so a cell's chance is the share of
+    those places, on a fixed grid of normal quantiles, that put it in the ring. The find's own
+    cell is left out (it is collected); in a fixed order (by chance, then offset)."""
+    centres, reach = footprint_centres(v, direction)
     inner, outer = v.ring_inner_cells, v.ring_outer_cells
     # The centres' bounding box gives each cell its nearest and farthest centre within a hair; a cell
     # whose range is clear of both edges of the ring (by far more than hypot's last bit) is wholly in

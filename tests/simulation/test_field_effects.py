@@ -302,16 +302,7 @@ def test_the_footprint_is_a_ring_behind_the_find():
 
 def _footprint_by_definition(v, direction):
     """footprint_cells as its docstring defines it: every cell counted centre by centre."""
-    from statistics import NormalDist
-
-    z = [NormalDist().inv_cdf((k + 0.5) / fe.QUADRATURE) for k in range(fe.QUADRATURE)]
-    a = direction * 2.0 * math.pi / fe.FOOT_DIRS
-    ux, uy = math.cos(a), math.sin(a)
-    centres = [(-(v.camera_ahead_cells + v.camera_ahead_sd_cells * za) * ux + v.camera_side_sd_cells * zs * uy,
-                -(v.camera_ahead_cells + v.camera_ahead_sd_cells * za) * uy - v.camera_side_sd_cells * zs * ux)
-               for za in z for zs in z]
-    reach = int(math.ceil(v.ring_outer_cells + v.camera_ahead_cells + 3 * v.camera_ahead_sd_cells
-                          + 3 * v.camera_side_sd_cells)) + 1
+    centres, reach = fe.footprint_centres(v, direction)
     out = []
     for dx in range(-reach, reach + 1):
         for dy in range(-reach, reach + 1):
