@@ -151,9 +151,10 @@ class DownView:
         cx = b.x + g.down_offset_cm * sin_h
         cy = b.y + g.down_offset_cm * cos_h
         half_w, half_h = self.half_w, self.half_h
-        reach = (half_w + half_h + TAG_CM) ** 2
+        near = half_w + half_h + TAG_CM
+        reach = near ** 2
         paper = TAG_CM * 0.6  # half the printed square with its quiet zone
-        for tag_id, (tx, ty, angle) in self.world.tags_near(cx, cy, half_w + half_h + TAG_CM):
+        for tag_id, (tx, ty, angle) in self.world.tags_near(cx, cy, near):
             dx, dy = tx - cx, ty - cy
             if dx * dx + dy * dy > reach:
                 continue
@@ -188,17 +189,17 @@ class DownView:
                             TAG_CM * g.down_px_per_cm, angle - b.facing,
                             legible=self.legible(tag_id, right, forward, whole))
                   for tag_id, angle, right, forward, whole in visible]
-        # over the bare floor's kept exposure, which draws nothing at random (none: exposed whole, as before)
-        bare = self._exposure(index) if not self.decode_every_frame and not DOWN_LIGHTING.noise_sd else None
+        # over the bare floor's kept exposure (decode_every_frame: exposed whole, as before)
         frame = floor_frame(placed, self.rng, self.width, self.height, DOWN_LIGHTING, texture=self.textures[index],
-                            exposed=bare)
+                            exposed=None if self.decode_every_frame else self._exposure(index))
         if not visible:  # decode_every_frame: rendered as before, decoded and counted
             frame = frame.view(BareFloorFrame)
             frame.decode, frame.census = True, self.census
         return frame
 
     def _exposure(self, index: int) -> np.ndarray:
-        """The texture's frame with no tag (drawing nothing at random), made once."""
+        """The texture's frame with no tag, made once: a bare frame, and what a frame with a tag is
+        exposed over. DOWN_LIGHTING draws no noise, so making it draws nothing from the stream."""
         if index not in self._bare:
             exposed = floor_frame([], self.rng, self.width, self.height, DOWN_LIGHTING, texture=self.textures[index])
             exposed.flags.writeable = False  # shared by every bare frame of this texture
