@@ -43,6 +43,7 @@ import json
 import logging
 import math
 import sqlite3
+import ssl
 import threading
 import time
 import uuid
@@ -57,6 +58,14 @@ from harvester_common.errors import UserError
 log = logging.getLogger(__name__)
 API = "/api/v1"
 TELEMETRY_BATCH = 1000  # the server's limit per list
+
+
+@functools.lru_cache(maxsize=1)
+def tls_context() -> ssl.SSLContext:
+    """httpx's default TLS context (certifi's roots; SSL_CERT_FILE and SSL_CERT_DIR as httpx reads
+    them), made once for the process: making one loads the whole CA bundle, about 40 ms of CPU,
+    which httpx would spend on every client, and on every call of httpx.get or httpx.post."""
+    return httpx.create_ssl_context(verify=True, trust_env=True)
 
 
 class NestUnavailable(Exception):
@@ -335,7 +344,7 @@ class NestClient:
                  clock=time.monotonic, sync: str = "full"):
         self.url = url.rstrip("/")
         self.outbox = Outbox(outbox, sync=sync)  # sync: Outbox's (a virtual robot's may be "normal")
-        self._http = httpx.Client(base_url=self.url, timeout=timeout, transport=transport,
+        self._http = httpx.Client(base_url=self.url, timeout=timeout, transport=transport, verify=tls_context(),
                                   headers={"Authorization": f"Bearer {token}"})
         # A transport given (the virtual field's in-process hop) takes each request as it is:
         # the client's redirect, cookie and auth layers, which no call of a robot uses, cost a

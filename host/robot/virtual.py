@@ -21,6 +21,7 @@ from host.nest.inprocess import InProcessServer
 from .body import RobotGeometry
 from .camera import BareFloorCensus, BareFloorFrame, SyntheticSource
 from .controller import FIRMWARE_PARAM_KEYS
+from .nest_client import tls_context
 from .noise import PrefetchedNormals
 from .render import (BEACON_RADIUS_CM, BeaconScene, FrontCamera, Lighting, PlacedTag, beacon_frame,
                      floor_frame, floor_texture)
@@ -313,17 +314,18 @@ class LocalNest:
             raise RuntimeError("the local nest server did not start") from None
         auth = {"Authorization": f"Bearer {self.operator_token}"}
         # A session never joins an earlier run: one left running by a session that died is stopped.
-        current = httpx.get(self.url + "/api/v1/runs/current", headers=auth, timeout=10)
+        current = httpx.get(self.url + "/api/v1/runs/current", headers=auth, timeout=10, verify=tls_context())
         if current.status_code == 200:
             stale = current.json()["name"]
-            httpx.post(f"{self.url}/api/v1/runs/{stale}/stop", headers=auth, timeout=10).raise_for_status()
+            httpx.post(f"{self.url}/api/v1/runs/{stale}/stop", headers=auth, timeout=10,
+                       verify=tls_context()).raise_for_status()
             print(f"note: stopped run {stale!r}, left running by an earlier session")
         body = {"name": self.run_name, "notes": "harvester robot --virtual"}
         if self._strategy is not None:
             body["parameters"] = self._strategy
         else:
             body["rate_pheromone_decay"] = self._rate
-        r = httpx.post(self.url + "/api/v1/runs", headers=auth, timeout=10, json=body)
+        r = httpx.post(self.url + "/api/v1/runs", headers=auth, timeout=10, json=body, verify=tls_context())
         r.raise_for_status()
         self._auth = auth
         return self
@@ -331,7 +333,8 @@ class LocalNest:
     def stop(self) -> None:
         """Ends the session's run, then the server."""
         try:
-            httpx.post(f"{self.url}/api/v1/runs/{self.run_name}/stop", headers=self._auth, timeout=10)
+            httpx.post(f"{self.url}/api/v1/runs/{self.run_name}/stop", headers=self._auth, timeout=10,
+                       verify=tls_context())
         except (httpx.HTTPError, AttributeError):
             pass  # the server is down already: the run stays as it was, and the next session stops it
         self._http.stop()

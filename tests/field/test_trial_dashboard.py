@@ -11,6 +11,7 @@ import pytest
 
 from host.field.trial import Trial, TrialOptions
 from host.plan.layout import make_plan
+from host.robot.nest_client import tls_context
 
 pytestmark = pytest.mark.slow
 
@@ -49,7 +50,7 @@ def test_per_robot_pheromone_counts_follow_the_nest_during_a_trial(tmp_path, bro
     deadline = time.monotonic() + 90.0
     while time.monotonic() < deadline and runner.is_alive():
         try:
-            state = httpx.get(state_url, headers=auth, timeout=5).json()
+            state = httpx.get(state_url, headers=auth, timeout=5, verify=tls_context()).json()
         except httpx.HTTPError:
             break
         server = {r["name"]: r["pheromones"] for r in state["robots"]}

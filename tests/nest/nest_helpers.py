@@ -16,6 +16,7 @@ import httpx
 import pytest
 
 from host.nest import db, principals
+from host.robot.nest_client import tls_context
 
 ROOT = Path(__file__).resolve().parents[2]
 NEST = [sys.executable, "-m", "host.nest"]  # the same commands as `harvester nest`
@@ -89,15 +90,17 @@ class Server:
             NEST + ["serve", "--db", str(self.db_path), "--port", str(self.port), *self.extra],
             cwd=ROOT, env=env, stdout=open(self.log, "ab"), stderr=subprocess.STDOUT)
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"nest server exited with {self.proc.returncode}: {self.log.read_text()}")
-            try:
-                if httpx.get(self.url + "/api/v1/health", timeout=1.0, verify=self.verify).status_code == 200:
-                    return self
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.1)
+        # one client for every poll: each httpx.get would load the CA bundle again (40 ms of CPU)
+        with httpx.Client(timeout=1.0, verify=self.verify if self.verify is not True else tls_context()) as client:
+            while time.monotonic() < deadline:
+                if self.proc.poll() is not None:
+                    raise RuntimeError(f"nest server exited with {self.proc.returncode}: {self.log.read_text()}")
+                try:
+                    if client.get(self.url + "/api/v1/health").status_code == 200:
+                        return self
+                except httpx.HTTPError:
+                    pass
+                time.sleep(0.1)
         self.stop()
         raise RuntimeError(f"nest server did not answer within {timeout} s: {self.log.read_text()}")
 

@@ -44,7 +44,9 @@ class NestServer:
     def api(self, method: str, path: str, token: str, body=None):
         import httpx
 
-        return httpx.request(method, self.url + "/api/v1" + path, json=body, timeout=5,
+        from host.robot.nest_client import tls_context
+
+        return httpx.request(method, self.url + "/api/v1" + path, json=body, timeout=5, verify=tls_context(),
                              headers={"Authorization": f"Bearer {token}"})
 
     def start_run(self, name: str = "t1", **fields) -> dict:

@@ -11,12 +11,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from host.nest.inprocess import InProcessTransport
-from host.robot.nest_client import NestClient, NestUnavailable
+from host.robot.nest_client import NestClient, NestUnavailable, tls_context
 
 
 def _both(server):
     """Clients of the same server: over its TCP port, and in process."""
-    tcp = httpx.Client(base_url=server.url, timeout=10)
+    tcp = httpx.Client(base_url=server.url, timeout=10, verify=tls_context())
     inproc = httpx.Client(base_url=server.url, timeout=10, transport=server._http.transport())
     return tcp, inproc
 

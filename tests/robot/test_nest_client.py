@@ -206,3 +206,25 @@ def test_a_body_json_cannot_carry_is_refused_by_either_path(tmp_path):
         with pytest.raises(ValueError):
             client._call("POST", "/x", {"x": value})
     client.close()
+
+
+def test_clients_share_one_tls_context_that_still_verifies(tmp_path):
+    """The CA bundle is loaded once for the process, not once a client; the context checks
+    certificates and host names as httpx's own default does."""
+    import ssl
+
+    from host.robot.nest_client import tls_context
+
+    a = NestClient("https://nest.example:8765", "t", tmp_path / "a.sqlite")
+    b = NestClient("https://nest.example:8765", "t", tmp_path / "b.sqlite")
+    try:
+        ctx = tls_context()
+        assert tls_context() is ctx
+        # (httpx's transport keeps the context in its httpcore pool)
+        assert a._http._transport._pool._ssl_context is b._http._transport._pool._ssl_context is ctx
+        assert ctx.verify_mode == ssl.CERT_REQUIRED and ctx.check_hostname
+        assert ctx.cert_store_stats()["x509_ca"] > 0  # the roots are loaded
+        default = httpx.create_ssl_context()
+        assert ctx.cert_store_stats() == default.cert_store_stats() and ctx.minimum_version == default.minimum_version
+    finally:
+        a.close(), b.close()
