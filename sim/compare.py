@@ -87,9 +87,11 @@ def mean_ci(values, level: float = 0.95) -> tuple[float, float, float, float]:
     if x.size < 2:
         return m, math.nan, math.nan, math.nan
     sd = float(x.std(ddof=1))
-    from scipy import stats as _scipy  # heavy: imported when the command runs
+    # stdtrit is the kernel of scipy.stats.t.ppf (the same values: tests/simulation/test_compare.py),
+    # without importing scipy.stats, a second of every trial's and command's start
+    from scipy.special import stdtrit  # heavy: imported when the command runs
 
-    half = float(_scipy.t.ppf(0.5 + level / 2, x.size - 1)) * sd / math.sqrt(x.size)
+    half = float(stdtrit(x.size - 1, 0.5 + level / 2)) * sd / math.sqrt(x.size)
     return m, sd, m - half, m + half
 
 

@@ -54,6 +54,17 @@ def test_mean_ci_is_student_t():
     assert (lo, hi) == (pytest.approx(8 - half), pytest.approx(8 + half))
 
 
+@pytest.mark.parametrize("level", [0.5, 0.9, 0.95, 0.99])
+def test_mean_ci_is_scipy_stats_t_to_the_bit(level):
+    # mean_ci takes the quantile from scipy.special (lighter to import); it is t.ppf's own value
+    rng = np.random.default_rng(7)
+    for n in [2, 3, 5, 10, 31, 100, 1000]:
+        x = rng.normal(10.0, 3.0, n)
+        m, sd, lo, hi = cmp.mean_ci(x, level)
+        half = float(scipy_stats.t.ppf(0.5 + level / 2, n - 1)) * float(x.std(ddof=1)) / math.sqrt(n)
+        assert (lo, hi) == (m - half, m + half)
+
+
 def test_argos_example_conversion():
     ours = argos_to_ours(ARGOS_EXAMPLE_RAW)
     assert ours["uninformed_search_variation"] == pytest.approx(7.0 * math.pi / 180)
