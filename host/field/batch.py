@@ -6,7 +6,9 @@ code (the apps, the stand-ins, the nest) holding the GIL, so two trials in one p
 core; in two processes they use two. The process also keeps each trial on its own simulated
 clock with nothing shared (its nest server, its ports, its logging), and lets a batch that is
 killed take its trials with it: a trial's process reads its stdin, a pipe from the unit, and
-ends when that pipe closes.
+ends when that pipe closes. The process is forked from one that has imported the trial's code
+(host.field.zygote, one per process that runs units), which saves each trial about 2.5 s of CPU;
+where that cannot be, it is a fresh interpreter (`python -m host.field.batch PARTIAL`).
 
 A batch's folder (OUT):
 
@@ -55,6 +57,7 @@ from host.plan.choice import check_distribution, plan_for
 from host.plan.layout import load_plan
 from sim.strategy import load_strategy
 
+from . import zygote
 from .profile import load_profile
 
 BATCH_FORMAT = 1
@@ -432,7 +435,7 @@ def as_frame(rows: list[dict]):
 
 # ----------------------------------------------------------------------------- one unit: a trial
 
-_RUNNING: set[subprocess.Popen] = set()  # the trial processes this process started, to stop on Ctrl-C
+_RUNNING: set = set()  # the trial processes this process started (Popen, zygote.ForkedTrial), to stop on Ctrl-C
 _RUNNING_LOCK = threading.Lock()
 _STOPPING = threading.Event()  # set by an interrupted batch: no unit of it starts a trial after that
 
@@ -461,13 +464,22 @@ def run_unit(spec_json: dict, ident: dict, out: str) -> dict:
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         env["CI"] = "true"  # no progress bar inside a trial: the batch has its own
         t0 = time.monotonic()
+        forks = zygote.shared(env)  # forked from a process that has the trial's code imported, if it can be
         with (partial / "console.log").open("wb") as log:
             with _RUNNING_LOCK:
                 if _STOPPING.is_set():
                     raise RuntimeError("the batch was interrupted")
-                proc = subprocess.Popen([sys.executable, "-m", "host.field.batch", str(partial)],
-                                        stdin=subprocess.PIPE, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                        cwd=str(partial), pass_fds=(lock,))
+                proc = None
+                if forks is not None:
+                    try:
+                        proc = forks.start(partial, log.fileno(), lock)
+                    except zygote.ZygoteError as exc:
+                        log.write(f"note: {exc}; the trial's process starts afresh\n".encode())
+                        log.flush()
+                if proc is None:
+                    proc = subprocess.Popen([sys.executable, "-m", "host.field.batch", str(partial)],
+                                            stdin=subprocess.PIPE, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                            cwd=str(partial), pass_fds=(lock,))
                 _RUNNING.add(proc)
             try:
                 code = proc.wait()
