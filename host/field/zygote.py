@@ -66,8 +66,13 @@ class ForkedTrial:
         return self.returncode
 
     def kill(self) -> None:
-        if not self._ended.done():
-            os.kill(self.pid, signal.SIGKILL)  # the zygote has not reaped it: the pid is still its
+        # not once the zygote has reaped it (the pid may be another's by then); but with the zygote
+        # gone, nothing reaps it, and the pid stays its own until it is waited for
+        if not self._ended.done() or self._ended.exception() is not None:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
 
 
 def _alive(pid: int) -> bool:
@@ -117,11 +122,12 @@ class Zygote:
                 with self._lock:
                     if msg[0] == "ready":
                         self._ready.set_result(True)
-                    elif msg[0] == "started":
-                        self._starts.pop(msg[1]).set_result(msg[2])
-                    elif msg[0] == "ended":
-                        self._ends.setdefault(msg[1], Future()).set_result(msg[2])
-        except (OSError, ValueError):
+                    elif msg[0] == "started":  # (a pid's "ended" always comes after its "started")
+                        ended = self._ends[msg[2]] = Future()
+                        self._starts.pop(msg[1]).set_result((msg[2], ended))
+                    elif msg[0] == "ended":  # the pid is free again: a later child may have it
+                        self._ends.pop(msg[1]).set_result(msg[2])
+        except (OSError, ValueError, KeyError, IndexError):
             pass
         # the zygote is gone: what waits for it learns so
         with self._lock:
@@ -145,7 +151,7 @@ class Zygote:
                 token, started = self._token, Future()
                 self._starts[token] = started
                 socket.send_fds(self.sock, [json.dumps(["start", token, str(partial)]).encode()], [r, log_fd, lock_fd])
-            pid = started.result(timeout=READY_TIMEOUT_S)
+            pid, ended = started.result(timeout=READY_TIMEOUT_S)
         except BaseException as exc:
             os.close(w)
             if isinstance(exc, (OSError, TimeoutError)):
@@ -153,8 +159,6 @@ class Zygote:
             raise
         finally:
             os.close(r)
-        with self._lock:
-            ended = self._ends.setdefault(pid, Future())
         return ForkedTrial(pid, os.fdopen(w, "wb"), ended)
 
     def close(self) -> None:
