@@ -472,7 +472,7 @@ def run_unit(spec_json: dict, ident: dict, out: str) -> dict:
                 proc = None
                 if forks is not None:
                     try:
-                        proc = forks.start(partial, log.fileno(), lock)
+                        proc = forks.start(partial, log.fileno(), lock, env)
                     except zygote.ZygoteError as exc:
                         log.write(f"note: {exc}; the trial's process starts afresh\n".encode())
                         log.flush()

@@ -24,6 +24,7 @@ import atexit
 import importlib
 import json
 import os
+import re
 import select
 import signal
 import socket
@@ -40,7 +41,12 @@ from pathlib import Path
 PRELOAD = ("host.field.trial", "host.field.report", "host.nest.app", "uvicorn", "matplotlib.pyplot",
            "scipy.optimize", "scipy.special", "cv2", "zxingcpp")
 READY_TIMEOUT_S = 120.0
-MAX_MESSAGE = 1 << 16
+MAX_MESSAGE = 1 << 18  # a start request carries the trial process's environment
+# Variables read while the preloaded modules are imported (the interpreter's, numba's, OpenMP's and
+# BLAS's, matplotlib's, OpenCV's, the locale and the paths): trial processes that differ in one of
+# these get a zygote of their own; any other variable is set in the forked process itself.
+IMPORT_ENV = re.compile(r"(PYTHON|NUMBA_|OMP_|OPENBLAS_|MKL_|NUMEXPR_|MPL|OPENCV_|LD_|XDG_|LANG|LC_)"
+                        r"|(PATH|HOME|TMPDIR)$")
 
 
 class ZygoteError(RuntimeError):
@@ -140,8 +146,12 @@ class Zygote:
 
     dead = False
 
-    def start(self, partial: Path, log_fd: int, lock_fd: int) -> ForkedTrial:
-        """Forks a trial's process for the trial in `partial`: output to log_fd, holding lock_fd."""
+    def start(self, partial: Path, log_fd: int, lock_fd: int, env: dict[str, str] | None = None) -> ForkedTrial:
+        """Forks a trial's process for the trial in `partial`: output to log_fd, holding lock_fd, its
+        environment env (by default the zygote's; it must agree with it on IMPORT_ENV's)."""
+        env = dict(self.env if env is None else env)
+        if import_env(env) != import_env(self.env):
+            raise ZygoteError("the trial's environment differs from its zygote's where imports read it")
         r, w = os.pipe()
         try:
             with self._lock:
@@ -150,7 +160,8 @@ class Zygote:
                 self._token += 1
                 token, started = self._token, Future()
                 self._starts[token] = started
-                socket.send_fds(self.sock, [json.dumps(["start", token, str(partial)]).encode()], [r, log_fd, lock_fd])
+                request = json.dumps(["start", token, str(partial), env]).encode()
+                socket.send_fds(self.sock, [request], [r, log_fd, lock_fd])
             pid, ended = started.result(timeout=READY_TIMEOUT_S)
         except BaseException as exc:
             os.close(w)
@@ -175,7 +186,12 @@ class Zygote:
             self.proc.wait()
 
 
-MAX_ZYGOTES = 4  # environments a process keeps a zygote for (a trial's process has its zygote's)
+def import_env(env: dict[str, str]) -> frozenset:
+    """The variables of env that the preloaded imports read (IMPORT_ENV)."""
+    return frozenset((k, v) for k, v in env.items() if IMPORT_ENV.match(k))
+
+
+MAX_ZYGOTES = 4  # environments (as imports read them) a process keeps a zygote for
 _zygotes: dict[frozenset, Zygote] = {}
 _zygote_lock = threading.Lock()
 _zygote_failed = False
@@ -188,7 +204,7 @@ def shared(env: dict[str, str]) -> Zygote | None:
     global _zygote_failed
     if os.environ.get("HARVESTER_TRIAL_ZYGOTE", "1") == "0" or not hasattr(os, "fork"):
         return None
-    key = frozenset(env.items())
+    key = import_env(env)
     with _zygote_lock:
         z = _zygotes.get(key)
         if z is not None and z.dead:
@@ -220,7 +236,7 @@ def _serve(sock: socket.socket) -> None:
             msg, fds, _, _ = socket.recv_fds(sock, MAX_MESSAGE, 3)
             if not msg:
                 break  # the batch's process is gone
-            kind, token, partial = json.loads(msg)
+            kind, token, partial, env = json.loads(msg)
             if kind != "start" or len(fds) != 3:
                 for fd in fds:
                     os.close(fd)
@@ -228,7 +244,7 @@ def _serve(sock: socket.socket) -> None:
             sys.stdout.flush(), sys.stderr.flush()
             pid = os.fork()
             if pid == 0:
-                _run_trial(sock, fds, partial, batch._child)
+                _run_trial(sock, fds, partial, env, batch._child)
             for fd in fds:
                 os.close(fd)
             children.add(pid)
@@ -241,7 +257,7 @@ def _serve(sock: socket.socket) -> None:
             sock.send(json.dumps(["ended", pid, os.waitstatus_to_exitcode(status)]).encode())
 
 
-def _run_trial(sock: socket.socket, fds: list[int], partial: str, child) -> None:
+def _run_trial(sock: socket.socket, fds: list[int], partial: str, env: dict[str, str], child) -> None:
     """In the forked process: becomes the trial's process as a fresh start makes it, runs the trial,
     and exits with its status (never returns)."""
     code = 1
@@ -253,6 +269,8 @@ def _run_trial(sock: socket.socket, fds: list[int], partial: str, child) -> None
         os.dup2(log_fd, 2)
         os.close(stdin_fd), os.close(log_fd)  # the lock's descriptor stays open: the lock is held while this runs
         os.chdir(partial)
+        os.environ.clear()
+        os.environ.update(env)
         sys.argv = ["host.field.batch", partial]
         code = child(Path(partial))
     except SystemExit as exc:

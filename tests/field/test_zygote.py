@@ -151,3 +151,50 @@ def test_a_zygote_that_cannot_start_leaves_the_batch_to_fresh_processes(tmp_path
     monkeypatch.setattr(zygote, "_zygote_failed", False)
     monkeypatch.setenv("HARVESTER_TRIAL_ZYGOTE", "0")
     assert zygote.shared(_env()) is None  # turned off
+
+
+def test_one_zygote_serves_environments_that_differ_where_no_import_reads(tmp_path, monkeypatch):
+    monkeypatch.setattr(zygote, "_zygotes", {})
+    monkeypatch.setattr(zygote, "_zygote_failed", False)
+    base = _env()
+    z = zygote.shared(dict(base, PYTEST_CURRENT_TEST="a (call)"))
+    try:
+        assert zygote.shared(dict(base, PYTEST_CURRENT_TEST="b (call)", HARVESTER_X="1")) is z
+        other = zygote.shared(dict(base, PYTHONHASHSEED="7"))  # read as the interpreter starts
+        assert other is not None and other is not z
+        with pytest.raises(zygote.ZygoteError):
+            z.start(tmp_path, 1, 2, dict(base, NUMBA_DISABLE_JIT="1"))
+    finally:
+        for each in zygote._zygotes.values():
+            each.close()
+
+
+def test_the_forked_process_takes_its_units_environment_folder_and_descriptors(tmp_path):
+    (tmp_path / "log").write_bytes(b"")
+    log = os.open(tmp_path / "log", os.O_WRONLY)
+    r, w = os.pipe()
+    lock = os.open(tmp_path / "lock", os.O_RDWR | os.O_CREAT, 0o644)
+
+    def child(partial):  # what the trial's process would run: reports what it sees, on its fd 1
+        # (os.write: under pytest, sys.stdout is pytest's capture, not the descriptor)
+        os.write(1, f"env {os.environ.get('HARVESTER_ASKED')} {'HARVESTER_GONE' in os.environ}\n".encode())
+        os.write(1, f"cwd {os.getcwd() == str(partial)}\n".encode())
+        os.write(1, f"stdin {os.read(0, 5)}\n".encode())
+        return 7
+
+    a, b = __import__("socket").socketpair()
+    os.environ["HARVESTER_GONE"] = "1"
+    try:
+        pid = os.fork()
+        if pid == 0:
+            zygote._run_trial(b, [r, log, lock], str(tmp_path), {"HARVESTER_ASKED": "yes", "PATH": os.environ["PATH"]},
+                              child)
+        os.write(w, b"hello")
+        _, status = os.waitpid(pid, 0)
+    finally:
+        del os.environ["HARVESTER_GONE"]
+        for fd in (r, w, log, lock):
+            os.close(fd)
+        a.close(), b.close()
+    assert os.waitstatus_to_exitcode(status) == 7
+    assert (tmp_path / "log").read_text().splitlines() == ["env yes False", "cwd True", "stdin b'hello'"]
