@@ -36,6 +36,15 @@ def _partial(tmp_path: Path, name: str, minutes: float) -> tuple[Path, int]:
     return partial, lock
 
 
+def _start(z: zygote.Zygote, tmp_path: Path, name: str, minutes: float = 30) -> zygote.ForkedTrial:
+    """A trial forked by z as run_unit starts one; the unit's copy of the lock closed, as it does."""
+    partial, lock = _partial(tmp_path, name, minutes)
+    with (partial / "console.log").open("wb") as log:
+        proc = z.start(partial, log.fileno(), lock)
+    os.close(lock)  # the unit's copy: the trial's process still holds the lock
+    return proc
+
+
 @pytest.fixture(scope="module")
 def forks():
     z = zygote.Zygote(_env())
@@ -62,10 +71,7 @@ def test_a_forked_trial_is_the_trial_a_fresh_process_runs(tmp_path, monkeypatch)
 
 
 def test_its_exit_status_its_kill_and_the_lock_it_holds(forks, tmp_path):
-    partial, lock = _partial(tmp_path, "long", minutes=30)
-    with (partial / "console.log").open("wb") as log:
-        proc = forks.start(partial, log.fileno(), lock)
-    os.close(lock)  # the unit's copy: the trial's process still holds the lock
+    proc = _start(forks, tmp_path, "long")
     other = os.open(tmp_path / "long.lock", os.O_RDWR)
     try:
         with pytest.raises(BlockingIOError):
@@ -79,10 +85,7 @@ def test_its_exit_status_its_kill_and_the_lock_it_holds(forks, tmp_path):
 
 
 def test_a_closed_pipe_ends_the_trial_as_a_gone_batch_does(forks, tmp_path):
-    partial, lock = _partial(tmp_path, "gone", minutes=30)
-    with (partial / "console.log").open("wb") as log:
-        proc = forks.start(partial, log.fileno(), lock)
-    os.close(lock)
+    proc = _start(forks, tmp_path, "gone")
     time.sleep(0.5)
     proc.stdin.close()
     assert proc.wait() == CHILD_GONE
@@ -90,10 +93,7 @@ def test_a_closed_pipe_ends_the_trial_as_a_gone_batch_does(forks, tmp_path):
 
 def test_a_trial_whose_zygote_is_killed_is_waited_for_and_counts_as_failed(tmp_path):
     z = zygote.Zygote(_env())
-    partial, lock = _partial(tmp_path, "lost", minutes=30)
-    with (partial / "console.log").open("wb") as log:
-        proc = z.start(partial, log.fileno(), lock)
-    os.close(lock)
+    proc = _start(z, tmp_path, "lost")
     z.proc.kill()
     z.proc.wait()
     time.sleep(0.5)
@@ -116,10 +116,7 @@ def test_a_trial_that_fails_exits_as_it_would_afresh(forks, tmp_path):
 
 def test_the_zygote_ends_with_its_batch_and_its_trial_goes_on_until_its_pipe_closes(tmp_path):
     z = zygote.Zygote(_env())
-    partial, lock = _partial(tmp_path, "orphan", minutes=30)
-    with (partial / "console.log").open("wb") as log:
-        proc = z.start(partial, log.fileno(), lock)
-    os.close(lock)
+    proc = _start(z, tmp_path, "orphan")
     z.close()
     assert z.proc.returncode == 0
     try:
