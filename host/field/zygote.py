@@ -87,7 +87,7 @@ def _alive(pid: int) -> bool:
     except ProcessLookupError:
         return False
     except PermissionError:
-        return True
+        pass  # another user's process has the pid: it exists
     return True
 
 
@@ -110,6 +110,7 @@ class Zygote:
         self._starts: dict[int, Future] = {}
         self._ends: dict[int, Future] = {}
         self._ready = Future()
+        self.dead = False  # set once the zygote has gone (its socket closed)
         self._reader = threading.Thread(target=self._read, name="zygote-reader", daemon=True)
         self._reader.start()
         try:
@@ -143,8 +144,6 @@ class Zygote:
                     f.set_exception(gone)
             self._starts.clear()
             self.dead = True
-
-    dead = False
 
     def start(self, partial: Path, log_fd: int, lock_fd: int, env: dict[str, str] | None = None) -> ForkedTrial:
         """Forks a trial's process for the trial in `partial`: output to log_fd, holding lock_fd, its
@@ -208,7 +207,7 @@ def shared(env: dict[str, str]) -> Zygote | None:
     with _zygote_lock:
         z = _zygotes.get(key)
         if z is not None and z.dead:
-            z = _zygotes.pop(key)
+            del _zygotes[key]
             z = None
         if z is None and not _zygote_failed and len(_zygotes) < MAX_ZYGOTES:
             try:

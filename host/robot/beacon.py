@@ -206,7 +206,6 @@ def calibrate_from_images(images, distances_cm, detector: BeaconDetector) -> tup
 
 
 @lru_cache(maxsize=1)
-@lru_cache(maxsize=1)
 def virtual_calibration() -> BeaconCalibration:
     """The fit for the rendered front camera (render.FrontCamera), as the virtual robot uses it.
     The same every time (fixed frames, a fixed seed): made once a process, not at every app's
